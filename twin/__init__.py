@@ -1,0 +1,1 @@
+"""forceu-twin: twin package."""

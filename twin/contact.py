@@ -1,0 +1,161 @@
+"""Compliant probe–tissue contact: a smooth, monotonic, damped force law on the probe's indentation of the skin.
+
+Why not PyBullet's contact: its default contact is rigid (a 3 mm press gives ~300 N) and its per-contact-point
+stiffness makes the force jump whenever the contact manifold changes. Here the probe–patient collision pair is
+disabled and this model applies the tissue force as an external force every physics tick.
+
+Model
+-----
+Indentation δ [m] is the depth of the probe face's deepest point below the skin, found as the face's support
+point along the inward skin normal (twice, re-evaluating the normal at the found point). The normal force is an
+exponential (Fung-type) elastic law with Hunt–Crossley damping:
+
+    F_el(δ) = A (exp(B δ) − 1),           stiffness dF/dδ = B (A + F_el), rising with depth
+    F_n     = max(0, F_el(δ) (1 + c δ̇)),   δ̇ the indentation rate [m/s]
+
+The friction of gel-coated skin is regularised Coulomb, F_t = −μ F_n tanh(|v_t| / v_s) v̂_t, with μ = 0.08
+(ultrasound-gel lubricated skin, μ ≈ 0.05–0.1: Gerhardt et al., "Friction of human skin against a probe",
+and Sivamani et al., Skin Res Technol 2003, skin friction falls several-fold when lubricated).
+
+Parameters per body type come from DESIGN §3: an abdominal-wall modulus of 20–50 kPa gives, for the probe's
+flat-punch footprint, 1.0–2.6 N/mm near 5 N (5 N ≈ 2–5 mm, 10 N ≈ 4–10 mm), stiffening with depth; fat is softer
+and thicker in obese subjects. With the defaults below 5 N is reached at 2.8 / 2.9 / 6.4 mm (slim / normal /
+obese) with stiffness 2.6 / 2.4 / 1.4 N/mm there.
+
+Simplifications (say so when you cite the twin): the force depends on the deepest indentation only — the growth
+of contact area with depth is folded into the exponential law, and tilting the probe at constant deepest
+indentation does not change the force; the tissue has no memory beyond the damping (no viscoelastic relaxation);
+the skin is a smooth analytic surface (twin/body.py), so ribs and organs do not change the local stiffness.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.body import TorsoShape
+from twin.probe import ConvexProbe
+
+
+@dataclass(frozen=True)
+class TissueContact:
+    """Parameters of the contact law.
+
+    Attributes:
+        scale_n: A [N] of F_el = A (exp(B δ) − 1).
+        rate_per_m: B [1/m].
+        damping_s_per_m: Hunt–Crossley c [s/m].
+        friction: Coulomb coefficient μ of gel-coated skin.
+        slip_speed_m_s: v_s, the regularisation speed of friction [m/s].
+    """
+
+    scale_n: float = 4.7
+    rate_per_m: float = 250.0
+    damping_s_per_m: float = 15.0
+    friction: float = 0.08
+    slip_speed_m_s: float = 0.002
+
+    def elastic_force(self, indentation_m: float) -> float:
+        """F_el(δ) [N]; zero for δ ≤ 0."""
+        if indentation_m <= 0.0:
+            return 0.0
+        return self.scale_n * math.expm1(self.rate_per_m * indentation_m)
+
+    def stiffness(self, indentation_m: float) -> float:
+        """dF_el/dδ [N/m]."""
+        return self.rate_per_m * (self.scale_n + self.elastic_force(indentation_m))
+
+    def indentation_for(self, force_n: float) -> float:
+        """Inverse of the elastic law: δ [m] at which F_el = force_n."""
+        return math.log1p(max(force_n, 0.0) / self.scale_n) / self.rate_per_m
+
+
+TISSUE_BY_BODY: dict[str, TissueContact] = {
+    "slim": TissueContact(scale_n=4.5, rate_per_m=270.0),
+    "normal": TissueContact(scale_n=4.7, rate_per_m=250.0),
+    "obese": TissueContact(scale_n=2.0, rate_per_m=195.0, damping_s_per_m=20.0),
+}
+
+
+@dataclass
+class ContactState:
+    """One evaluation of the contact (all vectors in the torso frame).
+
+    Attributes:
+        in_contact: the face is below the skin.
+        indentation_m: δ, depth of the deepest face point.
+        normal_force_n: F_n ≥ 0.
+        force: total force on the probe (normal + friction) [N], a 3-tuple.
+        point: application point on the face [m], a 3-tuple.
+        normal: outward skin normal at the contact, a 3-tuple.
+    """
+
+    in_contact: bool
+    indentation_m: float
+    normal_force_n: float
+    force: tuple
+    point: tuple
+    normal: tuple
+
+
+class ContactModel:
+    """Evaluates the tissue force on the probe each physics tick; keeps δ of the last tick for δ̇."""
+
+    def __init__(self, shape: TorsoShape, tissue: TissueContact, probe: ConvexProbe, dt_s: float):
+        self.shape, self.tissue, self.probe, self.dt = shape, tissue, probe, dt_s
+        self._last_indentation = 0.0
+
+    def reset(self) -> None:
+        """Forget the indentation history."""
+        self._last_indentation = 0.0
+
+    def deepest_point(self, R_torso_probe, p_torso_probe, wall_lift_m: float = 0.0):
+        """Return (point, signed distance, outward normal) of the face point deepest into the skin.
+
+        Args:
+            R_torso_probe: probe orientation, a 3×3 array or PyBullet's row-major 9-tuple.
+            p_torso_probe: probe_tip position in the torso frame [m].
+        """
+        R = R_torso_probe if isinstance(R_torso_probe, tuple) else tuple(np.asarray(R_torso_probe, float).reshape(9))
+        px, py, pz = p_torso_probe
+        d, nx, ny, nz = self.shape.distance_at(px, py, pz, wall_lift_m)
+        probe = self.probe
+        for _ in range(2):
+            # inward normal in probe axes (Rᵀ(−n)), the face's support point along it, back to the torso frame
+            lx, ly, lz = probe.support_xyz(-(R[0] * nx + R[3] * ny + R[6] * nz), -(R[1] * nx + R[4] * ny + R[7] * nz),
+                                           -(R[2] * nx + R[5] * ny + R[8] * nz))
+            qx = R[0] * lx + R[1] * ly + R[2] * lz + px
+            qy = R[3] * lx + R[4] * ly + R[5] * lz + py
+            qz = R[6] * lx + R[7] * ly + R[8] * lz + pz
+            d, nx, ny, nz = self.shape.distance_at(qx, qy, qz, wall_lift_m)
+        return (qx, qy, qz), d, (nx, ny, nz)
+
+    def evaluate(self, R_torso_probe, p_torso_probe, v_torso_point: np.ndarray | None = None,
+                 wall_lift_m: float = 0.0) -> ContactState:
+        """Contact of the probe at pose (R, p) in the torso frame; ``v_torso_point`` is the face velocity [m/s]."""
+        point, d, n = self.deepest_point(R_torso_probe, p_torso_probe, wall_lift_m)
+        delta = -d
+        rate = (delta - self._last_indentation) / self.dt
+        self._last_indentation = max(delta, 0.0)
+        if delta <= 0.0:
+            return ContactState(False, delta, 0.0, (0.0, 0.0, 0.0), point, n)
+        f_el = self.tissue.elastic_force(delta)
+        f_n = max(0.0, f_el * (1.0 + self.tissue.damping_s_per_m * rate))
+        state = ContactState(True, delta, f_n, (f_n * n[0], f_n * n[1], f_n * n[2]), point, n)
+        return state if v_torso_point is None else self.friction(state, v_torso_point)
+
+    def friction(self, state: ContactState, v_torso_point) -> ContactState:
+        """Add gel-skin friction for a face point moving at ``v_torso_point`` [m/s] (torso frame)."""
+        nx, ny, nz = state.normal
+        vx, vy, vz = v_torso_point
+        vn = vx * nx + vy * ny + vz * nz
+        tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+        speed = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if speed > 1e-9:
+            t = self.tissue
+            k = t.friction * state.normal_force_n * math.tanh(speed / t.slip_speed_m_s) / speed
+            fx, fy, fz = state.force
+            state.force = (fx - k * tx, fy - k * ty, fz - k * tz)
+        return state

@@ -1,0 +1,182 @@
+"""The contract every part of forceu-twin shares: observation keys, action convention, tasks, rates.
+
+Stated once here and imported everywhere (twin, controllers, vla, scenarios, plug-ins). No heavy imports.
+
+Conventions
+-----------
+* World frame: z up, the bed's long axis along world x. The **torso frame** has its origin on the bed's top
+  surface under the body's mid-line at the umbilicus level, x cranial (towards the head), y towards the
+  patient's left, z anterior (up, the patient lies supine).
+* Probe frame ``probe_tip``: origin at the centre of the convex face, z out of the face into the tissue,
+  x along the array (the 60 mm lateral direction, the imaging plane is the probe's x-z plane), y across it
+  (the 20 mm elevation direction).
+* **Action convention** (every policy): an action chunk is ``H`` steps at 15 Hz, each a probe-frame pose
+  increment ``(dx, dy, dz, drx, dry, drz)`` [m, rad] (rotation vector). Waypoint k is
+  ``T_k = T_{k-1} @ exp(a_k)`` starting from ``T_0``, the probe pose measured in the robot base frame at the
+  observation the chunk was inferred from. An optional per-step normal-force target ``force_targets`` (H,) [N]
+  tells force-controlling low-level controllers what to hold; position control ignores it.
+* **Observation** (the plug-in interface, shaped like openpi's): keys in ``OBS_KEYS``; built-in classical
+  scanners may also read keys that start with ``PRIVILEGED_PREFIX`` (the segmentation stand-in, the atlas
+  prior, and for the expert the true plane); these are never sent to plug-in or remote policies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+SIM_HZ = 500  # UR e-Series control rate [Hz]
+POLICY_HZ = 15  # paper: data collection and inference at 15 Hz
+FT_HZ = 100  # Robotiq FT 300-S stream rate [Hz]
+SIM_DT = 1.0 / SIM_HZ
+
+ACTION_DIM = 6
+STATE_DIM = 12  # 6 joint positions [rad] + probe_tip position [m] and rotation vector [rad] in base_link
+FORCE_DIM = 6  # Fx Fy Fz [N], Tx Ty Tz [N·m] in the ft_sensor frame, tool gravity compensated
+
+WRIST_IMAGE = "observation/wrist_image"
+SIDE_IMAGE = "observation/side_image"
+ULTRASOUND = "observation/ultrasound"
+STATE = "observation/state"
+FORCE = "observation/force"
+PROMPT = "prompt"
+OBS_KEYS = (WRIST_IMAGE, SIDE_IMAGE, ULTRASOUND, STATE, FORCE, PROMPT)
+PRIVILEGED_PREFIX = "privileged/"
+ACTION = "action"  # recorded frames: the probe-frame increment to the next frame (action convention)
+STAGE = "stage"  # recorded frames: 0 no contact, 1 skin contact (paper, Dataset section)
+# LeRobotDataset feature name of each recorded frame key (scenarios/dataset writes them, vla/ reads them).
+LEROBOT_FEATURES = {
+    WRIST_IMAGE: "observation.images.wrist",
+    SIDE_IMAGE: "observation.images.side",
+    ULTRASOUND: "observation.images.ultrasound",
+    STATE: "observation.state",
+    FORCE: "observation.force",
+    ACTION: "action",
+    STAGE: "stage",
+}
+
+DEFAULT_CAMERA_SIZE = (96, 96)  # (height, width) of wrist and side RGB
+DEFAULT_US_SIZE = (128, 128)  # (depth rows, scan-line columns) of the B-mode image
+
+FORCE_BAND_N = (3.0, 8.0)  # stable contact band (paper, SAMM section)
+DEFAULT_FORCE_SETPOINT_N = 5.0
+HARD_FORCE_LIMIT_N = 25.0
+SOFT_FORCE_LIMIT_N = 15.0
+
+
+@dataclass(frozen=True)
+class Task:
+    """One of the paper's five standard-plane tasks."""
+
+    id: int
+    name: str
+    instruction: str
+    organ: str
+
+
+TASKS: dict[int, Task] = {
+    1: Task(1, "aorta_sagittal", "acquire the abdominal aorta sagittal (long-axis) view", "aorta"),
+    2: Task(2, "subxiphoid_transverse", "acquire the subxiphoid transverse view", "liver"),
+    3: Task(3, "right_subcostal_oblique",
+            "acquire the right subcostal oblique view through the right hepatic dome", "liver"),
+    4: Task(4, "left_kidney_long_axis", "acquire the left kidney long-axis view", "left_kidney"),
+    5: Task(5, "left_kidney_transverse",
+            "acquire the left kidney transverse view through the renal hilum", "left_kidney"),
+}
+
+BODY_TYPES = ("slim", "normal", "obese")
+LYING_POSITIONS = {"nominal": 0.0, "higher": 0.06, "lower": -0.06}  # torso shift along the bed (x) [m]
+START_DIRECTIONS = tuple(range(8))  # paper Fig. 3(c): approaches from 8 directions, 45° apart
+
+
+class SpecError(ValueError):
+    """An observation or action that does not follow the spec; the message names the key and what was expected."""
+
+
+class UnknownNameError(KeyError):
+    """A name (task, policy, preset, scenario) that is not one of the valid ones; lists them and the closest."""
+
+    def __init__(self, kind: str, name: str, valid: list[str] | tuple[str, ...]):
+        import difflib
+
+        close = difflib.get_close_matches(str(name), [str(v) for v in valid], n=1)
+        hint = f" Did you mean {close[0]!r}?" if close else ""
+        super().__init__(f"unknown {kind} {name!r}.{hint} Valid: {', '.join(map(str, valid))}")
+        self.kind, self.name, self.valid = kind, name, list(valid)
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return self.args[0]
+
+
+def task_by_name(name_or_id: str | int) -> Task:
+    """Return a task from its id (1–5, as int or str) or its name."""
+    key = str(name_or_id).strip()
+    if key.isdigit() and int(key) in TASKS:
+        return TASKS[int(key)]
+    for task in TASKS.values():
+        if task.name == key:
+            return task
+    raise UnknownNameError("task", key, [str(i) for i in TASKS] + [t.name for t in TASKS.values()])
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """The plug-in interface (openpi's BasePolicy shape)."""
+
+    def reset(self) -> None:
+        """Forget any state; called at the start of every episode."""
+
+    def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """Return ``{"actions": (H, 6) array}`` and optionally ``"force_targets": (H,)`` [N]."""
+
+
+def check_observation(obs: dict[str, Any], camera_size=DEFAULT_CAMERA_SIZE, us_size=DEFAULT_US_SIZE) -> None:
+    """Raise SpecError unless ``obs`` has every key of OBS_KEYS with the spec's shape, dtype and finite values."""
+    expected = {
+        WRIST_IMAGE: ((*camera_size, 3), np.uint8),
+        SIDE_IMAGE: ((*camera_size, 3), np.uint8),
+        ULTRASOUND: (tuple(us_size), np.uint8),
+        STATE: ((STATE_DIM,), np.float32),
+        FORCE: ((FORCE_DIM,), np.float32),
+    }
+    missing = [k for k in OBS_KEYS if k not in obs]
+    if missing:
+        raise SpecError(f"observation lacks keys {missing}; expected keys {list(OBS_KEYS)}")
+    for key, (shape, dtype) in expected.items():
+        value = np.asarray(obs[key])
+        if value.shape != shape or value.dtype != dtype:
+            raise SpecError(f"observation {key!r}: got {value.dtype}{list(value.shape)}, expected "
+                            f"{np.dtype(dtype)}{list(shape)}")
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            raise SpecError(f"observation {key!r} has non-finite values")
+    if not isinstance(obs[PROMPT], str):
+        raise SpecError(f"observation 'prompt' must be a str, got {type(obs[PROMPT]).__name__}")
+
+
+def check_action(result: Any, max_horizon: int = 200) -> np.ndarray:
+    """Validate a policy's reply and return its actions as float64 (H, 6); raise SpecError naming the problem."""
+    if not isinstance(result, dict) or "actions" not in result:
+        got = sorted(result) if isinstance(result, dict) else type(result).__name__
+        raise SpecError(f"policy reply must be a dict with key 'actions'; got {got}")
+    actions = np.asarray(result["actions"])
+    if actions.ndim == 1:
+        actions = actions[None, :]
+    if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or not 1 <= actions.shape[0] <= max_horizon:
+        raise SpecError(f"'actions' must have shape (H, {ACTION_DIM}) with 1 <= H <= {max_horizon}; "
+                        f"got {list(actions.shape)}")
+    if actions.dtype.kind not in "fiu":
+        raise SpecError(f"'actions' must be numeric, got dtype {actions.dtype}")
+    if not np.all(np.isfinite(actions)):
+        raise SpecError("'actions' has non-finite values")
+    if "force_targets" in result and result["force_targets"] is not None:
+        ft = np.asarray(result["force_targets"], dtype=float).reshape(-1)
+        if ft.shape[0] != actions.shape[0] or not np.all(np.isfinite(ft)):
+            raise SpecError(f"'force_targets' must be {actions.shape[0]} finite values [N]; got shape {list(ft.shape)}")
+    return actions.astype(np.float64)
+
+
+def public_observation(obs: dict[str, Any]) -> dict[str, Any]:
+    """The observation without privileged keys: what plug-in, remote and learned policies see."""
+    return {k: v for k, v in obs.items() if not k.startswith(PRIVILEGED_PREFIX)}

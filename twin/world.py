@@ -1,0 +1,321 @@
+"""The PyBullet world at 500 Hz: a UR7e on a pedestal beside a patient bed, the patient, contact, sensor, cameras.
+
+Frames: world z up, the bed along world x, its top at ``BED_TOP_M``. The torso frame (twin/spec.py) has the
+world's axes and sits on the bed top, shifted along x by the lying position (and a mid-scan patient shift).
+The robot is commanded like a UR: joint position targets (servoj, with a velocity feed-forward) or joint
+velocity targets (speedj), tracked by PyBullet's motors under the datasheet torque limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from twin.breathing import Breathing
+from twin.contact import ContactModel, ContactState
+from twin.kinematics import HOME_Q, JOINT_NAMES, URDF_PATH, RobotKinematics
+from twin.probe import DEFAULT_PROBE
+from twin.sensors import FTSensor, FTSensorConfig
+from twin.spec import DEFAULT_CAMERA_SIZE, LYING_POSITIONS, SIM_DT
+
+BED_TOP_M = 0.60
+BED_SIZE_M = (1.9, 0.70, 0.10)  # length, width, thickness of the mattress block
+# base beside the bed on the patient's left, placed by a reachability scan over all body types, lying positions
+# and the five tasks' skin regions (see twin/assets/ur7e/README.md)
+T_WORLD_BASE = np.array([[1.0, 0, 0, 0.15], [0, 1.0, 0, 0.65], [0, 0, 1.0, BED_TOP_M + 0.20], [0, 0, 0, 1]])
+SIDE_CAMERA = {"eye": (0.15, -1.05, BED_TOP_M + 0.75), "target": (0.05, 0.12, BED_TOP_M + 0.12), "fov_deg": 50.0}
+WRIST_CAMERA_FOV_DEG = 69.0
+MAX_FACE_SPEED_M_S = 3.0  # bound on the probe face speed at the UR7e's 180°/s joint limit (0.85 m reach × π rad/s ≈ 2.7 m/s)  # RealSense D435 colour horizontal field of view
+
+
+@dataclass
+class RobotState:
+    """What a controller sees each tick (never the PyBullet client).
+
+    Attributes:
+        t_s: simulation time [s].
+        q: joint positions [rad]; qd: joint velocities [rad/s].
+        wrench: FT 300-S reading in ft_sensor (contact wrench on the tool, gravity compensated) [N, N·m].
+        T_base_probe: measured probe_tip pose in base_link (from the joint encoders through Pinocchio).
+    """
+
+    t_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    wrench: np.ndarray
+    T_base_probe: np.ndarray
+
+    @property
+    def normal_force_n(self) -> float:
+        """Probe-axis contact force, positive when pressing (sensor z is the probe axis)."""
+        return float(-self.wrench[2])
+
+
+class ScannerWorld:
+    """The twin's physics. One PyBullet DIRECT client per instance.
+
+    Args:
+        camera_size: default (height, width) of the RGB cameras.
+        sensor: FT 300-S noise model.
+    """
+
+    def __init__(self, camera_size: tuple[int, int] = DEFAULT_CAMERA_SIZE, sensor: FTSensorConfig | None = None):
+        self.client = pb.connect(pb.DIRECT)
+        self.camera_size = tuple(camera_size)
+        self.sensor_config = sensor or FTSensorConfig()
+        self.kin = RobotKinematics()
+        self.probe = DEFAULT_PROBE
+        self.subject = None
+        self._robot = None
+
+    # ------------------------------------------------------------------ setup
+    def reset(self, seed: int = 0, subject=0, lying_position: str = "nominal", breathing: str = "normal",
+              q0: np.ndarray | None = None) -> None:
+        """Rebuild the scene for an episode; the same arguments give a bit-identical trajectory.
+
+        Args:
+            seed: seeds the sensor noise and the breathing phase.
+            subject: a subject id (twin.anatomy.make_subject) or a subject object with ``shape`` and ``tissue``.
+            lying_position: one of LYING_POSITIONS (offset of the body along the bed).
+            breathing: ``none``, ``normal`` or ``deep``.
+            q0: initial joint positions (default HOME_Q).
+        """
+        if lying_position not in LYING_POSITIONS:
+            raise ValueError(f"unknown lying position {lying_position!r}; valid: {', '.join(LYING_POSITIONS)}")
+        if isinstance(subject, (int, np.integer)):
+            from twin.anatomy import make_subject
+
+            subject = make_subject(int(subject))
+        self.subject = subject
+        self.rng = np.random.default_rng(seed)
+        self.breathing = Breathing(mode=breathing, phase_rad=float(self.rng.uniform(0, 2 * np.pi)))
+        self._set_torso_offset(np.array([LYING_POSITIONS[lying_position], 0.0, BED_TOP_M]))
+        self.t_s = 0.0
+        self._tick = 0
+        c = self.client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        pb.setTimeStep(SIM_DT, physicsClientId=c)
+        pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, numSolverIterations=10, physicsClientId=c)
+        self._build_scene()
+        q0 = HOME_Q if q0 is None else np.asarray(q0, float)
+        for i, j in enumerate(self._arm_joints):
+            pb.resetJointState(self._robot, j, float(q0[i]), 0.0, physicsClientId=c)
+        self._q_cmd = q0.copy()
+        self.command(q=q0)
+        self.contact_model = ContactModel(subject.shape, subject.tissue, self.probe, SIM_DT)
+        self.contact = ContactState(False, -1.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+        tool_mass, tool_com = self._tool_inertia()
+        self.ft = FTSensor(self.sensor_config, tool_mass, tool_com, self.rng)
+        self._wrench = np.zeros(6)
+        self._skip_ticks = 0
+        self._read_joints()
+        self._read_sensor()
+
+    def _build_scene(self) -> None:
+        c = self.client
+        self._robot = pb.loadURDF(str(URDF_PATH), T_WORLD_BASE[:3, 3].tolist(), [0, 0, 0, 1], useFixedBase=True,
+                                  flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        names = [pb.getJointInfo(self._robot, i, physicsClientId=c)[1].decode()
+                 for i in range(pb.getNumJoints(self._robot, physicsClientId=c))]
+        link_names = [pb.getJointInfo(self._robot, i, physicsClientId=c)[12].decode() for i in range(len(names))]
+        self._arm_joints = [names.index(n) for n in JOINT_NAMES]
+        self._links = {n: i for i, n in enumerate(link_names)}
+        self._ft_joint = names.index("ft_sensor_joint")
+        self._tip = self._links["probe_tip"]
+        pb.enableJointForceTorqueSensor(self._robot, self._ft_joint, 1, physicsClientId=c)
+        for j in self._arm_joints:  # no joint friction motors beyond ours
+            pb.changeDynamics(self._robot, j, linearDamping=0, angularDamping=0, physicsClientId=c)
+        # pedestal and bed: static visuals; the patient: a light visual mesh of the analytic skin
+        ped = pb.createVisualShape(pb.GEOM_CYLINDER, radius=0.09, length=T_WORLD_BASE[2, 3],
+                                   rgbaColor=[0.3, 0.3, 0.32, 1], physicsClientId=c)
+        pb.createMultiBody(0, -1, ped, [T_WORLD_BASE[0, 3], T_WORLD_BASE[1, 3], T_WORLD_BASE[2, 3] / 2],
+                           physicsClientId=c)
+        bed = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[s / 2 for s in BED_SIZE_M],
+                                   rgbaColor=[0.55, 0.68, 0.78, 1], physicsClientId=c)
+        pb.createMultiBody(0, -1, bed, [0.05, 0.0, BED_TOP_M - BED_SIZE_M[2] / 2], physicsClientId=c)
+        legs = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.85, 0.3, (BED_TOP_M - 0.1) / 2],
+                                    rgbaColor=[0.35, 0.37, 0.4, 1], physicsClientId=c)
+        pb.createMultiBody(0, -1, legs, [0.05, 0.0, (BED_TOP_M - 0.1) / 2], physicsClientId=c)
+        verts, idx = self.subject.shape.mesh()
+        skin = pb.createVisualShape(pb.GEOM_MESH, vertices=verts.tolist(), indices=idx.tolist(),
+                                    rgbaColor=[0.87, 0.68, 0.58, 1], physicsClientId=c)
+        self._patient = pb.createMultiBody(0, -1, skin, self.torso_offset.tolist(), physicsClientId=c)
+        # the robot has no PyBullet contact with the patient: the tissue force comes from ContactModel
+        for link in range(-1, pb.getNumJoints(self._robot, physicsClientId=c)):
+            pb.setCollisionFilterGroupMask(self._robot, link, 0, 0, physicsClientId=c)
+
+    @staticmethod
+    def _tool_inertia() -> tuple[float, np.ndarray]:
+        """Calibrated mass and centre of mass (sensor frame) of everything beyond the sensor face."""
+        from twin.assets.ur7e import build_urdf as u
+
+        parts = [(u.HOLDER_MASS, u.HOLDER_LENGTH / 2), (u.PROBE_MASS, u.HOLDER_LENGTH + 0.45 * u.PROBE_BODY_LENGTH)]
+        mass = sum(m for m, _ in parts)
+        return mass, np.array([0.0, 0.0, sum(m * z for m, z in parts) / mass])
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def T_world_torso(self) -> np.ndarray:
+        """Pose of the torso frame in the world (a translation)."""
+        T = np.eye(4)
+        T[:3, 3] = self.torso_offset
+        return T
+
+    @property
+    def T_base_torso(self) -> np.ndarray:
+        """Pose of the torso frame in base_link."""
+        return np.linalg.inv(T_WORLD_BASE) @ self.T_world_torso
+
+    def shift_patient(self, dx_m: float, dy_m: float = 0.0) -> None:
+        """Move the patient on the bed mid-episode (robustness scenarios)."""
+        self._set_torso_offset(self.torso_offset + np.array([dx_m, dy_m, 0.0]))
+        pb.resetBasePositionAndOrientation(self._patient, self.torso_offset.tolist(), [0, 0, 0, 1],
+                                           physicsClientId=self.client)
+
+    def _set_torso_offset(self, offset: np.ndarray) -> None:
+        self.torso_offset = offset
+        self._offset_xyz = tuple(float(v) for v in offset)
+
+    def wall_lift_m(self) -> float:
+        """Current breathing lift of the anterior abdominal wall [m]."""
+        return self.breathing.displacement_m("wall", self.t_s)
+
+    # ------------------------------------------------------------------ control
+    def command(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> None:
+        """Joint targets like a UR: positions (servoj, ``qd`` as feed-forward) or velocities alone (speedj)."""
+        c = self.client
+        if q is not None:
+            self._q_cmd = np.asarray(q, float)
+            kw = {"targetVelocities": np.asarray(qd, float).tolist()} if qd is not None else {}
+            pb.setJointMotorControlArray(self._robot, self._arm_joints, pb.POSITION_CONTROL,
+                                         targetPositions=self._q_cmd.tolist(), forces=self.kin.effort_limit.tolist(),
+                                         positionGains=[0.6] * 6, velocityGains=[1.0] * 6, physicsClientId=c, **kw)
+        elif qd is not None:
+            pb.setJointMotorControlArray(self._robot, self._arm_joints, pb.VELOCITY_CONTROL,
+                                         targetVelocities=np.asarray(qd, float).tolist(),
+                                         forces=self.kin.effort_limit.tolist(), physicsClientId=c)
+        else:
+            raise ValueError("command needs joint positions q or velocities qd")
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` ticks of 2 ms: tissue force, physics, sensor."""
+        c, robot, tip = self.client, self._robot, self._tip
+        for _ in range(n):
+            if self._skip_ticks > 0:  # far from the skin: the face cannot reach it before the next check
+                self._skip_ticks -= 1
+            else:
+                self._contact_tick(robot, tip, c)
+            pb.stepSimulation(physicsClientId=c)
+            self._tick += 1
+            self.t_s = self._tick * SIM_DT
+            if self._tick % self.ft.period_ticks == 0:
+                self._read_sensor()
+        self._read_joints()
+
+    def _contact_tick(self, robot: int, tip: int, c: int) -> None:
+        ls = pb.getLinkState(robot, tip, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c)
+        R9 = pb.getMatrixFromQuaternion(ls[5])
+        pos = ls[4]
+        off = self._offset_xyz  # Python floats: numpy scalars would slow this path tenfold
+        p_torso = (pos[0] - off[0], pos[1] - off[1], pos[2] - off[2])
+        contact = self.contact_model.evaluate(R9, p_torso, None, self.wall_lift_m())
+        if contact.in_contact:
+            w, v = ls[7], ls[6]
+            rx, ry, rz = (contact.point[0] - p_torso[0], contact.point[1] - p_torso[1], contact.point[2] - p_torso[2])
+            v_point = (v[0] + w[1] * rz - w[2] * ry, v[1] + w[2] * rx - w[0] * rz, v[2] + w[0] * ry - w[1] * rx)
+            contact = self.contact_model.friction(contact, v_point)
+            pt = contact.point
+            pb.applyExternalForce(robot, tip, contact.force, (pt[0] + off[0], pt[1] + off[1], pt[2] + off[2]),
+                                  pb.WORLD_FRAME, physicsClientId=c)
+        else:
+            # the face moves at most MAX_FACE_SPEED per tick (joint speed limits), so skip exact checks until it could touch
+            self._skip_ticks = int(max(0.0, -contact.indentation_m - 0.002) / (MAX_FACE_SPEED_M_S * SIM_DT))
+        self.contact = contact
+
+    def _read_sensor(self) -> None:
+        c = self.client
+        reaction = np.array(pb.getJointState(self._robot, self._ft_joint, physicsClientId=c)[2])
+        ls = pb.getLinkState(self._robot, self._links["ft_sensor"], computeForwardKinematics=1, physicsClientId=c)
+        R_world_sensor = np.reshape(pb.getMatrixFromQuaternion(ls[5]), (3, 3))
+        # PyBullet reports the force the sensor body exerts on the tool; the tool loads the sensor with its negative
+        self._wrench = -reaction
+        self.ft.sample(self._wrench, R_world_sensor)
+
+    def _read_joints(self) -> None:
+        states = pb.getJointStates(self._robot, self._arm_joints, physicsClientId=self.client)
+        self.q = np.array([s[0] for s in states])
+        self.qd = np.array([s[1] for s in states])
+
+    # ------------------------------------------------------------------ observation
+    def robot_state(self) -> RobotState:
+        """The controllers' observation at the current tick."""
+        return RobotState(self.t_s, self.q.copy(), self.qd.copy(), self.ft.reading.copy(), self.kin.forward(self.q))
+
+    @property
+    def stage(self) -> int:
+        """Ground-truth stage label: 1 when the probe face touches the skin, else 0."""
+        return int(self.contact.in_contact)
+
+    def link_pose(self, link: str) -> np.ndarray:
+        """World pose of a robot link frame as PyBullet simulates it (for tests and cameras)."""
+        ls = pb.getLinkState(self._robot, self._links[link], computeForwardKinematics=1, physicsClientId=self.client)
+        T = np.eye(4)
+        T[:3, :3] = np.array(pb.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        T[:3, 3] = ls[4]
+        return T
+
+    def T_torso_probe(self) -> np.ndarray:
+        """Current probe_tip pose in the torso frame."""
+        return np.linalg.inv(self.T_world_torso) @ self.link_pose("probe_tip")
+
+    def render_camera(self, name: str, size: tuple[int, int] | None = None) -> np.ndarray:
+        """RGB image (h, w, 3) uint8 of the ``wrist`` or ``side`` camera (TinyRenderer, no shadows)."""
+        h, w = size or self.camera_size
+        if name == "wrist":
+            T = self.link_pose("wrist_camera")
+            eye = T[:3, 3]
+            view = pb.computeViewMatrix(eye.tolist(), (eye + 0.2 * T[:3, 2]).tolist(), (-T[:3, 1]).tolist())
+            fov = WRIST_CAMERA_FOV_DEG
+        elif name == "side":
+            view = pb.computeViewMatrix(SIDE_CAMERA["eye"], SIDE_CAMERA["target"], (0, 0, 1))
+            fov = SIDE_CAMERA["fov_deg"]
+        else:
+            raise ValueError(f"unknown camera {name!r}; valid: wrist, side")
+        proj = pb.computeProjectionMatrixFOV(fov, w / h, 0.02, 3.0)
+        img = pb.getCameraImage(w, h, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=0,
+                                flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
+        return np.asarray(img[2], dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+
+    # ------------------------------------------------------------------ helpers
+    def ik_torso(self, T_torso_probe: np.ndarray, q0: np.ndarray | None = None):
+        """IK for a probe pose given in the torso frame (elbow kept within ±π)."""
+        return self.kin.ik(self.T_base_torso @ T_torso_probe, "probe_tip", q0=self.q if q0 is None else q0)
+
+    def place_probe(self, T_torso_probe: np.ndarray, force_n: float = 5.0, settle_ticks: int = 100) -> bool:
+        """Teleport the arm so the probe presses with about ``force_n`` at a skin pose, then settle; return IK success."""
+        depth = self.subject.tissue.indentation_for(force_n) if force_n > 0 else -0.005  # lifted 5 mm
+        T = T_torso_probe.copy()
+        T[:3, 3] = T[:3, 3] + depth * T[:3, 2]
+        result = self.ik_torso(T)
+        for i, j in enumerate(self._arm_joints):
+            pb.resetJointState(self._robot, j, float(result.q[i]), 0.0, physicsClientId=self.client)
+        self.contact_model.reset()
+        self._skip_ticks = 0
+        self.command(q=result.q)
+        self.step(settle_ticks)
+        return bool(result.success)
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client."""
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown
+            pass
