@@ -24,41 +24,30 @@ VERBS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
-    """Return the top-level parser and the imported verb modules (those that import cleanly)."""
+def build_parser(verb: str | None = None) -> tuple[argparse.ArgumentParser, object | None]:
+    """Return the top-level parser and the module of ``verb`` (the only verb module imported)."""
     parser = argparse.ArgumentParser(prog="forceu", description="forceu-twin: a digital twin of a robotic "
                                      "ultrasound scanner for comparing force-controlled scanning policies.")
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
-    modules: dict[str, object] = {}
-    for verb, (module_name, help_text) in VERBS.items():
-        if verb not in sys.argv[1:2] and "--help" not in sys.argv[1:2] and "-h" not in sys.argv[1:2] \
-                and len(sys.argv) > 1:
-            sub.add_parser(verb, help=help_text)  # not the verb being run: no import needed
-            continue
-        try:
+    module = None
+    for name, (module_name, help_text) in VERBS.items():
+        verb_parser = sub.add_parser(name, help=help_text, description=help_text)
+        if name == verb:
             module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith(module_name):
-                continue  # verb not built yet
-            raise
-        verb_parser = sub.add_parser(verb, help=help_text, description=help_text)
-        module.configure(verb_parser)
-        modules[verb] = module
-    return parser, modules
+            module.configure(verb_parser)
+    return parser, module
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``forceu`` console script."""
-    if argv is not None:
-        sys.argv = [sys.argv[0], *argv]
-    parser, modules = build_parser()
-    args = parser.parse_args(sys.argv[1:])
-    if args.verb is None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    verb = argv[0] if argv and argv[0] in VERBS else None
+    parser, module = build_parser(verb)
+    args = parser.parse_args(argv)
+    if module is None:
         parser.print_help()
         return 0
-    if args.verb not in modules:
-        parser.error(f"verb {args.verb!r} is not available in this installation")
-    return int(modules[args.verb].main(args) or 0)
+    return int(module.main(args) or 0)
 
 
 if __name__ == "__main__":

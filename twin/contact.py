@@ -6,8 +6,9 @@ disabled and this model applies the tissue force as an external force every phys
 
 Model
 -----
-Indentation δ [m] is the depth of the probe face's deepest point below the skin, found as the face's support
-point along the inward skin normal (twice, re-evaluating the normal at the found point). The normal force is an
+Indentation δ [m] is the depth of the probe face's deepest point below the skin: along the curved array, the
+face's support point along the inward skin normal; across the flat 20 mm elevation, the vertex of the parabola
+through the two edges and the centre line (exact for a locally quadric skin); twice, re-evaluating the normal. The normal force is an
 exponential (Fung-type) elastic law with Hunt–Crossley damping:
 
     F_el(δ) = A (exp(B δ) − 1),           stiffness dF/dδ = B (A + F_el), rising with depth
@@ -106,36 +107,59 @@ class ContactModel:
     def __init__(self, shape: TorsoShape, tissue: TissueContact, probe: ConvexProbe, dt_s: float):
         self.shape, self.tissue, self.probe, self.dt = shape, tissue, probe, dt_s
         self._last_indentation = 0.0
+        self._normal_hint = None
 
     def reset(self) -> None:
         """Forget the indentation history."""
         self._last_indentation = 0.0
+        self._normal_hint = None
 
-    def deepest_point(self, R_torso_probe, p_torso_probe, wall_lift_m: float = 0.0):
+    def deepest_point(self, R_torso_probe, p_torso_probe, wall_lift_m: float = 0.0, normal_hint=None):
         """Return (point, signed distance, outward normal) of the face point deepest into the skin.
 
         Args:
             R_torso_probe: probe orientation, a 3×3 array or PyBullet's row-major 9-tuple.
             p_torso_probe: probe_tip position in the torso frame [m].
+            normal_hint: the skin normal found at the previous tick; passes repeat (up to three) until the
+                normal moves by less than 1e-4 — in steady scanning a single pass.
         """
         R = R_torso_probe if isinstance(R_torso_probe, tuple) else tuple(np.asarray(R_torso_probe, float).reshape(9))
         px, py, pz = p_torso_probe
-        d, nx, ny, nz = self.shape.distance_at(px, py, pz, wall_lift_m)
-        probe = self.probe
-        for _ in range(2):
-            # inward normal in probe axes (Rᵀ(−n)), the face's support point along it, back to the torso frame
-            lx, ly, lz = probe.support_xyz(-(R[0] * nx + R[3] * ny + R[6] * nz), -(R[1] * nx + R[4] * ny + R[7] * nz),
-                                           -(R[2] * nx + R[5] * ny + R[8] * nz))
-            qx = R[0] * lx + R[1] * ly + R[2] * lz + px
-            qy = R[3] * lx + R[4] * ly + R[5] * lz + py
-            qz = R[6] * lx + R[7] * ly + R[8] * lz + pz
-            d, nx, ny, nz = self.shape.distance_at(qx, qy, qz, wall_lift_m)
+        dist = self.shape.distance_at
+        if normal_hint is None:
+            d, nx, ny, nz = dist(px, py, pz, wall_lift_m)
+        else:
+            nx, ny, nz = normal_hint
+        probe, half_w = self.probe, 0.5 * self.probe.width_m
+        ex, ey, ez = R[1], R[4], R[7]  # the probe's elevation axis (y) in the torso frame
+        for _ in range(3):
+            ux, uy, uz = nx, ny, nz
+            # along the arc: the support point of the curved face along the inward normal (probe axes: Rᵀ(−n))
+            lx, _, lz = probe.support_xyz(-(R[0] * nx + R[3] * ny + R[6] * nz), 0.0,
+                                          -(R[2] * nx + R[5] * ny + R[8] * nz))
+            cx = R[0] * lx + R[2] * lz + px
+            cy = R[3] * lx + R[5] * lz + py
+            cz = R[6] * lx + R[8] * lz + pz
+            # across the flat elevation: a parabola through the two edges and the centre line, deepest point
+            dm = dist(cx - half_w * ex, cy - half_w * ey, cz - half_w * ez, wall_lift_m)[0]
+            d0 = dist(cx, cy, cz, wall_lift_m)[0]
+            dp = dist(cx + half_w * ex, cy + half_w * ey, cz + half_w * ez, wall_lift_m)[0]
+            curv = dp + dm - 2.0 * d0
+            if curv > 1e-12:
+                y = min(half_w, max(-half_w, -0.5 * half_w * (dp - dm) / curv))
+            else:
+                y = half_w if dp < dm else -half_w
+            qx, qy, qz = cx + y * ex, cy + y * ey, cz + y * ez
+            d, nx, ny, nz = dist(qx, qy, qz, wall_lift_m)
+            if abs(nx - ux) + abs(ny - uy) + abs(nz - uz) < 1e-4:
+                break
         return (qx, qy, qz), d, (nx, ny, nz)
 
     def evaluate(self, R_torso_probe, p_torso_probe, v_torso_point: np.ndarray | None = None,
                  wall_lift_m: float = 0.0) -> ContactState:
         """Contact of the probe at pose (R, p) in the torso frame; ``v_torso_point`` is the face velocity [m/s]."""
-        point, d, n = self.deepest_point(R_torso_probe, p_torso_probe, wall_lift_m)
+        point, d, n = self.deepest_point(R_torso_probe, p_torso_probe, wall_lift_m, self._normal_hint)
+        self._normal_hint = n if d < 0.01 else None
         delta = -d
         rate = (delta - self._last_indentation) / self.dt
         self._last_indentation = max(delta, 0.0)

@@ -180,3 +180,68 @@ def check_action(result: Any, max_horizon: int = 200) -> np.ndarray:
 def public_observation(obs: dict[str, Any]) -> dict[str, Any]:
     """The observation without privileged keys: what plug-in, remote and learned policies see."""
     return {k: v for k, v in obs.items() if not k.startswith(PRIVILEGED_PREFIX)}
+
+
+# ---------------------------------------------------------------- the action convention as code (SE(3) exp / log)
+def _hat(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def pose_exp(increment: np.ndarray) -> np.ndarray:
+    """SE(3) exponential of a probe-frame increment ``(dx, dy, dz, drx, dry, drz)`` [m, rad] as a 4×4 transform.
+
+    ``T_k = T_{k-1} @ pose_exp(a_k)`` is the action convention; ``pose_log`` is its inverse.
+    """
+    a = np.asarray(increment, dtype=float).reshape(6)
+    v, w = a[:3], a[3:]
+    theta2 = float(w @ w)
+    W = _hat(w)
+    W2 = W @ W
+    if theta2 < 1e-12:  # Taylor series: no division by a vanishing angle
+        A, B, C = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0
+    else:
+        theta = np.sqrt(theta2)
+        A, B, C = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2, (theta - np.sin(theta)) / (theta2 * theta)
+    T = np.eye(4)
+    T[:3, :3] = np.eye(3) + A * W + B * W2
+    T[:3, 3] = (np.eye(3) + B * W + C * W2) @ v
+    return T
+
+
+def pose_log(T: np.ndarray) -> np.ndarray:
+    """SE(3) logarithm: the increment ``a`` with ``pose_exp(a) == T`` (rotation angle in [0, π]) [m, rad]."""
+    T = np.asarray(T, dtype=float)
+    R, p = T[:3, :3], T[:3, 3]
+    cos_theta = float(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0))
+    theta = float(np.arccos(cos_theta))
+    axial = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if theta < 1e-6:
+        w = 0.5 * axial
+    elif theta > np.pi - 1e-4:  # sin θ ≈ 0: the axis from the symmetric part
+        M = 0.5 * (R + R.T) - cos_theta * np.eye(3)
+        k = int(np.argmax(np.diag(M)))
+        axis = M[:, k] / np.sqrt(max(M[k, k], 1e-300))
+        if axis @ axial < 0:
+            axis = -axis
+        w = theta * axis
+    else:
+        w = theta / (2.0 * np.sin(theta)) * axial
+    W = _hat(w)
+    theta2 = float(w @ w)
+    if theta2 < 1e-12:
+        D = 1.0 / 12.0
+    else:
+        theta = np.sqrt(theta2)
+        D = (1.0 - theta * np.sin(theta) / (2.0 * (1.0 - np.cos(theta)))) / theta2
+    v = (np.eye(3) - 0.5 * W + D * (W @ W)) @ p
+    return np.concatenate([v, w])
+
+
+def chunk_waypoints(T_base_probe0: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Waypoints (H, 4, 4) of a chunk in base_link: ``T_k = T_{k-1} @ pose_exp(a_k)`` from ``T_0``."""
+    out = np.empty((len(actions), 4, 4))
+    T = np.asarray(T_base_probe0, dtype=float)
+    for k, a in enumerate(np.asarray(actions, dtype=float)):
+        T = T @ pose_exp(a)
+        out[k] = T
+    return out

@@ -1,0 +1,169 @@
+"""Policy selection by name: built-ins, ``vla:PATH``, ``module:Class``, entry points and ``ws://host:port``.
+
+Name forms, tried in this order:
+
+* ``ws://host:port`` or ``wss://host:port`` — a remote openpi-protocol server (:class:`RemotePolicy`);
+* ``hybrid``, ``admittance``, ``expert`` — the classical scanners of ``controllers.scanners`` (imported lazily);
+* ``vla:PATH`` — ``vla.policy.VLAPolicy.from_checkpoint(PATH)`` (torch is imported only then);
+* an entry point name of the group ``forceu.policies`` (installed plug-ins);
+* ``package.module:Class`` — any importable class or factory.
+
+Keyword arguments for the constructor come from ``make_policy(name, **kwargs)`` and/or a query string on the name,
+``module:Class?k=v&k2=v2``, whose values are JSON-decoded (``3`` → int, ``0.5`` → float, ``true`` → bool,
+``"[1,2]"`` → list) and otherwise kept as strings; explicit kwargs win over the query string. The query string
+is always constructor arguments, never part of the remote URL.
+
+Plug-ins (entry points, ``module:Class``) and remote policies are wrapped in :class:`SpecCheckedPolicy`: they see
+the public observation only and their first exchange is checked against the spec. Built-ins and VLA policies
+are returned bare (built-in scanners may declare ``privileged = True``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import inspect
+import json
+from typing import Any
+from urllib.parse import parse_qsl
+
+from twin.spec import Policy, UnknownNameError
+from scenarios.policies.wrappers import SpecCheckedPolicy
+
+ENTRY_POINT_GROUP = "forceu.policies"
+BUILTINS: dict[str, str] = {
+    "hybrid": "controllers.scanners.hybrid:HybridScanner",
+    "admittance": "controllers.scanners.admittance:AdmittanceScanner",
+    "expert": "controllers.scanners.expert:ExpertScanner",
+}
+PATTERNS = ("vla:PATH", "module:Class", "ws://host:port")
+
+
+class PolicyImportError(ImportError):
+    """The module or attribute a policy name points to cannot be imported; names it and the cause."""
+
+
+class PolicyArgumentError(TypeError):
+    """Keyword arguments a policy constructor does not accept; lists those it does."""
+
+
+def split_name(name: str) -> tuple[str, dict[str, Any]]:
+    """Split ``"target?k=v&k2=v2"`` into ``("target", {"k": v, "k2": v2})`` with JSON-decoded values."""
+    target, _, query = name.strip().partition("?")
+    kwargs: dict[str, Any] = {}
+    try:
+        pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
+    except ValueError as exc:
+        raise PolicyArgumentError(f"policy name {name!r}: arguments must read ?key=value&key2=value2 ({exc})") \
+            from exc
+    for key, raw in pairs:
+        try:
+            kwargs[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            kwargs[key] = raw
+    return target, kwargs
+
+
+def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available_policies() -> list[str]:
+    """Valid policy names: the built-ins, installed entry points, and the patterns ``vla:PATH`` etc."""
+    plugins = sorted(n for n in _entry_points() if n not in BUILTINS)
+    return [*BUILTINS, *plugins, *PATTERNS]
+
+
+def _import_target(target: str, what: str) -> Any:
+    module_name, _, attr = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise PolicyImportError(f"{what} needs module {module_name!r}, which cannot be imported: "
+                                f"{type(exc).__name__}: {exc}") from exc
+    obj: Any = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            public = sorted(n for n in dir(module) if not n.startswith("_"))
+            raise PolicyImportError(f"{what}: module {module_name!r} has no attribute {attr!r}; it defines "
+                                    f"{', '.join(public) or 'nothing public'}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _construct(factory: Any, kwargs: dict[str, Any], what: str) -> Policy:
+    """Call a class or factory with kwargs (checked against its signature first), or accept a ready Policy."""
+    if not callable(factory) or (hasattr(factory, "infer") and not inspect.isclass(factory)):
+        if kwargs:
+            raise PolicyArgumentError(f"{what} is a policy instance and takes no arguments; got {sorted(kwargs)}")
+        policy = factory
+    else:
+        try:
+            signature = inspect.signature(factory)
+        except (TypeError, ValueError):
+            signature = None
+        if signature is not None:
+            try:
+                signature.bind(**kwargs)
+            except TypeError as exc:
+                params = [p for p in signature.parameters if p not in ("self", "args", "kwargs")]
+                raise PolicyArgumentError(f"{what}: {exc}; it accepts {', '.join(params) or 'no arguments'}") \
+                    from exc
+        policy = factory(**kwargs)
+    if not callable(getattr(policy, "infer", None)) or not callable(getattr(policy, "reset", None)):
+        raise PolicyImportError(f"{what} gave a {type(policy).__name__}, which is not a Policy "
+                                "(it needs infer(obs) -> dict and reset())")
+    return policy
+
+
+def _make_remote(url: str, kwargs: dict[str, Any]) -> Policy:
+    from scenarios.policies.remote import RemotePolicy
+
+    return _construct(lambda **kw: RemotePolicy(url, **kw), kwargs, f"remote policy {url!r}")
+
+
+def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
+    vla_policy = _import_target("vla.policy:VLAPolicy", f"policy 'vla:{path}'")
+    return _construct(lambda **kw: vla_policy.from_checkpoint(path, **kw), kwargs, f"policy 'vla:{path}'")
+
+
+def make_policy(name: str, **kwargs: Any) -> Policy:
+    """Build a policy from its name (see the module docstring for the name forms).
+
+    Args:
+        name: policy name, optionally with a ``?k=v`` query string of constructor arguments.
+        **kwargs: constructor arguments (they override those of the query string).
+
+    Returns:
+        A Policy; plug-ins and remote policies come wrapped in :class:`SpecCheckedPolicy`.
+
+    Raises:
+        UnknownNameError: the name is none of the valid forms; lists the valid names.
+        PolicyImportError: the module or attribute named cannot be imported (names the module).
+        PolicyArgumentError: the constructor does not accept the arguments (lists those it accepts).
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise UnknownNameError("policy", str(name), available_policies())
+    target, query_kwargs = split_name(name)
+    kwargs = {**query_kwargs, **kwargs}
+    if target.startswith(("ws://", "wss://")):
+        return SpecCheckedPolicy(_make_remote(target, kwargs), name=target)
+    if target in BUILTINS:
+        factory = _import_target(BUILTINS[target], f"built-in policy {target!r}")
+        return _construct(factory, kwargs, f"built-in policy {target!r}")
+    if target.startswith("vla:"):
+        return _make_vla(target[len("vla:"):], kwargs)
+    entry_points = _entry_points()
+    if target in entry_points:
+        try:
+            factory = entry_points[target].load()
+        except Exception as exc:
+            raise PolicyImportError(f"entry point {target!r} ({entry_points[target].value}) of group "
+                                    f"{ENTRY_POINT_GROUP!r} cannot be loaded: {type(exc).__name__}: {exc}") from exc
+        return SpecCheckedPolicy(_construct(factory, kwargs, f"plug-in policy {target!r}"), name=target)
+    module_name, sep, attr = target.partition(":")
+    if sep and module_name and attr and all(p.isidentifier() for p in module_name.split(".") + attr.split(".")):
+        factory = _import_target(target, f"policy {target!r}")
+        return SpecCheckedPolicy(_construct(factory, kwargs, f"policy {target!r}"), name=target)
+    raise UnknownNameError("policy", target, available_policies())
+

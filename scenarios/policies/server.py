@@ -1,0 +1,191 @@
+"""Serve a Policy over the openpi websocket protocol (what ``forceu serve`` runs).
+
+Per connection: the server sends one msgpack frame of metadata, then answers each binary msgpack-numpy
+observation frame with the policy's reply plus ``server_timing`` (``infer_ms``: time in ``policy.infer``;
+``prev_total_ms``: receive-to-sent time of the previous call on this connection), as openpi's server does.
+``GET /healthz`` answers 200 ``OK``; other paths proceed to the websocket handshake.
+
+Failures, and where this server differs from openpi's:
+
+* the policy raises (or its reply cannot be encoded): the traceback goes to the client as a text frame and the
+  connection is closed with 1011 (INTERNAL_ERROR), as openpi does; the server keeps serving other connections.
+* a malformed frame (a text frame, not msgpack, not a map, a refused dtype such as object arrays, an
+  inconsistent array): openpi would treat it like a policy failure and close; here it is answered with a text
+  frame ``malformed frame: ...`` and the connection stays open (openpi's client raises on any text frame, so an
+  openpi client sees the error either way).
+* a frame over ``max_frame_bytes``: the websocket layer refuses it before reading it and closes the connection
+  with 1009 (MESSAGE_TOO_BIG); the limit is also sent in the metadata so clients can check before sending.
+  (openpi's server has no limit.)
+
+One policy serves all connections; calls are serialised by a lock (policies need not be thread-safe), so serve
+one episode at a time for stateful policies. The control frame ``{"__forceu_ctrl__": "reset"}`` (advertised in
+the metadata under ``forceu.controls``) calls ``policy.reset()`` and is answered ``{"__ack__": "reset"}``.
+"""
+
+from __future__ import annotations
+
+import http
+import logging
+import threading
+import time
+import traceback
+from typing import Any
+
+import websockets.exceptions
+import websockets.sync.server
+
+from scenarios.policies import codec
+from scenarios.policies.remote import INTERNAL_ERROR, RESET_CONTROL
+from twin.spec import ACTION_DIM, POLICY_HZ, Policy
+
+logger = logging.getLogger(__name__)
+DEFAULT_MAX_FRAME_BYTES = 16 * 2**20  # 16 MiB: two 224×224 RGB images are 0.3 MB; a twin observation ~0.05 MB
+PROTOCOL_VERSION = 1
+
+
+def _healthz(connection: websockets.sync.server.ServerConnection, request: Any) -> Any:
+    if request.path.split("?")[0] == "/healthz":
+        return connection.respond(http.HTTPStatus.OK, "OK\n")
+    return None
+
+
+class PolicyServer:
+    """Websocket server of one policy.
+
+    Args:
+        policy: the Policy to serve.
+        host: interface to bind (loopback by default; bind 0.0.0.0 only on a trusted network: there is no
+            authentication).
+        port: TCP port (0: any free port; read ``port`` after ``start``).
+        max_frame_bytes: largest observation frame accepted [bytes].
+        metadata: extra entries for the metadata frame sent on connect.
+        name: policy name reported in the metadata.
+
+    Attributes:
+        calls: observations answered; rejected: malformed frames answered with an error; failures: policy
+        failures (connection closed with 1011).
+    """
+
+    def __init__(self, policy: Policy, host: str = "127.0.0.1", port: int = 8000,
+                 max_frame_bytes: int = DEFAULT_MAX_FRAME_BYTES, metadata: dict[str, Any] | None = None,
+                 name: str | None = None):
+        if max_frame_bytes < 1024:
+            raise ValueError(f"max_frame_bytes must be >= 1024, got {max_frame_bytes}")
+        self.policy, self.host, self.port = policy, host, int(port)
+        self.max_frame_bytes = int(max_frame_bytes)
+        self.name = name or type(policy).__name__
+        keys = getattr(policy, "required_keys", None)
+        self.metadata: dict[str, Any] = {
+            "policy": self.name, "action_dim": ACTION_DIM, "policy_hz": POLICY_HZ,
+            "max_frame_bytes": self.max_frame_bytes,
+            "forceu": {"protocol": PROTOCOL_VERSION, "controls": ["reset"]},
+        }
+        if keys is not None:
+            self.metadata["required_keys"] = list(keys)
+        if isinstance(getattr(policy, "metadata", None), dict):
+            self.metadata.update(policy.metadata)
+        self.metadata.update(metadata or {})
+        self.calls = self.rejected = self.failures = 0
+        self._lock = threading.Lock()
+        self._server: websockets.sync.server.Server | None = None
+        self._thread: threading.Thread | None = None
+        if getattr(policy, "privileged", False):
+            logger.warning("%s reads privileged observation keys, which remote clients never send", self.name)
+
+    @property
+    def url(self) -> str:
+        """``ws://host:port`` of the bound server."""
+        return f"ws://{self.host}:{self.port}"
+
+    def bind(self) -> PolicyServer:
+        """Open the listening socket (``port`` is then the bound port); return self."""
+        if self._server is None:
+            self._server = websockets.sync.server.serve(
+                self._handle, self.host, self.port, compression=None, max_size=self.max_frame_bytes,
+                process_request=_healthz)
+            self.port = self._server.socket.getsockname()[1]
+        return self
+
+    def serve_forever(self) -> None:
+        """Bind (unless ``start`` did) and serve until ``shutdown`` is called from another thread."""
+        self.bind()
+        logger.info("serving %s on %s", self.name, self.url)
+        self._server.serve_forever()
+
+    def start(self) -> PolicyServer:
+        """Bind now and serve on a daemon thread; return self (``port`` is the bound port)."""
+        self.bind()
+        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True, name="policy-server")
+        self._thread.start()
+        return self
+
+    def shutdown(self) -> None:
+        """Stop accepting connections, close open ones (1001 going away) and wait for their handlers."""
+        if self._server is not None:
+            self._server.shutdown()
+            if self._thread is not None:
+                self._thread.join(timeout=5.0)
+            self._server, self._thread = None, None
+
+    def __enter__(self) -> PolicyServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+    # ------------------------------------------------------------------------------------------ handler
+    def _reject(self, ws: Any, peer: Any, reason: str) -> None:
+        self.rejected += 1
+        logger.warning("malformed frame from %s: %s", peer, reason)
+        ws.send(f"malformed frame: {reason}")
+
+    def _answer(self, obs: dict[str, Any], prev_total_ms: float | None) -> bytes:
+        if obs.get(RESET_CONTROL) == "reset" and len(obs) == 1:
+            with self._lock:
+                self.policy.reset()
+            return codec.packb({"__ack__": "reset"})
+        with self._lock:
+            start = time.monotonic()
+            action = self.policy.infer(obs)
+            infer_ms = (time.monotonic() - start) * 1e3
+            self.calls += 1
+        if not isinstance(action, dict):
+            raise TypeError(f"{self.name}.infer returned a {type(action).__name__}, expected a dict with 'actions'")
+        reply = dict(action)
+        reply["server_timing"] = {"infer_ms": infer_ms}
+        if prev_total_ms is not None:
+            reply["server_timing"]["prev_total_ms"] = prev_total_ms
+        return codec.packb(reply)
+
+    def _handle(self, ws: websockets.sync.server.ServerConnection) -> None:
+        peer = ws.remote_address  # the socket may be gone when the connection is closed
+        logger.info("connection from %s", peer)
+        prev_total_ms = None
+        try:
+            ws.send(codec.packb(self.metadata))
+            while True:
+                frame = ws.recv()
+                start = time.monotonic()
+                if isinstance(frame, str):
+                    self._reject(ws, peer, "text frame; send a binary msgpack-numpy frame")
+                    continue
+                try:
+                    obs = codec.unpackb(frame)
+                except codec.CodecError as exc:
+                    self._reject(ws, peer, str(exc))
+                    continue
+                if not isinstance(obs, dict):
+                    self._reject(ws, peer, f"expected a map of observation keys, got {type(obs).__name__}")
+                    continue
+                try:
+                    data = self._answer(obs, prev_total_ms)
+                except Exception:
+                    self.failures += 1
+                    logger.exception("policy %s failed", self.name)
+                    ws.send(traceback.format_exc())
+                    ws.close(INTERNAL_ERROR, "Internal server error. Traceback included in previous frame.")
+                    return
+                ws.send(data)
+                prev_total_ms = (time.monotonic() - start) * 1e3
+        except websockets.exceptions.ConnectionClosed:
+            logger.info("connection from %s closed", peer)

@@ -1,0 +1,173 @@
+"""The abdominal organs of one subject, from the reference layout, the subject's parameters and its torso.
+
+Reference positions (torso frame of the mean normal subject; umbilicus at x = 0 over the L3/L4 disc, bed top at
+z = 0; vertebral levels 35 mm apart: L4 −0.015, L3 0.02, L2 0.055, L1 0.09, T12 0.125 m). Typical adult values:
+kidneys 10–12 cm long, 5–6 cm wide, 4 cm thick, the left hilum at L1/L2 and the right kidney 1–2 cm lower, upper
+poles tilted medially (~12°) and posteriorly (~15°), hila facing anteromedially (~30°) (Standring, Gray's
+Anatomy, 42nd ed.; Emamian et al., AJR 1993, renal size by ultrasound); abdominal aorta 2.0–2.2 cm wide, left
+of the midline on the vertebral bodies, bifurcating at L4; IVC right of it, entering the liver's posterior
+surface; right hepatic dome at about the 5th intercostal space; liver cranio-caudal span ~15–17 cm in the
+mid-clavicular line.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from twin.anatomy.labels import LABELS as L
+from twin.anatomy.organs import Capsule, Ellipsoid, axes_from, tube
+from twin.anatomy.params import REF_FLOOR_M, AnatomyParams, Layout
+
+VERTEBRA_X_M = {"L5": -0.050, "L4": -0.015, "L3": 0.020, "L2": 0.055, "L1": 0.090, "T12": 0.125, "T11": 0.160,
+                "T10": 0.195, "T9": 0.230, "T8": 0.265}
+VERTEBRA_Z_M = 0.075  # centre of the vertebral bodies above the bed (reference subject)
+KIDNEY_THICKNESS_M = 0.042
+PERIRENAL_FAT_M = 0.012
+
+
+def _kidney_frame(side: int, p: AnatomyParams) -> np.ndarray:
+    """Columns: long axis (to the upper pole), lateral (width) direction, their cross product; side +1 = left."""
+    tm, tp, rho = p.kidney_medial_tilt_rad, p.kidney_posterior_tilt_rad, p.kidney_hilum_rotation_rad
+    e1 = np.array([1.0, -side * np.tan(tm), -np.tan(tp)])
+    lateral = np.array([0.0, side * np.cos(rho), -np.sin(rho)])  # lateral border faces posterolaterally
+    return axes_from(e1, lateral)
+
+
+def build_viscera(p: AnatomyParams, lay: Layout, top_ref_m: float) -> tuple[list, dict, dict]:
+    """Organ primitives (paint order), point/vector landmarks and the breathing group of each point landmark.
+
+    Args:
+        p: the subject's anatomical parameters.
+        lay: reference → subject map.
+        top_ref_m: height of the reference cavity's inner anterior wall (bowel gas sits below it).
+    """
+    P = lay.point
+    prims: list = []
+    marks: dict = {}
+    groups: dict = {}
+
+    def ell(label, centre, axes, rot=None, group="static", name=""):
+        prims.append(Ellipsoid(label, P(centre), np.asarray(axes, float), np.eye(3) if rot is None else rot,
+                               group, name))
+
+    def tub(label, pts, radius, group="static", name=""):
+        prims.extend(tube(label, [P(q) for q in pts], radius, group, name))
+
+    # --- thorax: lung bases and heart above the diaphragm (they follow the diaphragm: group liver)
+    for side in (-1, 1):
+        ell(L["lung"], (0.355, side * 0.075, 0.105), (0.15, 0.075, 0.085), group="liver", name="lung")
+    ell(L["heart"], (0.29, 0.02, 0.13), (0.075, 0.06, 0.05), group="liver", name="heart")
+    # --- stomach with its gas bubble, bowel gas pockets
+    ell(L["stomach"], (0.125, 0.068, 0.14), (0.055, 0.042, 0.035), name="stomach")
+    ell(L["bowel_gas"], (0.13, 0.068, 0.163), (0.03, 0.025, 0.009), name="stomach_gas")
+    rng = np.random.default_rng([p.gas_seed, 31])
+    n_gas = 0
+    while n_gas < 8:
+        x, y = rng.uniform(-0.22, 0.02), rng.uniform(-0.11, 0.11)
+        if abs(y - p.aorta_dy_m) < 0.045 and x > -0.09:
+            continue  # keep the epigastric aortic window clear (sonographers displace gas there by pressing)
+        z = top_ref_m - rng.uniform(0.012, 0.04)
+        ell(L["bowel_gas"], (x, y, z), (rng.uniform(0.01, 0.02), rng.uniform(0.008, 0.015), rng.uniform(0.004, 0.007)),
+            name="bowel_gas")
+        n_gas += 1
+    # --- retroperitoneal muscles
+    for side in (-1, 1):
+        tub(L["muscle"], [(0.26, side * 0.036, 0.036), (-0.16, side * 0.036, 0.036)], 0.022, name="paraspinal")
+        tub(L["psoas"], [(0.125, side * 0.030, 0.076), (0.04, side * 0.042, 0.076)], 0.012, name="psoas")
+        tub(L["psoas"], [(0.04, side * 0.042, 0.076), (-0.10, side * 0.060, 0.082)], 0.019, name="psoas")
+    # --- spleen, pancreas
+    s = p.spleen_scale
+    ell(L["spleen"], (0.168, 0.098, 0.082), (0.058 * s, 0.028 * s, 0.043 * s), axes_from((1, 0.35, -0.3), (0, 0.6, 0.8)),
+        group="liver", name="spleen")
+    ell(L["pancreas"], (0.080, -0.020, 0.131), (0.020, 0.022, 0.014), name="pancreas")
+    ell(L["pancreas"], (0.095, 0.022, 0.129), (0.014, 0.036, 0.011), axes_from((0.2, 1, -0.1), (1, 0, 0)),
+        name="pancreas")
+    ell(L["pancreas"], (0.118, 0.070, 0.112), (0.014, 0.030, 0.010), axes_from((0.4, 1, -0.5), (1, 0, 0)),
+        name="pancreas")
+    # --- liver (right lobe dome under the right hemidiaphragm, left lobe across to the subxiphoid region)
+    k, dx = p.liver_scale, p.liver_dx_m
+    right_lobe = np.array([0.142 + dx, -0.062, 0.118])
+    ell(L["liver"], right_lobe, np.array([0.088, 0.082, 0.080]) * k, axes_from((1, 0, -0.12), (0, 1, 0)),
+        group="liver", name="liver_right_lobe")
+    ell(L["liver"], (0.075 + dx, -0.088, 0.130), np.array([0.048, 0.050, 0.048]) * k, group="liver", name="liver")
+    ell(L["liver"], (0.150 + dx, -0.012, 0.132), np.array([0.052, 0.050, 0.048]) * k, group="liver", name="liver")
+    kl = p.left_lobe_scale
+    left_lobe = np.array([0.150 + dx, 0.035, 0.158])
+    ell(L["liver"], left_lobe, np.array([0.050, 0.078, 0.030]) * kl, axes_from((1, 0, 0), (0, 1, -0.2)),
+        group="liver", name="liver_left_lobe")
+    ell(L["gallbladder"], (0.070 + dx, -0.055, 0.150), (0.038, 0.014, 0.015), axes_from((1, 0.2, -0.4), (0, 1, 0)),
+        group="liver", name="gallbladder")
+    hv = (0.205 + dx, -0.020, 0.126)  # hepatic vein confluence at the IVC
+    pv = (0.118 + dx, -0.035, 0.123)  # portal bifurcation in the porta hepatis
+    tub(L["portal_vein"], [(0.085, -0.005, 0.118), pv], 0.0065, "liver", "portal_vein")
+    tub(L["portal_vein"], [pv, (0.135 + dx, -0.085, 0.120)], 0.0045, "liver", "portal_vein")
+    tub(L["portal_vein"], [pv, (0.140 + dx, 0.005, 0.142), (0.150 + dx, 0.040, 0.152)], 0.0045, "liver", "portal_vein")
+    tub(L["portal_vein"], [(0.085, -0.005, 0.118), (0.095, 0.050, 0.108), (0.140, 0.090, 0.090)], 0.004,
+        name="splenic_vein")
+    for end in ((0.140 + dx, -0.110, 0.110), (0.130 + dx, -0.040, 0.160), (0.160 + dx, 0.030, 0.165)):
+        tub(L["hepatic_vein"], [hv, end], 0.0048, "liver", "hepatic_vein")
+    # --- kidneys with perirenal fat, renal sinus (opening medially: the hilum) and renal vessels
+    aorta_z = VERTEBRA_Z_M + 0.016 + p.aorta_radius_m + 0.0005
+    for side, name, centre0, shift, length in ((1, "left", (0.078, 0.072, 0.066), p.kidney_left_m, p.kidney_length_m[0]),
+                                                (-1, "right", (0.062, -0.072, 0.066), p.kidney_right_m,
+                                                 p.kidney_length_m[1])):
+        c_ref = np.asarray(centre0) + np.asarray(shift)
+        frame = _kidney_frame(side, p)
+        rot = np.stack([lay.vector(frame[:, i]) for i in range(3)], axis=1)
+        rot = axes_from(rot[:, 0], rot[:, 1])
+        c = P(c_ref)
+        half = np.array([length / 2, p.kidney_width_m / 2, KIDNEY_THICKNESS_M / 2])
+        prims.append(Ellipsoid(L["perirenal_fat"], c, half + PERIRENAL_FAT_M, rot, "kidney", f"{name}_perirenal_fat"))
+        prims.append(Ellipsoid(L[f"{name}_kidney"], c, half, rot, "kidney", f"{name}_kidney"))
+        medial = -rot[:, 1]
+        sinus_c = c + medial * 0.45 * half[1]
+        prims.append(Ellipsoid(L[f"{name}_renal_sinus"], sinus_c, half * np.array([0.62, 0.55, 0.5]), rot, "kidney",
+                               f"{name}_renal_sinus"))
+        hilum = c + medial * half[1]
+        out = hilum + medial * 0.012
+        ivc = P((c_ref[0], -0.024, 0.101))
+        if side == 1:  # left renal vein passes in front of the aorta, under the SMA, to the IVC
+            front = P((c_ref[0], p.aorta_dy_m, aorta_z + p.aorta_radius_m + 0.004))
+            vein = [sinus_c, out, front, ivc]
+            artery = [P((c_ref[0] + 0.004, p.aorta_dy_m + 0.008, aorta_z - 0.002)), out - np.array([0, 0, 0.005]),
+                      sinus_c]
+        else:  # right renal artery runs behind the IVC
+            vein = [sinus_c, out, ivc]
+            artery = [P((c_ref[0] + 0.004, p.aorta_dy_m - 0.006, aorta_z - 0.004)), P((c_ref[0], -0.03, 0.088)),
+                      out - np.array([0, 0, 0.004]), sinus_c]
+        prims.extend(tube(L["renal_vessel"], vein, 0.0045, "kidney", f"{name}_renal_vein"))
+        prims.extend(tube(L["renal_vessel"], artery, 0.0028, "kidney", f"{name}_renal_artery"))
+        marks[f"{name}_kidney_centre"], groups[f"{name}_kidney_centre"] = c, "kidney"
+        marks[f"{name}_hilum"], groups[f"{name}_hilum"] = hilum, "kidney"
+        marks[f"{name}_kidney_axis"] = rot[:, 0].copy()
+        marks[f"{name}_kidney_lateral"] = rot[:, 1].copy()
+        marks[f"{name}_kidney_half_axes"] = half
+    # --- great vessels
+    dy, r = p.aorta_dy_m, p.aorta_radius_m
+    aorta_pts = [(-0.015, dy, aorta_z - 0.002), (0.05, dy, aorta_z), (0.13, 0.6 * dy, aorta_z - 0.002),
+                 (0.22, 0.3 * dy, aorta_z - 0.008)]
+    tub(L["ivc"], [(-0.010, -0.020, 0.098), (0.060, -0.022, 0.101), (0.120, -0.024, 0.106)], p.ivc_radius_m, name="ivc")
+    tub(L["ivc"], [(0.120, -0.024, 0.106), (0.175 + dx, -0.022, 0.118), (0.215 + dx, -0.018, 0.128)], p.ivc_radius_m,
+        "liver", "ivc")
+    tub(L["aorta"], aorta_pts[:2], 0.92 * r, name="aorta")
+    tub(L["aorta"], aorta_pts[1:], r, name="aorta")
+    for side in (-1, 1):
+        tub(L["artery"], [aorta_pts[0], (-0.12, dy + side * 0.05, 0.090)], 0.0055, name="iliac_artery")
+    tub(L["artery"], [(0.105, dy, aorta_z + 0.006), (0.095, dy, aorta_z + 0.019), (0.060, dy, aorta_z + 0.024),
+                      (0.000, dy + 0.005, aorta_z + 0.026)], 0.0035, name="superior_mesenteric_artery")
+    tub(L["artery"], [(0.122, dy, aorta_z + 0.006), (0.128, dy, aorta_z + 0.022)], 0.0035, name="coeliac_trunk")
+    # --- vertebral bodies (discs between them are soft tissue)
+    for level, x in VERTEBRA_X_M.items():
+        ell(L["vertebra"], (x, 0.0, VERTEBRA_Z_M), (0.0125, 0.022, 0.016), name=level)
+    # --- landmarks (reference-body definitions mapped into the subject)
+    a0, a1 = P(aorta_pts[1]), P(aorta_pts[2])
+    marks["aorta_axis"] = (a1 - a0) / np.linalg.norm(a1 - a0)
+    marks["aorta_target"] = P((0.085, 0.8 * dy, aorta_z - 0.001))  # proximal abdominal aorta, coeliac–renal
+    marks["aorta_radius"] = np.array([r])
+    groups["aorta_target"] = "static"
+    marks["liver_dome"] = P(right_lobe + np.array([0.80 * 0.088 * k, 0.0, -0.012]))
+    groups["liver_dome"] = "liver"
+    marks["left_lobe"] = P(left_lobe + np.array([0.0, -0.02, 0.0]))
+    groups["left_lobe"] = "liver"
+    marks["floor_z"] = np.array([REF_FLOOR_M])
+    return prims, marks, groups
