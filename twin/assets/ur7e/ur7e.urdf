@@ -244,9 +244,14 @@
       <geometry><cylinder radius="0.03" length="0.05"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0 -0.045 0.02" rpy="0 0 0"/>
-      <geometry><box size="0.03 0.02 0.03"/></geometry>
+      <origin xyz="0 -0.055 0" rpy="0 0 0"/>
+      <geometry><box size="0.012 0.06 0.012"/></geometry>
       <material name="ur_grey"/>
+    </visual>
+    <visual>
+      <origin xyz="0 -0.085 -0.014" rpy="0 0 0"/>
+      <geometry><box size="0.09 0.025 0.025"/></geometry>
+      <material name="ft_black"/>
     </visual>
   </link>
   <joint name="ft_sensor_joint" type="fixed">
@@ -270,23 +275,10 @@
       <geometry><box size="0.034 0.026 0.066"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0 0 0.082" rpy="0 0 0"/>
-      <geometry><box size="0.060 0.024 0.032"/></geometry>
+      <origin xyz="0 0 0.11" rpy="0 0 0"/>
+      <geometry><mesh filename="probe_head.obj"/></geometry>
       <material name="probe_white"/>
     </visual>
-    <collision>
-      <origin xyz="0 0 0.082" rpy="0 0 0"/>
-      <geometry><box size="0.060 0.024 0.032"/></geometry>
-    </collision>
-    <visual>
-      <origin xyz="0 0 0.06" rpy="1.57079633 0 0"/>
-      <geometry><cylinder radius="0.05" length="0.02"/></geometry>
-      <material name="probe_white"/>
-    </visual>
-    <collision>
-      <origin xyz="0 0 0.06" rpy="1.57079633 0 0"/>
-      <geometry><cylinder radius="0.05" length="0.02"/></geometry>
-    </collision>
   </link>
   <joint name="probe_holder-probe" type="fixed">
     <parent link="ft_sensor"/>
@@ -315,6 +307,6 @@
   <joint name="ft_sensor-wrist_camera" type="fixed">
     <parent link="ft_sensor"/>
     <child link="wrist_camera"/>
-    <origin xyz="0 -0.055 0.03" rpy="-0.400240657 0 0"/>
+    <origin xyz="0 -0.085 0" rpy="-0.488333951 0 0"/>
   </joint>
 </robot>

@@ -1,0 +1,86 @@
+"""Timings of the twin's hot paths, measured side by side in one run (medians over many calls)."""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pybullet as pb
+
+from twin.body import BODY_SHAPES
+from twin.contact import TISSUE_BY_BODY
+
+
+def _median_us(fn, n: int, repeats: int = 7) -> float:
+    """Median over ``repeats`` blocks of ``n`` calls, per call [µs]."""
+    blocks = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        blocks.append((time.perf_counter() - t) / n * 1e6)
+    return float(np.median(blocks))
+
+
+def _world_in_contact():
+    from twin.world import ScannerWorld
+
+    subject = SimpleNamespace(id=0, body_type="normal", shape=BODY_SHAPES["normal"], tissue=TISSUE_BY_BODY["normal"])
+    world = ScannerWorld()
+    world.reset(seed=0, subject=subject, breathing="normal")
+    p, n = subject.shape.surface_point(0.05, 0.1)
+    z = -n
+    x = np.array([1.0, 0, 0]) - z * z[0]
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    T[:3, 3] = p
+    world.place_probe(T, 5.0, settle_ticks=200)
+    return world
+
+
+def bench_tick(n: int = 500) -> dict:
+    """The 500 Hz tick (tissue contact + physics + sensor) against a bare stepSimulation of the same scene."""
+    world = _world_in_contact()
+    c = world.client
+    interleaved = {"tick": [], "bare": []}
+    for _ in range(9):  # interleave so both see the same machine load
+        interleaved["tick"].append(_median_us(world.step, n, repeats=1))
+        interleaved["bare"].append(_median_us(lambda: pb.stepSimulation(physicsClientId=c), n, repeats=1))
+    tick, bare = float(np.median(interleaved["tick"])), float(np.median(interleaved["bare"]))
+    in_contact = world.contact.in_contact
+    world.place_probe(np.linalg.inv(world.T_world_torso) @ world.link_pose("probe_tip") @ _lift(0.05), 0.0)
+    free = _median_us(world.step, n)
+    bare_free = _median_us(lambda: pb.stepSimulation(physicsClientId=c), n)
+    world.close()
+    return {"tick_in_contact_us": tick, "bare_step_us": bare, "tick_ratio_in_contact": tick / bare,
+            "tick_free_us": free, "tick_ratio_free": free / bare_free, "was_in_contact": bool(in_contact),
+            "goal_ratio": 1.3}
+
+
+def _lift(d: float) -> np.ndarray:
+    T = np.eye(4)
+    T[2, 3] = -d
+    return T
+
+
+def bench_cameras(n: int = 30) -> dict:
+    """Wrist and side camera frames at 96² and 128² [ms] (TinyRenderer)."""
+    world = _world_in_contact()
+    out = {}
+    for size in (96, 128):
+        for cam in ("wrist", "side"):
+            out[f"{cam}_{size}_ms"] = _median_us(lambda: world.render_camera(cam, (size, size)), n, repeats=3) / 1e3
+    world.close()
+    out["goal_ms"] = 10.0
+    return out
+
+
+def bench_kinematics(n: int = 20000) -> dict:
+    """Pinocchio forward kinematics + frame Jacobian of probe_tip [µs]."""
+    from twin.kinematics import HOME_Q, RobotKinematics
+
+    kin = RobotKinematics()
+    q = HOME_Q.copy()
+    return {"fk_jacobian_us": _median_us(lambda: kin.forward_and_jacobian(q), n)}
