@@ -1,0 +1,69 @@
+"""A trained VLA checkpoint as a twin Policy: ``reset()`` and ``infer(obs) -> {"actions": (H, 6)}``.
+
+``infer`` takes the spec observation (``twin.spec.OBS_KEYS``: uint8 images, float32 state and force, the
+prompt), normalises inside the model, computes the prefix once, integrates ``num_steps`` Euler steps and
+returns raw probe-frame increments (H, 6) float32 [m, rad] at 15 Hz. The initial noise comes from a generator
+reseeded by ``reset()``, so an episode replays exactly.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from twin import spec
+from vla.checkpoint import CheckpointError, load_model  # noqa: F401  (CheckpointError: part of the API)
+from vla.data import observation_to_batch, resolve_device
+
+
+class VLAPolicy:
+    """Wraps a :class:`vla.model.VLAModel` (in eval mode) as a Policy.
+
+    Args:
+        model: the model.
+        seed: seed of the initial-noise generator, reapplied by :meth:`reset`.
+    """
+
+    def __init__(self, model, seed: int = 0):
+        self.model = model.eval()
+        self.config = model.config
+        self.device = next(model.parameters()).device
+        self.seed = int(seed)
+        self.reset()
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0) -> VLAPolicy:
+        """Load a checkpoint folder (or the latest checkpoint of a training run folder).
+
+        Raises:
+            CheckpointError: the checkpoint is missing, corrupted or does not match its config.
+        """
+        return cls(load_model(path, device=resolve_device(device)), seed=seed)
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """What a server announces about this policy."""
+        cfg = self.config
+        return {"policy": "vla", "preset": cfg.name, "size": cfg.size, "action_horizon": cfg.horizon,
+                "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ}
+
+    def reset(self) -> None:
+        """Restart the noise generator (the model itself is stateless between chunks)."""
+        self._generator = torch.Generator().manual_seed(self.seed)
+
+    def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """One action chunk for one observation.
+
+        Raises:
+            twin.spec.SpecError: the observation lacks a key or has the wrong shape/dtype for this checkpoint.
+        """
+        obs = spec.public_observation(obs)
+        spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
+        batch = observation_to_batch(obs, self.device)
+        noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
+        with torch.inference_mode():
+            actions = self.model.sample_actions(batch, noise=noise.to(self.device))  # (1, H, 6)
+        return {"actions": actions[0].float().cpu().numpy().astype(np.float32)}

@@ -1,0 +1,251 @@
+"""Training loop: AdamW, warmup + cosine learning rate, bf16 autocast option, checkpoints, exact resume.
+
+Exact resume: the learning rate is a function of the step only (its horizon ``decay_steps`` does not depend on
+how many steps a run asks for), the batch order is a function of (seed, step) only, and the flow-matching
+noise comes from one ``torch.Generator`` whose state is saved with the optimizer state. A run of 2 steps
+resumed to 4 therefore ends with the same weights as a run of 4 steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from vla.checkpoint import CheckpointError, list_checkpoints, load_model, load_trainer_state, save_checkpoint, step_dir
+from vla.config import VLAConfig
+from vla.data import collate, resolve_device, to_device
+from vla.normalize import compute_stats
+
+LOG_FILE = "train_log.jsonl"
+
+
+class TrainError(ValueError):
+    """A training request that cannot run (dataset mismatch, nothing to resume, ...)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings. The paper fine-tunes pretrained weights with AdamW at lr 5e-5, batch 8, for 30k
+    iterations; the small models here train from scratch, so the peak lr is higher (3e-4) with a warmup."""
+
+    steps: int = 30_000  # stop after this many optimiser steps (total, counting resumed ones)
+    batch_size: int = 8  # the paper's batch size
+    lr: float = 3e-4  # peak learning rate
+    warmup_steps: int = 500
+    decay_steps: int = 30_000  # cosine horizon; fixed so that the schedule does not depend on `steps`
+    final_lr_ratio: float = 0.1  # lr at and after decay_steps, relative to the peak
+    weight_decay: float = 1e-4  # on weight matrices only (not on norms, biases, tau, gamma)
+    betas: tuple[float, float] = (0.9, 0.95)
+    grad_clip_norm: float = 1.0
+    seed: int = 0
+    bf16: bool = False  # bf16 autocast of the forward pass (weights and optimiser stay float32)
+    device: str = "auto"
+    save_every: int = 1000
+    keep_last: int = 3  # checkpoints kept in the run folder (older ones are deleted)
+    workers: int = 0  # DataLoader worker processes
+
+    def __post_init__(self):
+        object.__setattr__(self, "betas", tuple(self.betas))
+        if min(self.steps, self.batch_size, self.save_every, self.keep_last) < 1:
+            raise TrainError("steps, batch_size, save_every and keep_last must be >= 1")
+        if not self.lr > 0:
+            raise TrainError(f"lr must be > 0, got {self.lr}")
+
+    def lr_at(self, step: int) -> float:
+        """Learning rate of optimiser step ``step`` (0-based): linear warmup then cosine decay."""
+        if step < self.warmup_steps:
+            return self.lr * (step + 1) / (self.warmup_steps + 1)
+        progress = min((step - self.warmup_steps) / max(self.decay_steps - self.warmup_steps, 1), 1.0)
+        floor = self.lr * self.final_lr_ratio
+        return floor + (self.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+@dataclass
+class TrainResult:
+    """What a run did: final step, last loss, the checkpoint written and the time per step [s]."""
+
+    step: int
+    loss: float
+    checkpoint: Path
+    seconds_per_step: float
+    losses: list[float]
+
+
+class StepBatchSampler(torch.utils.data.Sampler):
+    """Batches of indices for steps ``start`` .. ``end - 1``; a fresh permutation per epoch from (seed, epoch)."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, start: int, end: int):
+        self.n, self.batch_size, self.seed, self.start, self.end = n, batch_size, seed, start, end
+
+    def _perm(self, epoch: int) -> torch.Tensor:
+        return torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed * 100_003 + epoch))
+
+    def __len__(self) -> int:
+        return max(self.end - self.start, 0)
+
+    def __iter__(self):
+        cache: dict[int, torch.Tensor] = {}
+        for step in range(self.start, self.end):
+            batch = []
+            for position in range(step * self.batch_size, (step + 1) * self.batch_size):
+                epoch = position // self.n
+                if epoch not in cache:
+                    cache = {epoch: self._perm(epoch)}
+                batch.append(int(cache[epoch][position % self.n]))
+            yield batch
+
+
+def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
+    no_decay = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def _check_dataset(dataset, config: VLAConfig) -> None:
+    if len(dataset) == 0:
+        raise TrainError("the dataset is empty")
+    item = dataset[0]
+    missing = [k for k in ("wrist_image", "side_image", "ultrasound", "state", "force", "prompt", "actions")
+               if k not in item]
+    if missing:
+        raise TrainError(f"dataset items lack {missing}; they have {sorted(item)}")
+    shape = tuple(torch.as_tensor(item["actions"]).shape)
+    if shape != (config.horizon, config.action_dim):
+        raise TrainError(f"dataset actions have shape {list(shape)} but the model wants "
+                         f"[{config.horizon}, {config.action_dim}] (horizon H x 6): build the dataset with "
+                         f"horizon={config.horizon}")
+    for key, want in (("wrist_image", (*config.camera_size, 3)), ("side_image", (*config.camera_size, 3)),
+                      ("ultrasound", tuple(config.us_size))):
+        got = tuple(torch.as_tensor(item[key]).shape)
+        if got != want:
+            raise TrainError(f"dataset {key} has shape {list(got)} but the config wants {list(want)}: build the "
+                             "config with camera_size=(H, W) / us_size=(rows, columns) of the data")
+    if config.samm and "stage" not in item:
+        raise TrainError("SAMM presets need the 'stage' label in every item")
+
+
+def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, out_dir: str | Path, *,
+          resume: bool = False, stats: dict[str, Any] | None = None, progress: bool = True) -> TrainResult:
+    """Train a preset on a dataset of training items, writing checkpoints under ``out_dir``.
+
+    Args:
+        model_config: the model to build; with ``resume`` it may be None (the checkpoint's is used) and must
+            otherwise equal the checkpoint's.
+        train_config: optimisation settings. When resuming, the stored settings are kept except ``steps``,
+            ``save_every``, ``keep_last``, ``device`` and ``workers``.
+        dataset: a torch Dataset of items in the training format (``vla.data``).
+        out_dir: run folder; checkpoints go to ``out_dir/checkpoints/<step>/``, the loss log to
+            ``out_dir/train_log.jsonl``.
+        resume: continue from the latest checkpoint in ``out_dir``.
+        stats: normalisation statistics; default: ``dataset.stats`` if the dataset has them, else computed.
+        progress: show a tqdm progress bar with the loss.
+
+    Raises:
+        TrainError: dataset mismatch or nothing to resume. CheckpointError: an unreadable checkpoint.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    start, trainer_state = 0, None
+    if resume:
+        found = list_checkpoints(out)
+        if not found:
+            raise TrainError(f"nothing to resume: {str(out)!r} has no checkpoints (train without --resume first)")
+        train_state, trainer_state = load_trainer_state(found[-1])
+        try:
+            stored = TrainConfig(**train_state["train_config"])
+            start = int(train_state["step"])
+            rng_state = trainer_state["rng"]["generator"], trainer_state["rng"]["torch"]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"training state of {str(found[-1])!r} is incomplete: {exc!r}") from exc
+        train_config = dataclasses.replace(stored, steps=train_config.steps, save_every=train_config.save_every,
+                                           keep_last=train_config.keep_last, device=train_config.device,
+                                           workers=train_config.workers)
+        device = resolve_device(train_config.device)
+        model = load_model(found[-1], device=device)
+        if model_config is not None and model_config != model.config:
+            raise CheckpointError(f"cannot resume {str(found[-1])!r} (preset {model.config.name!r}, "
+                                  f"{model.config.size}) as {model_config.name!r} ({model_config.size}): "
+                                  "configs differ")
+    else:
+        if model_config is None:
+            raise TrainError("a model config is needed to start a run")
+        device = resolve_device(train_config.device)
+        _check_dataset(dataset, model_config)
+        stats = stats or getattr(dataset, "stats", None) or compute_stats(dataset)
+        torch.manual_seed(train_config.seed)
+        from vla.model import VLAModel
+
+        model = VLAModel(model_config, stats).to(device)
+    config = model.config
+    if resume:
+        _check_dataset(dataset, config)
+    model.train()
+    optimizer = torch.optim.AdamW(_param_groups(model, train_config.weight_decay), lr=train_config.lr,
+                                  betas=train_config.betas)
+    generator = torch.Generator(device=device).manual_seed(train_config.seed)
+    if trainer_state is not None:
+        optimizer.load_state_dict(trainer_state["optimizer"])
+        generator.set_state(rng_state[0])
+        torch.set_rng_state(rng_state[1])
+    loader = torch.utils.data.DataLoader(
+        dataset, batch_sampler=StepBatchSampler(len(dataset), train_config.batch_size, train_config.seed, start,
+                                                train_config.steps),
+        collate_fn=collate, num_workers=train_config.workers, pin_memory=device.type == "cuda")
+
+    out.mkdir(parents=True, exist_ok=True)
+    log = (out / LOG_FILE).open("a")
+    bar = tqdm(total=train_config.steps, initial=start, desc=f"train {config.name}", disable=not progress,
+               dynamic_ncols=True)
+    losses: list[float] = []
+    step, checkpoint, t0 = start, None, time.perf_counter()
+
+    def _save() -> Path:
+        rng = {"generator": generator.get_state(), "torch": torch.get_rng_state()}
+        state = {"step": step, "train_config": dataclasses.asdict(train_config),
+                 "loss": losses[-1] if losses else None}
+        written = save_checkpoint(step_dir(out, step), model, optimizer, rng, state)
+        for old in list_checkpoints(out)[:-train_config.keep_last]:
+            shutil.rmtree(old)
+        return written
+
+    try:
+        for batch in loader:
+            lr = train_config.lr_at(step)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            batch = to_device(batch, device)
+            with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=train_config.bf16):
+                loss, parts = model.compute_loss(batch, generator=generator)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), train_config.grad_clip_norm)
+            optimizer.step()
+            step += 1
+            value = float(loss.detach())
+            if not math.isfinite(value):
+                raise TrainError(f"loss became {value} at step {step}; lower --lr or disable --bf16")
+            losses.append(value)
+            log.write(json.dumps({"step": step, "loss": value, "lr": lr,
+                                  **{k: float(v) for k, v in parts.items()}}) + "\n")
+            bar.update(1)
+            bar.set_postfix(loss=f"{value:.4f}", lr=f"{lr:.2e}", refresh=False)
+            if step % train_config.save_every == 0 or step == train_config.steps:
+                checkpoint = _save()
+    finally:
+        bar.close()
+        log.close()
+    if checkpoint is None:  # nothing to do (already at `steps`): the latest checkpoint stands
+        checkpoint = list_checkpoints(out)[-1] if list_checkpoints(out) else _save()
+    elapsed = time.perf_counter() - t0
+    done = max(step - start, 1)
+    return TrainResult(step=step, loss=losses[-1] if losses else float("nan"), checkpoint=checkpoint,
+                       seconds_per_step=elapsed / done, losses=losses)
