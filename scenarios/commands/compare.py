@@ -1,0 +1,205 @@
+"""``forceu compare``: run a scenario protocol for several policies and write the comparison report.
+
+Examples::
+
+    forceu compare --out out/quick                                  # the main job: quick protocol, default policies
+    forceu compare --protocol paper --workers 8 --out out/paper
+    forceu compare --protocol paper --backend ray --address auto --out out/paper   # an existing Ray cluster
+    forceu compare --policies hybrid admittance vla:checkpoints/forceu-vla --out out/q --resume
+    forceu compare --protocol quick --set trials_per_body_type=1 --set 'tasks=[2]' --out out/tiny
+    forceu compare --report-only --out out/quick                    # rebuild the report from the records
+
+Default policies: every classical scanner (``hybrid``, ``admittance``) plus every VLA checkpoint found in a
+``checkpoints/`` folder of the repository or of the current directory (a folder holding ``model.safetensors``
+and a ``config.json`` of format ``forceu-vla``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+CLASSICAL_SCANNERS = ("hybrid", "admittance")  # the expert knows the true plane: a reference, not a scanner
+CHECKPOINT_WEIGHTS, CHECKPOINT_CONFIG, CHECKPOINT_FORMAT = "model.safetensors", "config.json", "forceu-vla"
+
+
+class CompareError(ValueError):
+    """A command-line value that cannot be used; the message names it and the valid choices."""
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    from scenarios.sweep import BACKENDS, CONTROLLERS, DEFAULT_EPISODE_FN
+
+    parser.epilog = "Writes DIR/report.md, report.html, metrics.json, the PNGs and one record per episode."
+    parser.add_argument("--protocol", default="quick", metavar="NAME|FILE",
+                        help="scenario: quick (default), paper, robustness, or a scenario JSON file")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+                        help="replace a protocol field (JSON value), e.g. --set trials_per_body_type=1 "
+                             "--set 'tasks=[2,3]'; repeatable")
+    parser.add_argument("--policies", nargs="+", metavar="POLICY",
+                        help="policy names (hybrid, admittance, expert, vla:PATH, module:Class, ws://host:port); "
+                             "default: the classical scanners and every shipped VLA checkpoint")
+    parser.add_argument("--controller", choices=CONTROLLERS,
+                        help="run every policy on this low-level controller (default: hybrid and admittance on "
+                             "their own, the others on position control)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help="episodes in parallel (default: the number of CPUs)")
+    parser.add_argument("--backend", choices=BACKENDS, default="local",
+                        help="local process pool (default) or ray")
+    parser.add_argument("--address", help="Ray address of an existing cluster (e.g. auto, ray://head:10001); "
+                                           "without it --backend ray starts a local Ray with --workers CPUs")
+    parser.add_argument("--out", metavar="DIR", help="output directory (required unless --dry-run)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue a sweep in DIR (recorded episodes are kept, the others run)")
+    parser.add_argument("--report-only", action="store_true", help="only rebuild the report from DIR's records")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the protocol's episodes and policies, run nothing")
+    parser.add_argument("--force-task", type=int, metavar="T", help="task of the force-profile figure (default 2)")
+    parser.add_argument("--checkpoints", action="append", metavar="DIR",
+                        help="folder searched for VLA checkpoints for the default policies (repeatable)")
+    parser.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN, metavar="MODULE:FUNCTION",
+                        help="episode function (default: the twin's runner; "
+                             "scenarios.sweep_synthetic:synthetic_episode gives invented records, no physics)")
+    parser.add_argument("--episode-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="option passed to the episode function (JSON value); repeatable")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
+
+
+def _parse_pairs(pairs: list[str], what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key.strip():
+            raise CompareError(f"{what} {pair!r} must read KEY=VALUE")
+        try:
+            out[key.strip()] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key.strip()] = raw
+    return out
+
+
+def discover_checkpoints(folders: list[str | Path] | None = None) -> list[str]:
+    """``vla:PATH`` names of the VLA checkpoints under ``folders`` (default: ``checkpoints/`` of the repository
+    and of the current directory), sorted; reads only ``config.json`` (no torch).
+
+    A checkpoint folder holds ``model.safetensors`` and a ``config.json`` of format ``forceu-vla``. The step
+    folders of a training run (``RUN/checkpoints/<step>/``) count once, as ``vla:RUN`` (its latest step).
+    """
+    if folders is None:
+        repo = Path(__file__).resolve().parents[2]
+        folders = [repo / "checkpoints", Path.cwd() / "checkpoints"]
+    found: set[Path] = set()
+    for folder in folders:
+        folder = Path(folder)
+        if not folder.is_dir():
+            continue
+        for weights in sorted(folder.rglob(CHECKPOINT_WEIGHTS)):
+            directory = weights.parent.resolve()
+            try:
+                config = json.loads((directory / CHECKPOINT_CONFIG).read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            if not isinstance(config, dict) or config.get("format") != CHECKPOINT_FORMAT:
+                continue
+            if directory.name.isdigit() and directory.parent.name == "checkpoints":
+                directory = directory.parent.parent  # a training run: vla:RUN loads its latest step
+            found.add(directory)
+    names = []
+    for directory in sorted(found):
+        try:
+            shown = directory.relative_to(Path.cwd())
+        except ValueError:
+            shown = directory
+        names.append(f"vla:{shown}")
+    return names
+
+
+def resolve_arms(policies: list[str] | None, controller: str | None, checkpoint_dirs=None) -> list:
+    """The (policy, controller) arms of a comparison, without duplicates, in the given order."""
+    from scenarios.sweep import Arm, natural_controller
+
+    names = list(policies) if policies else [*CLASSICAL_SCANNERS, *discover_checkpoints(checkpoint_dirs)]
+    arms: list = []
+    for name in names:
+        arm = Arm(name, controller or natural_controller(name))
+        if arm not in arms:
+            arms.append(arm)
+    return arms
+
+
+def _check_runner(episode_fn: str) -> None:
+    from scenarios.sweep import DEFAULT_EPISODE_FN
+
+    if episode_fn == DEFAULT_EPISODE_FN and importlib.util.find_spec("scenarios.episode") is None:
+        raise CompareError("the twin's episode runner (scenarios.episode) is not part of this installation; "
+                           "try the report with --episode-fn scenarios.sweep_synthetic:synthetic_episode")
+
+
+def main(args: argparse.Namespace) -> int:
+    from scenarios.catalogue import ScenarioError, resolve_scenario
+    from scenarios.report import write_report
+    from scenarios.sweep import run_sweep
+    from scenarios.sweep_store import SweepError, SweepStore
+    from twin.spec import UnknownNameError
+
+    try:
+        if not args.out and not args.dry_run:
+            raise CompareError("--out DIR is required (the directory of the records and the report)")
+        if args.report_only:
+            manifest = SweepStore(args.out).read_manifest()
+            if manifest is None:
+                raise SweepError(f"{args.out} holds no sweep (no sweep.json) to report on")
+            arms = resolve_arms(args.policies, args.controller) if args.policies else None
+            files = write_report(args.out, arms, args.force_task)
+            print(f"report: {files.markdown}, {files.html}, {files.metrics}")
+            return 0
+        if args.workers < 1:
+            raise CompareError(f"--workers must be at least 1, got {args.workers}")
+        if args.address and args.backend != "ray":
+            raise CompareError("--address needs --backend ray")
+        scenario = resolve_scenario(args.protocol, **_parse_pairs(args.overrides, "--set"))
+        arms = resolve_arms(args.policies, args.controller, args.checkpoints)
+        options = _parse_pairs(args.episode_option, "--episode-option")
+        if args.dry_run:
+            plans = scenario.expand()
+            out = {"protocol": scenario.name, "episodes_per_policy": len(plans),
+                   "policies": [a.to_dict() for a in arms], "episodes": [p.to_dict() for p in plans]}
+            print(json.dumps(out, indent=2) if args.json else
+                  f"protocol {scenario.name}: {len(plans)} episodes per policy x {len(arms)} policies "
+                  f"({', '.join(a.label for a in arms)})\n" + "\n".join(
+                      f"  {p.episode_id}: subject {p.subject} ({p.body_type}), start {p.start_direction}, "
+                      f"{p.condition}, seed {p.seed}" for p in plans))
+            return 0
+        _check_runner(args.episode_fn)
+        summary = run_sweep(args.out, scenario, arms, episode_fn=args.episode_fn, episode_options=options,
+                            workers=args.workers, backend=args.backend, address=args.address, resume=args.resume,
+                            progress=not args.no_progress and not args.json, argv=sys.argv[1:])
+        files = write_report(args.out, arms, args.force_task)
+    except (CompareError, ScenarioError, SweepError, UnknownNameError) as exc:
+        print(f"forceu compare: error: {exc}", file=sys.stderr)
+        return 2
+    metrics = json.loads(files.metrics.read_text())
+    if args.json:
+        print(json.dumps({"out": str(args.out), "complete": metrics["complete"],
+                          "recorded_episodes": metrics["recorded_episodes"], "ran": len(summary.ran),
+                          "errors": len(summary.errors), "interrupted": summary.interrupted,
+                          "wall_s": round(summary.wall_s, 2),
+                          "success_rate": {a: s["success_rate"] for a, s in metrics["metrics"]["overall"].items()},
+                          "report": str(files.html)}, indent=2))
+    else:
+        print(f"{len(summary.ran)} episodes run in {summary.wall_s:.0f} s, {summary.already_done} already recorded"
+              + (f", {len(summary.errors)} raised (see the report)" if summary.errors else ""))
+        for arm, stats in metrics["metrics"]["overall"].items():
+            rate = "—" if stats["success_rate"] is None else f"{100 * stats['success_rate']:.1f}%"
+            print(f"  {arm}: success {rate} ({stats['successes']}/{stats['n']})")
+        print(f"report: {files.html} (and report.md, metrics.json)")
+    if summary.interrupted:
+        print(f"interrupted: rerun with --resume --out {args.out} to finish", file=sys.stderr)
+        return 130
+    return 1 if summary.errors else 0

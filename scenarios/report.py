@@ -1,0 +1,299 @@
+"""The comparison report of a sweep directory: report.md, report.html (self-contained), metrics.json, PNGs.
+
+Everything is computed from the episode records in the directory (``scenarios.sweep_store``), so a report can
+be regenerated at any time (``forceu compare --report-only``) and its numbers checked against the records.
+What the files contain is described in ``docs/report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scenarios import report_plots as plots
+from scenarios.catalogue import Scenario
+from scenarios.metrics import body_type_of, compute_metrics
+from scenarios.provenance import code_version, machine, package_versions
+from scenarios.report_render import Code, Image, Section, Table, to_html, to_markdown
+from scenarios.sweep import Arm, make_jobs
+from scenarios.sweep_store import SweepError, SweepStore, write_json_atomic
+
+REPORT_FORMAT = "forceu-report/1"
+FILES = {"success": "success_per_task.png", "timesteps": "timesteps_table.png", "force": "force_profile_task{task}.png",
+         "bmi": "per_bmi.png"}
+
+
+@dataclass
+class ReportFiles:
+    """Paths of what :func:`write_report` wrote."""
+
+    markdown: Path
+    html: Path
+    metrics: Path
+    images: list[Path]
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.1f}"
+
+
+def _rate_cell(stats: dict) -> str:
+    if not stats["n"]:
+        return "—"
+    lo, hi = stats["success_ci95"]
+    return f"{_pct(stats['success_rate'])} [{100 * lo:.0f}–{100 * hi:.0f}]"
+
+
+def _best(values: list[list[float | None]], lower: bool, decimals: list[int]) -> list[list[bool]]:
+    """Mark each column's best value as shown (rounded to the column's decimals; ties all marked), when at
+    least two rows have one."""
+    marks = [[False] * len(r) for r in values]
+    for c in range(len(values[0]) if values else 0):
+        col = [(r, round(v[c], decimals[c])) for r, v in enumerate(values) if v[c] is not None]
+        if len(col) < 2:
+            continue
+        best = min(v for _, v in col) if lower else max(v for _, v in col)
+        for r, v in col:
+            marks[r][c] = v == best
+    return marks
+
+
+def _force_task(scenario: Scenario, asked: int | None) -> int:
+    if asked is not None:
+        if asked not in scenario.tasks:
+            raise SweepError(f"--force-task {asked} is not a task of protocol {scenario.name!r}; "
+                             f"valid: {list(scenario.tasks)}")
+        return asked
+    return 2 if 2 in scenario.tasks else scenario.tasks[0]  # the paper's Fig. 6 shows Task 2
+
+
+def _force_data(records: list[dict], arms: list[str], task: int):
+    """The example episode (common to all arms, most successes, first id) and the aligned contact traces."""
+    by_arm = {a: {r["episode_id"]: r for r in records if r["arm"] == a and r["plan"]["task"] == task} for a in arms}
+    common = sorted(set.intersection(*(set(v) for v in by_arm.values()))) if arms else []
+    example_id = max(common, key=lambda e: (sum(by_arm[a][e]["success"] for a in arms), -common.index(e)),
+                     default=None)
+    example = {a: by_arm[a][example_id] for a in arms} if example_id else {}
+    aligned = {}
+    for a in arms:
+        traces = []
+        for rec in by_arm[a].values():
+            stage = np.asarray(rec["series"].get("stage", []))
+            force = np.asarray(rec["series"].get("normal_force", []), float)
+            touch = np.flatnonzero(stage[: force.size] >= 1)
+            if touch.size:
+                traces.append(force[touch[0]:])
+        aligned[a] = traces
+    return example_id, example, aligned
+
+
+def _shift_note(scenario: Scenario, records: list[dict], labels: list[str]) -> str | None:
+    """How many patient-shift episodes lasted long enough for the shift to happen (the runner shifts the
+    patient a fixed time after the first skin contact; an episode that succeeds sooner never sees it)."""
+    if not any(c.patient_shift_m for c in scenario.conditions):
+        return None
+    try:
+        from scenarios.episode import PATIENT_SHIFT_AFTER_CONTACT_S as after_s
+    except ImportError:
+        return None
+    parts = []
+    for a in labels:
+        mine = [r for r in records if r["arm"] == a and r["plan"]["patient_shift_m"]]
+        applied = 0
+        for r in mine:
+            t = np.asarray(r["series"].get("t", []), float)
+            touch = np.flatnonzero(np.asarray(r["series"].get("stage", []))[: t.size] >= 1)
+            applied += bool(touch.size) and float(t[-1]) >= float(t[touch[0]]) + after_s
+        if mine:
+            parts.append(f"{a} {applied}/{len(mine)}")
+    return (f"Patient shift: the runner moves the patient {after_s:g} s after the first skin contact; episodes "
+            f"that reached the plane sooner never saw it. Episodes that saw the shift: {', '.join(parts)}.")
+
+
+def _provenance(scenario: Scenario, records: list[dict], manifest: dict) -> dict[str, Any]:
+    subjects = {}
+    for plan in scenario.expand():
+        subjects[plan.subject] = plan.body_type
+    for r in records:  # the runner's own body type wins where it reports one
+        subjects[r["plan"]["subject"]] = body_type_of(r)
+    seeds = sorted({p.seed for p in scenario.expand()})
+    return {
+        "subjects": {str(k): v for k, v in sorted(subjects.items())},
+        "seeds": seeds, "seed_formula": "base_seed + 10000 * task + 1000 * body_index + trial",
+        "base_seed": scenario.base_seed,
+        "code_versions_of_records": sorted({r.get("code_version", "unknown") for r in records}),
+        "code_version_of_report": code_version(), "packages": package_versions(), "machine": machine(),
+        "episode_fn": manifest.get("episode_fn"), "episode_options": manifest.get("episode_options", {}),
+        "runs": manifest.get("runs", []), "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task: int | None = None) -> ReportFiles:
+    """Compute the metrics of a sweep directory and write the report files into it.
+
+    Args:
+        out_dir: a directory written by ``scenarios.sweep.run_sweep``.
+        arms: the arms to report, in order (default: every arm of the manifest).
+        force_task: task of the force-profile figure (default 2, as the paper's Fig. 6).
+
+    Raises:
+        SweepError: not a sweep directory, or ``force_task`` not in the protocol.
+    """
+    store = SweepStore(out_dir)
+    manifest = store.read_manifest()
+    if manifest is None:
+        raise SweepError(f"{out_dir} is not a sweep directory (no sweep.json); run forceu compare --out {out_dir}")
+    scenario = Scenario.from_dict(manifest["scenario"])
+    arms = arms or [Arm(a["policy"], a["controller"]) for a in manifest["arms"]]
+    labels = [a.label for a in arms]
+    records = store.load_records([a.slug for a in arms])
+    errors = [e for e in store.load_errors() if e["key"].split("/", 1)[0] in {a.slug for a in arms}]
+    expected = len(make_jobs(scenario, arms))
+    tasks, bodies, conds = list(scenario.tasks), list(scenario.body_types), [c.name for c in scenario.conditions]
+    metrics = compute_metrics(records, labels, tasks, bodies, conds)
+    prov = _provenance(scenario, records, manifest)
+    task = _force_task(scenario, force_task)
+    root = Path(out_dir)
+
+    # ---------------------------------------------------------------- tables
+    head_tasks = [f"Task{t}" for t in tasks]
+    succ_values = [[metrics["per_task"][a][str(t)]["success_rate"] for t in tasks]
+                   + [metrics["task_average"][a]["success_rate"]] for a in labels]
+    succ_best = _best([[None if v is None else 100 * v for v in row] for row in succ_values], lower=False,
+                      decimals=[1] * (len(tasks) + 1))  # compared as shown, in percent
+    success_table = Table(["Policy", *head_tasks, "Average", "Overall [95% CI]"],
+                          [[a, *(_rate_cell(metrics["per_task"][a][str(t)]) for t in tasks),
+                            _pct(metrics["task_average"][a]["success_rate"]), _rate_cell(metrics["overall"][a])]
+                           for a in labels],
+                          [[False, *m, False] for m in succ_best])
+    step_values = [[metrics["per_task"][a][str(t)]["timesteps"]["mean"] for t in tasks]
+                   + [metrics["task_average"][a]["timesteps"]] for a in labels]
+    step_rows = [[a, *("—" if v is None else f"{v:.0f}" for v in vals[:-1]),
+                  "—" if vals[-1] is None else f"{vals[-1]:.1f}"] for a, vals in zip(labels, step_values)]
+    step_best = _best(step_values, lower=True, decimals=[0] * len(tasks) + [1])
+    steps_table = Table(["Method", *head_tasks, "Average"], step_rows, [[False] + b for b in step_best])
+    force_rows = []
+    for a in labels:
+        f, n = metrics["overall"][a]["force"], metrics["overall"][a]["n"]
+        force_rows.append([a, "—" if not n else f"{f['contact_s'] / n:.1f}",
+                           "—" if f["mean_n"] is None else f"{f['mean_n']:.2f} ± {f['std_n']:.2f}",
+                           _pct(f["in_band_frac"]),
+                           "—" if f["peak_n"] is None else f"{f['peak_n']:.1f} / {f['peak_n_median']:.1f}",
+                           "—" if f["time_above_15n_s"] is None else f"{f['time_above_15n_s']:.2f}"])
+    force_table = Table(["Policy", "contact per episode [s]", "force mean ± std [N]", "in 3–8 N [%]",
+                         "peak max / median [N]", "above 15 N per episode [s]"], force_rows)
+    bmi_table = Table(["Policy", *(f"{b}: success [CI]" for b in bodies), *(f"{b}: timesteps" for b in bodies)],
+                      [[a, *(_rate_cell(metrics["per_body_type"][a][b]) for b in bodies),
+                        *("—" if metrics["per_body_type"][a][b]["timesteps"]["mean"] is None
+                          else f"{metrics['per_body_type'][a][b]['timesteps']['mean']:.0f}" for b in bodies)]
+                       for a in labels])
+    safety_rows = []
+    for a in labels:
+        s = metrics["overall"][a]["safety"]
+        kinds = ", ".join(f"{k}: {v}" for k, v in s["interventions"].items() if v) or "none"
+        safety_rows.append([a, str(s["protective_stops"]), f"{s['episodes_with_protective_stop']}/"
+                            f"{metrics['overall'][a]['n']}", kinds])
+    safety_table = Table(["Policy", "protective stops", "episodes with a stop", "interventions (count)"], safety_rows)
+
+    # ---------------------------------------------------------------- figures
+    images = [plots.plot_success_per_task(root / FILES["success"], metrics, labels, tasks),
+              plots.plot_timesteps_table(root / FILES["timesteps"], step_rows, steps_table.header, step_best)]
+    example_id, example, aligned = _force_data(records, labels, task)
+    force_png = FILES["force"].format(task=task)
+    subtitle = "no episode common to all policies"
+    if example_id:
+        p = example[labels[0]]["plan"]
+        subtitle = (f"{example_id} · subject {p['subject']} ({p['body_type']}) · start {p['start_direction']} · "
+                    f"{p['condition']} · seed {p['seed']}")
+    images.append(plots.plot_force_profiles(root / force_png, task, example, aligned, labels, subtitle))
+    images.append(plots.plot_per_bmi(root / FILES["bmi"], metrics, labels, bodies))
+
+    # ---------------------------------------------------------------- document
+    per_policy = len(scenario.expand())
+    synthetic = "synthetic" in str(manifest.get("episode_fn"))
+    intro = [f"Protocol `{scenario.name}`: {scenario.description}",
+             f"{per_policy} episodes per policy ({len(tasks)} tasks × {len(bodies)} BMI classes × "
+             f"{scenario.trials_per_body_type} trials), {len(labels)} policies, the same subjects, starts and "
+             "seeds for every policy."]
+    if synthetic:
+        intro.insert(0, "> SYNTHETIC DATA: these episodes come from `scenarios.sweep_synthetic` (invented "
+                        "numbers, no physics). They show the report's layout only; do not cite them.")
+    if len(records) < expected:
+        intro.append(f"> INCOMPLETE: {len(records)} of {expected} episodes recorded"
+                     + (f", {len(errors)} raised" if errors else "") + "; resume the sweep with `--resume`.")
+    else:
+        intro.append(f"Complete: {len(records)} of {expected} episodes recorded.")
+    sections = [
+        Section("Protocol", intro),
+        Section("Success rate per task (paper Fig. 4)", [
+            Image(FILES["success"], "Success rate per task and policy, Wilson 95% error bars"),
+            "Success rate [%] with its Wilson 95% interval; Average is the mean of the task rates (as the paper). "
+            "Best point estimate per column in bold.", success_table]),
+        Section("Timesteps to success (paper Table 1)", [
+            "Mean 15 Hz policy steps from the start to success, over successful episodes; Average is the mean "
+            "of the task means (— where a task had no success). Lowest in bold.", steps_table,
+            Image(FILES["timesteps"], "Timesteps table")]),
+        Section(f"Force in contact (paper Fig. 6, Task {task})", [
+            Image(force_png, f"Normal force over time on Task {task}"),
+            "Normal force while the probe touches the skin (stage 1), pooled over all episodes of each policy; "
+            "per-episode values come from the runner's 500 Hz metrics (the 15 Hz series where a record lacks "
+            "them). Peak: the largest and the median episode peak.", force_table]),
+        Section("Per BMI class", [Image(FILES["bmi"], "Success and timesteps per BMI class"), bmi_table]),
+    ]
+    if len(conds) > 1:
+        blocks = ["Success [%] and Wilson 95% interval under each patient condition of the protocol.",
+                  Table(["Policy", *conds], [[a, *(_rate_cell(metrics["per_condition"][a][c]) for c in conds)]
+                                            for a in labels])]
+        shifted = _shift_note(scenario, records, labels)
+        if shifted:
+            blocks.append(shifted)
+        sections.append(Section("Per condition", blocks))
+    sections.append(Section("Safety interventions", [
+        "Counted by the safety supervisor over all episodes (a protective stop ends the episode).", safety_table]))
+    if errors:
+        sections.append(Section("Episodes that raised", [
+            f"{len(errors)} episodes raised instead of finishing; they are not counted above and are retried by "
+            "`--resume`.", Table(["Episode", "Error"], [[e["key"], e["error"][:160]] for e in errors[:50]])]))
+    last_argv = next((r.get("argv") for r in reversed(prov["runs"]) if r.get("argv")), None)
+    subjects = ", ".join(f"{k} ({v})" for k, v in prov["subjects"].items())
+    seeds = prov["seeds"]
+    sections.append(Section("Provenance", [
+        "- " + "\n- ".join([
+            f"Subjects: {subjects} (held-out: {'yes' if scenario.held_out else 'no'}; 0–9 train the policies).",
+            f"Seeds: {len(seeds)} per policy, {seeds[0]}–{seeds[-1]} (`{prov['seed_formula']}`, base_seed "
+            f"{scenario.base_seed}); each episode's seed is in metrics.json and its record.",
+            f"Code: {', '.join(prov['code_versions_of_records']) or 'no records'} (records); "
+            f"{prov['code_version_of_report']} (this report).",
+            "Packages: " + ", ".join(f"{k} {v}" for k, v in prov["packages"].items()) + ".",
+            f"Machine: {prov['machine']['platform']}, {prov['machine']['cpu_count']} CPUs; episode function "
+            f"`{prov['episode_fn']}`; runs: " + "; ".join(
+                f"{r['started']} {r['backend']} ×{r['workers']}: {r['ran']} episodes in {r.get('wall_s', 0):.0f} s"
+                for r in prov["runs"]) + ".",
+            "Policies: " + "; ".join(f"{a.label} = `{a.policy}` on the {a.controller} controller" for a in arms)
+            + ".",
+        ]),
+        *([f"Command: `{shlex.join(['forceu', *last_argv])}`"] if last_argv else []),
+        "The protocol (pass this file to `--protocol` to rebuild it):",
+        Code(json.dumps(scenario.to_dict(), indent=2), "json")]))
+
+    title = f"forceu-twin comparison — protocol {scenario.name}"
+    (root / "report.md").write_text(to_markdown(title, sections))
+    (root / "report.html").write_text(to_html(title, sections, root))
+    (root / "scenario.json").write_text(json.dumps(scenario.to_dict(), indent=2) + "\n")
+    episodes = [{"key": r["key"], "arm": r["arm"], "episode_id": r["episode_id"], "task": r["plan"]["task"],
+                 "subject": r["plan"]["subject"], "body_type": body_type_of(r), "condition": r["plan"]["condition"],
+                 "seed": r["plan"]["seed"], "success": r["success"], "timesteps": r["metrics"].get("timesteps")}
+                for r in records]
+    write_json_atomic(root / "metrics.json", {
+        "format": REPORT_FORMAT, "scenario": scenario.to_dict(), "synthetic": synthetic,
+        "arms": [{**a.to_dict(), "records": sum(r["arm"] == a.label for r in records)} for a in arms],
+        "expected_episodes": expected, "recorded_episodes": len(records), "complete": len(records) == expected,
+        "errors": [{"key": e["key"], "error": e["error"]} for e in errors], "force_task": task,
+        "force_example_episode": example_id, "metrics": metrics, "episodes": episodes, "provenance": prov})
+    return ReportFiles(root / "report.md", root / "report.html", root / "metrics.json", images)

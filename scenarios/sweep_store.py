@@ -1,0 +1,188 @@
+"""The files of a sweep: one JSON record per episode, written atomically, and the sweep's manifest.
+
+Layout of an output directory::
+
+    DIR/sweep.json                         manifest: scenario, episode function, arms, one entry per run
+    DIR/episodes/<arm-slug>/<episode>.json one record per finished episode (the key is "<arm-slug>/<episode>")
+    DIR/episodes/<arm-slug>/<episode>.error.json  an episode that raised (retried by the next resume)
+    DIR/.sweep.lock                        flock held while a sweep runs
+
+A record exists only once complete: it is written to a temporary file in the same folder and moved into place
+with ``os.replace`` (atomic on POSIX), so a kill at any moment leaves either the whole record or none.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MANIFEST = "sweep.json"
+EPISODES_DIR = "episodes"
+LOCK_FILE = ".sweep.lock"
+ERROR_SUFFIX = ".error.json"
+MANIFEST_FORMAT = "forceu-sweep/1"
+
+
+class SweepError(RuntimeError):
+    """A sweep directory that cannot be used as asked (another protocol, busy, records without --resume)."""
+
+
+def to_jsonable(value: Any) -> Any:
+    """Plain JSON types from numpy scalars/arrays, tuples and nested containers; non-finite floats -> None."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            json.dump(data, handle, separators=(",", ":"))
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class SweepStore:
+    """Reads and writes the records of one output directory."""
+
+    def __init__(self, out_dir: str | Path):
+        self.root = Path(out_dir)
+        self.episodes = self.root / EPISODES_DIR
+        self._lock_handle = None
+
+    # ------------------------------------------------------------------ locking
+    def lock(self) -> None:
+        """Take the directory's lock; raise SweepError when another sweep holds it."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        handle = open(self.root / LOCK_FILE, "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            raise SweepError(f"another sweep is writing into {self.root}; wait for it or choose another --out") \
+                from None
+        self._lock_handle = handle
+
+    def unlock(self) -> None:
+        if self._lock_handle is not None:
+            fcntl.flock(self._lock_handle, fcntl.LOCK_UN)
+            self._lock_handle.close()
+            self._lock_handle = None
+
+    # ------------------------------------------------------------------ records
+    def record_path(self, key: str) -> Path:
+        return self.episodes / f"{key}.json"
+
+    def error_path(self, key: str) -> Path:
+        return self.episodes / f"{key}{ERROR_SUFFIX}"
+
+    def done_keys(self) -> set[str]:
+        """Keys of the finished episodes (temporary files of writes in progress are not records)."""
+        if not self.episodes.is_dir():
+            return set()
+        return {f"{path.parent.name}/{path.stem}" for path in self.episodes.glob("*/*.json")
+                if not path.name.endswith(ERROR_SUFFIX) and not path.name.startswith(".")}
+
+    def remove_stale_temp_files(self) -> int:
+        """Delete the temporary files of writes a killed sweep left; call only while holding the lock."""
+        if self._lock_handle is None:
+            raise SweepError("remove_stale_temp_files needs the directory's lock (another sweep may be writing)")
+        stale = list(self.root.glob("**/.*.tmp"))
+        for path in stale:
+            path.unlink(missing_ok=True)
+        return len(stale)
+
+    def write_record(self, record: dict[str, Any]) -> None:
+        write_json_atomic(self.record_path(record["key"]), record)
+        self.error_path(record["key"]).unlink(missing_ok=True)
+
+    def write_error(self, error: dict[str, Any]) -> None:
+        write_json_atomic(self.error_path(error["key"]), error)
+
+    def load_records(self, arm_slugs: list[str] | None = None) -> list[dict[str, Any]]:
+        """All finished records (of the given arms), sorted by key."""
+        out = []
+        for key in sorted(self.done_keys()):
+            if arm_slugs is None or key.split("/", 1)[0] in arm_slugs:
+                out.append(json.loads(self.record_path(key).read_text()))
+        return out
+
+    def load_errors(self) -> list[dict[str, Any]]:
+        if not self.episodes.is_dir():
+            return []
+        return [json.loads(p.read_text()) for p in sorted(self.episodes.glob(f"*/*{ERROR_SUFFIX}"))]
+
+    # ------------------------------------------------------------------ manifest
+    def read_manifest(self) -> dict[str, Any] | None:
+        path = self.root / MANIFEST
+        if not path.exists():
+            return None
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise SweepError(f"{path} is not valid JSON ({exc}); it is not a sweep directory this version wrote") \
+                from None
+
+    def write_manifest(self, manifest: dict[str, Any]) -> None:
+        write_json_atomic(self.root / MANIFEST, manifest)
+
+    def check_compatible(self, scenario: dict[str, Any], episode_fn: str, options: dict[str, Any],
+                         resume: bool) -> dict[str, Any]:
+        """Return the manifest to extend; refuse a directory of another protocol or with records when not resuming.
+
+        Raises:
+            SweepError: records exist and ``resume`` is false, or the directory holds another scenario or
+                episode function (names the differing fields).
+        """
+        manifest = self.read_manifest()
+        done = self.done_keys()
+        fresh = {"format": MANIFEST_FORMAT, "scenario": scenario, "episode_fn": episode_fn,
+                 "episode_options": options, "arms": [], "runs": []}
+        if manifest is None:
+            if done:
+                raise SweepError(f"{self.root} holds episode records but no {MANIFEST}; choose another --out")
+            return fresh
+        if not done and not self.load_errors():
+            return fresh  # nothing recorded yet (e.g. a run that failed to start): start over
+        if not resume:
+            raise SweepError(f"{self.root} already holds a sweep ({len(done)} episodes recorded); pass --resume to "
+                             "continue it, or choose another --out")
+        have = {"scenario": manifest.get("scenario"), "episode_fn": manifest.get("episode_fn"),
+                "episode_options": manifest.get("episode_options", {})}
+        want = {"scenario": scenario, "episode_fn": episode_fn, "episode_options": options}
+        diff = [k for k in want if have[k] != want[k]]
+        if diff:
+            detail = "; ".join(f"{k}: recorded {have[k]!r}, asked {want[k]!r}" for k in diff
+                               if k != "scenario")
+            if "scenario" in diff:
+                changed = sorted(k for k in set(scenario) | set(have["scenario"] or {})
+                                 if (have["scenario"] or {}).get(k) != scenario.get(k))
+                detail = f"scenario fields differ: {', '.join(changed)}" + (f"; {detail}" if detail else "")
+            raise SweepError(f"{self.root} holds a sweep of another protocol ({detail}); resume with the same "
+                             "protocol or choose another --out")
+        return manifest

@@ -1,0 +1,148 @@
+"""The episode runner: any policy on any controller, recorded frames, privileged keys, supervisor in the loop."""
+
+import time
+
+import numpy as np
+import pytest
+
+from controllers.safety import SafetyLimits
+from scenarios.episode import EpisodeSpec, run_episode
+from twin import spec
+
+
+class Press:
+    """Push along the probe axis (and slide a little) with or without force targets."""
+
+    required_keys = (spec.STATE, spec.FORCE)
+
+    def __init__(self, dz=0.002, dx=0.0, horizon=5, force=None, privileged=False, sleep_s=0.0, nan=False):
+        self.dz, self.dx, self.horizon, self.force = dz, dx, horizon, force
+        self.privileged, self.sleep_s, self.nan = privileged, sleep_s, nan
+        self.seen: list[set] = []
+
+    def reset(self):
+        self.seen = []
+
+    def infer(self, obs):
+        self.seen.append(set(obs))
+        time.sleep(self.sleep_s)
+        a = np.zeros((self.horizon, 6))
+        a[:, 0] = self.dx
+        a[:, 2] = self.dz if -obs[spec.FORCE][2] < 4.0 else 0.0
+        if self.nan:
+            a[0, 0] = np.nan
+        reply = {"actions": a}
+        if self.force is not None:
+            reply["force_targets"] = np.full(self.horizon, self.force)
+        return reply
+
+
+SHORT = dict(task=1, subject=0, seed=0, max_duration_s=3.0)
+
+
+@pytest.mark.parametrize("controller", ["position", "hybrid", "admittance"])
+def test_any_chunk_policy_runs_on_any_controller(controller):
+    r = run_episode(Press(dz=0.004, force=5.0), EpisodeSpec(**SHORT), controller=controller)
+    m = r.metrics
+    for key in ("success", "timesteps", "force_mean_n", "force_std_n", "force_rmse_n", "force_peak_n",
+                "force_in_band_frac", "protective_stops", "interventions", "policy_latency_ms", "duration_s",
+                "time_above_15n_s", "body_type"):
+        assert key in m
+    assert m["controller"] == controller and m["body_type"] == "slim"
+    assert r.series["stage"].max() == 1 and m["contact_s"] > 0.2  # it reached the skin
+    assert m["force_peak_n"] < 18.0 and m["protective_stops"] == 0  # the soft-limit barrier holds (~15 N)
+    assert len(r.series["t"]) == len(r.series["normal_force"]) == m["timesteps_run"] + 1
+    k = np.arange(len(r.series["t"]))
+    np.testing.assert_allclose(r.series["t"], k / spec.POLICY_HZ, atol=0.51 / spec.SIM_HZ)  # on the tick grid
+
+
+def test_recorded_frames_follow_the_dataset_convention():
+    r = run_episode(Press(dz=0.003, dx=0.001), EpisodeSpec(**SHORT), controller="position", record=True)
+    frames = r.frames
+    assert len(frames) == len(r.series["t"])
+    for f in frames[:3]:
+        assert f[spec.WRIST_IMAGE].shape == (96, 96, 3) and f[spec.WRIST_IMAGE].dtype == np.uint8
+        assert f[spec.SIDE_IMAGE].shape == (96, 96, 3) and f[spec.ULTRASOUND].shape == (128, 128)
+        assert f[spec.STATE].dtype == np.float32 and f[spec.STATE].shape == (12,)
+        assert f[spec.FORCE].dtype == np.float32 and f[spec.FORCE].shape == (6,)
+        assert f[spec.ACTION].dtype == np.float32 and f[spec.ACTION].shape == (6,)
+        assert isinstance(f[spec.PROMPT], str) and not any(k.startswith(spec.PRIVILEGED_PREFIX) for k in f)
+    stamps = np.array([f["timestamp"] for f in frames])
+    np.testing.assert_allclose(stamps, np.arange(len(frames)) / 15, atol=0.51 / spec.SIM_HZ)
+    assert [f[spec.STAGE] for f in frames] == list(r.series["stage"])
+    # the recorded actions carry each measured probe pose to the next (T_{k+1} = T_k exp(a_k))
+    import pinocchio as pin
+
+    def pose(f):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = pin.exp3(f[spec.STATE][9:].astype(float)), f[spec.STATE][6:9]
+        return T
+
+    for f0, f1 in zip(frames[:-1], frames[1:]):
+        np.testing.assert_allclose(pose(f0) @ spec.pose_exp(f0[spec.ACTION]), pose(f1), atol=2e-6)
+    assert np.abs(frames[-1][spec.ACTION]).max() == 0.0
+
+
+def test_privileged_keys_and_cameras_only_where_wanted():
+    plain, priv = Press(), Press(privileged=True)
+    run_episode(plain, EpisodeSpec(**{**SHORT, "max_duration_s": 0.5}), controller="position")
+    run_episode(priv, EpisodeSpec(**{**SHORT, "max_duration_s": 0.5}), controller="position")
+    assert plain.seen and not any(k.startswith(spec.PRIVILEGED_PREFIX) for keys in plain.seen for k in keys)
+    assert all("privileged/standard_plane" in keys and "privileged/plane_quality" in keys for keys in priv.seen)
+    assert all(spec.WRIST_IMAGE not in keys and spec.SIDE_IMAGE not in keys for keys in plain.seen)  # not needed
+    everything = Press()
+    everything.required_keys = None
+    run_episode(everything, EpisodeSpec(**{**SHORT, "max_duration_s": 0.2}), controller="position")
+    assert all(set(spec.OBS_KEYS) <= keys for keys in everything.seen)
+
+
+def test_non_finite_actions_and_late_answers_make_the_robot_hold():
+    r = run_episode(Press(dx=0.003, nan=True), EpisodeSpec(**{**SHORT, "max_duration_s": 1.0}), controller="position")
+    calls = r.metrics["policy_calls"]
+    assert r.metrics["interventions"]["action_rejected"] == calls
+    assert np.ptp(r.series["probe_x_m"]) < 1e-4 and np.ptp(r.series["probe_y_m"]) < 1e-4
+    slow = Press(dx=0.003, sleep_s=0.03)
+    r = run_episode(slow, EpisodeSpec(**{**SHORT, "max_duration_s": 0.6}), controller="hybrid",
+                    safety=SafetyLimits(deadline_s=0.01))
+    assert r.metrics["interventions"]["deadline"] == r.metrics["policy_calls"] >= 2
+    assert r.metrics["policy_latency_ms"]["median"] >= 30.0
+    assert np.ptp(r.series["probe_y_m"]) < 1e-4
+
+
+def test_a_protective_stop_ends_the_episode_after_the_retract():
+    pusher = Press(dz=0.01)
+    pusher.infer_orig = pusher.infer
+    pusher.infer = lambda obs: {"actions": np.tile([0, 0, 0.01, 0, 0, 0], (5, 1))}  # ignores the force
+    r = run_episode(pusher, EpisodeSpec(**{**SHORT, "max_duration_s": 8.0}), controller="position",
+                    safety=SafetyLimits(soft_force_n=25.0))
+    m = r.metrics
+    assert m["stop_reason"] == "protective_stop" and m["protective_stops"] == 1 and not r.success
+    assert 25.0 <= m["force_peak_n"] < 32.0
+    assert r.series["tick_normal_force"][-1] < 1.0  # retracted off the skin
+    assert m["time_above_15n_s"] > 0.0
+
+
+def test_success_is_the_plane_held_one_second_in_band_and_episodes_are_reproducible():
+    from scenarios.policies.registry import make_policy
+
+    runs = [run_episode(make_policy("expert"), EpisodeSpec(task=1, subject=0, seed=3), controller="hybrid")
+            for _ in range(2)]
+    r = runs[0]
+    assert r.success and r.stop_reason == "success"
+    k = r.metrics["timesteps"]
+    assert k == len(r.series["t"]) - 1
+    tail = slice(k - 14, k + 1)  # 15 samples at 15 Hz: one second
+    assert r.series["plane_ok"][tail].all() and r.series["in_band"][tail].all() and r.series["stage"][tail].all()
+    assert not (r.series["plane_ok"][k - 15] and r.series["in_band"][k - 15] and r.series["stage"][k - 15])
+    np.testing.assert_array_equal(runs[0].series["tick_normal_force"], runs[1].series["tick_normal_force"])
+
+
+def test_setup_errors_name_the_valid_options():
+    from scenarios.episode_setup import EpisodeSetupError
+
+    with pytest.raises(EpisodeSetupError, match="lying position"):
+        run_episode(Press(), EpisodeSpec(task=1, subject=0, lying_position="sideways"))
+    with pytest.raises(EpisodeSetupError, match="start_direction"):
+        run_episode(Press(), EpisodeSpec(task=1, subject=0, start_direction=9))
+    with pytest.raises(spec.UnknownNameError, match="controller"):
+        run_episode(Press(), EpisodeSpec(task=1, subject=0, max_duration_s=0.1), controller="servo")
