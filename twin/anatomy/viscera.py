@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from twin.anatomy.labels import LABELS as L
-from twin.anatomy.organs import Capsule, Ellipsoid, axes_from, tube
+from twin.anatomy.organs import Ellipsoid, axes_from, tube
 from twin.anatomy.params import REF_FLOOR_M, AnatomyParams, Layout
 
 VERTEBRA_X_M = {"L5": -0.050, "L4": -0.015, "L3": 0.020, "L2": 0.055, "L1": 0.090, "T12": 0.125, "T11": 0.160,
@@ -55,8 +55,24 @@ def build_viscera(p: AnatomyParams, lay: Layout, top_ref_m: float) -> tuple[list
 
     # --- thorax: lung bases and heart above the diaphragm (they follow the diaphragm: group liver)
     for side in (-1, 1):
-        ell(L["lung"], (0.355, side * 0.075, 0.105), (0.15, 0.075, 0.085), group="liver", name="lung")
+        ell(L["lung"], (0.335, side * 0.08, 0.11), (0.155, 0.085, 0.09), group="liver", name="lung")
     ell(L["heart"], (0.29, 0.02, 0.13), (0.075, 0.06, 0.05), group="liver", name="heart")
+    # liver lobes (placed here so the diaphragm can be laid over them before the abdominal organs)
+    k, dx = p.liver_scale, p.liver_dx_m
+    right_lobe = np.array([0.140 + dx, -0.062, 0.118])
+    right_axes = np.array([0.080, 0.082, 0.080]) * k
+    right_rot = axes_from((1, 0, -0.12), (0, 1, 0))
+    kl = p.left_lobe_scale
+    left_lobe = np.array([0.150 + dx, 0.035, 0.158])
+    left_axes = np.array([0.050, 0.078, 0.030]) * kl
+    left_rot = axes_from((1, 0, 0), (0, 1, -0.2))
+    # diaphragm: a 6 mm muscular shell over the upper half of each lobe (the lower half is taken back by the
+    # abdominal cavity), with the lung bases above it
+    for centre, axes, rot in ((right_lobe, right_axes, right_rot), (left_lobe, left_axes, left_rot)):
+        ell(L["muscle"], centre, axes + 0.006, rot, "liver", "diaphragm")
+    for centre, axes, rot in ((right_lobe, right_axes, right_rot), (left_lobe, left_axes, left_rot)):
+        ell(L["soft_tissue"], centre - 0.45 * axes[0] * rot[:, 0], axes + np.array([0.0, 0.012, 0.012]), rot,
+            "liver", "below_diaphragm")
     # --- stomach with its gas bubble, bowel gas pockets
     ell(L["stomach"], (0.125, 0.068, 0.14), (0.055, 0.042, 0.035), name="stomach")
     ell(L["bowel_gas"], (0.13, 0.068, 0.163), (0.03, 0.025, 0.009), name="stomach_gas")
@@ -85,16 +101,10 @@ def build_viscera(p: AnatomyParams, lay: Layout, top_ref_m: float) -> tuple[list
     ell(L["pancreas"], (0.118, 0.070, 0.112), (0.014, 0.030, 0.010), axes_from((0.4, 1, -0.5), (1, 0, 0)),
         name="pancreas")
     # --- liver (right lobe dome under the right hemidiaphragm, left lobe across to the subxiphoid region)
-    k, dx = p.liver_scale, p.liver_dx_m
-    right_lobe = np.array([0.142 + dx, -0.062, 0.118])
-    ell(L["liver"], right_lobe, np.array([0.088, 0.082, 0.080]) * k, axes_from((1, 0, -0.12), (0, 1, 0)),
-        group="liver", name="liver_right_lobe")
+    ell(L["liver"], right_lobe, right_axes, right_rot, group="liver", name="liver_right_lobe")
     ell(L["liver"], (0.075 + dx, -0.088, 0.130), np.array([0.048, 0.050, 0.048]) * k, group="liver", name="liver")
     ell(L["liver"], (0.150 + dx, -0.012, 0.132), np.array([0.052, 0.050, 0.048]) * k, group="liver", name="liver")
-    kl = p.left_lobe_scale
-    left_lobe = np.array([0.150 + dx, 0.035, 0.158])
-    ell(L["liver"], left_lobe, np.array([0.050, 0.078, 0.030]) * kl, axes_from((1, 0, 0), (0, 1, -0.2)),
-        group="liver", name="liver_left_lobe")
+    ell(L["liver"], left_lobe, left_axes, left_rot, group="liver", name="liver_left_lobe")
     ell(L["gallbladder"], (0.070 + dx, -0.055, 0.150), (0.038, 0.014, 0.015), axes_from((1, 0.2, -0.4), (0, 1, 0)),
         group="liver", name="gallbladder")
     hv = (0.205 + dx, -0.020, 0.126)  # hepatic vein confluence at the IVC
@@ -165,7 +175,7 @@ def build_viscera(p: AnatomyParams, lay: Layout, top_ref_m: float) -> tuple[list
     marks["aorta_target"] = P((0.085, 0.8 * dy, aorta_z - 0.001))  # proximal abdominal aorta, coeliac–renal
     marks["aorta_radius"] = np.array([r])
     groups["aorta_target"] = "static"
-    marks["liver_dome"] = P(right_lobe + np.array([0.80 * 0.088 * k, 0.0, -0.012]))
+    marks["liver_dome"] = P(right_lobe + (right_axes[0] - 0.008) * right_rot[:, 0])
     groups["liver_dome"] = "liver"
     marks["left_lobe"] = P(left_lobe + np.array([0.0, -0.02, 0.0]))
     groups["left_lobe"] = "liver"

@@ -1,0 +1,76 @@
+"""Standard planes: geometry of the target pose, the plane error, the atlas prior."""
+
+import math
+
+import numpy as np
+import pytest
+
+from twin.anatomy import TOLERANCES, atlas_plane, make_subject, plane_error, standard_plane
+from twin.probe import DEFAULT_PROBE
+from twin.spec import UnknownNameError
+
+
+def _rot(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+@pytest.mark.parametrize("task_id", [1, 2, 3, 4, 5])
+def test_standard_plane_pose_touches_the_skin_and_has_zero_error(task_id):
+    s = make_subject(1)
+    plane = standard_plane(s, task_id)
+    T = plane.T_torso_probe
+    R = T[:3, :3]
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-9) and np.linalg.det(R) == pytest.approx(1.0)
+    # contact onset: the deepest point of the face lies on the skin (within 0.05 mm)
+    th = np.linspace(-DEFAULT_PROBE.half_sector, DEFAULT_PROBE.half_sector, 65)
+    face = np.concatenate([DEFAULT_PROBE.face_points(th, y) for y in (-0.01, 0.0, 0.01)])
+    d, _ = s.shape.signed_distance(face @ R.T + T[:3, 3])
+    assert abs(d.min()) < 5e-5
+    angle, offset = plane_error(s, task_id, T)
+    assert angle < 1e-6 and offset < 1e-9  # acos of a unit dot product: ~1e-8 rad of rounding
+    assert np.allclose(plane.normal, R[:, 1])
+
+
+def test_plane_error_measures_tilt_and_offset():
+    s = make_subject(2)
+    T = standard_plane(s, 1).T_torso_probe.copy()
+    tilted = T.copy()
+    tilted[:3, :3] = _rot(T[:3, 2], math.radians(20.0)) @ T[:3, :3]  # rotate about the probe axis
+    angle, _ = plane_error(s, 1, tilted)
+    assert angle == pytest.approx(math.radians(20.0), abs=1e-9)
+    moved = T.copy()
+    moved[:3, 3] += 0.007 * T[:3, 1]
+    assert plane_error(s, 1, moved)[1] == pytest.approx(0.007, abs=1e-9)
+
+
+def test_long_axis_view_error_ignores_rotation_about_the_kidney_axis():
+    s = make_subject(0)
+    T = standard_plane(s, 4).T_torso_probe.copy()
+    e = s.anatomy.landmarks["left_kidney_axis"]
+    centre = s.anatomy.landmarks["left_kidney_centre"]
+    R = _rot(e, math.radians(25.0))
+    turned = T.copy()
+    turned[:3, :3] = R @ T[:3, :3]
+    turned[:3, 3] = centre + R @ (T[:3, 3] - centre)
+    angle, offset = plane_error(s, 4, turned)
+    assert angle < 1e-6 and offset < 1e-6  # still a plane through the long axis
+    tilted = T.copy()
+    tilted[:3, :3] = _rot(T[:3, 2], math.radians(12.0)) @ T[:3, :3]
+    assert plane_error(s, 4, tilted)[0] > TOLERANCES[4].angle_rad
+
+
+def test_atlas_plane_is_a_prior_not_the_subjects_plane():
+    s = make_subject(6)  # obese
+    atlas = atlas_plane(4, s.body_type)
+    truth = standard_plane(s, 4)
+    gap = np.linalg.norm(atlas.T_torso_probe[:3, 3] - truth.T_torso_probe[:3, 3])
+    assert 1e-4 < gap < 0.06
+    assert atlas.subject_name == "atlas-obese"
+    assert atlas_plane(4, "obese") is atlas  # memoised on the population-mean subject
+
+
+def test_unknown_task_lists_valid_ids():
+    with pytest.raises(UnknownNameError, match="Valid: 1, 2, 3, 4, 5"):
+        standard_plane(make_subject(0), 9)

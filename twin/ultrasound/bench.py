@@ -1,0 +1,56 @@
+"""Timing of the B-mode synthesis (for ``forceu bench``): median milliseconds per frame on one core."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from twin.breathing import Breathing
+
+
+def time_render(n: int = 200, subject_id: int = 0, size: tuple[int, int] = (128, 128), force_n: float = 5.0,
+                warmup: int = 5) -> dict:
+    """Render ``n`` frames cycling over the five standard planes with breathing and small probe motions.
+
+    Returns:
+        dict with ``median_ms``, ``p90_ms``, ``mean_ms`` (wall clock), ``cpu_median_ms`` (this thread's CPU
+        time: the cost on one core, less sensitive to other processes on a shared machine),
+        ``black_median_ms`` (probe lifted, no coupling), ``n``, ``size``, ``subject``.
+    """
+    from twin.anatomy import make_subject, standard_plane
+    from twin.anatomy.planes import pose_at_force
+    from twin.ultrasound.simulator import UltrasoundSimulator
+
+    subject = make_subject(subject_id)
+    sim = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal"))
+    poses = [pose_at_force(subject, standard_plane(subject, t).T_torso_probe, force_n) for t in range(1, 6)]
+    rng = np.random.default_rng(0)
+    jitter = rng.normal(0.0, 0.002, (n + warmup, 3))
+    times, cpu = [], []
+    for k in range(n + warmup):
+        T = poses[k % 5].copy()
+        T[:3, 3] += jitter[k] - (jitter[k] @ T[:3, 2]) * T[:3, 2]  # slide on the skin, keep the press
+        t0, c0 = time.perf_counter(), time.thread_time()
+        sim.render(T, force_n, t_s=k / 15.0)
+        if k >= warmup:
+            times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
+    lifted = poses[0].copy()
+    lifted[:3, 3] -= 0.02 * lifted[:3, 2]
+    black = []
+    for _ in range(max(10, n // 10)):
+        t0 = time.perf_counter()
+        sim.render(lifted, 0.0)
+        black.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1e3
+    return {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)), "mean_ms": float(ms.mean()),
+            "cpu_median_ms": float(np.median(cpu) * 1e3),
+            "black_median_ms": float(np.median(black) * 1e3), "n": int(n), "size": list(size),
+            "subject": subject.name}
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(time_render(), indent=1))
