@@ -294,18 +294,33 @@ class ScannerWorld:
         """IK for a probe pose given in the torso frame (elbow kept within ±π)."""
         return self.kin.ik(self.T_base_torso @ T_torso_probe, "probe_tip", q0=self.q if q0 is None else q0)
 
-    def place_probe(self, T_torso_probe: np.ndarray, force_n: float = 5.0, settle_ticks: int = 100) -> bool:
-        """Teleport the arm so the probe presses with about ``force_n`` at a skin pose, then settle; return IK success."""
-        depth = self.subject.tissue.indentation_for(force_n) if force_n > 0 else -0.005  # lifted 5 mm
-        T = T_torso_probe.copy()
-        T[:3, 3] = T[:3, 3] + depth * T[:3, 2]
-        result = self.ik_torso(T)
-        for i, j in enumerate(self._arm_joints):
-            pb.resetJointState(self._robot, j, float(result.q[i]), 0.0, physicsClientId=self.client)
-        self.contact_model.reset()
-        self._skip_ticks = 0
-        self.command(q=result.q)
-        self.step(settle_ticks)
+    def place_probe(self, T_torso_probe: np.ndarray, force_n: float = 5.0, settle_ticks: int = 100,
+                    corrections: int = 3) -> bool:
+        """Teleport the arm so the probe presses with about ``force_n`` at a skin pose, then settle.
+
+        The first placement uses the tissue law's indentation for ``force_n``; the breathing lift of the wall
+        and the tilt of the face against the skin change the real indentation, so up to ``corrections`` passes
+        move the probe along its axis by the force error over the local stiffness. Returns IK success.
+        """
+        tissue = self.subject.tissue
+        depth = tissue.indentation_for(force_n) if force_n > 0 else -0.005  # lifted 5 mm
+        result = None
+        for attempt in range(1 + (corrections if force_n > 0 else 0)):
+            if attempt:
+                error = force_n - self.contact.normal_force_n
+                if abs(error) < 0.1:
+                    break
+                current = max(self.contact.indentation_m, 0.0)
+                depth += error / tissue.stiffness(current) if self.contact.in_contact else 0.002
+            T = T_torso_probe.copy()
+            T[:3, 3] = T[:3, 3] + depth * T[:3, 2]
+            result = self.ik_torso(T, q0=None if result is None else result.q)
+            for i, j in enumerate(self._arm_joints):
+                pb.resetJointState(self._robot, j, float(result.q[i]), 0.0, physicsClientId=self.client)
+            self.contact_model.reset()
+            self._skip_ticks = 0
+            self.command(q=result.q)
+            self.step(settle_ticks)
         return bool(result.success)
 
     def close(self) -> None:
