@@ -197,8 +197,10 @@ def pose_exp(increment: np.ndarray) -> np.ndarray:
     theta2 = float(w @ w)
     W = _hat(w)
     W2 = W @ W
-    if theta2 < 1e-12:  # Taylor series: no division by a vanishing angle
-        A, B, C = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0
+    if theta2 < 1e-6:  # Taylor series: no cancellation at small angles
+        A = 1.0 - theta2 / 6.0 + theta2 * theta2 / 120.0
+        B = 0.5 - theta2 / 24.0 + theta2 * theta2 / 720.0
+        C = 1.0 / 6.0 - theta2 / 120.0 + theta2 * theta2 / 5040.0
     else:
         theta = np.sqrt(theta2)
         A, B, C = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2, (theta - np.sin(theta)) / (theta2 * theta)
@@ -213,8 +215,8 @@ def pose_log(T: np.ndarray) -> np.ndarray:
     T = np.asarray(T, dtype=float)
     R, p = T[:3, :3], T[:3, 3]
     cos_theta = float(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0))
-    theta = float(np.arccos(cos_theta))
     axial = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    theta = float(np.arctan2(0.5 * np.linalg.norm(axial), cos_theta))  # atan2 keeps precision at small angles
     if theta < 1e-6:
         w = 0.5 * axial
     elif theta > np.pi - 1e-4:  # sin θ ≈ 0: the axis from the symmetric part
@@ -228,8 +230,8 @@ def pose_log(T: np.ndarray) -> np.ndarray:
         w = theta / (2.0 * np.sin(theta)) * axial
     W = _hat(w)
     theta2 = float(w @ w)
-    if theta2 < 1e-12:
-        D = 1.0 / 12.0
+    if theta2 < 1e-6:
+        D = 1.0 / 12.0 + theta2 / 720.0
     else:
         theta = np.sqrt(theta2)
         D = (1.0 - theta * np.sin(theta) / (2.0 * (1.0 - np.cos(theta)))) / theta2

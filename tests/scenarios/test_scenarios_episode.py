@@ -146,3 +146,24 @@ def test_setup_errors_name_the_valid_options():
         run_episode(Press(), EpisodeSpec(task=1, subject=0, start_direction=9))
     with pytest.raises(spec.UnknownNameError, match="controller"):
         run_episode(Press(), EpisodeSpec(task=1, subject=0, max_duration_s=0.1), controller="servo")
+
+
+def test_subscribers_see_the_episode():
+    class Counter:
+        def __init__(self):
+            self.started, self.steps, self.ended = None, [], None
+
+        def on_episode_start(self, episode, info):
+            self.started = (episode.task, info["body_type"], info["controller"])
+
+        def on_step(self, step):
+            self.steps.append((step["step"], step["stage"], step["done"]))
+
+        def on_episode_end(self, result):
+            self.ended = result.stop_reason
+
+    counter, silent = Counter(), object()  # a subscriber may define any subset of the hooks
+    r = run_episode(Press(), EpisodeSpec(**{**SHORT, "max_duration_s": 1.0}), controller="hybrid",
+                    subscribers=(counter, silent))
+    assert counter.started == (1, "slim", "hybrid") and counter.ended == r.stop_reason == "time_limit"
+    assert [s[0] for s in counter.steps] == list(range(len(r.series["t"]))) and counter.steps[-1][2]

@@ -1,0 +1,159 @@
+"""The Controller protocol and the small types every 500 Hz controller shares.
+
+A controller sees a robot-state observation (``twin.world.RobotState``: time, joints, FT reading, measured probe
+pose — never the PyBullet client) and a :class:`Reference` sampled from the smoothed trajectory, and returns a
+:class:`JointCommand` like a UR accepts (servoj: joint positions with a velocity feed-forward; speedj: joint
+velocities) and a :class:`ControlStatus`. Inside the loop nothing raises: a failure is a status.
+
+Twists are ``(v; ω)`` [m/s, rad/s] in base_link axes at the probe_tip origin (Pinocchio's LOCAL_WORLD_ALIGNED,
+the frame of ``RobotKinematics.jacobian``) unless a name says ``local`` (probe_tip axes).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+import pinocchio as pin
+
+from twin.spec import SIM_DT
+
+if TYPE_CHECKING:  # the world imports PyBullet; controllers only read its RobotState
+    from twin.world import RobotState
+
+
+class InvalidGain(ValueError):
+    """A gain or limit outside its valid range; the message names it, the value and the range."""
+
+
+def check_gain(name: str, value: float, low: float, high: float = math.inf) -> float:
+    """Return ``value`` as float if ``low <= value <= high``, else raise InvalidGain naming it."""
+    value = float(value)
+    if not (low <= value <= high) or not math.isfinite(value):
+        raise InvalidGain(f"{name} must lie in [{low}, {high}], got {value}")
+    return value
+
+
+class Reference(NamedTuple):
+    """One tick of the smoothed trajectory.
+
+    Attributes:
+        T_base_probe: desired probe_tip pose in base_link (4×4).
+        twist: desired probe twist (v; ω) in base axes [m/s, rad/s], shape (6,).
+        force_n: normal-force target along the probe axis [N]; NaN when the chunk gave none.
+    """
+
+    T_base_probe: np.ndarray
+    twist: np.ndarray
+    force_n: float = math.nan
+
+
+class JointCommand(NamedTuple):
+    """A UR-style joint command.
+
+    Attributes:
+        q: joint position target [rad] (servoj), or None for a pure velocity command (speedj).
+        qd: joint velocity [rad/s]: feed-forward with ``q``, the target without it.
+    """
+
+    q: np.ndarray | None
+    qd: np.ndarray
+
+
+class ControlStatus(NamedTuple):
+    """What happened this tick. ``code`` is ``ok`` or a short name (``infeasible``, ``saturated``, ...)."""
+
+    ok: bool
+    code: str = "ok"
+    detail: str = ""
+
+
+OK = ControlStatus(True)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A 500 Hz low-level controller."""
+
+    name: str
+
+    def reset(self, state: RobotState) -> None:
+        """Forget internal state (integrators, filters, commanded joints) and start from ``state``."""
+
+    def compute(self, state: RobotState, ref: Reference) -> tuple[JointCommand, ControlStatus]:
+        """Return the joint command for this tick and its status; never raises inside the loop."""
+
+    def chunk_anchor(self, T_base_measured: np.ndarray, T_base_reference: np.ndarray) -> np.ndarray:
+        """Optional: the pose a new chunk's increments start from (default: the measured pose, the action
+        convention's T_0). A compliant controller whose probe rests at an intended offset from its reference
+        returns the reference where that offset lies, so the offset is not re-applied with every chunk."""
+
+    def sync(self, q: np.ndarray) -> None:
+        """Continue any commanded joint state from joints ``q`` [rad] (the supervisor overrode a command)."""
+
+
+def hold_command(state: RobotState) -> JointCommand:
+    """Stand still where the robot is (the safe command of a failed tick)."""
+    return JointCommand(state.q.copy(), np.zeros(6))
+
+
+def pose_error(T_base_ref: np.ndarray, T_base_probe: np.ndarray) -> np.ndarray:
+    """(p_ref − p; log(R_ref R^T)) in base axes [m, rad]: the twist that moves the probe onto the reference."""
+    err = np.empty(6)
+    err[:3] = T_base_ref[:3, 3] - T_base_probe[:3, 3]
+    err[3:] = pin.log3(T_base_ref[:3, :3] @ T_base_probe[:3, :3].T)
+    return err
+
+
+def to_local(R_base_probe: np.ndarray, twist_base: np.ndarray) -> np.ndarray:
+    """A base-axes twist expressed in probe axes."""
+    out = np.empty(6)
+    out[:3] = R_base_probe.T @ twist_base[:3]
+    out[3:] = R_base_probe.T @ twist_base[3:]
+    return out
+
+
+def to_base(R_base_probe: np.ndarray, twist_local: np.ndarray) -> np.ndarray:
+    """A probe-axes twist expressed in base axes."""
+    out = np.empty(6)
+    out[:3] = R_base_probe @ twist_local[:3]
+    out[3:] = R_base_probe @ twist_local[3:]
+    return out
+
+
+def damped_joint_velocity(J: np.ndarray, twist: np.ndarray, damping: float = 1e-4) -> np.ndarray:
+    """Damped least squares q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ twist: exact away from singularities, bounded near them."""
+    JJt = J @ J.T
+    JJt[np.diag_indices(6)] += damping
+    return J.T @ np.linalg.solve(JJt, twist)
+
+
+def scale_to_limit(qd: np.ndarray, v_limit: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Scale q̇ uniformly (direction kept) so that |q̇_i| ≤ v_limit_i; return (q̇, whether it was scaled)."""
+    ratio = float(np.max(np.abs(qd) / v_limit))
+    if ratio <= 1.0:
+        return qd, False
+    return qd / ratio, True
+
+
+class ForceFilter:
+    """First-order low-pass of the probe-axis force at 500 Hz (the FT reading is a 100 Hz held sample + noise).
+
+    Args:
+        cutoff_hz: −3 dB frequency [Hz].
+    """
+
+    def __init__(self, cutoff_hz: float = 25.0, dt_s: float = SIM_DT):
+        check_gain("cutoff_hz", cutoff_hz, 0.1, 0.5 / dt_s)
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+        self.value = 0.0
+
+    def reset(self, value_n: float = 0.0) -> None:
+        """Restart the filter at ``value_n``."""
+        self.value = float(value_n)
+
+    def update(self, sample_n: float) -> float:
+        """Feed one sample [N]; return the filtered force [N]."""
+        self.value += self.alpha * (sample_n - self.value)
+        return self.value

@@ -1,0 +1,138 @@
+"""Hybrid force/position control (Raibert & Craig 1981) in the probe frame, through servoj.
+
+The probe's z axis (out of the face, into the tissue) is force controlled; x, y and the three rotations are
+position controlled. In probe axes, with S = diag(1, 1, 0, 1, 1, 1) selecting the position-controlled directions:
+
+    v_local = S (ẋ_ref + K_p e)  +  (I − S) v_f,
+    v_f     = k_p ε + k_i ∫ε dt + Ḟ_d / k̂,     ε = F_d − F (filtered, positive = pressing)
+
+``v_f`` is a PI on the force error with a feed-forward of the target's rate through a nominal tissue stiffness
+k̂; it saturates at ``approach_speed`` into the tissue and ``retract_speed`` out of it. Anti-windup: the
+integrator only runs in contact, within ``integration_band_n`` of the target (so a set-point step is taken by
+the P term alone) and while the output is not saturated in the direction of the error; it is clamped to the
+output range. The velocity-level loop on a tissue of stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the
+normal tissue, 2.4 N/mm). The tissue's Hunt–Crossley damping c feeds the commanded speed straight into the force
+(∂F/∂v = F·c), a loop of gain k_p·F·c closed through the sensor delay; the force low-pass (8 Hz) keeps it stable
+up to the hard limit (measured: k_p = 0.006 with a 25 Hz filter rings at 14 N, 0.008 with 8 Hz does not).
+
+The joint velocities are integrated into a servoj target (a position-servoed robot holds gravity and contact
+loads without the velocity droop of speedj; measured here: P-only force control has no steady-state error
+through servoj and 0.15 N through speedj).
+
+Force mode (the z row force controlled) starts when the chunk gives a force target or the measured force exceeds
+``contact_on_n``; it ends when the chunk gives none and asks to lift the probe more than ``release_m`` above the
+measured pose (z position controlled again). Without a target the default set-point is held in contact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.base import (OK, ControlStatus, ForceFilter, JointCommand, Reference, check_gain,
+                              damped_joint_velocity, pose_error, scale_to_limit, to_base, to_local)
+from twin.kinematics import RobotKinematics
+from twin.spec import DEFAULT_FORCE_SETPOINT_N, HARD_FORCE_LIMIT_N, SIM_DT
+
+
+class HybridForceController:
+    """Raibert–Craig hybrid force/position control.
+
+    Args:
+        kinematics: the arm's Pinocchio model.
+        force_kp: proportional gain [m/s per N]; force_ki: integral gain [m/s per N·s].
+        nominal_stiffness_n_m: k̂ of the feed-forward Ḟ_d / k̂ [N/m].
+        position_gain, orientation_gain: K_p of the position-controlled directions [1/s].
+        approach_speed_m_s: largest force-mode speed into the tissue; retract_speed_m_s: out of it.
+        contact_on_n: measured force that starts force mode [N].
+        release_m: lift asked by a target-less reference that ends force mode [m].
+        setpoint_n: force held in contact when the chunk gives no target [N].
+        filter_hz: cutoff of the force low-pass [Hz].
+        integration_band_n: the integrator runs only within this force error [N].
+        joint_speed_limit_rad_s: per-joint bound of the command.
+        resync_rad: re-synchronise the servoj target to the measured joints beyond this gap [rad].
+    """
+
+    name = "hybrid"
+
+    def __init__(self, kinematics: RobotKinematics | None = None, force_kp: float = 0.008, force_ki: float = 0.02,
+                 nominal_stiffness_n_m: float = 2500.0, position_gain: float = 20.0, orientation_gain: float = 20.0,
+                 approach_speed_m_s: float = 0.02, retract_speed_m_s: float = 0.05, contact_on_n: float = 1.0,
+                 release_m: float = 0.01, setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, filter_hz: float = 8.0,
+                 integration_band_n: float = 1.0, joint_speed_limit_rad_s: float = 1.5, resync_rad: float = 0.05,
+                 dt_s: float = SIM_DT):
+        self.kin = kinematics or RobotKinematics()
+        self.kp_f = check_gain("force_kp", force_kp, 0.0, 0.02)
+        self.ki_f = check_gain("force_ki", force_ki, 0.0, 1.0)
+        self.k_nominal = check_gain("nominal_stiffness_n_m", nominal_stiffness_n_m, 10.0, 1e6)
+        self.kp_pos = check_gain("position_gain", position_gain, 0.0, 0.5 / dt_s)
+        self.kp_rot = check_gain("orientation_gain", orientation_gain, 0.0, 0.5 / dt_s)
+        self.v_in = check_gain("approach_speed_m_s", approach_speed_m_s, 1e-4, 0.2)
+        self.v_out = check_gain("retract_speed_m_s", retract_speed_m_s, 1e-4, 0.5)
+        self.contact_on = check_gain("contact_on_n", contact_on_n, 0.05, HARD_FORCE_LIMIT_N)
+        self.release = check_gain("release_m", release_m, 0.0, 0.2)
+        self.setpoint = check_gain("setpoint_n", setpoint_n, 0.0, HARD_FORCE_LIMIT_N)
+        self.band = check_gain("integration_band_n", integration_band_n, 0.0, HARD_FORCE_LIMIT_N)
+        self.v_limit = np.full(6, check_gain("joint_speed_limit_rad_s", joint_speed_limit_rad_s, 0.01, np.pi))
+        self.resync = check_gain("resync_rad", resync_rad, 1e-4, 1.0)
+        self.dt = dt_s
+        self._q_cmd: np.ndarray | None = None
+        self.filter = ForceFilter(filter_hz, dt_s)
+        self.gains = np.array([self.kp_pos] * 3 + [self.kp_rot] * 3)
+        self.reset_state()
+
+    def reset_state(self) -> None:
+        """Zero the integrator, the filter and the mode."""
+        self.integral = 0.0
+        self.force_mode = False
+        self._last_target = math.nan
+        self.filter.reset()
+        self.force_n = 0.0
+
+    def reset(self, state) -> None:
+        """Start from ``state`` (filter at its force, integrator empty, position mode)."""
+        self.reset_state()
+        self.filter.reset(state.normal_force_n)
+        self._q_cmd = state.q.copy()
+
+    def sync(self, q) -> None:
+        """Continue the servoj target from joints ``q`` [rad] (after the supervisor overrode a command)."""
+        self._q_cmd = np.array(q, dtype=float)
+
+    def force_velocity(self, target_n: float, force_n: float, in_contact: bool) -> float:
+        """The PI + feed-forward probe-axis speed [m/s] (positive into the tissue), updating the integrator."""
+        error = target_n - force_n
+        rate = 0.0 if math.isnan(self._last_target) else (target_n - self._last_target) / self.dt
+        self._last_target = target_n
+        unsat = self.kp_f * error + self.ki_f * self.integral + rate / self.k_nominal
+        v = min(self.v_in, max(-self.v_out, unsat))
+        saturated_same_way = (unsat > self.v_in and error > 0) or (unsat < -self.v_out and error < 0)
+        if in_contact and abs(error) < self.band and not saturated_same_way:
+            self.integral += error * self.dt
+            if self.ki_f > 0:  # clamp: the integral alone never exceeds the output range
+                self.integral = min(self.v_in / self.ki_f, max(-self.v_out / self.ki_f, self.integral))
+        return v
+
+    def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
+        """One tick: probe-axis force control, pose control in the other five directions."""
+        T, J = self.kin.forward_and_jacobian(state.q)
+        R = T[:3, :3]
+        force = self.filter.update(state.normal_force_n)
+        self.force_n = force
+        has_target = not math.isnan(ref.force_n)
+        local = to_local(R, ref.twist + self.gains * pose_error(ref.T_base_probe, T))
+        if has_target or force > self.contact_on:
+            self.force_mode = True
+        elif self.force_mode and local[2] < -self.kp_pos * self.release:  # the reference lifts away
+            self.force_mode = False
+            self.integral, self._last_target = 0.0, math.nan
+        if self.force_mode:
+            target = ref.force_n if has_target else self.setpoint
+            local[2] = self.force_velocity(target, force, force > 0.5 * self.contact_on)
+        qd, scaled = scale_to_limit(damped_joint_velocity(J, to_base(R, local)), self.v_limit)
+        if self._q_cmd is None or float(np.max(np.abs(self._q_cmd - state.q))) > self.resync:
+            self._q_cmd = state.q.copy()
+        self._q_cmd = self._q_cmd + qd * self.dt
+        return JointCommand(self._q_cmd.copy(), qd), (ControlStatus(True, "saturated", "joint speed limit")
+                                                      if scaled else OK)

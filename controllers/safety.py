@@ -1,0 +1,256 @@
+"""The safety supervisor: wraps any controller and filters its joint commands, and vets chunks and latencies.
+
+Per tick, in order (each intervention is counted by kind, as events — a condition becoming active — and ticks):
+
+1. **Protective stop** (``protective_stop``): the FT reading reaches the hard limit (25 N) → latched at this very
+   tick: the command becomes a retract along the probe axis (−z of probe_tip) at ``retract_speed`` until the probe
+   is ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.
+2. **Non-finite command** (``non_finite_command``) → hold.
+3. **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on, the probe-axis speed
+   into the tissue may not exceed ``k_b · (F_soft − F)`` (``soft_barrier_m_s_per_n``; 1.5 cm/s at 7.5 N, zero
+   at the limit, a retreat of at most 1 cm/s above it). A continuous bound rather than a switch: a
+   position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
+   (measured: 13–28 N) each time it let go.
+4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
+   outward components of the commanded velocity are removed.
+5. **Probe speed** (``probe_speed``) and **joint speed** (``joint_speed``) → the command is scaled down.
+6. **Joint position** (``joint_limit``): a target beyond a limit (minus a margin) is clamped, that joint stopped.
+
+Before a chunk is used: ``check_chunk`` rejects non-finite or out-of-range increments and force targets
+(``action_rejected``), ``check_latency`` a policy answer later than the deadline (``deadline``); the runner then
+holds. While the supervisor overrides a servoj command it integrates its own joint target from the safe joint
+velocity (re-targeting to the measured joints each tick would let a loaded arm creep), and re-synchronises the
+wrapped controller to that target (``sync``), so the controller does not jump when the intervention ends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.base import (ControlStatus, JointCommand, Reference, check_gain, damped_joint_velocity,
+                              hold_command)
+from twin.kinematics import RobotKinematics
+from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
+
+UR7E_REACH_M = 0.85
+SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (DESIGN §3)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Thresholds of the supervisor (forces [N], distances [m], angles [rad], speeds per second, times [s])."""
+
+    hard_force_n: float = HARD_FORCE_LIMIT_N
+    soft_force_n: float = SOFT_FORCE_LIMIT_N
+    retract_distance_m: float = 0.02
+    retract_speed_m_s: float = 0.03
+    joint_margin_rad: float = 0.01
+    joint_speed_rad_s: float = 2.0
+    probe_speed_m_s: float = 0.25
+    max_step_m: float = 0.02  # one 15 Hz increment: 0.3 m/s
+    max_step_rad: float = 0.3
+    max_force_target_n: float = SOFT_FORCE_LIMIT_N
+    deadline_s: float = 1.0
+    reach_margin_m: float = 0.03
+    soft_barrier_m_s_per_n: float = 0.002
+
+    def __post_init__(self):
+        check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)
+        check_gain("hard_force_n", self.hard_force_n, 1.0, 300.0)
+        check_gain("joint_speed_rad_s", self.joint_speed_rad_s, 0.01, math.pi)
+        check_gain("deadline_s", self.deadline_s, 1e-3)
+        for name in ("retract_distance_m", "retract_speed_m_s", "probe_speed_m_s", "max_step_m", "max_step_rad"):
+            check_gain(name, getattr(self, name), 1e-6)
+
+
+class Workspace(NamedTuple):
+    """An axis-aligned box in base_link that the probe_tip must stay in [m]."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+class SafetySupervisor:
+    """A Controller that wraps another and makes its commands safe (see the module docstring).
+
+    Args:
+        controller: the wrapped controller.
+        kinematics: the arm's model (defaults to the controller's).
+        limits: thresholds; workspace: optional box for the probe in base_link.
+
+    Attributes:
+        interventions: events per kind; intervention_ticks: ticks per kind; protective_stops: latched stops;
+        stopped: a protective stop is active; retracted: its retract is complete.
+    """
+
+    def __init__(self, controller, kinematics: RobotKinematics | None = None, limits: SafetyLimits | None = None,
+                 workspace: Workspace | None = None, dt_s: float = SIM_DT):
+        self.controller = controller
+        self.kin = kinematics or getattr(controller, "kin", None) or RobotKinematics()
+        self.limits = limits or SafetyLimits()
+        self.workspace = workspace
+        self.dt = dt_s
+        self._lo = self.kin.q_lower + self.limits.joint_margin_rad
+        self._hi = self.kin.q_upper - self.limits.joint_margin_rad
+        self.interventions: dict[str, int] = {}
+        self.intervention_ticks: dict[str, int] = {}
+        self._active: set[str] = set()
+        self.protective_stops = 0
+        self.stopped = self.retracted = False
+
+    @property
+    def name(self) -> str:
+        """The wrapped controller's name."""
+        return self.controller.name
+
+    def chunk_anchor(self, T_base_measured: np.ndarray, T_base_reference: np.ndarray) -> np.ndarray:
+        """The wrapped controller's chunk anchor (the measured pose unless it defines one)."""
+        anchor = getattr(self.controller, "chunk_anchor", None)
+        return T_base_measured if anchor is None else anchor(T_base_measured, T_base_reference)
+
+    def reset(self, state) -> None:
+        """Clear the stop and the counters; reset the wrapped controller."""
+        self.controller.reset(state)
+        self.interventions, self.intervention_ticks, self._active = {}, {}, set()
+        self.protective_stops = 0
+        self.stopped = self.retracted = False
+        self._hold_q = None
+        self._q_target = None  # the supervisor's own servoj target while it overrides
+
+    # ------------------------------------------------------------------ counting
+    def _count(self, kinds: set[str]) -> None:
+        for kind in kinds:
+            self.intervention_ticks[kind] = self.intervention_ticks.get(kind, 0) + 1
+            if kind not in self._active:
+                self.interventions[kind] = self.interventions.get(kind, 0) + 1
+        self._active = kinds
+
+    def count_event(self, kind: str) -> None:
+        """Count one intervention outside the tick filter (chunk rejections, deadlines)."""
+        self.interventions[kind] = self.interventions.get(kind, 0) + 1
+
+    # ------------------------------------------------------------------ chunks and latencies
+    def check_chunk(self, actions: np.ndarray, force_targets: np.ndarray | None = None) -> str | None:
+        """Return None if a chunk is acceptable, else the reason (and count ``action_rejected``)."""
+        a = np.asarray(actions, dtype=float)
+        reason = None
+        if a.ndim != 2 or a.shape[1] != 6 or not np.all(np.isfinite(a)):
+            reason = "non-finite or malformed increments"
+        elif np.max(np.linalg.norm(a[:, :3], axis=1)) > self.limits.max_step_m:
+            reason = f"a translation step exceeds {self.limits.max_step_m} m"
+        elif np.max(np.linalg.norm(a[:, 3:], axis=1)) > self.limits.max_step_rad:
+            reason = f"a rotation step exceeds {self.limits.max_step_rad} rad"
+        elif force_targets is not None:
+            f = np.asarray(force_targets, dtype=float)
+            if not np.all(np.isfinite(f)) or np.any(f < 0) or np.any(f > self.limits.max_force_target_n):
+                reason = f"force targets outside [0, {self.limits.max_force_target_n}] N"
+        if reason is not None:
+            self.count_event("action_rejected")
+        return reason
+
+    def check_latency(self, latency_s: float) -> bool:
+        """True if a policy answer came within the deadline; else count ``deadline`` and return False."""
+        if latency_s > self.limits.deadline_s:
+            self.count_event("deadline")
+            return False
+        return True
+
+    # ------------------------------------------------------------------ the tick
+    def _retract(self, state, T: np.ndarray, J: np.ndarray) -> JointCommand:
+        if not self.retracted:
+            moved = float(self._stop_axis @ (self._stop_point - T[:3, 3]))
+            if moved >= self.limits.retract_distance_m:
+                self.retracted, self._hold_q = True, state.q.copy()
+        if self.retracted:
+            return JointCommand(self._hold_q.copy(), np.zeros(6))
+        twist = np.zeros(6)
+        twist[:3] = -self.limits.retract_speed_m_s * T[:3, 2]
+        return JointCommand(None, damped_joint_velocity(J, twist))
+
+    def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
+        """The wrapped controller's command for this tick, made safe."""
+        lim = self.limits
+        T, J = self.kin.forward_and_jacobian(state.q)
+        force = state.normal_force_n
+        if not self.stopped and force >= lim.hard_force_n:
+            self.stopped, self.protective_stops = True, self.protective_stops + 1
+            self._stop_point, self._stop_axis = T[:3, 3].copy(), T[:3, 2].copy()
+        if self.stopped:
+            self._count({"protective_stop"})
+            return self._retract(state, T, J), ControlStatus(False, "protective_stop", f"force {force:.1f} N")
+        cmd, status = self.controller.compute(state, ref)
+        kinds: set[str] = set()
+        qd = np.asarray(cmd.qd, dtype=float)
+        if not np.all(np.isfinite(qd)) or (cmd.q is not None and not np.all(np.isfinite(cmd.q))):
+            self._count({"non_finite_command"})
+            self._sync(state.q)
+            return hold_command(state), ControlStatus(False, "non_finite_command")
+        # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
+        # the target's sub-micrometre lead over the measured joints is no intent of its own)
+        qd_eff = qd
+        v = J @ qd_eff
+        z = T[:3, 2]
+        change = np.zeros(3)
+        v_allowed = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
+        v_in = float(z @ v[:3])
+        if force >= 0.5 * lim.soft_force_n and v_in > v_allowed:
+            change -= (v_in - v_allowed) * z
+            kinds.add("soft_force")
+        p_next = T[:3, 3] + (v[:3] + change) * self.dt
+        outward = self._outward(T[:3, 3], p_next)
+        for axis in outward:
+            comp = float(axis @ (v[:3] + change))
+            if comp > 0.0:
+                change -= comp * axis
+                kinds.add("workspace")
+        speed = float(np.linalg.norm(v[:3] + change))
+        scale = 1.0
+        if speed > lim.probe_speed_m_s:
+            scale, _ = lim.probe_speed_m_s / speed, kinds.add("probe_speed")
+        if kinds - {"probe_speed"}:
+            twist = v.copy()
+            twist[:3] += change
+            qd_eff = damped_joint_velocity(J, twist, damping=1e-8)
+        qd_eff = qd_eff * scale
+        ratio = float(np.max(np.abs(qd_eff))) / lim.joint_speed_rad_s
+        if ratio > 1.0:
+            qd_eff, _ = qd_eff / ratio, kinds.add("joint_speed")
+        q_next = state.q + qd_eff * self.dt
+        beyond = (q_next < self._lo) | (q_next > self._hi)
+        if beyond.any():
+            qd_eff = np.where(beyond, 0.0, qd_eff)
+            kinds.add("joint_limit")
+        self._count(kinds)
+        if not kinds:
+            self._q_target = None
+            return cmd, status
+        q_target = None
+        if cmd.q is not None:
+            start = state.q if self._q_target is None else self._q_target
+            q_target = self._q_target = np.clip(start + qd_eff * self.dt, self._lo, self._hi)
+        self._sync(state.q if q_target is None else q_target)
+        return JointCommand(q_target, qd_eff), ControlStatus(status.ok, status.code if not status.ok else
+                                                             "safety_" + "+".join(sorted(kinds)), status.detail)
+
+    def _outward(self, p: np.ndarray, p_next: np.ndarray) -> list[np.ndarray]:
+        """Unit directions (base axes) in which p_next leaves the workspace box or the reach sphere."""
+        out = []
+        if self.workspace is not None:
+            for i in range(3):
+                if p_next[i] > self.workspace.upper[i]:
+                    out.append(np.eye(3)[i])
+                elif p_next[i] < self.workspace.lower[i]:
+                    out.append(-np.eye(3)[i])
+        r = p_next - np.array([0.0, 0.0, SHOULDER_HEIGHT_M])
+        if float(np.linalg.norm(r)) > UR7E_REACH_M - self.limits.reach_margin_m:
+            out.append(r / np.linalg.norm(r))
+        return out
+
+    def _sync(self, q: np.ndarray) -> None:
+        sync = getattr(self.controller, "sync", None)
+        if sync is not None:
+            sync(q)

@@ -1,0 +1,172 @@
+"""The classical scanners' standard-plane search: from the atlas prior, guided by the image-based plane quality.
+
+The scanner knows the population atlas plane of the task (``atlas_plane``), not the subject's own plane. It
+lands there, sweeps the imaging plane through the region like a sonographer does (an elevation slide over
+±``sweep_m``, out and back, recording the quality frame by frame) and moves to where the quality was best
+(the mean over ``SWEEP_BIN_M`` bins of both passes, which averages out part of the breathing). Then it
+maximises the image-based quality ``visible_frac`` (the visible share of the target's expected section in the
+segmented frame) over five probe-frame parameters around the atlas pose:
+
+    T_torso_goal = T_atlas · Trans(sx, sy, 0) · Rz(yaw) · Rx(fan) · Ry(rock)
+
+sy (elevation slide), fan (tilt about the array) and yaw (rotation about the beam) move the imaging plane;
+sx (slide along the array) and rock (in-plane tilt) move the view within it. The optimiser is a compass
+(pattern) search: for each parameter in turn it tries a step one way, then the other, keeps an improving move
+(and tries again further), and halves the step after both sides fail; a candidate's score is the mean quality
+over ``measure_steps`` frames after the probe has reached it and ``settle_steps`` frames have passed (the
+image and the force settle). When every step is at its minimum the scanner dwells on the best pose; if the
+quality then falls below ``regress_frac`` of the best for a while (the patient moved) it searches again.
+The probe-axis depth is left to the force loop throughout.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.scanners import keys as K
+from controllers.scanners.base import ScannerPhases, increments_towards, local_pose, normal_force, probe_pose
+from twin.spec import DEFAULT_FORCE_SETPOINT_N
+
+PARAMS = ("sy", "fan", "yaw", "sx", "rock")
+SWEEP_BIN_M = 0.003
+INITIAL_STEP = np.array([0.003, np.radians(5.0), np.radians(6.0), 0.008, np.radians(5.0)])
+MIN_STEP = np.array([0.001, np.radians(1.25), np.radians(1.5), 0.002, np.radians(1.25)])
+MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radians(25.0)])
+
+
+def goal_pose(T_atlas: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """T_torso_probe of search parameters p = (sy, fan, yaw, sx, rock) around the atlas pose."""
+    return T_atlas @ local_pose(dx=p[3], dy=p[0], yaw=p[2], fan=p[1], rock=p[4])
+
+
+class PlaneSearchScanner(ScannerPhases):
+    """Approach → contact → sweep → compass search of the plane quality → dwell (see the module docstring).
+
+    Args:
+        force_setpoint_n: the contact force the chunks ask for [N].
+        search_speed_m_s, search_speed_rad_s: probe speeds while searching.
+        settle_steps_search, measure_steps: frames waited and averaged per candidate.
+        regress_frac: dwell → search again when the quality stays below this share of the best.
+        sweep_m: half-range of the elevation sweep [m] (0: no sweep).
+    """
+
+    controller = "hybrid"
+
+    def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, search_speed_m_s: float = 0.015,
+                 search_speed_rad_s: float = 0.25, settle_steps_search: int = 2, measure_steps: int = 3,
+                 regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02):
+        if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
+            raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
+        self.sweep_m = float(sweep_m)
+        self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
+        self.settle_search, self.measure_steps = int(settle_steps_search), int(measure_steps)
+        self.regress_frac = float(regress_frac)
+        super().__init__(force_setpoint_n, approach_speed_m_s=approach_speed_m_s)
+
+    def reset(self) -> None:
+        """Start over: approach, then a fresh search."""
+        super().reset()
+        self._restart_search()
+        self.evaluations = 0
+
+    def _restart_search(self) -> None:
+        self.p = np.zeros(5)  # accepted parameters
+        self.step = INITIAL_STEP.copy()
+        self.best = -1.0
+        self.axis, self.sign, self.tried_other = 0, 1.0, False
+        self.candidate = self.p.copy()
+        self.scores: list[float] = []
+        self.wait = 0
+        self.low_steps = 0
+        self.sweep_targets = [-self.sweep_m, self.sweep_m] if self.sweep_m > 0 else []
+        self.sweep_samples: list[tuple[float, float]] = []  # (elevation offset from the atlas [m], quality)
+
+    # ------------------------------------------------------------------ the compass search
+    def _next_candidate(self) -> None:
+        """Choose the next candidate after the current one was scored."""
+        score = float(np.mean(self.scores))
+        self.evaluations += 1
+        if self.best < 0.0:  # the starting pose
+            self.best = score
+        elif score > self.best + 0.01:
+            self.best, self.p = score, self.candidate.copy()
+            self.tried_other = True  # an improvement: keep this direction, do not flip
+        elif not self.tried_other:
+            self.sign, self.tried_other = -self.sign, True
+        else:
+            self.step[self.axis] *= 0.5
+            self.axis, self.sign, self.tried_other = (self.axis + 1) % 5, 1.0, False
+        if np.all(self.step < MIN_STEP):
+            self.goto("dwell")
+            self.candidate = self.p.copy()
+            return
+        while self.step[self.axis] < MIN_STEP[self.axis]:
+            self.axis = (self.axis + 1) % 5
+        c = self.p.copy()
+        c[self.axis] = np.clip(c[self.axis] + self.sign * self.step[self.axis], -MAX_OFFSET[self.axis],
+                               MAX_OFFSET[self.axis])
+        self.candidate = c
+        self.scores, self.wait = [], 0
+
+    def _search_chunk(self, obs: dict[str, Any]) -> dict[str, Any]:
+        T_now = probe_pose(obs)
+        T_base_torso = np.asarray(obs[K.T_BASE_TORSO], float)
+        T_goal = T_base_torso @ goal_pose(np.asarray(obs[K.ATLAS_PLANE], float), self.candidate)
+        actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
+                                               lateral=True)
+        quality = float(obs[K.PLANE_QUALITY]["visible_frac"])
+        if self.phase == "search" and lin < 0.0015 and ang < 0.02:  # the probe is at the candidate
+            self.wait += 1
+            if self.wait > self.settle_search:
+                self.scores.append(quality)
+            if len(self.scores) >= self.measure_steps:
+                self._next_candidate()
+        elif self.phase == "dwell":
+            self.low_steps = self.low_steps + 1 if quality < self.regress_frac * self.best else 0
+            if self.low_steps > 15:
+                self._restart_search()
+                self.goto("search")
+        return self.keeper.apply(actions, normal_force(obs))
+
+    def _sweep_chunk(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """Slide in elevation to each sweep end in turn, recording (offset, quality); then pick the best offset."""
+        T_now = probe_pose(obs)
+        T_base_torso = np.asarray(obs[K.T_BASE_TORSO], float)
+        T_atlas = np.asarray(obs[K.ATLAS_PLANE], float)
+        offset = float((np.linalg.inv(T_base_torso @ T_atlas) @ T_now)[1, 3])
+        self.sweep_samples.append((offset, float(obs[K.PLANE_QUALITY]["visible_frac"])))
+        target = np.zeros(5)
+        target[0] = self.sweep_targets[0]
+        T_goal = T_base_torso @ goal_pose(T_atlas, target)
+        actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
+                                               lateral=True)
+        if lin < 0.0015 and ang < 0.02:
+            self.sweep_targets.pop(0)
+            if not self.sweep_targets:
+                self.p = np.zeros(5)
+                self.p[0] = self._best_sweep_offset()
+                self.candidate = self.p.copy()
+                self.goto("search")
+        return self.keeper.apply(actions, normal_force(obs))
+
+    def _best_sweep_offset(self) -> float:
+        """Centre of the bin of elevation offsets with the highest mean quality over the sweep."""
+        y, q = np.array(self.sweep_samples).T
+        bins = np.round(y / SWEEP_BIN_M).astype(int)
+        means = {b: float(q[bins == b].mean()) for b in np.unique(bins)}
+        best = max(means, key=lambda b: (means[b], -abs(b)))  # ties: the bin nearest the atlas
+        return float(np.clip(best * SWEEP_BIN_M, -MAX_OFFSET[0], MAX_OFFSET[0]))
+
+    def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The next chunk: approach, contact, sweep, search or dwell."""
+        chunk = self.approach_and_contact(obs) if self.phase in ("approach", "contact", "settle") else None
+        if chunk is not None:
+            return chunk
+        if self.phase == "settle":
+            self.goto("sweep" if self.sweep_targets else "search")
+        self.steps_in_phase += 1
+        if self.phase == "sweep":
+            return self._sweep_chunk(obs)
+        return self._search_chunk(obs)

@@ -1,0 +1,240 @@
+"""``forceu run``: one episode of a policy on a task and subject, ending on success (standard plane held ≥ 1 s
+with the force in band), the time limit or a protective stop.
+
+    forceu run --policy hybrid --task 2 --subject 3 --seed 0 [--controller admittance] [--json] [--out DIR]
+
+Several tasks and subjects (``--task 1 2 3 4 5 --subject 0-9``) run every pair, one JSON line each with
+``--json`` and a success count at the end (``--workers N`` processes; ``--start-direction cycle`` uses
+direction (subject + task) mod 8 per pair).
+
+The controller defaults to the policy's own (``controller`` attribute of the classical scanners) or
+``position``. ``--out DIR`` writes ``series.npz`` (every series), ``series.csv`` (the 15 Hz series),
+``metrics.json`` and ``force.png`` (the probe-axis force over time with the 3–8 N band and the set-point).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin import spec
+
+JSON_KEYS = ("success", "timesteps", "force_mean_n", "force_std_n", "force_rmse_n", "force_peak_n",
+             "force_in_band_frac", "protective_stops")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``forceu run``."""
+    from controllers import CONTROLLERS
+
+    parser.add_argument("--policy", required=True, help="policy name: hybrid, admittance, expert, vla:PATH, "
+                        "module:Class, an installed plug-in, or ws://host:port")
+    parser.add_argument("--task", required=True, nargs="+", help="task id 1-5 or name (several: every pair)")
+    parser.add_argument("--subject", required=True, nargs="+", type=_subjects, metavar="ID",
+                        help="subject id (0-9 training pool, >= 10 held out), or a range like 0-9")
+    parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    parser.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
+                        help="low-level controller (default: the policy's own, else position)")
+    parser.add_argument("--body-type", choices=spec.BODY_TYPES, default=None, help="override the subject's")
+    parser.add_argument("--lying-position", choices=sorted(spec.LYING_POSITIONS), default="nominal")
+    parser.add_argument("--start-direction", type=_direction, default=0, metavar="D",
+                        help="approach direction 0-7, or 'cycle': (subject + task) mod 8 (default 0)")
+    parser.add_argument("--workers", type=int, default=1, help="processes for several episodes (default 1)")
+    parser.add_argument("--breathing", choices=("none", "normal", "deep"), default="normal")
+    parser.add_argument("--patient-shift", type=float, default=None, metavar="M",
+                        help="the patient slides this far along the bed mid-scan [m]")
+    parser.add_argument("--max-duration", type=float, default=None, metavar="S", help="time limit [s]")
+    parser.add_argument("--force-setpoint", type=float, default=spec.DEFAULT_FORCE_SETPOINT_N, metavar="N")
+    parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
+    parser.add_argument("--out", default=None, metavar="DIR", help="write the time series and force.png here")
+
+
+def _subjects(text: str) -> list[int]:
+    lo, sep, hi = text.partition("-")
+    try:
+        ids = list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"subject must be an id or a range like 0-9, got {text!r}") from None
+    if not ids or min(ids) < 0:
+        raise argparse.ArgumentTypeError(f"subject ids must be >= 0, got {text!r}")
+    return ids
+
+
+def _direction(text: str) -> int | str:
+    if text == "cycle":
+        return text
+    if text.isdigit() and int(text) in spec.START_DIRECTIONS:
+        return int(text)
+    raise argparse.ArgumentTypeError(f"start direction must be 0-7 or 'cycle', got {text!r}")
+
+
+def _policy(name: str):
+    from scenarios.policies.registry import make_policy
+
+    return make_policy(name)
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_outputs(result, out_dir: Path) -> list[Path]:
+    """Write series.npz, series.csv, metrics.json and force.png of an EpisodeResult; return the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    series = result.series
+    np.savez_compressed(out_dir / "series.npz", **series)
+    cols = [k for k, v in series.items() if not k.startswith("tick_") and len(v) == len(series["t"])]
+    table = np.column_stack([np.asarray(series[k], float) for k in cols])
+    np.savetxt(out_dir / "series.csv", table, delimiter=",", header=",".join(cols), comments="", fmt="%.6g")
+    (out_dir / "metrics.json").write_text(json.dumps(_json_safe(result.metrics), indent=2))
+    fig, ax = plt.subplots(figsize=(9, 3.6), dpi=110)
+    lo, hi = spec.FORCE_BAND_N
+    ax.axhspan(lo, hi, color="tab:green", alpha=0.12, label=f"stable band {lo:g}-{hi:g} N")
+    ax.axhline(spec.SOFT_FORCE_LIMIT_N, color="tab:orange", lw=0.8, ls="--", label="soft limit 15 N")
+    ax.plot(series["tick_t"], series["tick_normal_force"], lw=0.6, color="tab:blue",
+            label="FT probe-axis force (500 Hz)")
+    target = np.asarray(series["force_target"], float)
+    if np.isfinite(target).any():
+        ax.plot(series["t"], target, lw=1.0, color="k", ls=":", label="force target")
+    ok = np.asarray(series["plane_ok"], bool)
+    if ok.any():
+        ax.plot(series["t"][ok], np.full(ok.sum(), -0.5), "|", color="tab:purple", ms=6, label="standard plane ok")
+    m = result.metrics
+    ax.set_title(f"{spec.TASKS[m['task']].name} · subject {m['subject']} ({m['body_type']}) · {m['controller']} · "
+                 f"{'success' if result.success else m['stop_reason']}", fontsize=9)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("force [N]")
+    top = max(10.0, float(np.nanmax(series["tick_normal_force"])) + 1.0) if len(series["tick_t"]) else 10.0
+    ax.set_ylim(-1.0, top)
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_dir / "force.png")
+    plt.close(fig)
+    return [out_dir / n for n in ("series.npz", "series.csv", "metrics.json", "force.png")]
+
+
+def _episode(args: argparse.Namespace, task_id: int, subject: int):
+    from scenarios.episode import EpisodeSpec
+
+    direction = (subject + task_id) % 8 if args.start_direction == "cycle" else int(args.start_direction)
+    kwargs = {} if args.max_duration is None else {"max_duration_s": float(args.max_duration)}
+    return EpisodeSpec(task=task_id, subject=subject, seed=int(args.seed), body_type=args.body_type,
+                       lying_position=args.lying_position, start_direction=direction, breathing=args.breathing,
+                       patient_shift_m=args.patient_shift, force_setpoint_n=float(args.force_setpoint), **kwargs)
+
+
+def _run_one(job: tuple) -> dict[str, Any]:
+    """One episode of several (a worker's job): the metrics and the episode's identity."""
+    from scenarios.episode import run_episode
+
+    policy_name, controller, episode = job
+    policy = _policy(policy_name)
+    try:
+        result = run_episode(policy, episode, controller=controller or getattr(policy, "controller", None)
+                             or "position")
+    finally:
+        close = getattr(policy, "close", None)
+        if callable(close):
+            close()
+    return _json_safe({"policy": policy_name, "start_direction": episode.start_direction, "seed": episode.seed,
+                       **{k: result.metrics.get(k) for k in JSON_KEYS}, **result.metrics})
+
+
+def _run_many(args: argparse.Namespace, tasks: list, subjects: list[int]) -> int:
+    import multiprocessing as mp
+
+    jobs = [(args.policy, args.controller, _episode(args, t.id, s)) for t in tasks for s in subjects]
+    results = []
+    if args.workers > 1:
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            iterator = pool.imap(_run_one, jobs)
+            for r in iterator:
+                results.append(r)
+                print(json.dumps(r) if args.json else _line(r), flush=True)
+    else:
+        for job in jobs:
+            r = _run_one(job)
+            results.append(r)
+            print(json.dumps(r) if args.json else _line(r), flush=True)
+    wins = sum(bool(r["success"]) for r in results)
+    summary = {"policy": args.policy, "episodes": len(results), "successes": wins,
+               "success_rate": wins / len(results) if results else None}
+    print(json.dumps(summary) if args.json else f"{wins}/{len(results)} episodes succeeded", flush=True)
+    return 0
+
+
+def _line(r: dict[str, Any]) -> str:
+    return (f"task {r['task']} subject {r['subject']} ({r['body_type']}) dir {r['start_direction']}: "
+            f"{'success' if r['success'] else r['stop_reason']} in {r['timesteps_run']} steps, "
+            f"force RMSE {r['force_rmse_n'] if r['force_rmse_n'] is None else round(r['force_rmse_n'], 2)} N")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the episode; print a summary (or JSON); write outputs with ``--out``."""
+    from scenarios.episode import EpisodeSpec, run_episode
+
+    from scenarios.episode_setup import EpisodeSetupError
+    from scenarios.policies.registry import PolicyArgumentError, PolicyImportError
+
+    subjects = [s for group in args.subject for s in group]
+    try:
+        tasks = [spec.task_by_name(t) for t in args.task]
+        policy = _policy(args.policy)
+    except (spec.UnknownNameError, PolicyImportError, PolicyArgumentError) as exc:
+        print(f"forceu run: {exc}", file=sys.stderr)
+        return 2
+    if len(tasks) * len(subjects) > 1:
+        close = getattr(policy, "close", None)
+        if callable(close):
+            close()
+        return _run_many(args, tasks, subjects)
+    task = tasks[0]
+    controller = args.controller or getattr(policy, "controller", None) or "position"
+    episode = _episode(args, task.id, subjects[0])
+    try:
+        result = run_episode(policy, episode, controller=controller)
+    except EpisodeSetupError as exc:
+        print(f"forceu run: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        close = getattr(policy, "close", None)
+        if callable(close):
+            close()
+    m = result.metrics
+    if args.out:
+        write_outputs(result, Path(args.out))
+    if args.json:
+        print(json.dumps(_json_safe({**{k: m.get(k) for k in JSON_KEYS}, **m})))
+    else:
+        print(f"{'SUCCESS' if result.success else 'FAILED'} ({m['stop_reason']}) task {task.id} {task.name}, "
+              f"subject {subjects[0]} ({m['body_type']}), {args.policy} on {controller}: "
+              f"{m['timesteps_run']} steps, {m['duration_s']:.1f} s simulated, {m['wall_s']:.1f} s wall")
+        fm = m["force_mean_n"]
+        if fm is not None:
+            print(f"force in contact: mean {fm:.2f} N, std {m['force_std_n']:.2f} N, RMSE {m['force_rmse_n']:.2f} N"
+                  f" to {m['force_setpoint_n']:g} N, peak {m['force_peak_n']:.2f} N, in band "
+                  f"{100 * m['force_in_band_frac']:.0f} %")
+        print(f"protective stops {m['protective_stops']}, interventions {m['interventions'] or 'none'}")
+        if args.out:
+            print(f"wrote {args.out}/series.npz, series.csv, metrics.json, force.png", file=sys.stderr)
+    return 0

@@ -1,0 +1,117 @@
+"""What an episode records: the 500 Hz force trace, the 15 Hz series, and the metrics computed from them.
+
+Metric definitions (``EpisodeLog.metrics``):
+
+* ``success``, ``timesteps`` (15 Hz policy steps to success, the paper's Table 1; None without success),
+  ``duration_s`` (simulated), ``wall_s``, ``stop_reason`` (``success``, ``time_limit``, ``protective_stop``).
+* Force, from the FT reading's probe-axis component at 500 Hz over the ticks in skin contact (ground-truth
+  stage 1): ``force_mean_n``, ``force_std_n``, ``force_rmse_n`` (to the episode's set-point), ``force_in_band_frac``
+  (3–8 N); over the whole episode: ``force_peak_n``, ``time_above_15n_s``; the true tissue force's
+  ``contact_force_peak_n``; ``contact_s`` (time in contact).
+* Safety: ``protective_stops``, ``interventions`` (events per kind, supervisor and controller statuses),
+  ``controller_failures`` (ticks per failing status code), ``joint_speed_max_rad_s``.
+* Policy: ``policy_calls``, ``policy_latency_ms`` (mean, median, p95, max of the wall time of ``infer``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from twin.spec import FORCE_BAND_N, SIM_DT, SOFT_FORCE_LIMIT_N
+
+SERIES_FLOAT_KEYS = ("t", "normal_force", "contact_force", "force_target", "visible_frac", "angle_err_rad",
+                     "offset_err_m", "probe_x_m", "probe_y_m", "probe_z_m")
+SERIES_INT_KEYS = ("stage", "plane_ok", "in_band", "step")
+
+
+class EpisodeLog:
+    """Accumulates an episode's trace; ``series()`` and ``metrics()`` summarise it."""
+
+    def __init__(self, setpoint_n: float):
+        self.setpoint = float(setpoint_n)
+        self.tick_t: list[float] = []
+        self.tick_force: list[float] = []
+        self.tick_contact_force: list[float] = []
+        self.tick_stage: list[int] = []
+        self.qd_max = 0.0
+        self.steps: dict[str, list] = {k: [] for k in SERIES_FLOAT_KEYS + SERIES_INT_KEYS}
+        self.latencies_s: list[float] = []
+        self.failures: dict[str, int] = {}  # ticks per failing status code
+        self.failure_events: dict[str, int] = {}  # runs of consecutive ticks per failing status code
+        self._last_code = "ok"
+
+    def tick(self, t_s: float, force_n: float, contact_force_n: float, stage: int, qd: np.ndarray) -> None:
+        """One 500 Hz tick."""
+        self.tick_t.append(t_s)
+        self.tick_force.append(force_n)
+        self.tick_contact_force.append(contact_force_n)
+        self.tick_stage.append(stage)
+        speed = float(np.max(np.abs(qd)))
+        if speed > self.qd_max:
+            self.qd_max = speed
+
+    def status(self, ok: bool, code: str) -> None:
+        """The status of a controller tick; failures are counted by code (ticks and events)."""
+        if not ok:
+            self.failures[code] = self.failures.get(code, 0) + 1
+            if code != self._last_code:
+                self.failure_events[code] = self.failure_events.get(code, 0) + 1
+        self._last_code = code if not ok else "ok"
+
+    def step(self, **values: Any) -> None:
+        """One 15 Hz sample (every series key)."""
+        for key in self.steps:
+            self.steps[key].append(values[key])
+
+    def series(self) -> dict[str, np.ndarray]:
+        """15 Hz series (and the 500 Hz ``tick_t``, ``tick_normal_force``, ``tick_stage``) as arrays."""
+        out = {k: np.asarray(v, dtype=float) for k, v in self.steps.items() if k in SERIES_FLOAT_KEYS}
+        out.update({k: np.asarray(v, dtype=np.int64) for k, v in self.steps.items() if k in SERIES_INT_KEYS})
+        out["tick_t"] = np.asarray(self.tick_t)
+        out["tick_normal_force"] = np.asarray(self.tick_force)
+        out["tick_stage"] = np.asarray(self.tick_stage, dtype=np.int64)
+        return out
+
+    def metrics(self, success: bool, timesteps: int | None, stop_reason: str, supervisor, wall_s: float,
+                extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The episode's metrics (see the module docstring)."""
+        force = np.asarray(self.tick_force)
+        stage = np.asarray(self.tick_stage, dtype=bool)
+        contact = force[stage]
+        lo, hi = FORCE_BAND_N
+        n = int(contact.size)
+        lat = np.asarray(self.latencies_s) * 1e3
+        interventions = dict(supervisor.interventions)
+        for code, events in self.failure_events.items():
+            if code != "protective_stop":  # the supervisor counts its own
+                interventions["controller_" + code] = events
+        metrics = {
+            "success": bool(success),
+            "timesteps": timesteps,
+            "stop_reason": stop_reason,
+            "duration_s": float(self.tick_t[-1]) if self.tick_t else 0.0,
+            "wall_s": float(wall_s),
+            "force_setpoint_n": self.setpoint,
+            "contact_s": n * SIM_DT,
+            "force_mean_n": float(contact.mean()) if n else None,
+            "force_std_n": float(contact.std()) if n else None,
+            "force_rmse_n": float(math.sqrt(np.mean((contact - self.setpoint) ** 2))) if n else None,
+            "force_in_band_frac": float(np.mean((contact >= lo) & (contact <= hi))) if n else None,
+            "force_peak_n": float(force.max()) if force.size else 0.0,
+            "contact_force_peak_n": float(max(self.tick_contact_force)) if self.tick_contact_force else 0.0,
+            "time_above_15n_s": float(np.count_nonzero(force > SOFT_FORCE_LIMIT_N) * SIM_DT),
+            "protective_stops": int(supervisor.protective_stops),
+            "interventions": interventions,
+            "controller_failures": dict(self.failures),
+            "joint_speed_max_rad_s": self.qd_max,
+            "policy_calls": len(self.latencies_s),
+            "policy_latency_ms": {"mean": float(lat.mean()) if lat.size else None,
+                                  "median": float(np.median(lat)) if lat.size else None,
+                                  "p95": float(np.percentile(lat, 95)) if lat.size else None,
+                                  "max": float(lat.max()) if lat.size else None},
+        }
+        metrics.update(extra or {})
+        return metrics

@@ -1,0 +1,26 @@
+"""Force regulation on all three body types, by both force controllers: step response and sliding."""
+
+import pytest
+
+from controllers.bench import force_step_response, sliding_force_rmse
+
+
+@pytest.mark.parametrize("controller", ["hybrid", "admittance"])
+@pytest.mark.parametrize("body_type", ["slim", "normal", "obese"])
+def test_force_step_response_within_tolerance(controller, body_type):
+    r = force_step_response(controller, body_type, from_n=2.0, to_n=6.0, duration_s=1.5)
+    assert abs(r["steady_state_error_n"]) < 0.1
+    assert r["steady_state_std_n"] < 0.1
+    assert r["overshoot_pct"] < 10.0
+    assert r["rise_time_s"] is not None and r["rise_time_s"] < 0.4
+    assert r["settling_time_s"] < 1.0
+
+
+@pytest.mark.parametrize("controller", ["hybrid", "admittance"])
+@pytest.mark.parametrize("body_type", ["slim", "normal", "obese"])
+def test_force_held_while_sliding_at_1cm_per_s(controller, body_type):
+    r = sliding_force_rmse(controller, body_type, speed_m_s=0.01, distance_m=0.03)
+    assert r["sliding_s"] > 2.5
+    assert r["rmse_n"] < 0.5  # the goal (literature: < 0.57 N, Bao et al. 2023)
+    assert abs(r["mean_n"] - 5.0) < 0.25
+    assert r["rmse_measured_n"] < 0.5

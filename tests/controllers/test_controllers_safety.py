@@ -1,0 +1,161 @@
+"""The safety supervisor: protective stop within one tick and retract, soft limit, joint/speed/workspace
+limits, chunk and latency vetting, every intervention counted."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import robot_state
+
+from controllers.base import JointCommand, OK, Reference
+from controllers.bench import bare_subject, skin_pose
+from controllers.position import PositionController
+from controllers.safety import SafetyLimits, SafetySupervisor, Workspace
+from twin.kinematics import HOME_Q
+from twin.spec import SIM_DT
+
+
+@pytest.fixture(scope="module")
+def world():
+    from twin.world import ScannerWorld
+
+    w = ScannerWorld()
+    yield w
+    w.close()
+
+
+def _press(world, limits: SafetyLimits, speed_m_s: float, ticks: int):
+    """Position control pushing the probe into the skin along its axis, under the supervisor."""
+    subject = bare_subject("normal")
+    world.reset(seed=0, subject=subject, breathing="none")
+    world.place_probe(skin_pose(subject.shape, 0.0, 0.1), 3.0)
+    sup = SafetySupervisor(PositionController(world.kin), world.kin, limits)
+    state = world.robot_state()
+    sup.reset(state)
+    T = state.T_base_probe.copy()
+    twist = np.concatenate([speed_m_s * T[:3, 2], np.zeros(3)])
+    log = []
+    for i in range(ticks):
+        ref_T = T.copy()
+        ref_T[:3, 3] += twist[:3] * i * SIM_DT
+        state = world.robot_state()
+        was_stopped = sup.stopped
+        cmd, status = sup.compute(state, Reference(ref_T, twist, math.nan))
+        J = world.kin.jacobian(state.q)
+        v_axis = float(state.T_base_probe[:3, 2] @ (J[:3] @ cmd.qd))
+        log.append(dict(i=i, reading=state.normal_force_n, true=world.contact.normal_force_n, stopped=sup.stopped,
+                        was_stopped=was_stopped, v_axis=v_axis, status=status, p=state.T_base_probe[:3, 3].copy(),
+                        retracted=sup.retracted))
+        world.command(q=cmd.q, qd=cmd.qd)
+        world.step(1)
+    return sup, log
+
+
+def test_protective_stop_within_one_tick_of_a_breach_and_retract(world):
+    # soft limit at the hard limit, so nothing but the hard limit intervenes while the probe is pushed in
+    sup, log = _press(world, SafetyLimits(soft_force_n=25.0), 0.03, 1500)
+    breach = next(e for e in log if e["reading"] >= 25.0)
+    assert breach["stopped"] and not breach["was_stopped"]  # latched at the very tick the reading breaches
+    assert all(not e["stopped"] for e in log[:breach["i"]])
+    assert breach["v_axis"] < -0.02  # that tick's command already backs out along the probe axis
+    assert breach["status"].code == "protective_stop"
+    assert breach["true"] < 30.0  # the 100 Hz reading lags the tissue by at most a sample
+    done = next(e for e in log if e["retracted"])
+    assert np.linalg.norm(done["p"] - breach["p"]) >= 0.02 - 1e-3
+    assert (done["i"] - breach["i"]) * SIM_DT < 1.2  # 2 cm at 3 cm/s
+    assert log[-1]["true"] < 0.5  # off the skin
+    assert np.linalg.norm(log[-1]["p"] - done["p"]) < 1e-3  # then it holds
+    assert sup.protective_stops == 1 and sup.interventions["protective_stop"] == 1
+
+
+def test_soft_limit_stops_pressing_further(world):
+    sup, log = _press(world, SafetyLimits(), 0.01, 1500)
+    peak = max(e["true"] for e in log)
+    assert 14.0 < peak < 16.0  # the reference keeps pushing; the force stops at the soft limit
+    assert not sup.stopped and sup.interventions.get("soft_force", 0) >= 1
+    assert all(e["v_axis"] <= 0.002 * (15.0 - e["reading"]) + 1e-6 for e in log if e["reading"] >= 7.5)
+    assert all(e["v_axis"] < 0.0 for e in log if e["reading"] > 15.0)  # above the limit the probe backs off
+    assert abs(np.mean([e["true"] for e in log[-500:]]) - 15.0) < 0.5
+
+
+class _Stub:
+    """A controller returning a fixed command (to drive the supervisor into each limit)."""
+
+    name = "stub"
+
+    def __init__(self, qd, servoj=False):
+        self.qd, self.servoj = np.asarray(qd, float), servoj
+        self.synced = 0
+
+    def reset(self, state):
+        pass
+
+    def sync(self, q):
+        self.synced += 1
+
+    def compute(self, state, ref):
+        return JointCommand(state.q + self.qd * SIM_DT if self.servoj else None, self.qd.copy()), OK
+
+
+def test_joint_speed_probe_speed_and_joint_limits(kin):
+    state = robot_state(kin, HOME_Q)
+    ref = Reference(state.T_base_probe, np.zeros(6), math.nan)
+    stub = _Stub(np.full(6, 3.0))
+    sup = SafetySupervisor(stub, kin, SafetyLimits(joint_speed_rad_s=1.0, probe_speed_m_s=10.0))
+    sup.reset(state)
+    cmd, _ = sup.compute(state, ref)
+    assert np.max(np.abs(cmd.qd)) == pytest.approx(1.0) and sup.interventions["joint_speed"] == 1
+    assert stub.synced == 1
+    slow = SafetySupervisor(_Stub(np.full(6, 0.5)), kin, SafetyLimits(probe_speed_m_s=0.05))
+    slow.reset(state)
+    cmd, _ = slow.compute(state, ref)
+    assert np.linalg.norm(kin.jacobian(state.q)[:3] @ cmd.qd) == pytest.approx(0.05, rel=1e-3)
+    q = HOME_Q.copy()
+    q[2] = kin.q_upper[2] - 0.0101  # the elbow just inside the margin, commanded further out
+    edge = robot_state(kin, q)
+    sup = SafetySupervisor(_Stub(np.array([0, 0, 1.0, 0, 0, 0]), servoj=True), kin,
+                           SafetyLimits(soft_barrier_m_s_per_n=1.0))  # only the joint limit in play
+    sup.reset(edge)
+    cmd, _ = sup.compute(edge, Reference(edge.T_base_probe, np.zeros(6), math.nan))
+    assert cmd.qd[2] == 0.0 and cmd.q[2] <= kin.q_upper[2] - 0.01 and "joint_limit" in sup.interventions
+
+
+def test_workspace_removes_outward_motion(kin):
+    state = robot_state(kin, HOME_Q)
+    p = state.T_base_probe[:3, 3]
+    box = Workspace(p - 0.1, np.array([p[0] + 0.1, p[1] + 0.1, p[2] + 5e-5]))  # the probe at the box's top
+    J = kin.jacobian(HOME_Q)
+    up = np.linalg.solve(J, np.array([0.01, 0.0, 0.05, 0, 0, 0]))  # up and sideways
+    sup = SafetySupervisor(_Stub(up), kin, SafetyLimits(), workspace=box)
+    sup.reset(state)
+    cmd, _ = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
+    v = J[:3] @ cmd.qd
+    assert v[2] == pytest.approx(0.0, abs=1e-6) and v[0] == pytest.approx(0.01, rel=1e-3)
+    assert sup.interventions == {"workspace": 1}
+
+
+def test_non_finite_command_holds(kin):
+    state = robot_state(kin, HOME_Q)
+    sup = SafetySupervisor(_Stub(np.array([np.nan, 0, 0, 0, 0, 0])), kin)
+    sup.reset(state)
+    cmd, status = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
+    assert not status.ok and np.all(cmd.qd == 0) and np.all(cmd.q == state.q)
+    assert sup.interventions == {"non_finite_command": 1}
+
+
+def test_chunks_and_latencies_are_vetted_and_counted(kin):
+    sup = SafetySupervisor(_Stub(np.zeros(6)), kin, SafetyLimits(deadline_s=0.2))
+    good = np.zeros((4, 6))
+    assert sup.check_chunk(good, np.full(4, 5.0)) is None
+    bad_nan = good.copy()
+    bad_nan[2, 1] = np.nan
+    assert "non-finite" in sup.check_chunk(bad_nan)
+    big = good.copy()
+    big[0, 0] = 0.05
+    assert "translation" in sup.check_chunk(big)
+    spin = good.copy()
+    spin[0, 4] = 1.0
+    assert "rotation" in sup.check_chunk(spin)
+    assert "force targets" in sup.check_chunk(good, np.array([5.0, 5.0, 40.0, 5.0]))
+    assert sup.check_latency(0.1) and not sup.check_latency(0.5)
+    assert sup.interventions == {"action_rejected": 4, "deadline": 1}
