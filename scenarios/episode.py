@@ -39,7 +39,7 @@ SUCCESS_HOLD_S = 1.0
 STOP_RETRACT_S = 1.5  # simulated time given to a protective stop's retract before the episode ends
 PATIENT_SHIFT_AFTER_CONTACT_S = 2.0
 PATIENT_SHIFT_DURATION_S = 1.0
-SETTLE_TICKS = 10  # two FT samples before the episode's clock starts
+SETTLE_TICKS = 10  # let the motors take the start pose: two FT samples before the episode's clock starts
 
 
 @dataclass(frozen=True)
@@ -116,11 +116,28 @@ def _chunk_of(reply: Any) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 def run_episode(policy: Any, episode: EpisodeSpec, controller: Any = "position", record: bool = False,
-                subscribers: Iterable[Any] = (), *, world: Any = None, controller_kwargs: dict | None = None,
-                safety: SafetyLimits | None = None, smoothing: SmoothingLimits | None = None,
-                camera_size: tuple[int, int] = spec.DEFAULT_CAMERA_SIZE,
-                us_size: tuple[int, int] = spec.DEFAULT_US_SIZE) -> EpisodeResult:
-    """Run one episode of ``policy`` on the twin.
+                subscribers: Iterable[Any] = (), **kwargs: Any) -> EpisodeResult:
+    """Run one episode of ``policy`` on the twin: ``episode_steps`` driven by ``policy.infer``.
+
+    Args and Raises: as ``episode_steps``.
+    """
+    steps = episode_steps(policy, episode, controller, record, subscribers, **kwargs)
+    try:
+        obs = next(steps)
+        while True:
+            obs = steps.send(policy.infer(obs))
+    except StopIteration as stop:
+        return stop.value
+
+
+def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position", record: bool = False,
+                  subscribers: Iterable[Any] = (), *, world: Any = None, controller_kwargs: dict | None = None,
+                  safety: SafetyLimits | None = None, smoothing: SmoothingLimits | None = None,
+                  camera_size: tuple[int, int] = spec.DEFAULT_CAMERA_SIZE,
+                  us_size: tuple[int, int] = spec.DEFAULT_US_SIZE):
+    """The episode as a generator: it yields each observation a policy call needs and receives the reply
+    (``reply = yield obs``); its return value (``StopIteration.value``) is the EpisodeResult. ``run_episode``
+    drives it with ``policy.infer``; the Gymnasium environment drives it with the agent's actions.
 
     Args:
         policy: any Policy; it sees privileged keys only if it has ``privileged = True``.
@@ -165,15 +182,15 @@ def run_episode(policy: Any, episode: EpisodeSpec, controller: Any = "position",
                                       f"{subject.name} is unreachable (IK error {ik.pos_err * 1e3:.1f} mm)")
         world.reset(seed=episode.seed, subject=subject, lying_position=episode.lying_position,
                     breathing=episode.breathing, q0=ik.q)
-        world.step(SETTLE_TICKS)  # the FT reading at reset precedes any physics step (it reads the tool weight)
+        world.step(SETTLE_TICKS)
         sim = UltrasoundSimulator(subject, size=us_size, breathing=Breathing(episode.breathing,
                                                                               phase_rad=world.breathing.phase_rad))
         low = controller if not isinstance(controller, str) else make_controller(controller, world.kin,
                                                                                   **(controller_kwargs or {}))
         supervisor = SafetySupervisor(low, world.kin, safety, S.workspace(subject.shape, world.T_base_torso))
         smoother = ChunkSmoother(smoothing)
-        return _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, smoother, record,
-                     list(subscribers), camera_size, wall0)
+        return (yield from _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, smoother,
+                                 record, list(subscribers), camera_size, wall0))
     finally:
         if own_world:
             world.close()
@@ -234,7 +251,7 @@ def _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, 
         # a new chunk when due
         if chunk_step >= (min(replan_every, chunk_len) if replan_every else chunk_len):
             t_call = time.perf_counter()
-            reply = policy.infer(obs)
+            reply = yield obs  # the driver calls the policy (run_episode) or the agent acts (Gymnasium)
             latency = time.perf_counter() - t_call
             log.latencies_s.append(latency)
             actions, forces = _chunk_of(reply)

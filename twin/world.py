@@ -112,7 +112,7 @@ class ScannerWorld:
         self._wrench = np.zeros(6)
         self._skip_ticks = 0
         self._read_joints()
-        self._read_sensor()
+        self._read_sensor(at_rest=True)
 
     def _build_scene(self) -> None:
         c = self.client
@@ -235,13 +235,17 @@ class ScannerWorld:
             self._skip_ticks = int(max(0.0, -contact.indentation_m - 0.002) / (MAX_FACE_SPEED_M_S * SIM_DT))
         self.contact = contact
 
-    def _read_sensor(self) -> None:
+    def _read_sensor(self, at_rest: bool = False) -> None:
+        """Take an FT sample. ``at_rest``: before any physics step PyBullet has no reaction yet, so the sample is
+        the static load of the tool's weight (what the sensor reads on a still arm in free space)."""
         c = self.client
-        reaction = np.array(pb.getJointState(self._robot, self._ft_joint, physicsClientId=c)[2])
         ls = pb.getLinkState(self._robot, self._links["ft_sensor"], computeForwardKinematics=1, physicsClientId=c)
         R_world_sensor = np.reshape(pb.getMatrixFromQuaternion(ls[5]), (3, 3))
-        # PyBullet reports the force the sensor body exerts on the tool; the tool loads the sensor with its negative
-        self._wrench = -reaction
+        if at_rest:
+            self._wrench = self.ft.tool_gravity_wrench(R_world_sensor)
+        else:
+            # PyBullet reports the force the sensor body exerts on the tool; the tool loads the sensor with its negative
+            self._wrench = -np.array(pb.getJointState(self._robot, self._ft_joint, physicsClientId=c)[2])
         self.ft.sample(self._wrench, R_world_sensor)
 
     def _read_joints(self) -> None:

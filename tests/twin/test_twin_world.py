@@ -111,3 +111,8 @@ def test_lying_position_shifts_the_body():
     w.reset(subject=bare_subject(), lying_position="lower")
     assert hi - w.T_world_torso[0, 3] == pytest.approx(0.12)
     w.close()
+
+
+def test_reading_at_reset_is_free_space(world):
+    world.reset(seed=4, subject=bare_subject())
+    assert np.linalg.norm(world.robot_state().wrench[:3]) < 0.6  # noise only, no phantom tool weight
