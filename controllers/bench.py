@@ -23,29 +23,11 @@ import numpy as np
 from controllers import make_controller
 from controllers.base import Reference
 from controllers.smoothing import ChunkSmoother
+from twin.body import skin_pose
+from twin.contact import bare_subject
 from twin.spec import BODY_TYPES, DEFAULT_FORCE_SETPOINT_N, POLICY_HZ, SIM_HZ, chunk_waypoints
 
 FORCE_CONTROLLERS = ("hybrid", "admittance")
-
-
-def bare_subject(body_type: str) -> SimpleNamespace:
-    """A subject with only what the physics reads (skin shape and tissue law) of a body type."""
-    from twin.body import BODY_SHAPES
-    from twin.contact import TISSUE_BY_BODY
-
-    return SimpleNamespace(id=0, body_type=body_type, shape=BODY_SHAPES[body_type], tissue=TISSUE_BY_BODY[body_type])
-
-
-def skin_pose(shape, x_m: float, angle_rad: float) -> np.ndarray:
-    """T_torso_probe on the skin at body coordinate x and cross-section angle, z into the body, x cranial."""
-    p, n = shape.surface_point(x_m, angle_rad)
-    z = -n
-    xa = np.array([1.0, 0.0, 0.0]) - z * z[0]
-    xa /= np.linalg.norm(xa)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([xa, np.cross(z, xa), z], axis=1)
-    T[:3, 3] = p
-    return T
 
 
 def _world(body_type: str, x_m: float, angle_rad: float, force_n: float, seed: int):

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import time
-from types import SimpleNamespace
-
 import numpy as np
 import pybullet as pb
 
-from twin.body import BODY_SHAPES
-from twin.contact import TISSUE_BY_BODY
+from twin.body import skin_pose
+from twin.contact import bare_subject
 
 
 def _median_us(fn, n: int, repeats: int = 7) -> float:
@@ -26,17 +24,9 @@ def _median_us(fn, n: int, repeats: int = 7) -> float:
 def _world_in_contact():
     from twin.world import ScannerWorld
 
-    subject = SimpleNamespace(id=0, body_type="normal", shape=BODY_SHAPES["normal"], tissue=TISSUE_BY_BODY["normal"])
     world = ScannerWorld()
-    world.reset(seed=0, subject=subject, breathing="normal")
-    p, n = subject.shape.surface_point(0.05, 0.1)
-    z = -n
-    x = np.array([1.0, 0, 0]) - z * z[0]
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-    T[:3, 3] = p
-    world.place_probe(T, 5.0, settle_ticks=200)
+    world.reset(seed=0, subject=bare_subject("normal"), breathing="normal")
+    world.place_probe(skin_pose(world.subject.shape, 0.05, 0.1), 5.0, settle_ticks=200)
     return world
 
 

@@ -162,3 +162,22 @@ def shape_for(body_type: str, **overrides: float) -> TorsoShape:
     if body_type not in BODY_SHAPES:
         raise ValueError(f"unknown body type {body_type!r}; valid: {', '.join(BODY_SHAPES)}")
     return replace(BODY_SHAPES[body_type], **overrides)
+
+
+def skin_pose(shape: TorsoShape, x_m: float, angle_rad: float, tilt_rad: float = 0.0, yaw_rad: float = 0.0,
+              wall_lift_m: float = 0.0) -> np.ndarray:
+    """T_torso_probe with the probe tip on the skin at (x, cross-section angle), z into the body along the inward
+    normal and the array (x) as close to cranial as the normal allows; then ``yaw`` about the probe axis and
+    ``tilt`` about the rotated elevation axis (y)."""
+    p, n = shape.surface_point(x_m, angle_rad, wall_lift_m)
+    z = -n
+    xa = np.array([1.0, 0.0, 0.0]) - z * z[0]
+    xa /= np.linalg.norm(xa)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    c, s = math.cos(tilt_rad), math.sin(tilt_rad)
+    Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    T = np.eye(4)
+    T[:3, :3] = np.stack([xa, np.cross(z, xa), z], axis=1) @ Rz @ Ry
+    T[:3, 3] = p
+    return T

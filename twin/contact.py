@@ -183,3 +183,16 @@ class ContactModel:
             fx, fy, fz = state.force
             state.force = (fx - k * tx, fy - k * ty, fz - k * tz)
         return state
+
+
+def bare_subject(body_type: str = "normal"):
+    """A subject with only what the physics reads — the body type's default skin and tissue law — for tests,
+    benchmarks and demonstrations that need no anatomy."""
+    from types import SimpleNamespace
+
+    from twin.body import shape_for
+
+    if body_type not in TISSUE_BY_BODY:
+        raise ValueError(f"unknown body type {body_type!r}; valid: {', '.join(TISSUE_BY_BODY)}")
+    return SimpleNamespace(id=0, name=f"bare-{body_type}", body_type=body_type, shape=shape_for(body_type),
+                           tissue=TISSUE_BY_BODY[body_type])

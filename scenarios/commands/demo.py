@@ -20,17 +20,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
 
 
-def _skin_pose(shape, x: float, angle: float) -> np.ndarray:
-    p, n = shape.surface_point(x, angle)
-    z = -n
-    xa = np.array([1.0, 0.0, 0.0]) - z * z[0]
-    xa /= np.linalg.norm(xa)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([xa, np.cross(z, xa), z], axis=1)
-    T[:3, 3] = p
-    return T
-
-
 def main(args: argparse.Namespace) -> int:
     """Run the demonstration and write side.png, wrist.png, force.png and demo.json."""
     import matplotlib
@@ -39,13 +28,14 @@ def main(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
     from PIL import Image
 
+    from twin.body import skin_pose
     from twin.world import ScannerWorld
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     world = ScannerWorld()
     world.reset(seed=args.seed, subject=args.subject, breathing="none")  # position control cannot follow breathing
-    target = _skin_pose(world.subject.shape, 0.06, 0.15)
+    target = skin_pose(world.subject.shape, 0.06, 0.15)
     start = target.copy()
     start[:3, 3] -= 0.04 * target[:3, 2]  # 4 cm above the skin along the probe axis
     world.place_probe(start, 0.0)

@@ -8,7 +8,8 @@ import pytest
 from conftest import robot_state
 
 from controllers.base import JointCommand, OK, Reference
-from controllers.bench import bare_subject, skin_pose
+from twin.body import skin_pose
+from twin.contact import bare_subject
 from controllers.position import PositionController
 from controllers.safety import SafetyLimits, SafetySupervisor, Workspace
 from twin.kinematics import HOME_Q

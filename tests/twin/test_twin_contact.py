@@ -2,7 +2,9 @@
 
 import numpy as np
 import pytest
-from conftest import bare_subject, skin_pose
+
+from twin.body import skin_pose
+from twin.contact import bare_subject
 
 from twin.contact import TISSUE_BY_BODY, ContactModel
 from twin.probe import DEFAULT_PROBE
@@ -74,7 +76,7 @@ def test_tilt_and_slide_at_constant_indentation_do_not_jump():
     m.reset()
     for yaw in (0.0, 1.2):  # tilt in the imaging plane, then in a plane 69° from it, swept as a robot would
         for tilt in np.concatenate([np.linspace(0, 0.5, 26), np.linspace(0.5, -0.5, 51)]):
-            T = _at_true_depth(s.shape, skin_pose(s.shape, 0.05, 0.15, tilt=tilt, yaw=yaw), depth)
+            T = _at_true_depth(s.shape, skin_pose(s.shape, 0.05, 0.15, tilt_rad=tilt, yaw_rad=yaw), depth)
             m._last_indentation = depth  # quasi-static: no damping force
             forces.append(m.evaluate(T[:3, :3], tuple(T[:3, 3])).normal_force_n)
     for x in np.linspace(-0.1, 0.2, 61):  # slide along the body while moving round towards the flank

@@ -3,7 +3,9 @@
 import numpy as np
 import pybullet as pb
 import pytest
-from conftest import bare_subject, skin_pose
+
+from twin.body import skin_pose
+from twin.contact import bare_subject
 
 from twin.kinematics import HOME_Q
 from twin.world import T_WORLD_BASE, ScannerWorld
