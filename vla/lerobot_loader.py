@@ -47,6 +47,12 @@ def _fixed_list_numpy(column: pa.ChunkedArray) -> np.ndarray:
     return col.to_numpy()
 
 
+def _png_bytes(column: pa.ChunkedArray) -> pa.Array:
+    """The ``bytes`` child of an image struct column (no copy when the column is one chunk)."""
+    chunk = column.chunk(0) if column.num_chunks == 1 else column.combine_chunks()
+    return chunk.field("bytes")
+
+
 class LeRobotFrames(torch.utils.data.Dataset):
     """Frames of a collected dataset with their action chunks.
 
@@ -61,7 +67,7 @@ class LeRobotFrames(torch.utils.data.Dataset):
     """
 
     def __init__(self, root: str | Path, horizon: int = 10, episodes: list[int] | None = None,
-                 image_cache_mb: float = 512.0):
+                 image_cache_mb: float = 64.0):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         self.root, self.horizon = Path(root), int(horizon)
@@ -106,7 +112,8 @@ class LeRobotFrames(torch.utils.data.Dataset):
             rows += pq.read_table(path, columns=cols).to_pylist()
         rows.sort(key=lambda r: r["episode_index"])
         for r in rows:
-            r["file"] = self.info["data_path"].format(chunk_index=r["data/chunk_index"], file_index=r["data/file_index"])
+            r["file"] = self.info["data_path"].format(chunk_index=r["data/chunk_index"],
+                                                      file_index=r["data/file_index"])
         first_of_file: dict[str, int] = {}
         for r in rows:
             first_of_file.setdefault(r["file"], r["dataset_from_index"])
@@ -183,7 +190,7 @@ class LeRobotFrames(torch.utils.data.Dataset):
             columns = self._cache[key][0]
         else:
             table = pf.read_row_group(group, columns=list(IMAGE_ITEMS.values()))
-            columns = {n: table.column(n).combine_chunks().field("bytes") for n in IMAGE_ITEMS.values()}
+            columns = {n: _png_bytes(table.column(n)) for n in IMAGE_ITEMS.values()}
             size = sum(c.nbytes for c in columns.values())
             self._cache[key] = (columns, size)
             self._cached += size

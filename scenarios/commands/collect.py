@@ -1,0 +1,83 @@
+"""``forceu collect``: record expert demonstrations as a LeRobotDataset (resumable, parallel).
+
+Examples::
+
+    forceu collect --out data/forceu-vla-data                 # the paper's 450 episodes, v3.0 layout
+    forceu collect --out data/small --episodes 3 --workers 1
+    forceu collect --out data/openpi --format v2.1            # the layout openpi's pinned LeRobot reads
+
+Run the same command again after an interruption: it finishes the missing episodes and consolidates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from scenarios.dataset.errors import DatasetError
+from scenarios.dataset.features import FORMATS
+from scenarios.dataset.plan import PAPER_REPETITIONS, parse_index_list
+from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S
+from twin import spec
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, type=Path, help="dataset directory (created; resumed if partial)")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="keep the first N plan entries (default: all, 10 x 5 x 9 = 450)")
+    parser.add_argument("--subjects", default="0-9", help="subject indices, e.g. 0-9 or 0,2,5-7 (default 0-9)")
+    parser.add_argument("--tasks", default="1-5", help="task ids 1-5 (default all five)")
+    parser.add_argument("--repetitions", type=int, default=PAPER_REPETITIONS,
+                        help=f"repetitions per subject and task (default {PAPER_REPETITIONS})")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help="parallel worker processes (default: CPU count)")
+    parser.add_argument("--format", dest="fmt", choices=list(FORMATS), default="v3",
+                        help="v3 (LeRobot >= 0.4, default) or v2.1 (openpi's pinned LeRobot)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the episode seeds (default 0)")
+    parser.add_argument("--max-attempts", type=int, default=3,
+                        help="attempts per plan entry before it is reported missing (default 3)")
+    parser.add_argument("--max-duration", type=float, default=DEFAULT_MAX_DURATION_S, metavar="SECONDS",
+                        help=f"time limit of one attempt [s] (default {DEFAULT_MAX_DURATION_S:g}; expert successes "
+                        "take 4-11 s, a failed attempt runs to the limit)")
+    parser.add_argument("--keep-staging", action="store_true", help="keep the per-episode staging files")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    # Not for users: tests and writer timing swap the episode source (see scenarios.dataset.sources).
+    parser.add_argument("--source", default="expert", help=argparse.SUPPRESS)
+
+
+def main(args: argparse.Namespace) -> int:
+    from scenarios.dataset.check import check_dataset
+    from scenarios.dataset.collect import CollectConfig, collect
+
+    try:
+        config = CollectConfig(
+            out=args.out, subjects=tuple(parse_index_list(args.subjects, what="subject")),
+            tasks=tuple(parse_index_list(args.tasks, tuple(spec.TASKS), what="task")),
+            repetitions=args.repetitions, episodes=args.episodes, workers=max(1, args.workers), fmt=args.fmt,
+            source=args.source, base_seed=args.seed, max_attempts=args.max_attempts,
+            max_duration_s=args.max_duration,
+            keep_staging=args.keep_staging, progress=not args.no_progress and not args.json)
+        summary = collect(config)
+    except DatasetError as exc:
+        print(f"forceu collect: error: {exc}", file=sys.stderr)
+        return 2
+    report = check_dataset(args.out, decode="ends")
+    out = {**summary.as_dict(), "check_ok": report.ok, "check_problems": report.problems}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        state = "already complete" if summary.already_complete else f"in {summary.wall_s:.1f} s"
+        print(f"{summary.out}: {summary.kept}/{summary.planned} episodes kept, {summary.frames} frames "
+              f"({summary.format}), {summary.discarded} unsuccessful attempts discarded, {state}, "
+              f"{summary.bytes_on_disk / 2**20:.1f} MiB")
+        if summary.missing:
+            print(f"{len(summary.missing)} plan entries missing (no success in {args.max_attempts} attempts, or a "
+                  "start no seed can fix):")
+            for key in summary.missing:
+                print(f"  {key}: {summary.missing_reasons.get(key, 'unsuccessful')}")
+        print("check: ok" if report.ok else "check: FAILED\n  " + "\n  ".join(report.problems))
+    return 0 if report.ok else 1

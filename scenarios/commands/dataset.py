@@ -1,0 +1,63 @@
+"""``forceu dataset``: verify (``check``) or summarise (``info``) a collected dataset.
+
+Examples::
+
+    forceu dataset check data/forceu-vla-data            # layout, counts, SHA-256, first/last images
+    forceu dataset check data/forceu-vla-data --decode all
+    forceu dataset info data/forceu-vla-data --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from scenarios.dataset.errors import DatasetError
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    check = sub.add_parser("check", help="verify layout, counts, checksums and contents; exit 1 on problems")
+    check.add_argument("root", type=Path, help="dataset directory")
+    check.add_argument("--decode", choices=["none", "ends", "all"], default="ends",
+                       help="images to decode: none, first/last of each episode (default), all")
+    check.add_argument("--json", action="store_true", help="print the report as JSON")
+    info = sub.add_parser("info", help="counts by task, subject, body type, lying position, direction; size")
+    info.add_argument("root", type=Path, help="dataset directory")
+    info.add_argument("--json", action="store_true", help="print as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.action == "check":
+        from scenarios.dataset.check import check_dataset
+
+        report = check_dataset(args.root, decode=args.decode)
+        if args.json:
+            print(json.dumps(report.as_dict(), indent=2))
+        else:
+            print(f"{report.root}: {report.format or 'unknown format'}, {report.episodes} episodes, "
+                  f"{report.frames} frames, {report.files_hashed} files hashed, {report.images_decoded} images "
+                  "decoded")
+            print("ok" if report.ok else f"{len(report.problems)} problems:\n  " + "\n  ".join(report.problems))
+        return 0 if report.ok else 1
+    from scenarios.dataset.describe import describe
+
+    try:
+        summary = describe(args.root)
+    except DatasetError as exc:
+        print(f"forceu dataset: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    fpe = summary["frames_per_episode"]
+    print(f"{summary['root']}: {summary['format']} at {summary['fps']} Hz, {summary['episodes']} episodes, "
+          f"{summary['frames']} frames ({fpe['min']}-{fpe['max']}, mean {fpe['mean']:.1f} per episode), "
+          f"{summary['tasks']} tasks, {summary['bytes'] / 2**20:.1f} MiB")
+    for key in ("by_task", "by_subject", "by_body_type", "by_lying_position", "by_start_direction"):
+        print(f"  {key[3:]:>15}: " + ", ".join(f"{k} {v}" for k, v in summary[key].items()))
+    if summary["discarded"] is not None:
+        print(f"  discarded attempts: {summary['discarded']}; missing entries: {summary['missing'] or 'none'}")
+    return 0

@@ -1,0 +1,367 @@
+"""``forceu dataset check``: verify a dataset's layout, counts, checksums and contents; name what is wrong.
+
+Every problem is reported as ``<file>: <what is wrong>``; checks that depend on an unreadable file are
+skipped for it (the unreadable file is the problem reported).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from PIL import Image
+
+from scenarios.dataset import layout as L
+from scenarios.dataset.features import CODEBASE_V3, CODEBASE_V21, INDEX_FEATURES, arrow_type
+from scenarios.dataset.stats import STAT_KEYS
+
+INFO_KEYS = ("codebase_version", "total_episodes", "total_frames", "total_tasks", "fps", "data_path", "features")
+DECODE_MODES = ("none", "ends", "all")
+
+
+@dataclass
+class CheckReport:
+    """What ``check_dataset`` found."""
+
+    root: str
+    format: str | None = None
+    episodes: int = 0
+    frames: int = 0
+    files_hashed: int = 0
+    images_decoded: int = 0
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def as_dict(self) -> dict:
+        return {**asdict(self), "ok": self.ok}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 22), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class _Checker:
+    def __init__(self, root: Path, decode: str):
+        self.root, self.decode = root, decode
+        self.report = CheckReport(str(root))
+
+    def problem(self, where: str, what: str) -> None:
+        self.report.problems.append(f"{where}: {what}")
+
+    def run(self) -> CheckReport:
+        info = self.check_info()
+        self.check_manifest()
+        if info is None:
+            return self.report
+        v3 = info["codebase_version"] == CODEBASE_V3
+        tasks = self.check_tasks_v3(info) if v3 else self.check_tasks_v21(info)
+        episodes = self.check_episodes_v3(info, tasks) if v3 else self.check_episodes_v21(info, tasks)
+        if episodes is not None:
+            self.check_data(info, episodes, tasks)
+        self.check_stats(info)
+        return self.report
+
+    # -- meta ------------------------------------------------------------------------------------------
+    def check_info(self) -> dict | None:
+        path = self.root / L.INFO_PATH
+        if not path.exists():
+            self.problem(L.INFO_PATH, f"missing; {self.root} is not a LeRobot dataset (or its collection was "
+                         "interrupted: run the same forceu collect again)")
+            return None
+        try:
+            info = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            self.problem(L.INFO_PATH, f"not valid JSON ({exc})")
+            return None
+        missing = [k for k in INFO_KEYS if k not in info]
+        if missing:
+            self.problem(L.INFO_PATH, f"lacks keys {missing}")
+            return None
+        if info["codebase_version"] not in (CODEBASE_V3, CODEBASE_V21):
+            self.problem(L.INFO_PATH, f"codebase_version {info['codebase_version']!r}; valid: {CODEBASE_V3}, "
+                         f"{CODEBASE_V21}")
+            return None
+        for name, ft in info["features"].items():
+            if not {"dtype", "shape", "names"} <= set(ft):
+                self.problem(L.INFO_PATH, f"feature {name!r} lacks dtype/shape/names")
+        for name in INDEX_FEATURES:
+            if name not in info["features"]:
+                self.problem(L.INFO_PATH, f"features lack LeRobot's {name!r}")
+        self.report.format = info["codebase_version"]
+        self.report.episodes, self.report.frames = info["total_episodes"], info["total_frames"]
+        return info
+
+    def check_manifest(self) -> None:
+        path = self.root / L.MANIFEST_PATH
+        if not path.exists():
+            self.problem(L.MANIFEST_PATH, "missing: no checksums to verify (not written by forceu collect?)")
+            return
+        files = json.loads(path.read_text()).get("files", {})
+        for rel, want in files.items():
+            p = self.root / rel
+            if not p.exists():
+                self.problem(rel, "missing (listed in the manifest)")
+                continue
+            size = p.stat().st_size
+            if size != want["bytes"]:
+                self.problem(rel, f"{size} bytes, the manifest says {want['bytes']} "
+                             f"({'truncated' if size < want['bytes'] else 'grown'})")
+            elif _sha256(p) != want["sha256"]:
+                self.problem(rel, "SHA-256 differs from the manifest (the file was modified or corrupted)")
+            self.report.files_hashed += 1
+        listed = set(files) | {L.MANIFEST_PATH}
+        for folder in ("meta", "data", "videos"):
+            for p in sorted((self.root / folder).rglob("*")) if (self.root / folder).exists() else []:
+                rel = str(p.relative_to(self.root))
+                if p.is_file() and rel not in listed:
+                    self.problem(rel, "not listed in the manifest (left over or added by hand)")
+
+    def _read_parquet(self, rel: str, columns: list[str] | None = None) -> pa.Table | None:
+        try:
+            return pq.read_table(self.root / rel, columns=columns)
+        except (OSError, pa.ArrowException) as exc:
+            self.problem(rel, f"cannot be read as parquet ({exc})")
+            return None
+
+    def check_tasks_v3(self, info: dict) -> list[str] | None:
+        if not (self.root / L.V3_TASKS_PATH).exists():
+            self.problem(L.V3_TASKS_PATH, "missing")
+            return None
+        table = self._read_parquet(L.V3_TASKS_PATH)
+        if table is None:
+            return None
+        if not {"task_index", "task"} <= set(table.column_names):
+            self.problem(L.V3_TASKS_PATH, f"columns {table.column_names}; needs task_index and task")
+            return None
+        return self._tasks(L.V3_TASKS_PATH, table.column("task_index").to_pylist(),
+                           table.column("task").to_pylist(), info)
+
+    def check_tasks_v21(self, info: dict) -> list[str] | None:
+        if not (self.root / L.V21_TASKS_PATH).exists():
+            self.problem(L.V21_TASKS_PATH, "missing")
+            return None
+        rows = L.read_jsonl(self.root / L.V21_TASKS_PATH)
+        return self._tasks(L.V21_TASKS_PATH, [r.get("task_index") for r in rows], [r.get("task") for r in rows],
+                           info)
+
+    def _tasks(self, rel: str, indices: list, prompts: list, info: dict) -> list[str] | None:
+        if indices != list(range(len(indices))):
+            self.problem(rel, f"task_index must be 0..{len(indices) - 1} in order, got {indices}")
+            return None
+        if len(prompts) != info["total_tasks"]:
+            self.problem(rel, f"{len(prompts)} tasks, info.json total_tasks says {info['total_tasks']}")
+        return prompts
+
+    def _episodes_common(self, rel: str, rows: list[dict], info: dict, tasks: list[str] | None) -> bool:
+        indices = [r.get("episode_index") for r in rows]
+        if indices != list(range(len(rows))):
+            self.problem(rel, "episode_index must be 0..N-1 in order")
+            return False
+        if len(rows) != info["total_episodes"]:
+            self.problem(rel, f"{len(rows)} episodes, info.json total_episodes says {info['total_episodes']}")
+        frames = sum(int(r.get("length", 0)) for r in rows)
+        if frames != info["total_frames"]:
+            self.problem(rel, f"episode lengths sum to {frames} frames, info.json total_frames says "
+                         f"{info['total_frames']}")
+        missing = [k for k in ("tasks", "length", *L.EPISODE_META_COLUMNS) if rows and k not in rows[0]]
+        if missing:
+            self.problem(rel, f"episodes lack columns {missing}")
+        for r in rows:
+            if tasks is not None and any(t not in tasks for t in r.get("tasks", [])):
+                self.problem(rel, f"episode {r['episode_index']} names a task not in the tasks table")
+        return True
+
+    def check_episodes_v3(self, info: dict, tasks: list[str] | None) -> list[dict] | None:
+        paths = sorted((self.root / "meta" / "episodes").glob("*/*.parquet"))
+        if not paths:
+            self.problem("meta/episodes", "no episodes parquet files")
+            return None
+        rows: list[dict] = []
+        for path in paths:
+            rel = str(path.relative_to(self.root))
+            table = self._read_parquet(rel)
+            if table is None:
+                return None
+            cols = [c for c in table.column_names if not c.startswith("stats/")]
+            missing = [c for c in L.V3_EPISODE_COLUMNS if c not in cols]
+            if missing:
+                self.problem(rel, f"lacks LeRobot columns {missing}")
+                return None
+            rows.extend(table.select(cols).to_pylist())
+        rel = "meta/episodes"
+        if not self._episodes_common(rel, rows, info, tasks):
+            return None
+        start = 0
+        for r in rows:
+            if r["dataset_from_index"] != start or r["dataset_to_index"] != start + r["length"]:
+                self.problem(rel, f"episode {r['episode_index']}: dataset_from/to_index {r['dataset_from_index']}"
+                             f"..{r['dataset_to_index']}, expected {start}..{start + r['length']}")
+                return None
+            start += r["length"]
+            r["_file"] = info["data_path"].format(chunk_index=r["data/chunk_index"], file_index=r["data/file_index"])
+        return rows
+
+    def check_episodes_v21(self, info: dict, tasks: list[str] | None) -> list[dict] | None:
+        path = self.root / L.V21_EPISODES_PATH
+        if not path.exists():
+            self.problem(L.V21_EPISODES_PATH, "missing")
+            return None
+        rows = L.read_jsonl(path)
+        if not self._episodes_common(L.V21_EPISODES_PATH, rows, info, tasks):
+            return None
+        stats_path = self.root / L.V21_EPISODES_STATS_PATH
+        if not stats_path.exists() or len(L.read_jsonl(stats_path)) != len(rows):
+            self.problem(L.V21_EPISODES_STATS_PATH, f"missing or not one line per episode ({len(rows)})")
+        start = 0
+        for r in rows:
+            r["dataset_from_index"], r["dataset_to_index"] = start, start + r["length"]
+            start += r["length"]
+            r["_file"] = info["data_path"].format(episode_chunk=r["episode_index"] // info.get("chunks_size", 1000),
+                                                  episode_index=r["episode_index"])
+        return rows
+
+    # -- data ------------------------------------------------------------------------------------------
+    def check_data(self, info: dict, episodes: list[dict], tasks: list[str] | None) -> None:
+        by_file: dict[str, list[dict]] = {}
+        for r in episodes:
+            by_file.setdefault(r["_file"], []).append(r)
+        features = info["features"]
+        for rel, eps in by_file.items():
+            path = self.root / rel
+            if not path.exists():
+                self.problem(rel, f"missing (episodes {eps[0]['episode_index']}..{eps[-1]['episode_index']} point "
+                             "to it)")
+                continue
+            try:
+                pf = pq.ParquetFile(path)
+            except (OSError, pa.ArrowException) as exc:
+                self.problem(rel, f"cannot be read as parquet ({exc})")
+                continue
+            schema = pf.schema_arrow
+            for name, ft in features.items():
+                if name not in schema.names:
+                    self.problem(rel, f"lacks column {name!r}")
+                elif schema.field(name).type != arrow_type(ft["dtype"], ft["shape"]):
+                    self.problem(rel, f"column {name!r} has type {schema.field(name).type}, info.json "
+                                 f"({ft['dtype']}, {ft['shape']}) needs {arrow_type(ft['dtype'], ft['shape'])}")
+            rows = sum(e["length"] for e in eps)
+            if pf.metadata.num_rows != rows:
+                self.problem(rel, f"{pf.metadata.num_rows} rows, its episodes have {rows} frames")
+                continue
+            numeric = [n for n, ft in features.items() if ft["dtype"] != "image" and n in schema.names]
+            try:
+                table = pf.read(columns=numeric)
+            except (OSError, pa.ArrowException) as exc:
+                self.problem(rel, f"cannot read its columns ({exc})")
+                continue
+            self._check_rows(rel, table, eps, info, tasks)
+            if self.decode != "none":
+                self._check_images(rel, pf, eps, features)
+
+    def _check_rows(self, rel: str, table: pa.Table, eps: list[dict], info: dict, tasks: list[str] | None) -> None:
+        col = {n: table.column(n).combine_chunks() for n in table.column_names}
+        offset = 0
+        for e in eps:
+            n, ep = e["length"], e["episode_index"]
+            sl = {k: v.slice(offset, n) for k, v in col.items()}
+            offset += n
+            checks = {
+                "episode_index": np.full(n, ep),
+                "frame_index": np.arange(n),
+                "index": np.arange(e["dataset_from_index"], e["dataset_to_index"]),
+            }
+            if tasks is not None and e.get("tasks"):
+                checks["task_index"] = np.full(n, tasks.index(e["tasks"][0]))
+            for name, want in checks.items():
+                if name in sl and not np.array_equal(sl[name].to_numpy(), want):
+                    self.problem(rel, f"episode {ep}: column {name!r} is not {want[0]}..{want[-1]} as expected")
+            if "timestamp" in sl:
+                ts = sl["timestamp"].to_numpy()
+                if np.max(np.abs(ts - np.arange(n) / info["fps"])) > 1e-4:
+                    self.problem(rel, f"episode {ep}: timestamps are not frame_index / fps")
+            for name, values in sl.items():
+                flat = values.flatten() if pa.types.is_fixed_size_list(values.type) else values
+                arr = flat.to_numpy(zero_copy_only=False)
+                if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                    self.problem(rel, f"episode {ep}: column {name!r} has non-finite values")
+            if "stage" in sl and not np.all(np.isin(sl["stage"].to_numpy(), (0, 1))):
+                self.problem(rel, f"episode {ep}: stage labels outside {{0, 1}}")
+
+    def _check_images(self, rel: str, pf: pq.ParquetFile, eps: list[dict], features: dict) -> None:
+        images = [n for n, ft in features.items() if ft["dtype"] == "image"]
+        offset = 0
+        wanted = []
+        for e in eps:
+            n = e["length"]
+            wanted += list(range(offset, offset + n)) if self.decode == "all" else sorted({offset, offset + n - 1})
+            offset += n
+        try:
+            table = pf.read(columns=images)
+        except (OSError, pa.ArrowException) as exc:
+            self.problem(rel, f"cannot read image columns ({exc})")
+            return
+        for name in images:
+            h, w, c = features[name]["shape"]
+            column = table.column(name)
+            for row in wanted:
+                value = column[row].as_py()
+                try:
+                    img = Image.open(io.BytesIO(value["bytes"]))
+                    img.load()
+                except Exception as exc:  # noqa: BLE001 - any decoder failure is the finding
+                    self.problem(rel, f"row {row}: {name!r} is not a decodable image ({exc})")
+                    continue
+                mode = {3: "RGB", 1: "L"}[c]
+                if img.size != (w, h) or img.mode != mode:
+                    self.problem(rel, f"row {row}: {name!r} is {img.mode} {img.size[1]}x{img.size[0]}, info.json "
+                                 f"says {mode} {h}x{w}")
+                self.report.images_decoded += 1
+
+    def check_stats(self, info: dict) -> None:
+        path = self.root / L.STATS_PATH
+        if not path.exists():
+            self.problem(L.STATS_PATH, "missing")
+            return
+        stats = json.loads(path.read_text())
+        for name, ft in info["features"].items():
+            if name not in stats:
+                self.problem(L.STATS_PATH, f"no statistics of {name!r}")
+                continue
+            missing = [k for k in STAT_KEYS if k not in stats[name]]
+            if missing:
+                self.problem(L.STATS_PATH, f"{name!r} lacks {missing}")
+                continue
+            want = ft["shape"][-1] if ft["dtype"] == "image" else int(np.prod(ft["shape"]))
+            if len(stats[name]["mean"]) != want:
+                self.problem(L.STATS_PATH, f"{name!r} mean has {len(stats[name]['mean'])} entries, expected {want}")
+            if stats[name]["count"] != [info["total_frames"]]:
+                self.problem(L.STATS_PATH, f"{name!r} count {stats[name]['count']}, expected "
+                             f"[{info['total_frames']}]")
+
+
+def check_dataset(root: str | Path, decode: str = "ends") -> CheckReport:
+    """Verify a dataset directory (either layout).
+
+    Args:
+        root: the dataset directory.
+        decode: which images to decode: ``none``, ``ends`` (first and last frame of each episode) or ``all``.
+
+    Returns:
+        The report; ``report.ok`` is True when no problem was found.
+    """
+    if decode not in DECODE_MODES:
+        raise ValueError(f"unknown decode mode {decode!r}; valid: {', '.join(DECODE_MODES)}")
+    return _Checker(Path(root), decode).run()

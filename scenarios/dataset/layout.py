@@ -1,0 +1,59 @@
+"""Path templates and file-level facts of the two LeRobotDataset layouts (v3.0 and v2.1).
+
+v3.0 (lerobot >= 0.4): many episodes per file, ``data/chunk-XXX/file-YYY.parquet``,
+``meta/episodes/chunk-XXX/file-YYY.parquet``, ``meta/tasks.parquet``, ``meta/stats.json``.
+v2.1 (the lerobot openpi pins): one parquet per episode, ``data/chunk-XXX/episode_NNNNNN.parquet``,
+``meta/episodes.jsonl``, ``meta/tasks.jsonl``, ``meta/episodes_stats.jsonl`` (and ``meta/stats.json``).
+Both: ``meta/info.json``. forceu adds ``meta/forceu_manifest.json`` (file sizes, SHA-256, collection summary),
+which LeRobot ignores.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+INFO_PATH = "meta/info.json"
+STATS_PATH = "meta/stats.json"
+MANIFEST_PATH = "meta/forceu_manifest.json"
+CHUNK_FILE = "chunk-{chunk_index:03d}/file-{file_index:03d}"
+V3_DATA_PATH = "data/" + CHUNK_FILE + ".parquet"
+V3_EPISODES_PATH = "meta/episodes/" + CHUNK_FILE + ".parquet"
+V3_TASKS_PATH = "meta/tasks.parquet"
+V3_VIDEO_PATH = "videos/{video_key}/" + CHUNK_FILE + ".mp4"
+V21_DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+V21_VIDEO_PATH = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
+V21_EPISODES_PATH = "meta/episodes.jsonl"
+V21_TASKS_PATH = "meta/tasks.jsonl"
+V21_EPISODES_STATS_PATH = "meta/episodes_stats.jsonl"
+CHUNKS_SIZE = 1000  # files (v3) or episodes (v2.1) per chunk folder, LeRobot's default
+DATA_FILE_MB = 100  # LeRobot's default data file size [MB]
+VIDEO_FILE_MB = 200
+
+# Columns of the v3 episodes table that LeRobot reads, then the forceu episode metadata.
+V3_EPISODE_COLUMNS = ("episode_index", "tasks", "length", "data/chunk_index", "data/file_index",
+                      "dataset_from_index", "dataset_to_index", "meta/episodes/chunk_index",
+                      "meta/episodes/file_index")
+EPISODE_META_COLUMNS = ("subject", "task", "task_id", "body_type", "lying_position", "start_direction",
+                        "repetition", "attempt", "seed", "success")
+
+
+def write_json(path: Path, data: object) -> None:
+    """Write JSON through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
+    os.replace(tmp, path)
+
+
+def write_jsonl(path: Path, rows: list[dict]) -> None:
+    """Write JSON lines through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(json.dumps(r, ensure_ascii=False) + "\n" for r in rows))
+    os.replace(tmp, path)
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]

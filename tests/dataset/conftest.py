@@ -1,0 +1,51 @@
+"""Shared fixtures: small datasets collected from the synthetic episode source (no physics, seconds)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scenarios.dataset.collect import CollectConfig, collect
+
+# Short episodes, some failures (to exercise discards), deterministic by seed.
+SYNTHETIC = "synthetic:frames=12-24,fail_rate=0.5"
+
+
+def _collect_synthetic(out: Path, episodes: int = 6, fmt: str = "v3", **kwargs):
+    """Collect a small synthetic dataset in-process."""
+    config = CollectConfig(out=out, episodes=episodes, fmt=fmt, source=kwargs.pop("source", SYNTHETIC), workers=1,
+                           progress=False, **kwargs)
+    return collect(config)
+
+
+@pytest.fixture(scope="session")
+def collect_synthetic():
+    """``collect_synthetic(out, episodes=6, fmt="v3", **CollectConfig fields)`` -> CollectSummary."""
+    return _collect_synthetic
+
+
+@pytest.fixture(scope="session")
+def synthetic_name() -> str:
+    return SYNTHETIC
+
+
+@pytest.fixture(scope="session")
+def v3_dataset(tmp_path_factory) -> tuple[Path, object]:
+    root = tmp_path_factory.mktemp("v3") / "ds"
+    return root, _collect_synthetic(root, episodes=6, fmt="v3")
+
+
+@pytest.fixture(scope="session")
+def v21_dataset(tmp_path_factory) -> tuple[Path, object]:
+    root = tmp_path_factory.mktemp("v21") / "ds"
+    return root, _collect_synthetic(root, episodes=6, fmt="v2.1")
+
+
+@pytest.fixture
+def v3_copy(v3_dataset, tmp_path) -> Path:
+    """A private copy of the v3 dataset that a test may damage."""
+    target = tmp_path / "copy"
+    shutil.copytree(v3_dataset[0], target)
+    return target
