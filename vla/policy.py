@@ -35,12 +35,20 @@ class VLAPolicy:
         self.reset()
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0) -> VLAPolicy:
+    def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
+                        threads: int | None = 1) -> VLAPolicy:
         """Load a checkpoint folder (or the latest checkpoint of a training run folder).
+
+        Args:
+            threads: torch CPU threads for inference (process-wide). One by default: a chunk is small, and on a
+                shared or busy machine torch's default thread pool oversubscribes the cores — measured here, a
+                20 ms chunk took a median 390 ms beside two training jobs. None keeps torch's setting.
 
         Raises:
             CheckpointError: the checkpoint is missing, corrupted or does not match its config.
         """
+        if threads is not None:
+            torch.set_num_threads(int(threads))
         return cls(load_model(path, device=resolve_device(device)), seed=seed)
 
     @property
