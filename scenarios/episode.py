@@ -164,7 +164,7 @@ def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position
         raise S.EpisodeSetupError(f"unknown lying position {episode.lying_position!r}; valid: "
                                   f"{', '.join(spec.LYING_POSITIONS)}")
     try:
-        breathing = Breathing(mode=episode.breathing)
+        Breathing(mode=episode.breathing)  # validates the mode before any world is built
     except ValueError as exc:
         raise S.EpisodeSetupError(str(exc)) from exc
     subject = make_subject(int(episode.subject), episode.body_type)
@@ -213,7 +213,7 @@ def _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, 
     good_steps, success, timesteps, stop_reason = 0, False, None, "time_limit"
     chunk_len, chunk_step = 0, 0
     replan_every = getattr(policy, "replan_steps", None)
-    contact_since, shift_done, shift_ticks = None, 0.0, 0
+    contact_since, shift_done = None, 0.0
     lo, hi = spec.FORCE_BAND_N
     prev_T = None
     for k in range(max_steps + 1):

@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import ctypes
-import functools
 import importlib
 import multiprocessing as mp
 import os

@@ -9,8 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.spec import BODY_TYPES
-
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``forceu demo``."""

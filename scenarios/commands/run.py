@@ -191,8 +191,7 @@ def _line(r: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     """Run the episode; print a summary (or JSON); write outputs with ``--out``."""
-    from scenarios.episode import EpisodeSpec, run_episode
-
+    from scenarios.episode import run_episode
     from scenarios.episode_setup import EpisodeSetupError
     from scenarios.policies.registry import PolicyArgumentError, PolicyImportError
 

@@ -6,7 +6,6 @@ skipped for it (the unreadable file is the problem reported).
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 from dataclasses import asdict, dataclass, field
@@ -43,14 +42,6 @@ class CheckReport:
 
     def as_dict(self) -> dict:
         return {**asdict(self), "ok": self.ok}
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 class _Checker:
@@ -119,7 +110,7 @@ class _Checker:
             if size != want["bytes"]:
                 self.problem(rel, f"{size} bytes, the manifest says {want['bytes']} "
                              f"({'truncated' if size < want['bytes'] else 'grown'})")
-            elif _sha256(p) != want["sha256"]:
+            elif L.sha256_file(p) != want["sha256"]:
                 self.problem(rel, "SHA-256 differs from the manifest (the file was modified or corrupted)")
             self.report.files_hashed += 1
         listed = set(files) | {L.MANIFEST_PATH}

@@ -8,7 +8,6 @@ consolidates again from it (consolidation is a pure function of the staged episo
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import signal
@@ -45,14 +44,6 @@ def _writer(path: Path, schema: pa.Schema) -> pq.ParquetWriter:
     return pq.ParquetWriter(path, schema, compression={f.name: ("none" if f.name in images else "snappy")
                                                        for f in schema},
                             use_dictionary=[f.name for f in schema if f.name not in images])
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _numeric_columns(features: tuple[Feature, ...]) -> list[str]:
@@ -151,7 +142,7 @@ def consolidate(root: Path, staging: Path, records: list[dict], features: tuple[
     info["features"] = info_features(features)
     L.write_json(tmp / L.STATS_PATH, stats)
     L.write_json(tmp / L.INFO_PATH, info)
-    files = {str(p.relative_to(tmp)): {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+    files = {str(p.relative_to(tmp)): {"bytes": p.stat().st_size, "sha256": L.sha256_file(p)}
              for p in sorted(tmp.rglob("*")) if p.is_file()}
     manifest = {"format": FORMATS[fmt], "total_episodes": len(records), "total_frames": first_index,
                 "files": files, "collection": summary or {}}

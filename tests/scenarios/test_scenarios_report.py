@@ -120,6 +120,7 @@ def test_report_from_hand_made_records(tmp_path):
 def test_compare_cli_runs_resumes_and_rebuilds_the_report(tmp_path, capsys):
     out = tmp_path / "cli"
     args = ["compare", "--out", str(out), "--set", "tasks=[2]", "--set", "trials_per_body_type=1",
+            "--policies", "hybrid", "admittance",  # not the shipped checkpoints: this test is about resuming
             "--episode-fn", SYNTHETIC, "--workers", "1", "--no-progress"]
     assert forceu(args) == 0
     assert "hybrid: success" in capsys.readouterr().out
