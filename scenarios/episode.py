@@ -37,7 +37,7 @@ from twin import spec
 
 SUCCESS_HOLD_S = 1.0
 STOP_RETRACT_S = 1.5  # simulated time given to a protective stop's retract before the episode ends
-PATIENT_SHIFT_AFTER_CONTACT_S = 2.0
+PATIENT_SHIFT_AFTER_CONTACT_S = 0.5  # inside the 1 s success hold: scanners reach the plane ~1 s after contact
 PATIENT_SHIFT_DURATION_S = 1.0
 SETTLE_TICKS = 10  # let the motors take the start pose: two FT samples before the episode's clock starts
 
@@ -51,7 +51,7 @@ class EpisodeSpec:
         body_type: override of the subject's body type (None: the subject's own).
         lying_position: a key of ``twin.spec.LYING_POSITIONS``; start_direction: 0–7 (45° apart).
         breathing: ``none``, ``normal``, ``deep``.
-        patient_shift_m: the patient slides this far along the bed (torso x) [m], over 1 s starting 2 s after
+        patient_shift_m: the patient slides this far along the bed (torso x) [m], over 1 s starting 0.5 s after
             the first skin contact (mid-scan); None for no shift.
         max_duration_s: time limit [s]; force_setpoint_n: the set-point of the force metrics and scanners [N].
     """
