@@ -43,6 +43,10 @@ class PolicyImportError(ImportError):
     """The module or attribute a policy name points to cannot be imported; names it and the cause."""
 
 
+class PolicyLoadError(PolicyImportError):
+    """A policy whose files cannot be loaded (a missing, corrupted or mismatched checkpoint); names the problem."""
+
+
 class PolicyArgumentError(TypeError):
     """Keyword arguments a policy constructor does not accept; lists those it does."""
 
@@ -124,7 +128,12 @@ def _make_remote(url: str, kwargs: dict[str, Any]) -> Policy:
 
 def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
     vla_policy = _import_target("vla.policy:VLAPolicy", f"policy 'vla:{path}'")
-    return _construct(lambda **kw: vla_policy.from_checkpoint(path, **kw), kwargs, f"policy 'vla:{path}'")
+    from vla.checkpoint import CheckpointError
+
+    try:
+        return _construct(lambda **kw: vla_policy.from_checkpoint(path, **kw), kwargs, f"policy 'vla:{path}'")
+    except CheckpointError as exc:
+        raise PolicyLoadError(f"policy 'vla:{path}': {exc}") from exc
 
 
 def make_policy(name: str, **kwargs: Any) -> Policy:

@@ -180,3 +180,17 @@ def test_entry_points_are_read_through_importlib_metadata(monkeypatch):
                         lambda group: seen.append(group) or [FakeEntryPoint()])
     policy = make_policy("from_meta", horizon=2)
     assert seen[-1] == "forceu.policies" and policy.inner.horizon == 2
+
+
+def test_corrupted_vla_checkpoint_is_a_clear_load_error(tmp_path, capsys):
+    from scenarios.cli import main as forceu
+    from scenarios.policies.registry import PolicyLoadError, make_policy
+
+    folder = tmp_path / "broken"
+    folder.mkdir()
+    (folder / "config.json").write_text("{not json")
+    (folder / "model.safetensors").write_bytes(b"\x00" * 64)
+    with pytest.raises(PolicyLoadError, match="broken"):
+        make_policy(f"vla:{folder}")
+    assert forceu(["run", "--policy", f"vla:{folder}", "--task", "1", "--subject", "0"]) == 2
+    assert f"vla:{folder}" in capsys.readouterr().err
