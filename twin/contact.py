@@ -135,8 +135,7 @@ class ContactModel:
         for _ in range(3):
             ux, uy, uz = nx, ny, nz
             # along the arc: the support point of the curved face along the inward normal (probe axes: Rᵀ(−n))
-            lx, _, lz = probe.support_xyz(-(R[0] * nx + R[3] * ny + R[6] * nz), 0.0,
-                                          -(R[2] * nx + R[5] * ny + R[8] * nz))
+            lx, lz = probe.arc_support(-(R[0] * nx + R[3] * ny + R[6] * nz), -(R[2] * nx + R[5] * ny + R[8] * nz))
             cx = R[0] * lx + R[2] * lz + px
             cy = R[3] * lx + R[5] * lz + py
             cz = R[6] * lx + R[8] * lz + pz

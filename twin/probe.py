@@ -44,17 +44,13 @@ class ConvexProbe:
         r = self.radius_m
         return np.stack([r * np.sin(angles), np.full_like(angles, y), r * np.cos(angles) - r], axis=1)
 
-    def support_xyz(self, dx: float, dy: float, dz: float) -> tuple[float, float, float]:
-        """The face point reaching furthest along direction (dx, dy, dz) (probe frame); continuous in it."""
+    def arc_support(self, dx: float, dz: float) -> tuple[float, float]:
+        """(x, z) of the arc point reaching furthest along the direction (dx, ·, dz) in the probe's x–z plane;
+        continuous in the direction (clamped to the sector's ends). The flat elevation is handled by the caller."""
         th = math.atan2(dx, dz) if (dx or dz) else 0.0
         th = min(self.half_sector, max(-self.half_sector, th))
-        y = 0.5 * self.width_m * math.tanh(dy * 1e4)  # smooth sign: the edge nearest the skin
         r = self.radius_m
-        return r * math.sin(th), y, r * math.cos(th) - r
-
-    def support_point(self, direction: np.ndarray) -> np.ndarray:
-        """``support_xyz`` as an array."""
-        return np.array(self.support_xyz(*(float(v) for v in direction)))
+        return r * math.sin(th), r * math.cos(th) - r
 
 
 DEFAULT_PROBE = ConvexProbe()

@@ -103,7 +103,6 @@ class ScannerWorld:
         q0 = HOME_Q if q0 is None else np.asarray(q0, float)
         for i, j in enumerate(self._arm_joints):
             pb.resetJointState(self._robot, j, float(q0[i]), 0.0, physicsClientId=c)
-        self._q_cmd = q0.copy()
         self.command(q=q0)
         self.contact_model = ContactModel(subject.shape, subject.tissue, self.probe, SIM_DT)
         self.contact = ContactState(False, -1.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
@@ -126,7 +125,7 @@ class ScannerWorld:
         self._ft_joint = names.index("ft_sensor_joint")
         self._tip = self._links["probe_tip"]
         pb.enableJointForceTorqueSensor(self._robot, self._ft_joint, 1, physicsClientId=c)
-        for j in self._arm_joints:  # no joint friction motors beyond ours
+        for j in self._arm_joints:  # PyBullet's default link damping (0.04) would drag the arm
             pb.changeDynamics(self._robot, j, linearDamping=0, angularDamping=0, physicsClientId=c)
         # pedestal and bed: static visuals; the patient: a light visual mesh of the analytic skin
         ped = pb.createVisualShape(pb.GEOM_CYLINDER, radius=0.09, length=T_WORLD_BASE[2, 3],
@@ -188,11 +187,10 @@ class ScannerWorld:
         """Joint targets like a UR: positions (servoj, ``qd`` as feed-forward) or velocities alone (speedj)."""
         c = self.client
         if q is not None:
-            self._q_cmd = np.asarray(q, float)
             kw = {"targetVelocities": np.asarray(qd, float).tolist()} if qd is not None else {}
             pb.setJointMotorControlArray(self._robot, self._arm_joints, pb.POSITION_CONTROL,
-                                         targetPositions=self._q_cmd.tolist(), forces=self.kin.effort_limit.tolist(),
-                                         positionGains=[0.6] * 6, velocityGains=[1.0] * 6, physicsClientId=c, **kw)
+                                         targetPositions=np.asarray(q, float).tolist(),
+                                         forces=self.kin.effort_limit.tolist(), positionGains=[0.6] * 6, velocityGains=[1.0] * 6, physicsClientId=c, **kw)
         elif qd is not None:
             pb.setJointMotorControlArray(self._robot, self._arm_joints, pb.VELOCITY_CONTROL,
                                          targetVelocities=np.asarray(qd, float).tolist(),
@@ -239,8 +237,7 @@ class ScannerWorld:
         """Take an FT sample. ``at_rest``: before any physics step PyBullet has no reaction yet, so the sample is
         the static load of the tool's weight (what the sensor reads on a still arm in free space)."""
         c = self.client
-        ls = pb.getLinkState(self._robot, self._links["ft_sensor"], computeForwardKinematics=1, physicsClientId=c)
-        R_world_sensor = np.reshape(pb.getMatrixFromQuaternion(ls[5]), (3, 3))
+        R_world_sensor = self.link_pose("ft_sensor")[:3, :3]
         if at_rest:
             self._wrench = self.ft.tool_gravity_wrench(R_world_sensor)
         else:
