@@ -100,18 +100,10 @@ def _chunk_of(reply: Any) -> tuple[np.ndarray, np.ndarray | None]:
     Raises:
         twin.spec.SpecError: a reply without ``actions`` or of the wrong shape (a policy bug, not a value).
     """
-    if not isinstance(reply, dict) or "actions" not in reply:
-        spec.check_action(reply)  # raises with the spec's message
-    actions = np.asarray(reply["actions"], dtype=float)
-    actions = actions[None, :] if actions.ndim == 1 else actions
-    if actions.ndim != 2 or actions.shape[1] != spec.ACTION_DIM or not 1 <= len(actions) <= 200:
-        raise spec.SpecError(f"'actions' must have shape (H, {spec.ACTION_DIM}) with 1 <= H <= 200; "
-                             f"got {list(actions.shape)}")
+    actions = spec.check_action(reply, require_finite=False)  # shapes and dtypes; values: the supervisor
     forces = reply.get("force_targets")
     if forces is not None:
         forces = np.asarray(forces, dtype=float).reshape(-1)
-        if forces.shape[0] != actions.shape[0]:
-            raise spec.SpecError(f"'force_targets' must have {actions.shape[0]} values [N], got {forces.shape[0]}")
     return actions, forces
 
 

@@ -155,8 +155,13 @@ def check_observation(obs: dict[str, Any], camera_size=DEFAULT_CAMERA_SIZE, us_s
         raise SpecError(f"observation 'prompt' must be a str, got {type(obs[PROMPT]).__name__}")
 
 
-def check_action(result: Any, max_horizon: int = 200) -> np.ndarray:
-    """Validate a policy's reply and return its actions as float64 (H, 6); raise SpecError naming the problem."""
+def check_action(result: Any, max_horizon: int = 200, require_finite: bool = True) -> np.ndarray:
+    """Validate a policy's reply and return its actions as float64 (H, 6); raise SpecError naming the problem.
+
+    Args:
+        require_finite: also refuse non-finite actions and force targets. The episode runner passes False: there
+            the safety supervisor rejects such values as an intervention (a hold) instead of an error.
+    """
     if not isinstance(result, dict) or "actions" not in result:
         got = sorted(result) if isinstance(result, dict) else type(result).__name__
         raise SpecError(f"policy reply must be a dict with key 'actions'; got {got}")
@@ -168,11 +173,11 @@ def check_action(result: Any, max_horizon: int = 200) -> np.ndarray:
                         f"got {list(actions.shape)}")
     if actions.dtype.kind not in "fiu":
         raise SpecError(f"'actions' must be numeric, got dtype {actions.dtype}")
-    if not np.all(np.isfinite(actions)):
+    if require_finite and not np.all(np.isfinite(actions)):
         raise SpecError("'actions' has non-finite values")
     if "force_targets" in result and result["force_targets"] is not None:
         ft = np.asarray(result["force_targets"], dtype=float).reshape(-1)
-        if ft.shape[0] != actions.shape[0] or not np.all(np.isfinite(ft)):
+        if ft.shape[0] != actions.shape[0] or (require_finite and not np.all(np.isfinite(ft))):
             raise SpecError(f"'force_targets' must be {actions.shape[0]} finite values [N]; got shape {list(ft.shape)}")
     return actions.astype(np.float64)
 
