@@ -20,6 +20,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "collect": ("scenarios.commands.collect", "collect expert demonstrations as a LeRobot dataset"),
     "dataset": ("scenarios.commands.dataset", "inspect and verify a collected dataset"),
     "train": ("scenarios.commands.train", "train a VLA preset on a dataset (or the synthetic generator)"),
+    "dagger": ("scenarios.commands.dagger", "DAgger rounds: the learner scans, the privileged labeller labels"),
     "serve": ("scenarios.commands.serve", "serve a policy over the openpi websocket protocol"),
 }
 

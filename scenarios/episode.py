@@ -126,7 +126,7 @@ def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position
                   subscribers: Iterable[Any] = (), *, world: Any = None, controller_kwargs: dict | None = None,
                   safety: SafetyLimits | None = None, smoothing: SmoothingLimits | None = None,
                   camera_size: tuple[int, int] = spec.DEFAULT_CAMERA_SIZE,
-                  us_size: tuple[int, int] = spec.DEFAULT_US_SIZE):
+                  us_size: tuple[int, int] = spec.DEFAULT_US_SIZE, labeller: Any = None):
     """The episode as a generator: it yields each observation a policy call needs and receives the reply
     (``reply = yield obs``); its return value (``StopIteration.value``) is the EpisodeResult. ``run_episode``
     drives it with ``policy.infer``; the Gymnasium environment drives it with the agent's actions.
@@ -139,6 +139,9 @@ def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position
         subscribers: objects with optional ``on_episode_start``/``on_step``/``on_episode_end``.
         world: a ScannerWorld to reuse (one is created and closed otherwise).
         controller_kwargs: keyword arguments of the named controller.
+        labeller: a privileged labeller (``label(obs) -> (H, 6)``, e.g. ``MarkovLabeller``); when recording, each
+            frame's ``action`` is its label of that frame's state (DAgger: the policy acts, the labeller labels).
+            Without one, a recorded frame's ``action`` is the increment the policy commanded for that step.
 
     Raises:
         EpisodeSetupError: unknown lying position or breathing mode, start direction, or an unreachable start.
@@ -182,14 +185,14 @@ def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position
         supervisor = SafetySupervisor(low, world.kin, safety, S.workspace(subject.shape, world.T_base_torso))
         smoother = ChunkSmoother(smoothing)
         return (yield from _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, smoother,
-                                 record, list(subscribers), camera_size, wall0))
+                                 record, list(subscribers), camera_size, wall0, labeller))
     finally:
         if own_world:
             world.close()
 
 
 def _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, smoother, record, subscribers,
-          camera_size, wall0) -> EpisodeResult:
+          camera_size, wall0, labeller=None) -> EpisodeResult:
     state = world.robot_state()
     t0 = state.t_s  # the episode's clock (series, timestamps) starts here; the world's keeps breathing in phase
     supervisor.reset(state)
@@ -207,7 +210,7 @@ def _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, 
     replan_every = getattr(policy, "replan_steps", None)
     contact_since, shift_done = None, 0.0
     lo, hi = spec.FORCE_BAND_N
-    prev_T = None
+    chunk = np.zeros((1, spec.ACTION_DIM))  # the chunk being executed (commanded increments)
     for k in range(max_steps + 1):
         state = world.robot_state()
         T_torso_probe = np.linalg.inv(world.T_base_torso) @ state.T_base_probe
@@ -221,21 +224,21 @@ def _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, 
                  angle_err_rad=quality["angle_err_rad"], offset_err_m=quality["offset_err_m"],
                  probe_x_m=T_torso_probe[0, 3], probe_y_m=T_torso_probe[1, 3], probe_z_m=T_torso_probe[2, 3],
                  stage=world.stage, plane_ok=int(quality["ok"]), in_band=int(in_band), step=k)
-        if record:
-            if frames:
-                frames[-1][spec.ACTION] = spec.pose_log(np.linalg.inv(prev_T) @ state.T_base_probe).astype(np.float32)
-            prev_T = state.T_base_probe.copy()
         if good_steps >= round(SUCCESS_HOLD_S * spec.POLICY_HZ):
             success, timesteps, stop_reason = True, k, "success"
         elif supervisor.stopped:
             stop_reason = "protective_stop"
         done = success or supervisor.stopped or k == max_steps
+        labelling = record and labeller is not None
         priv = S.privileged_keys(world, subject, task.id, atlas, truth, frame, quality, state.t_s, episode.seed) \
-            if privileged else None
+            if privileged or labelling else None
         obs = S.observation(world, frame, state, task.instruction, policy, record, priv, camera_size)
         if record:
-            frames.append({**spec.public_observation(obs), spec.ACTION: np.zeros(spec.ACTION_DIM, np.float32),
+            label = np.asarray(labeller.label(obs), float)[0] if labelling else np.zeros(spec.ACTION_DIM)
+            frames.append({**spec.public_observation(obs), spec.ACTION: label.astype(np.float32),
                            spec.STAGE: int(world.stage), "timestamp": float(state.t_s - t0)})
+        if priv and not privileged:
+            obs = spec.public_observation(obs)
         _notify(subscribers, "on_step", {"step": k, "t_s": state.t_s - t0, "obs": obs, "quality": quality,
                                          "normal_force_n": force_n, "stage": world.stage, "done": done})
         if done:
@@ -251,11 +254,13 @@ def _loop(policy, episode, task, subject, truth, atlas, world, sim, supervisor, 
                 supervisor.count_event("policy_hold")
             if not supervisor.check_latency(latency) or supervisor.check_chunk(actions, forces) is not None:
                 smoother.hold()
-                chunk_len, chunk_step = 1, 0
+                chunk, chunk_len, chunk_step = np.zeros((1, spec.ACTION_DIM)), 1, 0
             else:
                 T_anchor = supervisor.chunk_anchor(state.T_base_probe, smoother.reference().T_base_probe)
                 smoother.set_chunk(spec.chunk_waypoints(T_anchor, actions), state.t_s, forces)
-                chunk_len, chunk_step = len(actions), 0
+                chunk, chunk_len, chunk_step = actions, len(actions), 0
+        if record and not labelling:  # the increment commanded for this step (what a policy must output)
+            frames[-1][spec.ACTION] = np.asarray(chunk[min(chunk_step, len(chunk) - 1)], np.float32)
         chunk_step += 1
         # mid-scan patient shift
         if episode.patient_shift_m and contact_since is None and world.stage:

@@ -38,7 +38,6 @@ from scenarios.sweep_store import SweepError, SweepStore, to_jsonable
 from twin.spec import UnknownNameError
 
 CONTROLLERS = ("position", "hybrid", "admittance")
-NATURAL_CONTROLLERS = {"hybrid": "hybrid", "admittance": "admittance", "expert": "hybrid"}
 BACKENDS = ("local", "ray")
 SERIES_KEYS = ("t", "normal_force", "stage")
 RECORD_FORMAT = "forceu-episode/1"
@@ -48,8 +47,11 @@ EpisodeFn = Callable[["EpisodeJob"], dict]
 
 
 def natural_controller(policy: str) -> str:
-    """The low-level controller a policy runs on unless overridden: its own for classical scanners, else position."""
-    return NATURAL_CONTROLLERS.get(policy.partition("?")[0], "position")
+    """The low-level controller a policy runs on unless overridden (``registry.default_controller``: the policy's
+    own, the checkpoint's for ``vla:PATH``, else position)."""
+    from scenarios.policies.registry import default_controller
+
+    return default_controller(policy)
 
 
 @dataclass(frozen=True)

@@ -60,6 +60,15 @@ class VLAConfig:
     samm: bool = True  # stage-adaptive alpha(F); without it alpha == 1 (FUSFM added at full strength)
     force_moe: bool = False  # ForceVLA: force token + top-1 MoE over [prefix; force token]
 
+    # how the checkpoint is run (DESIGN §8: the controller is part of the policy)
+    controller: str = "position"  # the paper's VLAs command motion on position control
+    force_targets: bool = False  # no per-step force targets are predicted (the force loop is in the increments)
+    replan_steps: int = 2  # ask for a new chunk after this many executed steps (closed-loop force regulation)
+    # training recipe (docs/vla.md "Recipe"): actions z-scored with the statistics of their stage (off the skin /
+    # on it, told apart by the observed probe-axis force), so the sub-millimetre corrections in contact count
+    stage_norm: bool = False
+    frozen_encoders: bool = False  # camera and ultrasound ViTs pretrained (vla.pretrain) and frozen
+
     # action chunk: H probe-frame increments at 15 Hz (twin.spec action convention)
     horizon: int = 10
     action_dim: int = ACTION_DIM
@@ -134,6 +143,10 @@ class VLAConfig:
                                                                                  self.us_patch)):
             if len(size) != 2 or size[0] % patch or size[1] % patch:
                 problems.append(f"{key}={size} is not a multiple of the patch size {patch}")
+        if self.controller not in ("position", "hybrid", "admittance"):
+            problems.append(f"controller {self.controller!r} not in ('position', 'hybrid', 'admittance')")
+        if not 1 <= self.replan_steps <= self.horizon:
+            problems.append(f"replan_steps={self.replan_steps} must lie in 1..horizon={self.horizon}")
         if self.horizon < 1 or self.num_steps < 1:
             problems.append("horizon and num_steps must be >= 1")
         if self.uses_last_prefix_tokens and self.prefix_len < self.horizon:
@@ -204,6 +217,8 @@ _TINY = dict(width=32, depth=1, heads=2, mlp_ratio=2, expert_width=32, expert_ml
              vision_depth=1, us_patch=32, us_depth=1, max_prompt_tokens=12, hash_buckets=32, fusion_heads=2,
              fusion_mlp_ratio=2)
 _SIZES: dict[str, dict[str, Any]] = {"default": {}, "tiny": _TINY}
+# what every preset built by get_config uses (a checkpoint's config.json keeps what it was trained with)
+_RECIPE = dict(stage_norm=True)
 
 PRESET_NAMES: tuple[str, ...] = tuple(_PRESETS)
 
@@ -239,4 +254,4 @@ def get_config(name: str, size: str | None = None, **overrides: Any) -> VLAConfi
     bad = sorted(set(overrides) - known)
     if bad:
         raise ValueError(f"unknown VLAConfig fields {bad}; valid: {sorted(known)}")
-    return VLAConfig(name=base_name, size=size, **{**_PRESETS[base_name], **_SIZES[size], **overrides})
+    return VLAConfig(name=base_name, size=size, **{**_RECIPE, **_PRESETS[base_name], **_SIZES[size], **overrides})

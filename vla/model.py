@@ -74,7 +74,12 @@ class VLAModel(nn.Module):
         super().__init__()
         cfg = self.config = config
         dims = {"state": cfg.state_dim, "force": cfg.force_dim, "actions": cfg.action_dim}
-        self.stats = validate_stats(stats or identity_stats(cfg.state_dim, cfg.force_dim, cfg.action_dim), dims)
+        if cfg.stage_norm:
+            dims.update(actions_free=cfg.action_dim, actions_contact=cfg.action_dim)
+        base = stats or identity_stats(cfg.state_dim, cfg.force_dim, cfg.action_dim)
+        if cfg.stage_norm and stats is None:
+            base = {**base, "actions_free": base["actions"], "actions_contact": base["actions"]}
+        self.stats = validate_stats(base, dims)
         self.normalizer = Normalizer(self.stats)
         d, e, H = cfg.width, cfg.expert_width, cfg.horizon
 
@@ -139,14 +144,28 @@ class VLAModel(nn.Module):
         ids, lang_mask = self.tokenizer.encode(batch["prompt"], state_norm if cfg.base == "pi0.5" else None,
                                                device=state_norm.device)
         lang = self.lang_embed(ids) * math.sqrt(cfg.width)  # (b, L, d), Gemma's embedding scale
-        cams = self.vision(torch.cat([batch["wrist_image"], batch["side_image"]], dim=0))  # (2b, Tc, d)
+        cams = self.camera_tokens(batch)  # (2b, Tc, d): wrist then side
         parts = [lang, cams[:b], cams[b:]]
         if cfg.ultrasound == "prefix":
-            parts.append(self.us_encoder(batch["ultrasound"]))
+            parts.append(self.us_tokens(batch))
         x = torch.cat(parts, dim=1) + self.prefix_pos  # (b, n, d)
         mask = torch.cat([lang_mask, torch.ones(b, x.shape[1] - lang_mask.shape[1], dtype=torch.bool,
                                                 device=x.device)], dim=1)
         return x, mask
+
+    def camera_tokens(self, batch: dict[str, Any]) -> torch.Tensor:
+        """F_w, F_s stacked (2b, Tc, d): from ``camera_tokens`` (b, 2, Tc, d) cached by ``vla.pretrain`` when the
+        batch has them (frozen encoders), else from the images."""
+        if "camera_tokens" in batch:
+            tokens = batch["camera_tokens"].float()
+            return torch.cat([tokens[:, 0], tokens[:, 1]], dim=0)
+        return self.vision(torch.cat([batch["wrist_image"], batch["side_image"]], dim=0))
+
+    def us_tokens(self, batch: dict[str, Any]) -> torch.Tensor:
+        """F_u (b, m, d): cached ``us_tokens`` when present, else from the B-mode image."""
+        if "us_tokens" in batch:
+            return batch["us_tokens"].float()
+        return self.us_encoder(batch["ultrasound"])
 
     def _suffix_mask(self, prefix_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
         """(b, n) -> additive (b, 1, s, n + s), built once per chunk (a bool mask would be converted at every
@@ -166,12 +185,14 @@ class VLAModel(nn.Module):
         x, mask = self.embed_prefix(batch, state_norm)
         hidden, f_vl = self.trunk(x, mask)  # hidden: n_layers + 1 tensors (b, n, d); F_vl (b, n, d)
         n_layers = len(hidden) - 1
-        kv = [block.prefix_kv(hidden[i * n_layers // cfg.depth]) for i, block in enumerate(self.expert_blocks)]
+        # expert layer i reads the output of VLM layer i (scaled when the trunk has more layers), so the last
+        # VLM block feeds the expert in every preset (reading layer inputs left it without gradient without FUSFM)
+        kv = [block.prefix_kv(hidden[(i + 1) * n_layers // cfg.depth]) for i, block in enumerate(self.expert_blocks)]
         fused = alpha = None
         if cfg.ultrasound == "fusfm" or cfg.force_moe:
             f_f = self.force_proj(self.normalizer.normalize("force", batch["force"]))[:, None]  # (b, 1, d)
         if cfg.ultrasound == "fusfm":
-            f_u = self.us_encoder(batch["ultrasound"])  # (b, m, d)
+            f_u = self.us_tokens(batch)  # (b, m, d)
             # FUSFM acts per query token, so only the last H F_vl tokens (the ones read out) are computed
             f_m = self.fusfm(f_vl[:, -H:], f_u, f_f)  # (b, H, d)
             alpha = self.samm(batch["force"]) if cfg.samm else torch.ones(f_m.shape[0], device=f_m.device)
@@ -221,7 +242,7 @@ class VLAModel(nn.Module):
         Returns:
             The total loss and its parts (detached): ``action``, and with SAMM ``stage`` and ``alpha_mean``.
         """
-        actions = self.normalizer.normalize("actions", batch["actions"])  # (b, H, 6)
+        actions = self.normalizer.normalize_actions(batch["actions"], batch["force"])  # (b, H, 6)
         b, dev = actions.shape[0], actions.device
         if noise is None:
             noise = torch.randn(actions.shape, generator=generator, device=dev)
@@ -259,4 +280,4 @@ class VLAModel(nn.Module):
         for i in range(steps):
             time = torch.full((b,), 1.0 - i / steps, device=dev)
             x = x + dt * self.velocity(cache, x, time).float()
-        return self.normalizer.unnormalize("actions", x)
+        return self.normalizer.unnormalize_actions(x, batch["force"])

@@ -20,7 +20,14 @@ import torch
 from torch import nn
 
 STAT_KEYS = ("state", "force", "actions")
+STAGE_KEYS = ("actions_free", "actions_contact")  # per-stage action statistics (VLAConfig.stage_norm)
 STD_FLOOR = 1e-6  # a constant feature normalises to 0 instead of dividing by 0
+CONTACT_N = 0.8  # probe-axis force [N] above which an observation counts as in contact (the labeller's threshold)
+
+
+def in_contact(force: Any) -> Any:
+    """Whether each observation is in skin contact, from its force (..., 6): the probe-axis push ``-Fz``."""
+    return -force[..., 2] > CONTACT_N
 
 
 def compute_stats(dataset: Any, max_items: int | None = 20_000) -> dict[str, dict[str, list[float]]]:
@@ -41,9 +48,10 @@ def compute_stats(dataset: Any, max_items: int | None = 20_000) -> dict[str, dic
     if n == 0:
         raise ValueError("cannot compute normalisation statistics of an empty dataset")
     indices = range(n) if max_items is None or n <= max_items else np.linspace(0, n - 1, max_items).astype(int)
-    sums = {k: None for k in STAT_KEYS}
-    squares = {k: None for k in STAT_KEYS}
-    counts = dict.fromkeys(STAT_KEYS, 0)
+    keys = (*STAT_KEYS, *STAGE_KEYS)
+    sums = {k: None for k in keys}
+    squares = {k: None for k in keys}
+    counts = dict.fromkeys(keys, 0)
     for i in indices:
         item = dataset[int(i)]
         missing = [k for k in STAT_KEYS if k not in item]
@@ -54,12 +62,16 @@ def compute_stats(dataset: Any, max_items: int | None = 20_000) -> dict[str, dic
         if "action_is_pad" in item:
             actions = actions[~_as_np(item["action_is_pad"]).astype(bool)]
         rows["actions"] = actions
+        rows[STAGE_KEYS[int(bool(in_contact(rows["force"][0])))]] = actions
         for key, values in rows.items():
             sums[key] = values.sum(0) if sums[key] is None else sums[key] + values.sum(0)
             squares[key] = (values ** 2).sum(0) if squares[key] is None else squares[key] + (values ** 2).sum(0)
             counts[key] += values.shape[0]
     stats = {}
-    for key in STAT_KEYS:
+    for key in keys:
+        if sums[key] is None:  # e.g. no frame in contact: fall back to the pooled statistics
+            stats[key] = dict(stats["actions"])
+            continue
         mean = sums[key] / max(counts[key], 1)
         var = np.maximum(squares[key] / max(counts[key], 1) - mean ** 2, 0.0)
         stats[key] = {"mean": [float(x) for x in mean], "std": [float(x) for x in np.sqrt(var)]}
@@ -108,11 +120,16 @@ def validate_stats(stats: Any, dims: dict[str, int]) -> dict[str, dict[str, list
 
 
 class Normalizer(nn.Module):
-    """z-score normalisation of state, force and actions (buffers rebuilt from stats.json, not saved twice)."""
+    """z-score normalisation of state, force and actions (buffers rebuilt from stats.json, not saved twice).
+
+    With per-stage statistics (``actions_free``, ``actions_contact``) the actions are normalised with those of
+    their observation's stage (:func:`normalize_actions`).
+    """
 
     def __init__(self, stats: dict[str, dict[str, list[float]]]):
         super().__init__()
-        for key in STAT_KEYS:
+        self.stage_norm = all(k in stats for k in STAGE_KEYS)
+        for key in STAT_KEYS + (STAGE_KEYS if self.stage_norm else ()):
             self.register_buffer(f"{key}_mean", torch.tensor(stats[key]["mean"], dtype=torch.float32),
                                  persistent=False)
             std = torch.tensor(stats[key]["std"], dtype=torch.float32).clamp_min(STD_FLOOR)
@@ -125,3 +142,22 @@ class Normalizer(nn.Module):
     def unnormalize(self, key: str, x: torch.Tensor) -> torch.Tensor:
         """(..., dim) normalised -> raw."""
         return x.float() * getattr(self, f"{key}_std") + getattr(self, f"{key}_mean")
+
+    def _action_stats(self, force: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, std) (b, 1, dim) of each sample's stage, or the pooled ones without per-stage statistics."""
+        if not self.stage_norm:
+            return self.actions_mean, self.actions_std
+        contact = in_contact(force.float())[:, None, None]  # (b, 1, 1)
+        mean = torch.where(contact, self.actions_contact_mean, self.actions_free_mean)
+        std = torch.where(contact, self.actions_contact_std, self.actions_free_std)
+        return mean, std
+
+    def normalize_actions(self, actions: torch.Tensor, force: torch.Tensor) -> torch.Tensor:
+        """(b, H, dim) raw chunks -> normalised, with the statistics of each observation's stage."""
+        mean, std = self._action_stats(force)
+        return (actions.float() - mean) / std
+
+    def unnormalize_actions(self, x: torch.Tensor, force: torch.Tensor) -> torch.Tensor:
+        """(b, H, dim) normalised chunks -> raw, with the statistics of each observation's stage."""
+        mean, std = self._action_stats(force)
+        return x.float() * std + mean

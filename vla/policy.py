@@ -52,11 +52,22 @@ class VLAPolicy:
         return cls(load_model(path, device=resolve_device(device)), seed=seed)
 
     @property
+    def controller(self) -> str:
+        """The low-level controller the checkpoint expects (recorded in its config)."""
+        return self.config.controller
+
+    @property
+    def replan_steps(self) -> int:
+        """Executed steps of a chunk before the next inference (recorded in the checkpoint's config)."""
+        return self.config.replan_steps
+
+    @property
     def metadata(self) -> dict[str, Any]:
         """What a server announces about this policy."""
         cfg = self.config
         return {"policy": "vla", "preset": cfg.name, "size": cfg.size, "action_horizon": cfg.horizon,
-                "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ}
+                "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ, "controller": cfg.controller,
+                "replan_steps": cfg.replan_steps, "force_targets": cfg.force_targets}
 
     def reset(self) -> None:
         """Restart the noise generator (the model itself is stateless between chunks)."""

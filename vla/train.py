@@ -113,8 +113,10 @@ def _check_dataset(dataset, config: VLAConfig) -> None:
     if len(dataset) == 0:
         raise TrainError("the dataset is empty")
     item = dataset[0]
-    missing = [k for k in ("wrist_image", "side_image", "ultrasound", "state", "force", "prompt", "actions")
-               if k not in item]
+    images = ("camera_tokens", "us_tokens") if "camera_tokens" in item else ("wrist_image", "side_image", "ultrasound")
+    if "camera_tokens" in item and config.ultrasound == "none":
+        images = ("camera_tokens",)
+    missing = [k for k in (*images, "state", "force", "prompt", "actions") if k not in item]
     if missing:
         raise TrainError(f"dataset items lack {missing}; they have {sorted(item)}")
     shape = tuple(torch.as_tensor(item["actions"]).shape)
@@ -123,7 +125,7 @@ def _check_dataset(dataset, config: VLAConfig) -> None:
                          f"[{config.horizon}, {config.action_dim}] (horizon H x 6): build the dataset with "
                          f"horizon={config.horizon}")
     for key, want in (("wrist_image", (*config.camera_size, 3)), ("side_image", (*config.camera_size, 3)),
-                      ("ultrasound", tuple(config.us_size))):
+                      ("ultrasound", tuple(config.us_size))) if "wrist_image" in item else ():
         got = tuple(torch.as_tensor(item[key]).shape)
         if got != want:
             raise TrainError(f"dataset {key} has shape {list(got)} but the config wants {list(want)}: build the "
@@ -133,7 +135,8 @@ def _check_dataset(dataset, config: VLAConfig) -> None:
 
 
 def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, out_dir: str | Path, *,
-          resume: bool = False, stats: dict[str, Any] | None = None, progress: bool = True) -> TrainResult:
+          resume: bool = False, stats: dict[str, Any] | None = None, progress: bool = True,
+          prepare_model: Any = None, on_checkpoint: Any = None) -> TrainResult:
     """Train a preset on a dataset of training items, writing checkpoints under ``out_dir``.
 
     Args:
@@ -147,6 +150,9 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
         resume: continue from the latest checkpoint in ``out_dir``.
         stats: normalisation statistics; default: ``dataset.stats`` if the dataset has them, else computed.
         progress: show a tqdm progress bar with the loss.
+        prepare_model: called with a freshly built model before training (e.g. to load frozen encoders).
+        on_checkpoint: called with (step, checkpoint folder) after each checkpoint is written (e.g. a closed-loop
+            validation that keeps the best checkpoint).
 
     Raises:
         TrainError: dataset mismatch or nothing to resume. CheckpointError: an unreadable checkpoint.
@@ -185,9 +191,15 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
         from vla.model import VLAModel
 
         model = VLAModel(model_config, stats).to(device)
+        if prepare_model is not None:
+            prepare_model(model)
     config = model.config
     if resume:
         _check_dataset(dataset, config)
+        if config.frozen_encoders:
+            for name in ("vision", "us_encoder"):
+                if hasattr(model, name):
+                    getattr(model, name).requires_grad_(False)
     model.train()
     optimizer = torch.optim.AdamW(_param_groups(model, train_config.weight_decay), lr=train_config.lr,
                                   betas=train_config.betas)
@@ -240,6 +252,9 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
             bar.set_postfix(loss=f"{value:.4f}", lr=f"{lr:.2e}", refresh=False)
             if step % train_config.save_every == 0 or step == train_config.steps:
                 checkpoint = _save()
+                if on_checkpoint is not None:
+                    bar.clear()
+                    on_checkpoint(step, checkpoint)
     finally:
         bar.close()
         log.close()

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from scenarios.policies.registry import default_controller
 from twin import spec
 
 JSON_KEYS = ("success", "timesteps", "force_mean_n", "force_std_n", "force_rmse_n", "force_peak_n",
@@ -150,7 +151,7 @@ def _run_one(job: tuple) -> dict[str, Any]:
     policy_name, controller, episode = job
     policy = _policy(policy_name)
     try:
-        result = run_episode(policy, episode, controller=controller or getattr(policy, "controller", None)
+        result = run_episode(policy, episode, controller=controller or default_controller(policy)
                              or "position")
     finally:
         close = getattr(policy, "close", None)
@@ -208,7 +209,7 @@ def main(args: argparse.Namespace) -> int:
             close()
         return _run_many(args, tasks, subjects)
     task = tasks[0]
-    controller = args.controller or getattr(policy, "controller", None) or "position"
+    controller = args.controller or default_controller(policy)
     episode = _episode(args, task.id, subjects[0])
     try:
         result = run_episode(policy, episode, controller=controller)

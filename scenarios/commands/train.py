@@ -27,7 +27,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="NAME",
                         help=f"preset: {', '.join(PRESET_NAMES)}; append '-tiny' for the test size "
                              "(required unless --resume)")
-    parser.add_argument("--data", metavar="DIR", help="LeRobot dataset root (omit: synthetic data)")
+    parser.add_argument("--data", metavar="DIR", nargs="+",
+                        help="LeRobot dataset root(s), e.g. the demonstrations and DAgger rounds (omit: synthetic)")
+    parser.add_argument("--encoders", metavar="DIR",
+                        help="the recipe (docs/vla.md): frozen pretrained encoders from DIR, their tokens cached "
+                             "per frame; with --pretrain-encoders they are made there first if missing")
+    parser.add_argument("--pretrain-encoders", action="store_true",
+                        help="pretrain the encoders into --encoders DIR when it has none")
+    parser.add_argument("--pretrain-steps", type=int, default=2000, help="encoder pretraining steps")
+    parser.add_argument("--init-from", metavar="CHECKPOINT",
+                        help="start from this checkpoint's weights (DAgger rounds); same preset and size")
+    parser.add_argument("--validate", type=int, default=0, metavar="N",
+                        help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
+                             "the best checkpoint by success in OUT/best (0: off)")
     parser.add_argument("--out", metavar="DIR", required=True, help="run folder for checkpoints and the loss log")
     parser.add_argument("--steps", type=int, default=30_000, help="total optimiser steps (the paper: 30k)")
     parser.add_argument("--batch-size", type=int, default=8, help="batch size (the paper: 8)")
@@ -51,7 +63,11 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _dataset(data: str | None, horizon: int, config, items: int, seed: int):
+def _dataset(data, horizon: int, config, items: int, seed: int):
+    if isinstance(data, (list, tuple)):
+        if len(data) > 1:
+            raise ValueError("several --data folders need the recipe's cached tokens: add --encoders DIR")
+        data = data[0]
     if data is None:
         from vla.synthetic import SyntheticScans
 
@@ -109,6 +125,8 @@ def main(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     try:
         config, run = _plan(args, out)
+        if args.encoders:
+            return _train_recipe(args, out, config, run)
         dataset = _dataset(run["data"], config.horizon, config, run["synthetic_items"], run["seed"])
         if not args.resume:  # image sizes follow the data (e.g. cameras recorded at another resolution)
             item = dataset[0]
@@ -133,3 +151,104 @@ def main(args: argparse.Namespace) -> int:
         print(f"trained {config.name} ({config.size}) to step {result.step} on {summary['data']}: "
               f"loss {result.loss:.4f}, {result.seconds_per_step:.3f} s/step; checkpoint {result.checkpoint}")
     return 0
+
+
+def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int:
+    """The two-core recipe: frozen pretrained encoders, cached tokens, per-stage normalisation, closed-loop
+    validation keeping the best checkpoint (docs/vla.md "Recipe")."""
+    import dataclasses
+
+    import torch
+
+    from vla.pretrain import ENCODERS_FILE, CachedFrames, cache_tokens, load_encoders, load_frames, \
+        pretrain_encoders, store_stats
+    from vla.train import TrainConfig, train
+
+    if not run["data"]:
+        raise ValueError("--encoders needs --data (the recipe trains on collected datasets)")
+    roots = run["data"] if isinstance(run["data"], list) else [run["data"]]
+    progress = not args.no_progress
+    store = load_frames(roots, config.horizon, progress=progress)
+    encoders = Path(args.encoders)
+    if not (encoders / ENCODERS_FILE).is_file():
+        if not args.pretrain_encoders:
+            raise ValueError(f"{encoders} holds no pretrained encoders: add --pretrain-encoders to make them")
+        train_subjects = store.subjects < 10
+        pretrain_encoders(config, _subset(store, train_subjects), encoders, steps=args.pretrain_steps,
+                          progress=progress)
+    config = dataclasses.replace(config, frozen_encoders=True)
+    from vla.model import VLAModel
+
+    probe = VLAModel(config, store_stats(store))
+    load_encoders(probe, encoders)
+    tokens = cache_tokens(probe, store, progress=progress)
+    dataset = CachedFrames(store, tokens)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / RUN_FILE).write_text(json.dumps({**run, "encoders": str(encoders)}, indent=1) + "\n")
+    train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                               warmup_steps=args.warmup_steps, decay_steps=args.steps, final_lr_ratio=0.02,
+                               seed=args.seed, bf16=args.bf16, device=args.device, save_every=args.save_every,
+                               workers=args.workers)
+    validator = _Validator(out, args.validate) if args.validate else None
+    result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
+                   stats=store_stats(store), progress=progress,
+                   prepare_model=lambda m: _prepare(m, encoders, args.init_from), on_checkpoint=validator)
+    summary = {"preset": config.name, "size": config.size, "step": result.step, "loss": result.loss,
+               "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint),
+               "frames": len(store), "data": roots, "threads": torch.get_num_threads(),
+               "validation": validator.history if validator else None,
+               "best": str(out / "best") if validator and (out / "best").exists() else None}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"trained {config.name} to step {result.step} on {len(store)} frames: loss {result.loss:.4f}, "
+              f"{result.seconds_per_step:.3f} s/step; checkpoint {result.checkpoint}")
+    return 0
+
+
+def _prepare(model, encoders: Path, init_from: str | None) -> None:
+    """Load the frozen encoders and, for a DAgger round, the previous learner's weights."""
+    from vla.pretrain import load_encoders
+
+    if init_from:
+        from vla.checkpoint import load_model
+
+        previous = load_model(init_from)
+        if previous.config.name != model.config.name:
+            raise ValueError(f"--init-from {init_from} is preset {previous.config.name!r}, not {model.config.name!r}")
+        model.load_state_dict(previous.state_dict())
+    load_encoders(model, encoders)
+
+
+def _subset(store, mask):
+    import dataclasses
+
+    fields = {}
+    for f in dataclasses.fields(store):
+        value = getattr(store, f.name)
+        fields[f.name] = [v for v, m in zip(value, mask) if m] if isinstance(value, list) else value[mask]
+    return type(store)(**fields)
+
+
+class _Validator:
+    """Closed-loop success of each checkpoint on validation subjects 10-19; the best is copied to OUT/best."""
+
+    def __init__(self, out: Path, episodes: int):
+        self.out, self.episodes, self.history, self.best = out, episodes, [], -1.0
+
+    def __call__(self, step: int, checkpoint: Path) -> None:
+        import shutil
+
+        from scenarios.dataset.validation import validation_success
+
+        rate, details = validation_success(str(checkpoint), self.episodes)
+        self.history.append({"step": step, "success": rate, **details})
+        with (self.out / "validation.jsonl").open("a") as fh:
+            fh.write(json.dumps(self.history[-1]) + "\n")
+        print(f"validation at step {step}: {rate:.0%} of {self.episodes} episodes on subjects 10-19",
+              file=sys.stderr)
+        if rate >= self.best:
+            self.best = rate
+            shutil.rmtree(self.out / "best", ignore_errors=True)
+            shutil.copytree(checkpoint, self.out / "best", ignore=shutil.ignore_patterns("trainer_state.pt"))

@@ -149,8 +149,9 @@ def run_entry(job: dict[str, Any]) -> dict[str, Any]:
                                + "\n".join(tail[-6:])) from None
         meta = {**entry.as_dict(), "task_id": entry.task, "task": spec.TASKS[entry.task].name,
                 "body_type": episode.body_type, "attempt": attempt, "seed": seed,
-                "success": bool(episode.success), "metrics": _json_safe(episode.metrics)}
-        if not episode.success:
+                "success": bool(episode.success), "source": getattr(episode, "source", "expert"),
+                "metrics": _json_safe(episode.metrics)}
+        if not getattr(episode, "kept", episode.success):
             write_failure(staging, entry.key, attempt, {**meta, "length": len(episode.frames),
                                                         "final": not episode.retry,
                                                         "wall_s": time.perf_counter() - t_attempt})

@@ -38,7 +38,7 @@ V3_EPISODE_COLUMNS = ("episode_index", "tasks", "length", "data/chunk_index", "d
                       "dataset_from_index", "dataset_to_index", "meta/episodes/chunk_index",
                       "meta/episodes/file_index")
 EPISODE_META_COLUMNS = ("subject", "task", "task_id", "body_type", "lying_position", "start_direction",
-                        "repetition", "attempt", "seed", "success")
+                        "repetition", "attempt", "seed", "success", "source")
 
 
 def write_json(path: Path, data: object) -> None:

@@ -3,7 +3,11 @@
 A source is a callable ``source(entry, seed, max_duration_s=...) -> SourceEpisode``; an attempt that has not
 succeeded within ``max_duration_s`` fails. Names:
 
-* ``expert`` (default): the twin's episode runner with the ``expert`` policy and the hybrid controller.
+* ``expert`` (default): the twin's episode runner with the ``expert`` policy (the Markov privileged labeller,
+  ``controllers.scanners.labeller``) on the controller it names (position); each frame's action is the increment
+  it commanded.
+* ``dagger:CHECKPOINT`` (also ``dagger:CHECKPOINT?round=K``): the learner of a VLA checkpoint acts on its own
+  controller, the labeller labels every state it visits (DAgger); every attempt is kept, successful or not.
 * ``synthetic[:frames=LO-HI,fail_rate=P,delay_s=S]``: plausible generated frames, no physics (tests, speed
   of the writer alone).
 * ``module:function``: any importable callable with the same signature.
@@ -21,7 +25,7 @@ from scenarios.dataset.errors import SourceError
 from scenarios.dataset.plan import PlanEntry
 from twin import spec
 
-BUILTIN_SOURCES = ("expert", "synthetic")
+BUILTIN_SOURCES = ("expert", "dagger:CHECKPOINT", "synthetic")
 
 
 @dataclass
@@ -41,6 +45,13 @@ class SourceEpisode:
     body_type: str
     metrics: dict[str, Any] = field(default_factory=dict)
     retry: bool = True
+    keep: bool | None = None  # None: keep the attempt when it succeeded (DAgger keeps every attempt)
+    source: str = "expert"  # the per-episode source recorded in the dataset (expert, dagger-1, ...)
+
+    @property
+    def kept(self) -> bool:
+        """Whether the attempt goes into the dataset."""
+        return self.success if self.keep is None else bool(self.keep)
 
 
 EpisodeSource = Callable[..., SourceEpisode]  # (entry: PlanEntry, seed: int, max_duration_s: float)
@@ -49,21 +60,47 @@ DEFAULT_MAX_DURATION_S = 20.0  # expert successes take 4-11 s; failures run to t
 _POLICY_CACHE: dict[str, Any] = {}
 
 
+def _cached_policy(name: str) -> Any:
+    from scenarios.policies.registry import make_policy
+
+    policy = _POLICY_CACHE.get(name)
+    if policy is None:
+        policy = _POLICY_CACHE[name] = make_policy(name)
+    return policy
+
+
 def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
-    """Record one expert episode with the twin's runner (hybrid force/position control)."""
+    """Record one demonstration of the Markov labeller on the controller it names (position control)."""
+    policy = _cached_policy("expert")
+    return _record(policy, entry, seed, max_duration_s, labeller=None, source="expert")
+
+
+def dagger_source(checkpoint: str, round_index: int = 1) -> EpisodeSource:
+    """A DAgger source: the checkpoint's policy acts, the labeller labels each visited state; all attempts kept."""
+    def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
+        learner = _cached_policy(f"vla:{checkpoint}")
+        labeller = _cached_policy("expert")
+        episode = _record(learner, entry, seed, max_duration_s, labeller=labeller, source=f"dagger-{round_index}")
+        episode.keep = bool(episode.frames)
+        return episode
+
+    source.__name__ = f"dagger_round_{round_index}"
+    return source
+
+
+def _record(policy: Any, entry: PlanEntry, seed: int, max_duration_s: float, labeller: Any,
+            source: str) -> SourceEpisode:
     from scenarios.episode import EpisodeSpec, run_episode  # the runner loads PyBullet; import in the worker
     from scenarios.episode_setup import EpisodeSetupError
-    from scenarios.policies.registry import make_policy
+    from scenarios.policies.registry import default_controller
     from twin.anatomy import make_subject
 
-    policy = _POLICY_CACHE.get("expert")
-    if policy is None:
-        policy = _POLICY_CACHE["expert"] = make_policy("expert")
     episode_spec = EpisodeSpec(task=entry.task, subject=entry.subject, seed=seed,
                                lying_position=entry.lying_position, start_direction=entry.start_direction,
                                body_type=None, max_duration_s=max_duration_s)
     try:
-        result = run_episode(policy, episode_spec, controller="hybrid", record=True)
+        result = run_episode(policy, episode_spec, controller=default_controller(policy), record=True,
+                             labeller=labeller)
     except EpisodeSetupError as exc:
         # An unreachable start pose, say. Retried like a failure: one such start (s09-t5-r07, "IK error 0.5 mm")
         # failed in one run and succeeded when the collection was resumed, so it is not fixed by the entry.
@@ -71,7 +108,7 @@ def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_M
                              metrics={"stop_reason": "setup_error", "error": str(exc)})
     metrics = dict(getattr(result, "metrics", {}) or {})
     return SourceEpisode(frames=list(result.frames), success=bool(result.success),
-                         body_type=_body_type(result, metrics), metrics=metrics)
+                         body_type=_body_type(result, metrics), metrics=metrics, source=source)
 
 
 def _body_type(result: Any, metrics: dict[str, Any]) -> str:
@@ -103,6 +140,15 @@ def resolve_source(name: str) -> EpisodeSource:
     head, _, rest = name.partition(":")
     if head == "expert" and not rest:
         return expert_source
+    if head == "dagger":
+        path, _, query = rest.partition("?")
+        options = _parse_options(query.replace("&", ","))
+        if not path or set(options) - {"round"}:
+            raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or dagger:CHECKPOINT?round=K")
+        try:
+            return dagger_source(path, int(options.get("round", 1)))
+        except ValueError:
+            raise SourceError(f"DAgger round must be an integer, got {options['round']!r}") from None
     if head == "synthetic":
         from scenarios.dataset.synthetic import SyntheticSource
 

@@ -34,7 +34,7 @@ ENTRY_POINT_GROUP = "forceu.policies"
 BUILTINS: dict[str, str] = {
     "hybrid": "controllers.scanners.hybrid:HybridScanner",
     "admittance": "controllers.scanners.admittance:AdmittanceScanner",
-    "expert": "controllers.scanners.expert:ExpertScanner",
+    "expert": "controllers.scanners.labeller:MarkovLabeller",
 }
 PATTERNS = ("vla:PATH", "module:Class", "ws://host:port")
 
@@ -134,6 +134,64 @@ def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
         return _construct(lambda **kw: vla_policy.from_checkpoint(path, **kw), kwargs, f"policy 'vla:{path}'")
     except CheckpointError as exc:
         raise PolicyLoadError(f"policy 'vla:{path}': {exc}") from exc
+
+
+CONTROLLER_NAMES = ("position", "hybrid", "admittance")
+DEFAULT_CONTROLLER = "position"  # the paper's VLAs command motion on position control
+
+
+def _checkpoint_config_json(path: str) -> dict[str, Any]:
+    """The config.json of a checkpoint folder, or of the latest checkpoint of a run folder (no torch import)."""
+    from pathlib import Path
+
+    root = Path(path)
+    candidates = [root / "config.json"]
+    steps = sorted((p for p in (root / "checkpoints").glob("*") if p.name.isdigit()), key=lambda p: int(p.name)) \
+        if (root / "checkpoints").is_dir() else []
+    candidates += [p / "config.json" for p in reversed(steps)]
+    for candidate in candidates:
+        if candidate.is_file():
+            try:
+                data = json.loads(candidate.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise PolicyLoadError(f"policy 'vla:{path}': {candidate} is not readable JSON ({exc})") from exc
+            return data if isinstance(data, dict) else {}
+    raise PolicyLoadError(f"policy 'vla:{path}': no checkpoint there (looked for config.json in {root} and in "
+                          f"{root / 'checkpoints'}/<step>/)")
+
+
+def default_controller(policy: Any) -> str:
+    """The low-level controller a policy runs on unless told otherwise: one rule for every kind of policy.
+
+    The policy's own ``controller`` attribute (a class attribute for the built-in scanners and plug-ins, the
+    checkpoint's recorded controller for ``vla:PATH``), else ``position``. ``policy`` is a Policy instance or a
+    policy name; a name is resolved without building the policy (a checkpoint's ``config.json`` is read, a
+    plug-in's class imported), so reports can label arms before any episode runs. Remote policies
+    (``ws://``) run on position control unless told otherwise.
+
+    Raises:
+        UnknownNameError: the policy declares a controller that does not exist.
+    """
+    if isinstance(policy, str):
+        target, _ = split_name(policy)
+        if target.startswith(("ws://", "wss://")):
+            value = None
+        elif target.startswith("vla:"):
+            value = _checkpoint_config_json(target[len("vla:"):]).get("controller")
+        elif target in BUILTINS:
+            value = getattr(_import_target(BUILTINS[target], f"built-in policy {target!r}"), "controller", None)
+        elif target in _entry_points():
+            value = getattr(_entry_points()[target].load(), "controller", None)
+        elif ":" in target:
+            value = getattr(_import_target(target, f"policy {target!r}"), "controller", None)
+        else:
+            raise UnknownNameError("policy", target, available_policies())
+    else:
+        value = getattr(policy, "controller", None)
+    value = value or DEFAULT_CONTROLLER
+    if value not in CONTROLLER_NAMES:
+        raise UnknownNameError("controller", str(value), CONTROLLER_NAMES)
+    return str(value)
 
 
 def make_policy(name: str, **kwargs: Any) -> Policy:

@@ -1,0 +1,149 @@
+"""The Markov privileged labeller: the demonstrator of the dataset and the DAgger expert.
+
+Its chunk is a pure function of the current observation's state and force plus privileged truth (the subject's
+true standard plane and the torso registration) — no per-episode randomness, no partial moves, no timed pauses,
+no memory — so the same state always gets the same label, whatever came before (``tests/controllers``
+checks this). The same function labels the demonstrations and the states a learner visits under DAgger
+(Ross et al., AISTATS 2011).
+
+It commands what a position-controlled policy must command (the paper's VLAs command motion on position
+control), the probe-axis force regulation included:
+
+* **Off the skin** (probe-axis force below ``CONTACT_N``): it moves towards a hover pose above the true plane,
+  along the plane's probe axis, at a height that shrinks with the remaining lateral and angular error:
+  ``h = clip(k_h * (e_lat + r_rot * e_ang - e_land), 0, h_max)``. Far from the plane it flies high; once the
+  error drops below the landing allowance ``e_land`` the hover height is zero and the probe descends onto the
+  skin. It therefore lands up to ~``e_land`` off the plane and finishes the alignment on the skin, as a
+  sonographer places the probe and then slides it under image guidance. The descent slows near the skin
+  (speed proportional to the distance, bounded below).
+* **On the skin**: the lateral and angular parts move straight (in SE(3)) to the true plane at search speeds;
+  the probe-axis part is a force loop towards the set-point, spread over the chunk as the expected indentation
+  change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per step), so that a chunk
+  executed open loop on the position controller still regulates the force.
+* **At the plane** the lateral increments vanish and only the force loop remains: the hold.
+
+Variety comes only from what a policy observes: start direction, body type, lying position, breathing.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.scanners import keys as K
+from controllers.scanners.base import DT_STEP, local_pose, normal_force, probe_pose
+from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, pose_exp, pose_log
+
+CONTACT_N = 0.8  # probe-axis force above which the probe is on the skin [N]
+TISSUE_STIFFNESS_N_PER_M = 1500.0  # planning stiffness: abdominal wall 1.0-2.6 N/mm (DESIGN §3)
+FORCE_SHARE = 0.35  # share of the remaining indentation change planned per step
+MAX_INDENT_STEP_M = 0.0012  # bound of one step's probe-axis advance [m]
+
+
+class MarkovLabeller:
+    """Approach → land → slide to the true plane → hold, as a function of (state, force, truth) only.
+
+    Args:
+        force_setpoint_n: the contact force to hold [N].
+        approach_speed_m_s, approach_speed_rad_s: bounds of the speed in free space.
+        search_speed_m_s, search_speed_rad_s: bounds of the speed on the skin.
+        hover_max_m: highest hover above the plane's skin point.
+        land_error_m: lateral (+ weighted angular) error below which the probe descends onto the skin.
+        horizon: steps per chunk (15 Hz).
+    """
+
+    controller = "position"
+    privileged = True
+    replan_steps = 1
+    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.STANDARD_PLANE)
+    ROT_WEIGHT_M_PER_RAD = 0.03  # 1 rad of orientation error counts as 30 mm in the hover height
+    HOVER_GAIN = 1.5
+
+    def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, approach_speed_m_s: float = 0.04,
+                 approach_speed_rad_s: float = 0.4, search_speed_m_s: float = 0.012,
+                 search_speed_rad_s: float = 0.2, hover_max_m: float = 0.03, land_error_m: float = 0.008,
+                 horizon: int = 10):
+        if not 2.0 <= force_setpoint_n <= 10.0:
+            raise ValueError(f"force_setpoint_n must lie in [2, 10] N, got {force_setpoint_n}")
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        for name, value in (("approach_speed_m_s", approach_speed_m_s), ("search_speed_m_s", search_speed_m_s),
+                            ("approach_speed_rad_s", approach_speed_rad_s),
+                            ("search_speed_rad_s", search_speed_rad_s), ("hover_max_m", hover_max_m)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value}")
+        self.setpoint = float(force_setpoint_n)
+        self.approach_speed, self.approach_rad = float(approach_speed_m_s), float(approach_speed_rad_s)
+        self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
+        self.hover_max, self.land_error = float(hover_max_m), float(land_error_m)
+        self.horizon = int(horizon)
+
+    def reset(self) -> None:
+        """Nothing to forget: the labeller has no memory."""
+
+    # ------------------------------------------------------------------ the pieces
+    def goal(self, obs: dict[str, Any]) -> np.ndarray:
+        """T_base_probe of the true plane (contact onset on the undeformed skin)."""
+        return np.asarray(obs[K.T_BASE_TORSO], float) @ np.asarray(obs[K.STANDARD_PLANE], float)
+
+    def hover_height(self, T_goal_now: np.ndarray) -> float:
+        """Hover height above the plane for the probe pose expressed in the goal frame [m]."""
+        lateral = float(np.linalg.norm(T_goal_now[:2, 3]))
+        angle = float(np.linalg.norm(pose_log(T_goal_now)[3:]))
+        excess = lateral + self.ROT_WEIGHT_M_PER_RAD * angle - self.land_error
+        return float(np.clip(self.HOVER_GAIN * excess, 0.0, self.hover_max))
+
+    def _free_chunk(self, T_now: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
+        """Increments in free space: each step re-plans the hover target from the pose it reaches."""
+        out = np.zeros((self.horizon, 6))
+        W = T_now
+        for k in range(self.horizon):
+            G = np.linalg.inv(T_goal) @ W  # the probe in the goal frame
+            h = self.hover_height(G)
+            xi = pose_log(np.linalg.inv(W) @ T_goal @ local_pose(dz=-h))
+            lin, ang = float(np.linalg.norm(xi[:3])), float(np.linalg.norm(xi[3:]))
+            # slow down near the skin: the speed bound falls with the distance to go (>= 1 cm/s)
+            speed = min(self.approach_speed, max(0.01, 1.5 * lin))
+            s = min(1.0, speed * DT_STEP / lin if lin > 1e-12 else 1.0,
+                    self.approach_rad * DT_STEP / ang if ang > 1e-12 else 1.0)
+            if h == 0.0 and lin < 0.002:  # over the plane and (nearly) on the skin: press on along the axis
+                xi = np.array([*xi[:2], 0.01 * DT_STEP, *xi[3:]])
+                s = 1.0
+            out[k] = s * xi
+            W = W @ pose_exp(out[k])
+        return out
+
+    def _contact_chunk(self, T_now: np.ndarray, T_goal: np.ndarray, force_n: float) -> np.ndarray:
+        """Increments on the skin: lateral/angular to the plane, probe axis from the force loop."""
+        out = np.zeros((self.horizon, 6))
+        W = T_now
+        indent_left = (self.setpoint - force_n) / TISSUE_STIFFNESS_N_PER_M
+        for k in range(self.horizon):
+            xi = pose_log(np.linalg.inv(W) @ T_goal)
+            xi[2] = 0.0  # the depth is the force loop's
+            lin, ang = float(np.linalg.norm(xi[:3])), float(np.linalg.norm(xi[3:]))
+            s = min(1.0, self.search_speed * DT_STEP / lin if lin > 1e-12 else 1.0,
+                    self.search_rad * DT_STEP / ang if ang > 1e-12 else 1.0)
+            step = s * xi
+            dz = float(np.clip(FORCE_SHARE * indent_left, -MAX_INDENT_STEP_M, MAX_INDENT_STEP_M))
+            indent_left -= dz
+            step[2] = dz
+            out[k] = step
+            W = W @ pose_exp(step)
+        return out
+
+    # ------------------------------------------------------------------ Policy
+    def label(self, obs: dict[str, Any]) -> np.ndarray:
+        """The chunk (H, 6) for one observation: the labeller's action, a function of this observation only."""
+        T_now, T_goal = probe_pose(obs), self.goal(obs)
+        force = normal_force(obs)
+        if force < CONTACT_N:
+            return self._free_chunk(T_now, T_goal)
+        return self._contact_chunk(T_now, T_goal, force)
+
+    def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The next chunk, with the force set-point as per-step targets (used by force controllers only)."""
+        actions = self.label(obs)
+        return {"actions": actions.astype(np.float32),
+                "force_targets": np.full(self.horizon, self.setpoint, np.float32)}

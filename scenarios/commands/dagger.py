@@ -1,0 +1,106 @@
+"""``forceu dagger``: DAgger rounds with the twin's privileged labeller (Ross et al., AISTATS 2011).
+
+Each round: the current learner (a VLA run's best, else latest, checkpoint) scans training subjects 0-9 on the
+controller its checkpoint names; the Markov labeller (``controllers.scanners.labeller``) labels every state it
+visits (privileged keys go to the labeller, never to the network); the frames are written as a LeRobot dataset
+``OUT/round-K`` whose episodes carry ``source = dagger-K``; the learner is then trained on the demonstrations plus
+every round so far, starting from its weights, with the same recipe (``forceu train --encoders``), and scored in
+closed loop on validation subjects 10-19. Everything is resumable after a kill at any point: collection resumes
+from its staging files, training from its checkpoints, and ``OUT/dagger.json`` records the finished rounds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+STATE_FILE = "dagger.json"
+ROUND_SEED_STRIDE = 7_000_001  # each round's episodes get their own seeds, away from the demonstrations'
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the verb's arguments."""
+    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    parser.add_argument("--run", required=True, metavar="DIR", help="the learner's training run (round 0)")
+    parser.add_argument("--data", required=True, nargs="+", metavar="DIR", help="the expert demonstrations")
+    parser.add_argument("--encoders", required=True, metavar="DIR", help="the recipe's frozen encoders")
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder of the rounds' datasets and runs")
+    parser.add_argument("--rounds", type=int, default=2, help="DAgger rounds")
+    parser.add_argument("--episodes", type=int, default=60, help="learner episodes per round (subjects 0-9)")
+    parser.add_argument("--steps", type=int, default=3000, help="training steps per round")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--validate", type=int, default=10, help="validation episodes per checkpoint")
+    parser.add_argument("--workers", type=int, default=2, help="collection worker processes")
+    parser.add_argument("--max-duration", type=float, default=20.0, help="time limit of a learner episode [s]")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def _learner(run: Path) -> Path:
+    if (run / "best").is_dir():
+        return run / "best"
+    from vla.checkpoint import resolve_checkpoint
+
+    return resolve_checkpoint(run)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the rounds; returns the exit status."""
+    from scenarios.commands import train as train_verb
+    from scenarios.dataset.collect import CollectConfig, collect
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    state_path = out / STATE_FILE
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"rounds": []}
+    run = Path(args.run) if not state["rounds"] else Path(state["rounds"][-1]["run"])
+    for k in range(len(state["rounds"]) + 1, args.rounds + 1):
+        learner = _learner(run)
+        print(f"dagger round {k}/{args.rounds}: learner {learner}", file=sys.stderr)
+        round_data = out / f"round-{k}"
+        summary = collect(CollectConfig(out=round_data, source=f"dagger:{learner}?round={k}",
+                                        episodes=args.episodes, workers=args.workers, max_attempts=1,
+                                        base_seed=k * ROUND_SEED_STRIDE, max_duration_s=args.max_duration,
+                                        progress=not args.no_progress))
+        rounds = [str(out / f"round-{j}") for j in range(1, k + 1)]
+        next_run = out / f"train-{k}"
+        parser = argparse.ArgumentParser()
+        train_verb.configure(parser)
+        from vla.checkpoint import list_checkpoints, load_config
+
+        argv = ["--out", str(next_run), "--data", *args.data, *rounds, "--encoders", args.encoders,
+                "--steps", str(args.steps), "--batch-size", str(args.batch_size), "--lr", str(args.lr),
+                "--warmup-steps", "100", "--save-every", str(max(args.steps // 3, 1)),
+                "--validate", str(args.validate), "--init-from", str(learner)]
+        argv += ["--resume"] if list_checkpoints(next_run) else ["--config", load_config(learner).name]
+        if args.threads:
+            argv += ["--threads", str(args.threads)]
+        if args.no_progress:
+            argv.append("--no-progress")
+        code = train_verb.main(parser.parse_args(argv))
+        if code:
+            return code
+        validation = json.loads((next_run / "summary.json").read_text()).get("validation") or []
+        state["rounds"].append({"round": k, "learner": str(learner), "data": str(round_data),
+                                "episodes": summary.kept, "frames": summary.frames, "run": str(next_run),
+                                "learner_success_on_training_subjects": _success_share(round_data),
+                                "validation": [{"step": v["step"], "success": v["success"]} for v in validation]})
+        state_path.write_text(json.dumps(state, indent=1) + "\n")
+        print(f"dagger round {k}: {summary.kept} learner episodes ({summary.frames} frames), learner success on "
+              f"them {state['rounds'][-1]['learner_success_on_training_subjects']:.0%}; validation "
+              f"{[v['success'] for v in validation]}", file=sys.stderr)
+        run = next_run
+    print(json.dumps(state))
+    return 0
+
+
+def _success_share(root: Path) -> float:
+    import pyarrow.parquet as pq
+
+    rows = []
+    for path in sorted((root / "meta/episodes").glob("*/*.parquet")):
+        rows += pq.read_table(path, columns=["success"]).column("success").to_pylist()
+    return sum(bool(r) for r in rows) / max(len(rows), 1)

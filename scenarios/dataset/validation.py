@@ -1,0 +1,50 @@
+"""Closed-loop validation of a learned policy on the validation subjects (DESIGN §8: ids 10-19).
+
+Validation subjects are disjoint from the training pool (0-9) and from every evaluation protocol's subjects
+(101-103), so choosing a checkpoint by its validation success does not tune anything on held-out subjects.
+The episodes are a fixed function of their index (subject, task, start direction, lying position), so every
+checkpoint of a run is scored on the same episodes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from twin import spec
+
+VALIDATION_SUBJECTS = tuple(range(10, 20))
+LYING = ("nominal", "higher", "lower")
+VALIDATION_MAX_DURATION_S = 25.0
+
+
+def validation_episodes(n: int) -> list[Any]:
+    """The first ``n`` validation EpisodeSpecs: subjects, tasks, directions and lying positions interleaved."""
+    from scenarios.episode import EpisodeSpec
+
+    out = []
+    for i in range(n):
+        out.append(EpisodeSpec(task=1 + i % 5, subject=VALIDATION_SUBJECTS[(i * 3) % len(VALIDATION_SUBJECTS)],
+                               seed=1000 + i, start_direction=(i * 3) % 8, lying_position=LYING[(i // 5) % 3],
+                               max_duration_s=VALIDATION_MAX_DURATION_S))
+    return out
+
+
+def validation_success(policy_name: str, n: int) -> tuple[float, dict[str, Any]]:
+    """Success rate of a policy (a ``vla:`` checkpoint path or any policy name) over ``n`` validation episodes,
+    on the controller the policy names; returns (rate, details with per-episode outcomes and force figures)."""
+    from scenarios.episode import run_episode
+    from scenarios.policies.registry import default_controller, make_policy
+
+    name = policy_name if ":" in policy_name or policy_name in ("hybrid", "admittance", "expert") \
+        else f"vla:{policy_name}"
+    policy = make_policy(name)
+    controller = default_controller(policy)
+    outcomes, in_band, peaks = [], [], []
+    for episode in validation_episodes(n):
+        result = run_episode(policy, episode, controller=controller)
+        outcomes.append(bool(result.success))
+        in_band.append(float(result.metrics.get("force_in_band_frac", float("nan"))))
+        peaks.append(float(result.metrics.get("force_peak_n", float("nan"))))
+    rate = sum(outcomes) / max(len(outcomes), 1)
+    return rate, {"controller": controller, "outcomes": outcomes, "force_in_band_frac": in_band,
+                  "force_peak_n": peaks, "subjects": list(VALIDATION_SUBJECTS), "fps": spec.POLICY_HZ}
