@@ -45,7 +45,8 @@ class VLMTrunk(nn.Module):
         super().__init__()
         self.blocks = nn.ModuleList(SelfAttentionBlock(config.width, config.heads, config.mlp_ratio)
                                     for _ in range(config.depth))
-        self.final_norm = RMSNorm(config.width)
+        # F_vl is read only by FUSFM / the force MoE; without them the norm would be a parameter without gradient
+        self.final_norm = RMSNorm(config.width) if config.uses_last_prefix_tokens else nn.Identity()
         self.n_layers = config.depth
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:

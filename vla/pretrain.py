@@ -318,6 +318,53 @@ def cache_tokens(model: nn.Module, store: FrameStore, batch_size: int = 256,
     return out
 
 
+ARRAY_FIELDS = ("wrist", "side", "ultrasound", "state", "force", "actions", "action_is_pad", "stage", "goal_pose",
+                "episode", "subjects")
+
+
+def data_digest(roots: Sequence[str | Path], horizon: int) -> str:
+    """A short key of the datasets (their manifests' checksums) and the horizon: the name of their frame cache."""
+    import hashlib
+
+    h = hashlib.sha256(f"h{horizon}".encode())
+    for root in roots:
+        info = Path(root) / "meta/info.json"
+        h.update(info.read_bytes() if info.is_file() else str(root).encode())
+        manifest = Path(root) / "meta/forceu_manifest.json"
+        if manifest.is_file():
+            h.update(manifest.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def save_frame_cache(folder: str | Path, store: FrameStore, tokens: dict[str, torch.Tensor]) -> None:
+    """Write the decoded frames and their tokens as .npy files (loaded memory-mapped, shared between runs)."""
+    folder = Path(folder)
+    tmp = folder.with_name(folder.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    for name in ARRAY_FIELDS:
+        np.save(tmp / f"{name}.npy", getattr(store, name))
+    for name, value in tokens.items():
+        np.save(tmp / f"{name}.npy", value.numpy())
+    (tmp / "prompts.json").write_text(json.dumps(store.prompts))
+    tmp.rename(folder)
+
+
+def load_frame_cache(folder: str | Path) -> tuple[FrameStore, dict[str, torch.Tensor]] | None:
+    """The frames and tokens written by :func:`save_frame_cache` (memory-mapped), or None if absent."""
+    folder = Path(folder)
+    if not (folder / "prompts.json").is_file():
+        return None
+    arrays = {name: np.load(folder / f"{name}.npy", mmap_mode="r") for name in ARRAY_FIELDS}
+    store = FrameStore(prompts=json.loads((folder / "prompts.json").read_text()), **arrays)
+    import warnings
+
+    with warnings.catch_warnings():  # read-only memory maps: items are copied before use (CachedFrames)
+        warnings.simplefilter("ignore", UserWarning)
+        tokens = {name: torch.from_numpy(np.load(folder / f"{name}.npy", mmap_mode="r"))
+                  for name in ("camera_tokens", "us_tokens") if (folder / f"{name}.npy").is_file()}
+    return store, tokens
+
+
 class CachedFrames(torch.utils.data.Dataset):
     """Training items with cached encoder tokens in place of the images (``vla.data`` format otherwise)."""
 
@@ -331,10 +378,10 @@ class CachedFrames(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> dict[str, Any]:
         j = int(self.indices[i])
         s = self.store
-        item = {key: value[j] for key, value in self.tokens.items()}
-        item.update(state=torch.from_numpy(s.state[j]), force=torch.from_numpy(s.force[j]), prompt=s.prompts[j],
-                    actions=torch.from_numpy(s.actions[j]), action_is_pad=torch.from_numpy(s.action_is_pad[j]),
-                    stage=torch.tensor(int(s.stage[j]), dtype=torch.int64))
+        item = {key: value[j].clone() for key, value in self.tokens.items()}
+        row = lambda a: torch.from_numpy(np.array(a[j]))  # noqa: E731  (a copy: the arrays may be memory-mapped)
+        item.update(state=row(s.state), force=row(s.force), prompt=s.prompts[j], actions=row(s.actions),
+                    action_is_pad=row(s.action_is_pad), stage=torch.tensor(int(s.stage[j]), dtype=torch.int64))
         return item
 
 
@@ -342,17 +389,18 @@ def store_stats(store: FrameStore) -> dict[str, dict[str, list[float]]]:
     """Normalisation statistics (pooled and per stage) of a FrameStore's numeric columns."""
     from vla.normalize import in_contact
 
-    valid = ~store.action_is_pad
-    contact = in_contact(store.force)
+    valid = ~np.asarray(store.action_is_pad)
+    contact = in_contact(np.asarray(store.force))
     out = {}
 
     def ms(x: np.ndarray) -> dict[str, list[float]]:
         x = x.astype(np.float64)
         return {"mean": [float(v) for v in x.mean(0)], "std": [float(v) for v in x.std(0)]}
 
-    out["state"], out["force"] = ms(store.state), ms(store.force)
-    out["actions"] = ms(store.actions[valid])
+    actions = np.asarray(store.actions)
+    out["state"], out["force"] = ms(np.asarray(store.state)), ms(np.asarray(store.force))
+    out["actions"] = ms(actions[valid])
     for key, mask in (("actions_free", ~contact), ("actions_contact", contact)):
-        rows = store.actions[mask][valid[mask]]
+        rows = actions[mask][valid[mask]]
         out[key] = ms(rows) if len(rows) > 1 else dict(out["actions"])
     return out

@@ -9,18 +9,19 @@ checks this). The same function labels the demonstrations and the states a learn
 It commands what a position-controlled policy must command (the paper's VLAs command motion on position
 control), the probe-axis force regulation included:
 
-* **Off the skin** (probe-axis force below ``CONTACT_N``): it moves towards a hover pose above the true plane,
-  along the plane's probe axis, at a height that shrinks with the remaining lateral and angular error:
-  ``h = clip(k_h * (e_lat + r_rot * e_ang - e_land), 0, h_max)``. Far from the plane it flies high; once the
-  error drops below the landing allowance ``e_land`` the hover height is zero and the probe descends onto the
-  skin. It therefore lands up to ~``e_land`` off the plane and finishes the alignment on the skin, as a
-  sonographer places the probe and then slides it under image guidance. The descent slows near the skin
-  (speed proportional to the distance, bounded below).
-* **On the skin**: the lateral and angular parts move straight (in SE(3)) to the true plane at search speeds;
-  the probe-axis part is a force loop towards the set-point, spread over the chunk as the expected indentation
-  change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per step), so that a chunk
-  executed open loop on the position controller still regulates the force.
-* **At the plane** the lateral increments vanish and only the force loop remains: the hold.
+* **Off the skin** (probe-axis force below ``CONTACT_N``): it moves towards a hover pose above the task's
+  population atlas plane (the prior a sonographer starts from: the task, the body type and where the patient
+  lies, all of which a policy can see), along that plane's probe axis, at a height that shrinks with the
+  remaining lateral and angular error: ``h = clip(k_h * (e_lat + r_rot * e_ang - e_land), 0, h_max)``. Far off
+  it flies high; once the error drops below the landing allowance ``e_land`` the hover height is zero and the
+  probe descends onto the skin (slowing near it: speed proportional to the distance, bounded below).
+* **On the skin, view not yet acceptable** (the privileged plane quality is not ``ok``): the lateral and angular
+  parts slide straight (in SE(3)) towards the subject's true plane at search speeds — the search on the skin
+  under image guidance.
+* **On the skin, view acceptable**: no lateral motion — the hold.
+* In both contact cases the probe-axis part is a force loop towards the set-point, spread over the chunk as the
+  expected indentation change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per
+  step), so that a chunk executed open loop on the position controller still regulates the force.
 
 Variety comes only from what a policy observes: start direction, body type, lying position, breathing.
 """
@@ -39,10 +40,12 @@ CONTACT_N = 0.8  # probe-axis force above which the probe is on the skin [N]
 TISSUE_STIFFNESS_N_PER_M = 1500.0  # planning stiffness: abdominal wall 1.0-2.6 N/mm (DESIGN §3)
 FORCE_SHARE = 0.35  # share of the remaining indentation change planned per step
 MAX_INDENT_STEP_M = 0.0012  # bound of one step's probe-axis advance [m]
+DESCENT_M_S = 0.01  # advance along the probe axis over the landing point until contact [m/s]
 
 
 class MarkovLabeller:
-    """Approach → land → slide to the true plane → hold, as a function of (state, force, truth) only.
+    """Approach the atlas → land → slide to the true plane until the view is acceptable → hold, as a function of
+    (state, force, atlas, truth, registration, plane quality) only.
 
     Args:
         force_setpoint_n: the contact force to hold [N].
@@ -56,7 +59,7 @@ class MarkovLabeller:
     controller = "position"
     privileged = True
     replan_steps = 1
-    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.STANDARD_PLANE)
+    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.PLANE_QUALITY)
     ROT_WEIGHT_M_PER_RAD = 0.03  # 1 rad of orientation error counts as 30 mm in the hover height
     HOVER_GAIN = 1.5
 
@@ -87,6 +90,10 @@ class MarkovLabeller:
         """T_base_probe of the true plane (contact onset on the undeformed skin)."""
         return np.asarray(obs[K.T_BASE_TORSO], float) @ np.asarray(obs[K.STANDARD_PLANE], float)
 
+    def landing(self, obs: dict[str, Any]) -> np.ndarray:
+        """T_base_probe of the atlas plane of the task and body type, where the probe lands."""
+        return np.asarray(obs[K.T_BASE_TORSO], float) @ np.asarray(obs[K.ATLAS_PLANE], float)
+
     def hover_height(self, T_goal_now: np.ndarray) -> float:
         """Hover height above the plane for the probe pose expressed in the goal frame [m]."""
         lateral = float(np.linalg.norm(T_goal_now[:2, 3]))
@@ -102,25 +109,24 @@ class MarkovLabeller:
             G = np.linalg.inv(T_goal) @ W  # the probe in the goal frame
             h = self.hover_height(G)
             xi = pose_log(np.linalg.inv(W) @ T_goal @ local_pose(dz=-h))
+            if h == 0.0:  # over the plane: keep advancing along the probe axis until the skin pushes back
+                xi[2] = max(xi[2], DESCENT_M_S * DT_STEP)
             lin, ang = float(np.linalg.norm(xi[:3])), float(np.linalg.norm(xi[3:]))
-            # slow down near the skin: the speed bound falls with the distance to go (>= 1 cm/s)
-            speed = min(self.approach_speed, max(0.01, 1.5 * lin))
+            # slow down near the skin: the speed bound falls with the distance to go (>= the descent speed)
+            speed = min(self.approach_speed, max(DESCENT_M_S, 1.5 * lin))
             s = min(1.0, speed * DT_STEP / lin if lin > 1e-12 else 1.0,
                     self.approach_rad * DT_STEP / ang if ang > 1e-12 else 1.0)
-            if h == 0.0 and lin < 0.002:  # over the plane and (nearly) on the skin: press on along the axis
-                xi = np.array([*xi[:2], 0.01 * DT_STEP, *xi[3:]])
-                s = 1.0
             out[k] = s * xi
             W = W @ pose_exp(out[k])
         return out
 
-    def _contact_chunk(self, T_now: np.ndarray, T_goal: np.ndarray, force_n: float) -> np.ndarray:
-        """Increments on the skin: lateral/angular to the plane, probe axis from the force loop."""
+    def _contact_chunk(self, T_now: np.ndarray, T_goal: np.ndarray, force_n: float, hold: bool) -> np.ndarray:
+        """Increments on the skin: lateral/angular to the plane (none when holding), probe axis from the force loop."""
         out = np.zeros((self.horizon, 6))
         W = T_now
         indent_left = (self.setpoint - force_n) / TISSUE_STIFFNESS_N_PER_M
         for k in range(self.horizon):
-            xi = pose_log(np.linalg.inv(W) @ T_goal)
+            xi = np.zeros(6) if hold else pose_log(np.linalg.inv(W) @ T_goal)
             xi[2] = 0.0  # the depth is the force loop's
             lin, ang = float(np.linalg.norm(xi[:3])), float(np.linalg.norm(xi[3:]))
             s = min(1.0, self.search_speed * DT_STEP / lin if lin > 1e-12 else 1.0,
@@ -136,11 +142,12 @@ class MarkovLabeller:
     # ------------------------------------------------------------------ Policy
     def label(self, obs: dict[str, Any]) -> np.ndarray:
         """The chunk (H, 6) for one observation: the labeller's action, a function of this observation only."""
-        T_now, T_goal = probe_pose(obs), self.goal(obs)
+        T_now = probe_pose(obs)
         force = normal_force(obs)
         if force < CONTACT_N:
-            return self._free_chunk(T_now, T_goal)
-        return self._contact_chunk(T_now, T_goal, force)
+            return self._free_chunk(T_now, self.landing(obs))
+        hold = bool(obs[K.PLANE_QUALITY]["ok"])
+        return self._contact_chunk(T_now, self.goal(obs), force, hold)
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The next chunk, with the force set-point as per-step targets (used by force controllers only)."""

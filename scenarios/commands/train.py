@@ -34,7 +34,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "per frame; with --pretrain-encoders they are made there first if missing")
     parser.add_argument("--pretrain-encoders", action="store_true",
                         help="pretrain the encoders into --encoders DIR when it has none")
-    parser.add_argument("--pretrain-steps", type=int, default=2000, help="encoder pretraining steps")
+    parser.add_argument("--pretrain-steps", type=int, default=1500, help="encoder pretraining steps")
+    parser.add_argument("--prepare-only", action="store_true",
+                        help="with --encoders: pretrain the encoders and cache the frames' tokens, then stop")
     parser.add_argument("--init-from", metavar="CHECKPOINT",
                         help="start from this checkpoint's weights (DAgger rounds); same preset and size")
     parser.add_argument("--validate", type=int, default=0, metavar="N",
@@ -160,28 +162,42 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
 
     import torch
 
-    from vla.pretrain import ENCODERS_FILE, CachedFrames, cache_tokens, load_encoders, load_frames, \
-        pretrain_encoders, store_stats
+    from vla.config import get_config
+    from vla.pretrain import ENCODERS_FILE, CachedFrames, cache_tokens, data_digest, load_encoders, \
+        load_frame_cache, load_frames, pretrain_encoders, save_frame_cache, store_stats
     from vla.train import TrainConfig, train
 
     if not run["data"]:
         raise ValueError("--encoders needs --data (the recipe trains on collected datasets)")
     roots = run["data"] if isinstance(run["data"], list) else [run["data"]]
     progress = not args.no_progress
-    store = load_frames(roots, config.horizon, progress=progress)
     encoders = Path(args.encoders)
-    if not (encoders / ENCODERS_FILE).is_file():
-        if not args.pretrain_encoders:
-            raise ValueError(f"{encoders} holds no pretrained encoders: add --pretrain-encoders to make them")
-        train_subjects = store.subjects < 10
-        pretrain_encoders(config, _subset(store, train_subjects), encoders, steps=args.pretrain_steps,
-                          progress=progress)
+    cache = encoders / f"frames-{data_digest(roots, config.horizon)}"
+    cached = load_frame_cache(cache) if (encoders / ENCODERS_FILE).is_file() else None
+    if cached is None:
+        store = load_frames(roots, config.horizon, progress=progress)
+        if not (encoders / ENCODERS_FILE).is_file():
+            if not args.pretrain_encoders:
+                raise ValueError(f"{encoders} holds no pretrained encoders: add --pretrain-encoders to make them")
+            pretrain_encoders(config, _subset(store, store.subjects < 10), encoders, steps=args.pretrain_steps,
+                              progress=progress)
     config = dataclasses.replace(config, frozen_encoders=True)
     from vla.model import VLAModel
 
-    probe = VLAModel(config, store_stats(store))
-    load_encoders(probe, encoders)
-    tokens = cache_tokens(probe, store, progress=progress)
+    if cached is None:
+        probe = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
+                                    us_size=config.us_size))  # builds both encoders whatever the preset
+        load_encoders(probe, encoders)
+        tokens = cache_tokens(probe, store, progress=progress)
+        save_frame_cache(cache, store, tokens)
+        store, tokens = load_frame_cache(cache)  # memory-mapped: runs beside this one share the pages
+    else:
+        store, tokens = cached
+    if args.prepare_only:
+        print(f"encoders in {encoders}, {len(store)} frames and their tokens cached in {cache}")
+        return 0
+    if config.ultrasound == "none":
+        tokens = {"camera_tokens": tokens["camera_tokens"]}
     dataset = CachedFrames(store, tokens)
     out.mkdir(parents=True, exist_ok=True)
     (out / RUN_FILE).write_text(json.dumps({**run, "encoders": str(encoders)}, indent=1) + "\n")

@@ -140,6 +140,13 @@ def consolidate(root: Path, staging: Path, records: list[dict], features: tuple[
                      "data_path": L.V21_DATA_PATH, "video_path": None})
         _write_v21_meta(tmp, prompts, episode_rows)
     info["features"] = info_features(features)
+    info["forceu"] = {
+        "controllers": sorted({str((r.get("metrics") or {}).get("controller", "unknown")) for r in records}),
+        "sources": sorted({str(r.get("source", "expert")) for r in records}),
+        "action": "the probe-frame increment commanded for each 15 Hz step (twin/spec.py action convention); "
+                  "expert frames: what the Markov labeller commanded; dagger frames: the labeller's label of the "
+                  "state the learner visited",
+        "labeller": "controllers.scanners.labeller:MarkovLabeller"}
     L.write_json(tmp / L.STATS_PATH, stats)
     L.write_json(tmp / L.INFO_PATH, info)
     files = {str(p.relative_to(tmp)): {"bytes": p.stat().st_size, "sha256": L.sha256_file(p)}

@@ -166,18 +166,26 @@ def default_controller(policy: Any) -> str:
     The policy's own ``controller`` attribute (a class attribute for the built-in scanners and plug-ins, the
     checkpoint's recorded controller for ``vla:PATH``), else ``position``. ``policy`` is a Policy instance or a
     policy name; a name is resolved without building the policy (a checkpoint's ``config.json`` is read, a
-    plug-in's class imported), so reports can label arms before any episode runs. Remote policies
-    (``ws://``) run on position control unless told otherwise.
+    plug-in's class imported, a remote server asked for what ``forceu serve`` announces), so reports can label
+    arms before any episode runs.
 
     Raises:
         UnknownNameError: the policy declares a controller that does not exist.
     """
     if isinstance(policy, str):
         target, _ = split_name(policy)
-        if target.startswith(("ws://", "wss://")):
-            value = None
+        if target.startswith(("ws://", "wss://")):  # ask the server: it announces its policy's controller
+            remote = make_policy(target)
+            try:
+                value = getattr(remote, "controller", None)
+            finally:
+                close = getattr(remote, "close", None)
+                if callable(close):
+                    close()
         elif target.startswith("vla:"):
-            value = _checkpoint_config_json(target[len("vla:"):]).get("controller")
+            meta = _checkpoint_config_json(target[len("vla:"):])
+            fields = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+            value = fields.get("controller")
         elif target in BUILTINS:
             value = getattr(_import_target(BUILTINS[target], f"built-in policy {target!r}"), "controller", None)
         elif target in _entry_points():

@@ -84,6 +84,18 @@ class RemotePolicy:
         self._ws: websockets.sync.client.ClientConnection | None = None
         self._connect(self.connect_timeout_s)
 
+    @property
+    def controller(self) -> str | None:
+        """The controller the server's policy runs on (announced by ``forceu serve``; None: not announced)."""
+        value = (self.metadata.get("forceu") or {}).get("controller")
+        return value if isinstance(value, str) else None
+
+    @property
+    def replan_steps(self) -> int | None:
+        """Executed steps per chunk the server's policy expects (announced by ``forceu serve``), else None."""
+        value = (self.metadata.get("forceu") or {}).get("replan_steps")
+        return value if isinstance(value, int) and value >= 1 else None
+
     # ----------------------------------------------------------------------------------------- connection
     def _connect(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s

@@ -82,6 +82,13 @@ class PolicyServer:
         }
         if keys is not None:
             self.metadata["required_keys"] = list(keys)
+        from scenarios.policies.registry import default_controller
+
+        # how the policy is meant to run, so a remote client uses the same rule as a local one
+        self.metadata["forceu"]["controller"] = default_controller(policy)
+        replan = getattr(policy, "replan_steps", None)
+        if isinstance(replan, int) and replan >= 1:
+            self.metadata["forceu"]["replan_steps"] = replan
         if isinstance(getattr(policy, "metadata", None), dict):
             self.metadata.update(policy.metadata)
         self.metadata.update(metadata or {})

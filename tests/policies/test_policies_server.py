@@ -173,3 +173,21 @@ def test_forceu_serve_rejects_a_wrong_policy_name(capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "unknown policy 'hybird'" in err and "Did you mean 'hybrid'?" in err and "ws://host:port" in err
     assert forceu(["serve", "--policy", EXAMPLE, "--policy-kwargs", "[1]"]) == 2
+
+
+def test_server_announces_the_controller_and_the_remote_client_uses_it():
+    from controllers.scanners.hybrid import HybridScanner
+    from scenarios.policies.registry import default_controller, make_policy
+
+    server = PolicyServer(HybridScanner(), port=0).start()
+    try:
+        assert server.metadata["forceu"]["controller"] == "hybrid"
+        url = f"ws://127.0.0.1:{server.port}"
+        remote = make_policy(url)
+        try:
+            assert default_controller(remote) == "hybrid"  # the instance: what the server announced
+        finally:
+            remote.close()
+        assert default_controller(url) == "hybrid"  # the name: the same rule, asked of the server
+    finally:
+        server.shutdown()

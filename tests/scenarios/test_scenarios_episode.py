@@ -70,7 +70,8 @@ def test_recorded_frames_follow_the_dataset_convention():
     stamps = np.array([f["timestamp"] for f in frames])
     np.testing.assert_allclose(stamps, np.arange(len(frames)) / 15, atol=0.51 / spec.SIM_HZ)
     assert [f[spec.STAGE] for f in frames] == list(r.series["stage"])
-    # the recorded actions carry each measured probe pose to the next (T_{k+1} = T_k exp(a_k))
+    # the recorded action is the increment the policy commanded for that step (what a policy must output), and
+    # the position controller realises it: each measured pose follows from the previous within tracking error
     import pinocchio as pin
 
     def pose(f):
@@ -78,8 +79,10 @@ def test_recorded_frames_follow_the_dataset_convention():
         T[:3, :3], T[:3, 3] = pin.exp3(f[spec.STATE][9:].astype(float)), f[spec.STATE][6:9]
         return T
 
-    for f0, f1 in zip(frames[:-1], frames[1:]):
-        np.testing.assert_allclose(pose(f0) @ spec.pose_exp(f0[spec.ACTION]), pose(f1), atol=2e-6)
+    commanded = np.array([f[spec.ACTION] for f in frames[:-1]])
+    assert np.allclose(commanded[:, 0], 0.001) and np.all(np.isclose(commanded[:, 2], 0.0) | np.isclose(commanded[:, 2], 0.003))
+    realised = [np.linalg.inv(pose(f0)) @ pose(f1) for f0, f1 in zip(frames[5:-1], frames[6:])]
+    assert np.median([abs(T[0, 3] - 0.001) for T in realised]) < 2e-4  # 1 mm per step commanded and realised
     assert np.abs(frames[-1][spec.ACTION]).max() == 0.0
 
 

@@ -1,0 +1,83 @@
+"""The Markov labeller: its chunk is a function of the current state, force and truth only, and it scans."""
+
+import numpy as np
+import pytest
+
+from controllers.scanners import keys as K
+from controllers.scanners.labeller import CONTACT_N, MarkovLabeller
+from twin.spec import FORCE, STATE, pose_log
+
+
+def _obs(p_base, rotvec, force_n, T_base_torso, T_plane):
+    state = np.zeros(12, np.float32)
+    state[6:9], state[9:12] = p_base, rotvec
+    force = np.zeros(6, np.float32)
+    force[2] = -force_n
+    return {STATE: state, FORCE: force, K.T_BASE_TORSO: T_base_torso, K.STANDARD_PLANE: T_plane}
+
+
+@pytest.fixture()
+def truth():
+    T_base_torso = np.eye(4)
+    T_base_torso[:3, 3] = (0.1, -0.5, -0.2)
+    T_plane = np.eye(4)
+    import pinocchio as pin
+
+    T_plane[:3, :3] = pin.exp3(np.array([2.6, 0.3, -0.2]))  # probe axis pointing roughly down into the body
+    T_plane[:3, 3] = (0.05, 0.02, 0.1)
+    return T_base_torso, T_plane
+
+
+def test_same_state_same_action_whatever_came_before(truth):
+    rng = np.random.default_rng(0)
+    states = [(rng.normal(0, 0.05, 3) + [0.15, -0.48, -0.1], np.array([np.pi, 0, 0]) + rng.normal(0, 0.2, 3),
+               float(rng.choice([0.0, 2.0, 6.0]))) for _ in range(12)]
+    fresh = [MarkovLabeller().infer(_obs(*s, *truth))["actions"] for s in states]
+    used = MarkovLabeller()
+    for order in (range(12), reversed(range(12))):  # the same labeller after other states, in both orders
+        for i in order:
+            np.testing.assert_array_equal(used.infer(_obs(*states[i], *truth))["actions"], fresh[i])
+
+
+def test_contact_chunk_regulates_the_force_along_the_probe_axis(truth):
+    T_base_torso, T_plane = truth
+    T_goal = T_base_torso @ T_plane
+    import pinocchio as pin
+
+    rv = pin.log3(T_goal[:3, :3])
+    lab = MarkovLabeller(force_setpoint_n=5.0)
+    at_plane = lambda f: lab.label(_obs(T_goal[:3, 3], rv, f, T_base_torso, T_plane))  # noqa: E731
+    assert at_plane(2.0)[:, 2].sum() > 0  # too little force: press in (+z is into the body)
+    assert at_plane(9.0)[:, 2].sum() < 0  # too much: back off
+    assert np.allclose(at_plane(5.0), 0.0, atol=1e-6)  # at the plane and set-point: still (float32 state)
+    expected = (5.0 - 2.0) / 1500.0  # the planned indentation change over the chunk (H = 10 steps)
+    assert at_plane(2.0)[:, 2].sum() == pytest.approx(expected, rel=0.02)
+    assert CONTACT_N < 2.0
+
+
+def test_free_space_goes_over_the_plane_before_descending(truth):
+    T_base_torso, T_plane = truth
+    T_goal = T_base_torso @ T_plane
+    lab = MarkovLabeller()
+    far = T_goal[:3, 3] + np.array([0.08, 0.0, 0.05])  # 8 cm aside and 5 cm above (base z up)
+    import pinocchio as pin
+
+    rv = pin.log3(T_goal[:3, :3])
+    chunk = lab.label(_obs(far, rv, 0.0, T_base_torso, T_plane))
+    lateral_probe = chunk[:, :2].sum(0)
+    assert np.linalg.norm(lateral_probe) > 0.01  # it moves across first
+    assert lab.hover_height(np.linalg.inv(T_goal) @ np.block([[T_goal[:3, :3], far[:, None]],
+                                                              [np.zeros((1, 3)), np.ones((1, 1))]])) > 0.02
+
+
+@pytest.mark.parametrize("task,direction,lying", [(1, 0, "nominal"), (4, 5, "higher"), (3, 2, "lower")])
+def test_labeller_scans_training_subjects_on_position_control(task, direction, lying):
+    from scenarios.episode import EpisodeSpec, run_episode
+    from scenarios.policies.registry import default_controller, make_policy
+
+    policy = make_policy("expert")
+    assert isinstance(policy, MarkovLabeller) and default_controller(policy) == "position"
+    r = run_episode(policy, EpisodeSpec(task=task, subject=3, seed=direction, start_direction=direction,
+                                        lying_position=lying, max_duration_s=20.0), controller="position")
+    assert r.success, r.metrics
+    assert r.metrics["force_peak_n"] < 10.0 and r.metrics["protective_stops"] == 0

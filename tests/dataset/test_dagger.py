@@ -1,0 +1,91 @@
+"""DAgger frames: the learner acts, every recorded frame's action is the labeller's label of that frame's state."""
+
+import numpy as np
+import pytest
+
+from controllers.scanners import keys as K
+from controllers.scanners.labeller import MarkovLabeller
+from twin import spec
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    import torch
+
+    from vla.checkpoint import save_checkpoint
+    from vla.config import get_config
+    from vla.model import VLAModel
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
+    return path
+
+
+class SpyLabeller(MarkovLabeller):
+    """The labeller, remembering the (privileged) observations it labelled and its labels."""
+
+    def __init__(self):
+        super().__init__()
+        self.seen = []
+
+    def label(self, obs):
+        chunk = super().label(obs)
+        self.seen.append((obs, chunk))
+        return chunk
+
+
+def test_dagger_episode_labels_every_visited_state_with_the_labeller(tiny_checkpoint):
+    from scenarios.episode import EpisodeSpec, run_episode
+    from scenarios.policies.registry import default_controller, make_policy
+
+    learner, labeller = make_policy(f"vla:{tiny_checkpoint}"), SpyLabeller()
+    seen_by_learner = []
+    infer = learner.infer
+    learner.infer = lambda obs: (seen_by_learner.append(set(obs)), infer(obs))[1]
+    r = run_episode(learner, EpisodeSpec(task=2, subject=1, seed=5, start_direction=3, lying_position="higher",
+                                         max_duration_s=1.0), controller=default_controller(learner), record=True,
+                    labeller=labeller)
+    assert len(r.frames) == len(labeller.seen) >= 15
+    for frame, (obs, chunk) in zip(r.frames, labeller.seen):
+        np.testing.assert_array_equal(frame[spec.STATE], obs[spec.STATE])  # labelled the state it recorded
+        np.testing.assert_array_equal(frame[spec.ACTION], chunk[0].astype(np.float32))
+        assert K.STANDARD_PLANE in obs and not any(k.startswith(spec.PRIVILEGED_PREFIX) for k in frame)
+        # the labeller is Markov: a fresh one gives the same label for the same observation
+        np.testing.assert_array_equal(MarkovLabeller().label(obs), chunk)
+    assert seen_by_learner and not any(k.startswith(spec.PRIVILEGED_PREFIX) for keys in seen_by_learner
+                                       for k in keys)
+
+
+def test_dagger_source_keeps_failed_learner_episodes(tiny_checkpoint):
+    from scenarios.dataset.plan import PlanEntry
+    from scenarios.dataset.sources import resolve_source
+
+    source = resolve_source(f"dagger:{tiny_checkpoint}?round=2")
+    entry = PlanEntry(subject=1, task=2, repetition=0, start_direction=3, lying_position="higher")
+    episode = source(entry, seed=5, max_duration_s=1.0)
+    assert episode.kept and not episode.success and episode.source == "dagger-2"
+    assert episode.metrics["controller"] == "position"  # the checkpoint's recorded controller
+    assert len(episode.frames) >= 15 and all(np.isfinite(f[spec.ACTION]).all() for f in episode.frames)
+
+
+def test_dagger_collection_writes_a_dataset_with_the_round_as_source(tiny_checkpoint, tmp_path):
+    import pyarrow.parquet as pq
+
+    from scenarios.dataset.collect import CollectConfig, collect
+
+    summary = collect(CollectConfig(out=tmp_path / "round-1", source=f"dagger:{tiny_checkpoint}?round=1",
+                                    subjects=(0,), tasks=(1,), repetitions=2, workers=1, max_attempts=1,
+                                    max_duration_s=1.0, progress=False))
+    assert summary.kept == 2 and summary.frames > 20
+    rows = pq.read_table(next((tmp_path / "round-1/meta/episodes").glob("*/*.parquet"))).to_pylist()
+    assert [r["source"] for r in rows] == ["dagger-1", "dagger-1"]
+
+
+def test_bad_dagger_source_names_are_refused():
+    from scenarios.dataset.errors import SourceError
+    from scenarios.dataset.sources import resolve_source
+
+    for bad in ("dagger:", "dagger:x?round=two", "dagger:x?beta=1"):
+        with pytest.raises(SourceError, match="DAgger"):
+            resolve_source(bad)

@@ -1,0 +1,170 @@
+"""The two-core recipe: cached tokens equal the frozen encoders', every trainable parameter learns, the
+checkpoint names its controller, per-stage normalisation round-trips, privileged keys never reach the network."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from vla.config import PRESET_NAMES, get_config
+from vla.model import VLAModel
+from vla.normalize import in_contact
+
+
+def _store(n=24, seed=0, horizon=10):
+    from vla.pretrain import FrameStore
+
+    rng = np.random.default_rng(seed)
+    force = np.zeros((n, 6), np.float32)
+    force[n // 2:, 2] = -5.0  # half in contact
+    actions = rng.normal(0, 0.002, (n, horizon, 6)).astype(np.float32)
+    actions[n // 2:] *= 0.1  # small corrections in contact
+    return FrameStore(wrist=rng.integers(0, 255, (n, 96, 96, 3), dtype=np.uint8),
+                      side=rng.integers(0, 255, (n, 96, 96, 3), dtype=np.uint8),
+                      ultrasound=rng.integers(0, 255, (n, 128, 128), dtype=np.uint8),
+                      state=rng.normal(0, 1, (n, 12)).astype(np.float32), force=force, actions=actions,
+                      action_is_pad=np.zeros((n, horizon), bool), stage=(np.arange(n) >= n // 2).astype(np.int64),
+                      prompts=["scan the aorta"] * n, goal_pose=rng.normal(0, 0.01, (n, 6)),
+                      episode=np.arange(n) // 8, subjects=np.arange(n) // 8)
+
+
+def test_cached_tokens_equal_the_frozen_encoders_outputs(tmp_path):
+    from vla.pretrain import cache_tokens, load_encoders, pretrain_encoders, store_stats
+
+    store = _store()
+    cfg = get_config("forceu-vla-tiny")
+    pretrain_encoders(cfg, store, tmp_path, steps=3, batch_size=8, progress=False)
+    model = VLAModel(cfg, store_stats(store))
+    load_encoders(model, tmp_path)
+    assert not any(p.requires_grad for p in model.vision.parameters())
+    tokens = cache_tokens(model, store, batch_size=10, progress=False)
+    with torch.no_grad():
+        live = model.vision(torch.from_numpy(store.wrist[3:4]))
+        live_us = model.us_encoder(torch.from_numpy(store.ultrasound[3:4]))
+    torch.testing.assert_close(tokens["camera_tokens"][3, 0], live[0], rtol=0, atol=1e-6)
+    torch.testing.assert_close(tokens["us_tokens"][3], live_us[0], rtol=0, atol=1e-6)
+    # the model from cached tokens and the model from images give the same loss
+    images = {"wrist_image": torch.from_numpy(store.wrist[:4]), "side_image": torch.from_numpy(store.side[:4]),
+              "ultrasound": torch.from_numpy(store.ultrasound[:4])}
+    common = {"state": torch.from_numpy(store.state[:4]), "force": torch.from_numpy(store.force[:4]),
+              "prompt": store.prompts[:4], "actions": torch.from_numpy(store.actions[:4]),
+              "stage": torch.from_numpy(store.stage[:4])}
+    cached = {"camera_tokens": tokens["camera_tokens"][:4], "us_tokens": tokens["us_tokens"][:4]}
+    noise, time = torch.randn(4, 10, 6, generator=torch.Generator().manual_seed(1)), torch.full((4,), 0.5)
+    with torch.no_grad():
+        a, _ = model.compute_loss({**images, **common}, noise=noise, time=time)
+        b, _ = model.compute_loss({**cached, **common}, noise=noise, time=time)
+    assert float(a) == pytest.approx(float(b), abs=1e-5)
+
+
+def test_encoders_of_another_size_are_refused(tmp_path):
+    from vla.pretrain import PretrainError, load_encoders, pretrain_encoders
+
+    pretrain_encoders(get_config("pi0-tiny"), _store(), tmp_path, steps=1, batch_size=8, progress=False)
+    with pytest.raises(PretrainError, match="other sizes"):
+        load_encoders(VLAModel(get_config("pi0", us_size=(128, 128))), tmp_path)
+    with pytest.raises(PretrainError, match="no pretrained encoders"):
+        load_encoders(VLAModel(get_config("pi0-tiny")), tmp_path / "missing")
+
+
+@pytest.mark.parametrize("name", PRESET_NAMES)
+def test_every_parameter_of_every_preset_receives_a_gradient(name, batch):
+    torch.manual_seed(0)
+    model = VLAModel(get_config(name, size="tiny"))
+    with torch.no_grad():  # zero-initialised projections would block the gradient of what feeds them
+        for module_name, p in model.named_parameters():
+            if torch.count_nonzero(p) == 0 and p.dim() >= 1:
+                p.normal_(0, 0.02)
+    loss, _ = model.compute_loss(batch, generator=torch.Generator().manual_seed(0))
+    loss.backward()
+    dead = [n for n, p in model.named_parameters() if p.grad is None or torch.count_nonzero(p.grad) == 0]
+    if get_config(name).force_moe:  # top-1 routing: an expert not chosen by any sample of the batch gets none
+        dead = [n for n in dead if not n.startswith("moe.experts.")]
+    assert dead == []
+
+
+def test_stage_normalisation_uses_each_observations_stage():
+    from vla.normalize import Normalizer
+
+    stats = {"state": {"mean": [0.0] * 12, "std": [1.0] * 12}, "force": {"mean": [0.0] * 6, "std": [1.0] * 6},
+             "actions": {"mean": [0.0] * 6, "std": [1.0] * 6},
+             "actions_free": {"mean": [0.001] * 6, "std": [0.002] * 6},
+             "actions_contact": {"mean": [0.0] * 6, "std": [0.0002] * 6}}
+    norm = Normalizer(stats)
+    force = torch.tensor([[0, 0, 0, 0, 0, 0], [0, 0, -5.0, 0, 0, 0]])
+    assert in_contact(force).tolist() == [False, True]
+    raw = torch.full((2, 3, 6), 0.0004)
+    z = norm.normalize_actions(raw, force)
+    assert z[0, 0, 0].item() == pytest.approx((0.0004 - 0.001) / 0.002)
+    assert z[1, 0, 0].item() == pytest.approx(2.0)
+    torch.testing.assert_close(norm.unnormalize_actions(z, force), raw)
+
+
+def test_recipe_training_on_a_tiny_store_lowers_the_loss(tmp_path):
+    from vla.pretrain import CachedFrames, cache_tokens, load_encoders, pretrain_encoders, store_stats
+    from vla.train import TrainConfig, train
+
+    store = _store(n=16)
+    cfg = get_config("forceu-vla-tiny", frozen_encoders=True)
+    pretrain_encoders(cfg, store, tmp_path / "enc", steps=2, batch_size=8, progress=False)
+    probe = VLAModel(cfg, store_stats(store))
+    load_encoders(probe, tmp_path / "enc")
+    data = CachedFrames(store, cache_tokens(probe, store, progress=False))
+    result = train(cfg, TrainConfig(steps=120, batch_size=16, lr=3e-3, warmup_steps=5, decay_steps=120,
+                                    save_every=120), data, tmp_path / "run", stats=store_stats(store),
+                   progress=False, prepare_model=lambda m: load_encoders(m, tmp_path / "enc"))
+    assert np.mean(result.losses[-20:]) < 0.7 * np.mean(result.losses[:20])
+    from vla.checkpoint import load_model
+
+    model = load_model(result.checkpoint)  # the encoders are inside the checkpoint: images work at run time
+    for name in ("vision", "us_encoder"):  # frozen: the trained checkpoint holds the pretrained encoders
+        trained, pretrained = getattr(model, name).state_dict(), getattr(probe, name).state_dict()
+        assert trained.keys() == pretrained.keys()
+        for key in trained:
+            torch.testing.assert_close(trained[key], pretrained[key], rtol=0, atol=0)
+
+
+def test_checkpoint_controller_is_what_run_and_compare_use(tmp_path):
+    from scenarios.policies.registry import default_controller, make_policy
+    from scenarios.sweep import Arm, natural_controller
+    from vla.checkpoint import save_checkpoint
+
+    path = tmp_path / "hyb"
+    save_checkpoint(path, VLAModel(get_config("pi0-tiny", controller="hybrid")))
+    assert json.loads((path / "config.json").read_text())["config"]["controller"] == "hybrid"
+    assert default_controller(f"vla:{path}") == "hybrid" == natural_controller(f"vla:{path}")
+    assert default_controller(make_policy(f"vla:{path}")) == "hybrid"
+    assert Arm(f"vla:{path}", "hybrid").label == "vla:hyb"  # its own controller: no suffix
+    assert Arm(f"vla:{path}", "position").label == "vla:hyb [position]"  # another one: a separately named arm
+    from scenarios.cli import main
+
+    code = main(["run", "--policy", f"vla:{path}", "--task", "1", "--subject", "0", "--max-duration", "0.5",
+                 "--json", "--out", str(tmp_path / "out")])
+    assert code == 0
+    metrics = json.loads(next((tmp_path / "out").rglob("metrics.json")).read_text())
+    found = metrics["controller"] if "controller" in metrics else metrics[0]["controller"]
+    assert found == "hybrid"
+
+
+def test_privileged_keys_never_reach_the_network(monkeypatch):
+    import vla.policy as vp
+    from controllers.scanners import keys as K
+    from twin import spec
+
+    seen = {}
+    real = vp.observation_to_batch
+
+    def spy(obs, device="cpu"):
+        seen.update(obs)
+        return real(obs, device)
+
+    monkeypatch.setattr(vp, "observation_to_batch", spy)
+    policy = vp.VLAPolicy(VLAModel(get_config("forceu-vla-tiny")))
+    obs = {spec.WRIST_IMAGE: np.zeros((96, 96, 3), np.uint8), spec.SIDE_IMAGE: np.zeros((96, 96, 3), np.uint8),
+           spec.ULTRASOUND: np.zeros((128, 128), np.uint8), spec.STATE: np.zeros(12, np.float32),
+           spec.FORCE: np.zeros(6, np.float32), spec.PROMPT: "scan", K.STANDARD_PLANE: np.eye(4),
+           K.T_BASE_TORSO: np.eye(4)}
+    policy.infer(obs)
+    assert seen and not any(k.startswith(spec.PRIVILEGED_PREFIX) for k in seen)
+    assert not getattr(policy, "privileged", False)
