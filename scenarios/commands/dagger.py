@@ -75,7 +75,9 @@ def main(args: argparse.Namespace) -> int:
                 "--steps", str(args.steps), "--batch-size", str(args.batch_size), "--lr", str(args.lr),
                 "--warmup-steps", "100", "--save-every", str(max(args.steps // 3, 1)),
                 "--validate", str(args.validate), "--init-from", str(learner)]
-        argv += ["--resume"] if list_checkpoints(next_run) else ["--config", load_config(learner).name]
+        learned = load_config(learner)
+        preset = f"{learned.name}-tiny" if learned.size == "tiny" else learned.name
+        argv += ["--resume"] if list_checkpoints(next_run) else ["--config", preset]
         if args.threads:
             argv += ["--threads", str(args.threads)]
         if args.no_progress:
