@@ -89,7 +89,9 @@ def discover_checkpoints(folders: list[str | Path] | None = None) -> list[str]:
     and of the current directory), sorted; reads only ``config.json`` (no torch).
 
     A checkpoint folder holds ``model.safetensors`` and a ``config.json`` of format ``forceu-vla``. The step
-    folders of a training run (``RUN/checkpoints/<step>/``) count once, as ``vla:RUN`` (its latest step).
+    folders of a training run (``RUN/checkpoints/<step>/``) count once, as ``vla:RUN`` (its latest step). Only
+    the folders' direct children are looked at (a checkpoint or a run each), so a sub-folder of more checkpoints
+    (the shipped ``checkpoints/presets/``, the ablation presets) joins only when named with ``--checkpoints``.
     """
     if folders is None:
         repo = Path(__file__).resolve().parents[2]
@@ -99,7 +101,9 @@ def discover_checkpoints(folders: list[str | Path] | None = None) -> list[str]:
         folder = Path(folder)
         if not folder.is_dir():
             continue
-        for weights in sorted(folder.rglob(CHECKPOINT_WEIGHTS)):
+        candidates = [*folder.glob(CHECKPOINT_WEIGHTS), *folder.glob(f"*/{CHECKPOINT_WEIGHTS}"),
+                      *folder.glob(f"*/checkpoints/*/{CHECKPOINT_WEIGHTS}")]
+        for weights in sorted(candidates):
             directory = weights.parent.resolve()
             try:
                 config = json.loads((directory / CHECKPOINT_CONFIG).read_text())

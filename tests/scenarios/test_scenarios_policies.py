@@ -52,3 +52,12 @@ def test_a_vla_checkpoint_runs_in_a_sweep_beside_the_scanners(tmp_path):
     (record,) = SweepStore(tmp_path / "out").load_records()
     assert record["arm"] == "vla:tiny" and record["metrics"]["policy_calls"] >= 1
     assert record["metrics"]["duration_s"] <= 2.1 and record["metrics"]["controller"] == "position"
+
+
+def test_checkpoints_in_sub_folders_join_only_when_named(tmp_path, monkeypatch):
+    root = tmp_path / "checkpoints"
+    _fake_checkpoint(root / "forceu-vla")
+    _fake_checkpoint(root / "presets" / "pi0")
+    monkeypatch.chdir(tmp_path)
+    assert discover_checkpoints([root]) == ["vla:checkpoints/forceu-vla"]
+    assert discover_checkpoints([root / "presets"]) == ["vla:checkpoints/presets/pi0"]
