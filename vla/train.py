@@ -22,7 +22,7 @@ import torch
 from vla.checkpoint import CheckpointError, list_checkpoints, load_model, load_trainer_state, save_checkpoint, step_dir
 from vla.config import VLAConfig
 from vla.data import collate, resolve_device, to_device
-from vla.normalize import compute_stats
+from vla.normalize import STAGE_KEYS, compute_stats
 
 LOG_FILE = "train_log.jsonl"
 
@@ -187,6 +187,8 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
         device = resolve_device(train_config.device)
         _check_dataset(dataset, model_config)
         stats = stats or getattr(dataset, "stats", None) or compute_stats(dataset)
+        if model_config.stage_norm and not all(k in stats for k in STAGE_KEYS):
+            stats = compute_stats(dataset)  # a dataset's meta/stats.json has no per-stage action statistics
         torch.manual_seed(train_config.seed)
         from vla.model import VLAModel
 

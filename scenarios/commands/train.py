@@ -91,7 +91,8 @@ def _plan(args: argparse.Namespace, out: Path):
     from vla.config import get_config
 
     overrides = {"horizon": args.horizon} if args.horizon else {}
-    run = {"data": args.data, "synthetic_items": args.synthetic_items, "seed": args.seed}
+    data = args.data[0] if args.data and len(args.data) == 1 else args.data  # one folder: a plain path
+    run = {"data": data, "synthetic_items": args.synthetic_items, "seed": args.seed}
     if args.resume:
         found = list_checkpoints(out)
         if not found:
@@ -103,7 +104,7 @@ def _plan(args: argparse.Namespace, out: Path):
                 raise ValueError(f"--config {args.config} (horizon {asked.horizon}) does not match the "
                                  f"checkpoint's preset {config.name!r} ({config.size}, horizon {config.horizon})")
         if (out / RUN_FILE).is_file():
-            run = {**run, **json.loads((out / RUN_FILE).read_text()), **({"data": args.data} if args.data else {})}
+            run = {**run, **json.loads((out / RUN_FILE).read_text()), **({"data": data} if args.data else {})}
         return config, run
     if args.config is None:
         raise ValueError("--config NAME is required (or --resume)")
@@ -144,9 +145,13 @@ def main(args: argparse.Namespace) -> int:
                        progress=not args.no_progress)
     except (UnknownNameError, CheckpointError, TrainError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
+    return _report(args, config, result, data=run["data"] or f"synthetic ({run['synthetic_items']} items)")
+
+
+def _report(args: argparse.Namespace, config, result, **extra) -> int:
+    """Print the run's summary (JSON with --json); returns the exit status 0."""
     summary = {"preset": config.name, "size": config.size, "step": result.step, "loss": result.loss,
-               "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint),
-               "data": run["data"] or f"synthetic ({run['synthetic_items']} items)"}
+               "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint), **extra}
     if args.json:
         print(json.dumps(summary))
     else:
@@ -209,18 +214,13 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
                    stats=store_stats(store), progress=progress,
                    prepare_model=lambda m: _prepare(m, encoders, args.init_from), on_checkpoint=validator)
+    extra = {"frames": len(store), "data": roots, "threads": torch.get_num_threads(),
+             "validation": validator.history if validator else None,
+             "best": str(out / "best") if validator and (out / "best").exists() else None}
     summary = {"preset": config.name, "size": config.size, "step": result.step, "loss": result.loss,
-               "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint),
-               "frames": len(store), "data": roots, "threads": torch.get_num_threads(),
-               "validation": validator.history if validator else None,
-               "best": str(out / "best") if validator and (out / "best").exists() else None}
+               "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint), **extra}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(f"trained {config.name} to step {result.step} on {len(store)} frames: loss {result.loss:.4f}, "
-              f"{result.seconds_per_step:.3f} s/step; checkpoint {result.checkpoint}")
-    return 0
+    return _report(args, config, result, **extra)
 
 
 def _prepare(model, encoders: Path, init_from: str | None) -> None:

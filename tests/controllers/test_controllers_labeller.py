@@ -8,12 +8,15 @@ from controllers.scanners.labeller import CONTACT_N, MarkovLabeller
 from twin.spec import FORCE, STATE, pose_log
 
 
-def _obs(p_base, rotvec, force_n, T_base_torso, T_plane):
+def _obs(p_base, rotvec, force_n, T_base_torso, T_plane, view_ok=False):
     state = np.zeros(12, np.float32)
     state[6:9], state[9:12] = p_base, rotvec
     force = np.zeros(6, np.float32)
     force[2] = -force_n
-    return {STATE: state, FORCE: force, K.T_BASE_TORSO: T_base_torso, K.STANDARD_PLANE: T_plane}
+    atlas = T_plane.copy()
+    atlas[:3, 3] += (0.006, -0.004, 0.0)  # the population prior lies a few millimetres off the subject's plane
+    return {STATE: state, FORCE: force, K.T_BASE_TORSO: T_base_torso, K.STANDARD_PLANE: T_plane,
+            K.ATLAS_PLANE: atlas, K.PLANE_QUALITY: {"ok": view_ok}}
 
 
 @pytest.fixture()
@@ -46,18 +49,24 @@ def test_contact_chunk_regulates_the_force_along_the_probe_axis(truth):
 
     rv = pin.log3(T_goal[:3, :3])
     lab = MarkovLabeller(force_setpoint_n=5.0)
-    at_plane = lambda f: lab.label(_obs(T_goal[:3, 3], rv, f, T_base_torso, T_plane))  # noqa: E731
+    at_plane = lambda f: lab.label(_obs(T_goal[:3, 3], rv, f, T_base_torso, T_plane, view_ok=True))  # noqa: E731
     assert at_plane(2.0)[:, 2].sum() > 0  # too little force: press in (+z is into the body)
     assert at_plane(9.0)[:, 2].sum() < 0  # too much: back off
     assert np.allclose(at_plane(5.0), 0.0, atol=1e-6)  # at the plane and set-point: still (float32 state)
     expected = (5.0 - 2.0) / 1500.0  # the planned indentation change over the chunk (H = 10 steps)
     assert at_plane(2.0)[:, 2].sum() == pytest.approx(expected, rel=0.02)
     assert CONTACT_N < 2.0
+    # on the skin with the view not yet acceptable: slide towards the subject's plane (here 1 cm along probe x)
+    aside = T_goal @ np.array([[1, 0, 0, -0.01], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    chunk = lab.label(_obs(aside[:3, 3], rv, 5.0, T_base_torso, T_plane, view_ok=False))
+    assert chunk[:, 0].sum() > 0.005 and abs(chunk[:, 1].sum()) < 1e-6
+    held = lab.label(_obs(aside[:3, 3], rv, 5.0, T_base_torso, T_plane, view_ok=True))
+    assert np.allclose(held, 0.0, atol=1e-6)  # the view is acceptable: hold
 
 
-def test_free_space_goes_over_the_plane_before_descending(truth):
+def test_free_space_goes_over_the_atlas_plane_before_descending(truth):
     T_base_torso, T_plane = truth
-    T_goal = T_base_torso @ T_plane
+    T_goal = T_base_torso @ _obs(np.zeros(3), np.zeros(3), 0.0, *truth)[K.ATLAS_PLANE]
     lab = MarkovLabeller()
     far = T_goal[:3, 3] + np.array([0.08, 0.0, 0.05])  # 8 cm aside and 5 cm above (base z up)
     import pinocchio as pin

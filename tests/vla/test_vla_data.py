@@ -52,7 +52,18 @@ def test_compute_stats_matches_numpy(synthetic):
     np.testing.assert_allclose(stats["state"]["std"], states.std(0), rtol=1e-6)
     np.testing.assert_allclose(stats["actions"]["mean"], actions.mean(0), atol=1e-12)
     np.testing.assert_allclose(stats["actions"]["std"], actions.std(0), rtol=1e-5, atol=1e-12)
-    assert validate_stats(stats, {"state": 12, "force": 6, "actions": 6}) == stats
+    dims = {"state": 12, "force": 6, "actions": 6, "actions_free": 6, "actions_contact": 6}
+    assert validate_stats(stats, dims) == stats
+    from vla.normalize import in_contact  # per-stage statistics: the actions of frames in / out of contact
+
+    contact = np.array([bool(in_contact(np.asarray(synthetic[i]["force"]))) for i in range(len(synthetic))])
+    for key, mask in (("actions_contact", contact), ("actions_free", ~contact)):
+        if mask.any():
+            part = np.concatenate([synthetic[i]["actions"][~synthetic[i]["action_is_pad"]]
+                                   for i in range(len(synthetic)) if mask[i]]).astype(np.float64)
+            np.testing.assert_allclose(stats[key]["mean"], part.mean(0), atol=1e-12)
+        else:  # no frame of that stage: the pooled statistics stand in
+            assert stats[key] == stats["actions"]
     normalizer = Normalizer(stats)
     x = torch.as_tensor(states, dtype=torch.float32)
     z = normalizer.normalize("state", x)
