@@ -62,6 +62,9 @@ DEFAULT_US_SIZE = (128, 128)  # (depth rows, scan-line columns) of the B-mode im
 
 FORCE_BAND_N = (3.0, 8.0)  # stable contact band (paper, SAMM section)
 DEFAULT_FORCE_SETPOINT_N = 5.0
+# probe-axis push above which an observation counts as skin contact: the labeller's phase switch and the VLA's
+# per-stage action statistics must agree on it
+CONTACT_FORCE_N = 0.8
 HARD_FORCE_LIMIT_N = 25.0
 SOFT_FORCE_LIMIT_N = 15.0
 

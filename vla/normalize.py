@@ -19,15 +19,16 @@ import numpy as np
 import torch
 from torch import nn
 
+from twin.spec import CONTACT_FORCE_N
+
 STAT_KEYS = ("state", "force", "actions")
 STAGE_KEYS = ("actions_free", "actions_contact")  # per-stage action statistics (VLAConfig.stage_norm)
 STD_FLOOR = 1e-6  # a constant feature normalises to 0 instead of dividing by 0
-CONTACT_N = 0.8  # probe-axis force [N] above which an observation counts as in contact (the labeller's threshold)
 
 
 def in_contact(force: Any) -> Any:
     """Whether each observation is in skin contact, from its force (..., 6): the probe-axis push ``-Fz``."""
-    return -force[..., 2] > CONTACT_N
+    return -force[..., 2] > CONTACT_FORCE_N
 
 
 def compute_stats(dataset: Any, max_items: int | None = 20_000) -> dict[str, dict[str, list[float]]]:

@@ -9,7 +9,7 @@ checks this). The same function labels the demonstrations and the states a learn
 It commands what a position-controlled policy must command (the paper's VLAs command motion on position
 control), the probe-axis force regulation included:
 
-* **Off the skin** (probe-axis force below ``CONTACT_N``): it moves towards a hover pose above the task's
+* **Off the skin** (probe-axis force below ``twin.spec.CONTACT_FORCE_N``): it moves towards a hover pose above the task's
   population atlas plane (the prior a sonographer starts from: the task, the body type and where the patient
   lies, all of which a policy can see), along that plane's probe axis, at a height that shrinks with the
   remaining lateral and angular error: ``h = clip(k_h * (e_lat + r_rot * e_ang - e_land), 0, h_max)``. Far off
@@ -34,9 +34,8 @@ import numpy as np
 
 from controllers.scanners import keys as K
 from controllers.scanners.base import DT_STEP, local_pose, normal_force, probe_pose
-from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, pose_exp, pose_log
+from twin.spec import CONTACT_FORCE_N, DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, pose_exp, pose_log
 
-CONTACT_N = 0.8  # probe-axis force above which the probe is on the skin [N]
 TISSUE_STIFFNESS_N_PER_M = 1500.0  # planning stiffness: abdominal wall 1.0-2.6 N/mm (DESIGN §3)
 FORCE_SHARE = 0.35  # share of the remaining indentation change planned per step
 MAX_INDENT_STEP_M = 0.0012  # bound of one step's probe-axis advance [m]
@@ -144,7 +143,7 @@ class MarkovLabeller:
         """The chunk (H, 6) for one observation: the labeller's action, a function of this observation only."""
         T_now = probe_pose(obs)
         force = normal_force(obs)
-        if force < CONTACT_N:
+        if force < CONTACT_FORCE_N:
             return self._free_chunk(T_now, self.landing(obs))
         hold = bool(obs[K.PLANE_QUALITY]["ok"])
         return self._contact_chunk(T_now, self.goal(obs), force, hold)

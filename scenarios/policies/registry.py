@@ -136,7 +136,6 @@ def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
         raise PolicyLoadError(f"policy 'vla:{path}': {exc}") from exc
 
 
-CONTROLLER_NAMES = ("position", "hybrid", "admittance")
 DEFAULT_CONTROLLER = "position"  # the paper's VLAs command motion on position control
 
 
@@ -188,17 +187,19 @@ def default_controller(policy: Any) -> str:
             value = fields.get("controller")
         elif target in BUILTINS:
             value = getattr(_import_target(BUILTINS[target], f"built-in policy {target!r}"), "controller", None)
-        elif target in _entry_points():
-            value = getattr(_entry_points()[target].load(), "controller", None)
+        elif target in (plugins := _entry_points()):
+            value = getattr(plugins[target].load(), "controller", None)
         elif ":" in target:
             value = getattr(_import_target(target, f"policy {target!r}"), "controller", None)
         else:
             raise UnknownNameError("policy", target, available_policies())
     else:
         value = getattr(policy, "controller", None)
+    from controllers import CONTROLLERS
+
     value = value or DEFAULT_CONTROLLER
-    if value not in CONTROLLER_NAMES:
-        raise UnknownNameError("controller", str(value), CONTROLLER_NAMES)
+    if value not in CONTROLLERS:
+        raise UnknownNameError("controller", str(value), list(CONTROLLERS))
     return str(value)
 
 

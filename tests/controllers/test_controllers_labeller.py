@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from controllers.scanners import keys as K
-from controllers.scanners.labeller import CONTACT_N, MarkovLabeller
-from twin.spec import FORCE, STATE, pose_log
+from controllers.scanners.labeller import MarkovLabeller
+from twin.spec import CONTACT_FORCE_N, FORCE, STATE, pose_log
 
 
 def _obs(p_base, rotvec, force_n, T_base_torso, T_plane, view_ok=False):
@@ -55,7 +55,7 @@ def test_contact_chunk_regulates_the_force_along_the_probe_axis(truth):
     assert np.allclose(at_plane(5.0), 0.0, atol=1e-6)  # at the plane and set-point: still (float32 state)
     expected = (5.0 - 2.0) / 1500.0  # the planned indentation change over the chunk (H = 10 steps)
     assert at_plane(2.0)[:, 2].sum() == pytest.approx(expected, rel=0.02)
-    assert CONTACT_N < 2.0
+    assert CONTACT_FORCE_N < 2.0
     # on the skin with the view not yet acceptable: slide towards the subject's plane (here 1 cm along probe x)
     aside = T_goal @ np.array([[1, 0, 0, -0.01], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
     chunk = lab.label(_obs(aside[:3, 3], rv, 5.0, T_base_torso, T_plane, view_ok=False))
