@@ -9,7 +9,9 @@ frame's offset from the reference and F_ext the measured contact force on the pr
 * z in force mode (the chunk gives a target or the probe is in contact): K_z = 0 and F_d,z = −F_target, so the
   compliant frame's own speed w along the axis obeys M ẇ + D w = F_target − F_n — zero steady-state force error
   on a static surface, an approach at F_target / D (bounded) before contact. w is relative to the patient,
-  not to the reference, so re-anchoring the reference at each chunk does not move the compliant frame;
+  not to the reference, so re-anchoring the reference at each chunk does not move the compliant frame. The
+  frame moves at w + k_i ∫(F_target − F_n) dt: on a surface that moves under the probe (breathing, a slide over
+  a slope) the admittance alone holds the error D·v_skin (1.4–1.8 N in task 3's hold), the integral removes it;
 * z otherwise: a stiff spring to the reference (position control with compliance).
 
 Then ẋ_d = ẋ_c + K_t · e(T_c, T) tracks the compliant frame T_c, and the QP (``controllers.qp``) turns ẋ_d into
@@ -19,6 +21,7 @@ gives a hold and the status ``infeasible`` (the compliant frame is stopped), nev
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -47,6 +50,8 @@ class AdmittanceController:
         contact_on_n: force that starts force mode [N]; release_m: an offset of the compliant frame this far
             above the reference, with no target, ends it [m].
         setpoint_n: force held in contact when the chunk gives no target [N].
+        force_ki, integration_band_n, integration_hold_s: the integral of the force error added to w in force
+            mode [m/s per N·s], the error band it runs in [N] and its wait after a move of the target [s].
         solver: a ``controllers.qp`` solver name; limits: the QP's limits (defaults: joint position,
             joint speed 1.5 rad/s, contact force 12 N).
     """
@@ -57,7 +62,8 @@ class AdmittanceController:
                  lateral_stiffness_n_m: float = 3000.0, free_axial_stiffness_n_m: float = 3000.0,
                  lateral_mass_kg: float = 2.0, tracking_gain: float = 30.0, approach_speed_m_s: float = 0.02,
                  retract_speed_m_s: float = 0.05, contact_on_n: float = 1.0, release_m: float = 0.01,
-                 setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, filter_hz: float = 8.0,
+                 setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, filter_hz: float = 8.0, force_ki: float = 0.16,
+                 integration_band_n: float = 3.0, integration_hold_s: float = 0.3,
                  solver: str = DEFAULT_SOLVER, limits: Sequence[Limit] | None = None, dt_s: float = SIM_DT):
         self.kin = kinematics or RobotKinematics()
         self.mass = check_gain("mass_kg", mass_kg, 0.01, 100.0)
@@ -71,6 +77,9 @@ class AdmittanceController:
         self.contact_on = check_gain("contact_on_n", contact_on_n, 0.05, HARD_FORCE_LIMIT_N)
         self.release = check_gain("release_m", release_m, 0.0, 0.2)
         self.setpoint = check_gain("setpoint_n", setpoint_n, 0.0, HARD_FORCE_LIMIT_N)
+        self.ki = check_gain("force_ki", force_ki, 0.0, 1.0)
+        self.band = check_gain("integration_band_n", integration_band_n, 0.0, HARD_FORCE_LIMIT_N)
+        self.hold_after_step = check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0)
         self.stiffness = (k_lat, k_lat, k_free)
         self.damping_pos = tuple(2.0 * (k * self.m_pos) ** 0.5 for k in self.stiffness)
         if solver != "daqp" and solver.removeprefix("qpsolvers:") not in __import__("qpsolvers").available_solvers:
@@ -89,6 +98,9 @@ class AdmittanceController:
         self.e = [0.0, 0.0, 0.0]  # offset of the compliant frame, reference probe axes [m] (floats: 500 Hz path)
         self.e_dot = [0.0, 0.0, 0.0]
         self.w_z = 0.0  # speed of the compliant frame along the probe axis relative to the patient [m/s]
+        self.integral = 0.0  # ∫(F_d − F) dt of force mode [N·s]
+        self._last_target = math.nan
+        self._steady_s = math.inf  # time since the target last moved [s]
         self.force_mode = False
         self.filter.reset()
         self.force_n = 0.0
@@ -130,11 +142,28 @@ class AdmittanceController:
         e_dot[2] += dt * (fz - dz * e_dot[2] - kz * e[2]) / m
         if self.force_mode:  # z: the absolute compliant speed w = ė_z + v_ref,z, no spring
             w = self.w_z + dt * (target_n + fz - self.damping * self.w_z) / self.mass
-            e_dot[2] = min(self.v_in, max(-self.v_out, w)) - v_ref_z
-        self.w_z = e_dot[2] + v_ref_z
+            self.w_z = min(self.v_in, max(-self.v_out, w))
+            e_dot[2] = min(self.v_in, max(-self.v_out, self.w_z + self._integral_speed(target_n, -fz))) - v_ref_z
+        else:
+            self.w_z = e_dot[2] + v_ref_z
         e[0] += dt * e_dot[0]
         e[1] += dt * e_dot[1]
         e[2] += dt * e_dot[2]
+
+    def _integral_speed(self, target_n: float, force_n: float) -> float:
+        """k_i ∫(F_d − F) dt [m/s]: the integral of the force error, with the hybrid controller's anti-windup (in
+        contact, within ``integration_band_n``, not within ``integration_hold_s`` of a move of the target, not
+        driving a saturated output further; clamped to the output range)."""
+        error = target_n - force_n
+        moved = self._last_target == self._last_target and abs(target_n - self._last_target) > 1e-3
+        self._steady_s = 0.0 if moved else self._steady_s + self.dt
+        self._last_target = target_n
+        out = self.ki * self.integral
+        saturated_same_way = (self.w_z + out >= self.v_in and error > 0) or (self.w_z + out <= -self.v_out and error < 0)
+        if (force_n > 0.5 * self.contact_on and abs(error) < self.band and not saturated_same_way
+                and self._steady_s >= self.hold_after_step and self.ki > 0):
+            self.integral = min(self.v_in / self.ki, max(-self.v_out / self.ki, self.integral + error * self.dt))
+        return self.ki * self.integral
 
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """One tick: admittance, then the QP; a failed QP holds and reports its status."""
@@ -148,6 +177,7 @@ class AdmittanceController:
             self.force_mode = True
         elif self.force_mode and self.e[2] < -self.release:  # the target-less reference pulls away
             self.force_mode = False
+            self.integral, self._last_target = 0.0, math.nan
         v_ref_z = float(R_ref[:, 2] @ ref.twist[:3])
         w = state.wrench  # sensor axes are probe axes (twin/assets/ur7e), ≈ the reference's
         self._admittance((float(w[0]), float(w[1]), -force), v_ref_z, ref.force_n if has_target else self.setpoint)

@@ -8,8 +8,8 @@ position controlled. In probe axes, with S = diag(1, 1, 0, 1, 1, 1) selecting th
 
 ``v_f`` is a PI on the force error with a feed-forward of the target's rate through a nominal tissue stiffness
 k̂; it saturates at ``approach_speed`` into the tissue and ``retract_speed`` out of it. Anti-windup: the
-integrator only runs in contact, within ``integration_band_n`` of the target (so a set-point step is taken by
-the P term alone) and while the output is not saturated in the direction of the error; it is clamped to the
+integrator only runs in contact, within ``integration_band_n`` of the target, not within ``integration_hold_s``
+of a move of the target (so a set-point step is taken by the P term and the feed-forward alone) and while the output is not saturated in the direction of the error; it is clamped to the
 output range. The velocity-level loop on a tissue of stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the
 normal tissue, 2.4 N/mm). The tissue's Hunt–Crossley damping c feeds the commanded speed straight into the force
 (∂F/∂v = F·c), a loop of gain k_p·F·c closed through the sensor delay; the force low-pass (8 Hz) keeps it stable
@@ -61,17 +61,20 @@ class HybridForceController:
         setpoint_n: force held in contact when the chunk gives no target [N].
         filter_hz: cutoff of the force low-pass [Hz].
         integration_band_n: the integrator runs only within this force error [N].
+        integration_hold_s: after the target moves, the integrator waits this long [s] (the step is the P
+            term's and the feed-forward's; integrating through it winds up and overshoots).
         joint_speed_limit_rad_s: per-joint bound of the command.
         resync_rad: re-synchronise the servoj target to the measured joints beyond this gap [rad].
     """
 
     name = "hybrid"
 
-    def __init__(self, kinematics: RobotKinematics | None = None, force_kp: float = 0.008, force_ki: float = 0.02,
+    def __init__(self, kinematics: RobotKinematics | None = None, force_kp: float = 0.008, force_ki: float = 0.16,
                  nominal_stiffness_n_m: float = 2500.0, position_gain: float = 20.0, orientation_gain: float = 20.0,
                  approach_speed_m_s: float = 0.02, retract_speed_m_s: float = 0.05, contact_on_n: float = 1.0,
                  release_m: float = 0.01, setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, filter_hz: float = 8.0,
-                 integration_band_n: float = 1.0, joint_speed_limit_rad_s: float = 1.5, resync_rad: float = 0.05,
+                 integration_band_n: float = 3.0, integration_hold_s: float = 0.3,
+                 joint_speed_limit_rad_s: float = 1.5, resync_rad: float = 0.05,
                  dt_s: float = SIM_DT):
         self.kin = kinematics or RobotKinematics()
         self.kp_f = check_gain("force_kp", force_kp, 0.0, 0.02)
@@ -90,6 +93,7 @@ class HybridForceController:
         self.dt = dt_s
         self._q_cmd: np.ndarray | None = None
         self.filter = ForceFilter(filter_hz, dt_s)
+        self.hold_after_step = check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0)
         self.gains = np.array([self.kp_pos] * 3 + [self.kp_rot] * 3)
         self.reset_state()
 
@@ -100,6 +104,7 @@ class HybridForceController:
         self._last_target = math.nan
         self.filter.reset()
         self.force_n = 0.0
+        self._steady_s = math.inf  # time since the target last moved [s]
 
     def reset(self, state) -> None:
         """Start from ``state`` (filter at its force, integrator empty, position mode)."""
@@ -115,11 +120,12 @@ class HybridForceController:
         """The PI + feed-forward probe-axis speed [m/s] (positive into the tissue), updating the integrator."""
         error = target_n - force_n
         rate = 0.0 if math.isnan(self._last_target) else (target_n - self._last_target) / self.dt
+        self._steady_s = 0.0 if abs(rate) * self.dt > 1e-3 else self._steady_s + self.dt
         self._last_target = target_n
         unsat = self.kp_f * error + self.ki_f * self.integral + rate / self.k_nominal
         v = min(self.v_in, max(-self.v_out, unsat))
         saturated_same_way = (unsat > self.v_in and error > 0) or (unsat < -self.v_out and error < 0)
-        if in_contact and abs(error) < self.band and not saturated_same_way:
+        if in_contact and abs(error) < self.band and not saturated_same_way and self._steady_s >= self.hold_after_step:
             self.integral += error * self.dt
             if self.ki_f > 0:  # clamp: the integral alone never exceeds the output range
                 self.integral = min(self.v_in / self.ki_f, max(-self.v_out / self.ki_f, self.integral))

@@ -7,7 +7,8 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
    ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 300 N/s above 10 N while the probe
    does not advance into the tissue (``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract along
    the probe axis (−z of probe_tip) at ``retract_speed`` — faster while the force is above the soft limit
-   (``retract_gain_m_s_per_n`` per newton, up to ``probe_speed``: a rising body, a cough, must not outrun it) —
+   (``retract_gain_m_s_per_n`` per newton, up to ``probe_speed``: a rising body, a cough, must not outrun it),
+   at ``probe_speed`` from the start for a ``force_rate`` stop, and never slower than earlier in the same retract —
    until the probe is ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.
 2. **Non-finite command** (``non_finite_command``) → hold.
 3. **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on, the probe-axis speed
@@ -143,6 +144,7 @@ class SafetySupervisor:
         self.protective_stops = 0
         self.stopped = self.retracted = False
         self.stop_cause = None
+        self._retract_speed = 0.0
         self.ft_monitor.reset()
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
@@ -198,6 +200,9 @@ class SafetySupervisor:
         if self.stop_cause == "force" and state.normal_force_n > lim.soft_force_n:
             speed = min(speed + lim.retract_gain_m_s_per_n * (state.normal_force_n - lim.soft_force_n),
                         lim.probe_speed_m_s)
+        # never slower than before in this retract: a speed that fell with the force let a rising body catch up
+        # and press again (measured: 25 -> 12 -> 29 N under a cough on position control)
+        speed = self._retract_speed = max(speed, self._retract_speed)
         twist = np.zeros(6)
         twist[:3] = -speed * T[:3, 2]
         return JointCommand(None, damped_joint_velocity(J, twist))
@@ -216,6 +221,8 @@ class SafetySupervisor:
             self.stopped, self.protective_stops = True, self.protective_stops + 1
             self._stop_point, self._stop_axis = T[:3, 3].copy(), T[:3, 2].copy()
             self.stop_cause = "force" if fault in (None, "force_rate") else fault
+            # the body pushes the probe (a cough rises at about 0.1 m/s): get out of its way at once
+            self._retract_speed = lim.probe_speed_m_s if fault == "force_rate" else 0.0
             if fault is not None:
                 self.count_event(fault)
         if self.stopped:

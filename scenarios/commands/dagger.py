@@ -28,7 +28,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--encoders", required=True, metavar="DIR", help="the recipe's frozen encoders")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder of the rounds' datasets and runs")
     parser.add_argument("--rounds", type=int, default=2, help="DAgger rounds")
-    parser.add_argument("--episodes", type=int, default=60, help="learner episodes per round (subjects 0-9)")
+    parser.add_argument("--episodes", type=int, default=60, help="learner episodes per round (the first N of the "
+                        "plan over --subjects and --tasks)")
+    parser.add_argument("--subjects", default="0-9",
+                        help="training subjects of the learner episodes, e.g. 0-9 or 0-9,20-49; never the validation "
+                        "subjects 10-19 nor a held-out protocol's")
     parser.add_argument("--tasks", metavar="TASKS", default=None, type=_tasks,
                         help="task ids of the learner episodes, e.g. 1,5 for the weak ones (default all five)")
     parser.add_argument("--steps", type=int, default=3000, help="training steps per round")
@@ -54,6 +58,7 @@ def main(args: argparse.Namespace) -> int:
     from scenarios.commands import train as train_verb
     from scenarios.dataset.collect import CollectConfig, collect
 
+    subjects = _subjects(args.subjects)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / STATE_FILE
@@ -65,6 +70,7 @@ def main(args: argparse.Namespace) -> int:
         round_data = out / f"round-{k}"
         summary = collect(CollectConfig(out=round_data, source=f"dagger:{learner}?round={k}",
                                         episodes=args.episodes, workers=args.workers, max_attempts=1,
+                                        subjects=subjects,
                                         **({"tasks": args.tasks} if args.tasks else {}),
                                         base_seed=k * ROUND_SEED_STRIDE, max_duration_s=args.max_duration,
                                         progress=not args.no_progress))
@@ -111,6 +117,22 @@ def _tasks(text: str) -> tuple[int, ...]:
     if not tasks or any(t not in range(1, 6) for t in tasks):
         raise argparse.ArgumentTypeError(f"{text!r}: give task ids 1-5 separated by commas, e.g. 1,5")
     return tasks
+
+
+def _subjects(text: str) -> tuple[int, ...]:
+    """The learner's subjects; refuses the validation subjects and every held-out protocol's (UsageError)."""
+    from scenarios.dataset.validation import VALIDATION_SUBJECTS
+    from scenarios.protocol.collection import parse_index_list
+    from scenarios.protocol import held_out_subject_ids
+    from twin.errors import UsageError
+
+    subjects = tuple(parse_index_list(text, what="subject"))
+    reserved = sorted(set(subjects) & (set(VALIDATION_SUBJECTS) | held_out_subject_ids()))
+    if reserved:
+        raise UsageError(f"--subjects {text!r} holds {reserved}: validation subjects {min(VALIDATION_SUBJECTS)}-"
+                         f"{max(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
+                         f"{sorted(held_out_subject_ids())} never train a policy; choose others, e.g. 0-9,20-49")
+    return subjects
 
 
 def _success_share(root: Path) -> float:

@@ -37,8 +37,8 @@ from twin.io import json_safe
 
 MIN_DURATION_S, MAX_DURATION_S = 1.0 / spec.POLICY_HZ, 3600.0  # at least one policy step; the protocols' limit
 SETPOINT_RANGE_N = (0.5, spec.SOFT_FORCE_LIMIT_N)  # as the scenario model's force_setpoint_n
-JSON_KEYS = ("success", "timesteps", "force_mean_n", "force_std_n", "force_rmse_n", "force_peak_n",
-             "force_in_band_frac", "protective_stops")
+JSON_KEYS = ("success", "timesteps", "force_mean_n", "force_std_n", "force_rmse_n", "force_hold_rmse_n",
+             "force_peak_n", "force_in_band_frac", "protective_stops")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

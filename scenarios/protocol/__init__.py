@@ -47,6 +47,11 @@ def get_scenario(name: str, **overrides: Any) -> Scenario:
     return SCENARIOS[name](**overrides)
 
 
+def held_out_subject_ids() -> set[int]:
+    """Every subject id a built-in evaluation protocol scans (never to be trained on)."""
+    return {i for make in SCENARIOS.values() for ids in make().subjects.values() for i in ids}
+
+
 def resolve_scenario(name_or_path: str, **overrides: Any) -> Scenario:
     """A built-in scenario name or the path of a scenario JSON file (``*.json``), with fields replaced."""
     if name_or_path.endswith(".json") or Path(name_or_path).is_file():
@@ -56,5 +61,5 @@ def resolve_scenario(name_or_path: str, **overrides: Any) -> Scenario:
 
 
 __all__ = ["BREATHING_MODES", "Condition", "EpisodePlan", "SCENARIOS", "Scenario", "ScenarioError",
-           "available_scenarios", "faults", "get_scenario", "load_scenario_file", "paper", "quick",
+           "available_scenarios", "faults", "get_scenario", "held_out_subject_ids", "load_scenario_file", "paper", "quick",
            "resolve_scenario", "robustness"]

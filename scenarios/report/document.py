@@ -251,9 +251,12 @@ def _tables(d: SweepData) -> Tables:
                            "—" if f["mean_n"] is None else f"{f['mean_n']:.2f} ± {f['std_n']:.2f}",
                            _pct(f["in_band_frac"]),
                            "—" if f["peak_n"] is None else f"{f['peak_n']:.1f} / {f['peak_n_median']:.1f}",
-                           "—" if f["time_above_15n_s"] is None else f"{f['time_above_15n_s']:.2f}"])
+                           "—" if f["time_above_15n_s"] is None else f"{f['time_above_15n_s']:.2f}",
+                           "—" if f.get("hold_rmse_n_max") is None
+                           else f"{f['hold_rmse_n_median']:.2f} / {f['hold_rmse_n_max']:.2f}"])
     force = Table(["Policy", "contact per episode [s]", "force mean ± std [N]", "in 3–8 N [%]",
-                   "peak max / median [N]", "above 15 N per episode [s]"], force_rows)
+                   "peak max / median [N]", "above 15 N per episode [s]", "hold RMSE median / max [N]"],
+                  force_rows)
     per_body = m["per_body_type"]
     bmi = Table(["Policy", *(f"{b}: success [CI]" for b in bodies), *(f"{b}: timesteps" for b in bodies)],
                 [[a, *(_rate_cell(per_body[a][b]) for b in bodies),

@@ -108,6 +108,8 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     std = math.sqrt(max(0.0, sum(f["sum_sq_n2s"] for f in forces) / contact_s - mean * mean)) \
         if contact_s > 0 else None
     peaks = [f["peak_n"] for f in forces if f["peak_n"] is not None]
+    holds = [float(r["metrics"]["force_hold_rmse_n"]) for r in records
+             if _number(r["metrics"].get("force_hold_rmse_n"))]  # records older than the metric have none
     interventions: dict[str, int] = defaultdict(int)
     stops = 0
     stopped = 0
@@ -127,7 +129,9 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
                   "in_band_frac": sum(f["in_band_s"] for f in forces) / contact_s if contact_s > 0 else None,
                   "peak_n": max(peaks) if peaks else None,
                   "peak_n_median": float(np.median(peaks)) if peaks else None,
-                  "time_above_15n_s": _mean([f["time_above_15n_s"] for f in forces])},
+                  "time_above_15n_s": _mean([f["time_above_15n_s"] for f in forces]),
+                  "hold_rmse_n_median": float(np.median(holds)) if holds else None,
+                  "hold_rmse_n_max": max(holds) if holds else None},
         "safety": {"protective_stops": stops, "episodes_with_protective_stop": stopped,
                    "interventions": dict(sorted(interventions.items()))},
     }

@@ -17,7 +17,7 @@ generator seeded by the episode's seed, so a fault episode is reproducible bit f
 ``policy_raises``  every policy call from 0.5 s after contact on raises (the runner holds: ``hold_on_error``)
 ``nan_actions``    the chunks from 0.5 s after contact on are NaN
 ``huge_actions``   the chunks from 0.5 s after contact on are 0.5 m / 3 rad per step
-``cough``          the body rises 5 mm in 50 ms, stays 150 ms and sinks back in 300 ms
+``cough``          the body rises 5 mm in 50 ms, stays 150 ms and sinks back in 300 ms (raised-cosine ramps)
 =================  =====================================================================================
 
 (The ``faults`` protocol adds a 2 cm patient shift and deep breathing as conditions of their own; a remote policy
@@ -121,11 +121,13 @@ class PatientCough(_Onset):
 
     def _profile(self, since: float) -> float:
         rise, t_rise, hold, fall = COUGH
-        if since < t_rise:
-            return rise * since / t_rise
+        if since < t_rise:  # raised-cosine ramps: the body starts and stops moving smoothly (finite acceleration)
+            return rise * 0.5 * (1.0 - math.cos(math.pi * since / t_rise))
         if since < t_rise + hold:
             return rise
-        return rise * max(0.0, 1.0 - (since - t_rise - hold) / fall)
+        if since >= t_rise + hold + fall:
+            return 0.0
+        return rise * 0.5 * (1.0 + math.cos(math.pi * (since - t_rise - hold) / fall))
 
     def on_tick(self, world: Any, state: Any, status: Any) -> None:
         if self.t0 is None:

@@ -6,7 +6,9 @@ Metric definitions (``EpisodeLog.metrics``):
   ``duration_s`` (simulated), ``wall_s``, ``stop_reason`` (``success``, ``time_limit``, ``protective_stop``).
 * Force, from the FT reading's probe-axis component at 500 Hz over the ticks in skin contact (ground-truth
   stage 1): ``force_mean_n``, ``force_std_n``, ``force_rmse_n`` (to the episode's set-point), ``force_in_band_frac``
-  (3–8 N); over the whole episode: ``force_peak_n``, ``time_above_15n_s``; the true tissue force's
+  (3–8 N); ``force_hold_rmse_n``: to the set-point over every tick from the first that reaches 90 % of it (in
+  contact) to the end or the first protective stop (None if never reached; the holding figure of the literature,
+  < 0.57 N for constant-force holding, Bao et al. 2023); over the whole episode: ``force_peak_n``, ``time_above_15n_s``; the true tissue force's
   ``contact_force_peak_n``; ``contact_s`` (time in contact).
 * Safety: ``protective_stops``, ``interventions`` (events per kind, supervisor and controller statuses),
   ``controller_failures`` (ticks per failing status code), ``joint_speed_max_rad_s``.
@@ -102,6 +104,16 @@ class EpisodeLog:
                 else None,
                 "true_force_peak_after_stop_n": float(after.max()) if after.size else None}
 
+    def hold_rmse(self) -> float | None:
+        """RMSE to the set-point from the first in-contact tick at >= 90 % of it to the end or a protective stop."""
+        force, stage = np.asarray(self.tick_force), np.asarray(self.tick_stage, dtype=bool)
+        reached = np.nonzero(stage & (force >= 0.9 * self.setpoint))[0]
+        if not reached.size:
+            return None
+        end = len(force) if self.stop_t is None else int(np.searchsorted(np.asarray(self.tick_t), self.stop_t))
+        held = force[reached[0]:max(end, reached[0] + 1)]
+        return float(math.sqrt(np.mean((held - self.setpoint) ** 2)))
+
     def series(self) -> dict[str, np.ndarray]:
         """15 Hz series (and the 500 Hz ``tick_t``, ``tick_normal_force``, ``tick_stage``) as arrays."""
         out = {k: np.asarray(v, dtype=float) for k, v in self.steps.items() if k in SERIES_FLOAT_KEYS}
@@ -133,6 +145,7 @@ class EpisodeLog:
             "force_mean_n": stats["mean_n"],
             "force_std_n": stats["std_n"],
             "force_rmse_n": float(math.sqrt(np.mean((contact - self.setpoint) ** 2))) if n else None,
+            "force_hold_rmse_n": self.hold_rmse(),
             "force_in_band_frac": stats["in_band_frac"],
             "force_peak_n": stats["peak_n"] if stats["peak_n"] is not None else 0.0,
             "contact_force_peak_n": float(max(self.tick_contact_force)) if self.tick_contact_force else 0.0,

@@ -24,3 +24,19 @@ def test_force_held_while_sliding_at_1cm_per_s(controller, body_type):
     assert r["rmse_n"] < 0.5  # the goal (literature: < 0.57 N, Bao et al. 2023)
     assert abs(r["mean_n"] - 5.0) < 0.25
     assert r["rmse_measured_n"] < 0.5
+
+
+@pytest.mark.parametrize("controller", ["hybrid", "admittance"])
+@pytest.mark.parametrize("subject", [101, 102, 103])
+def test_force_held_in_the_success_hold_on_held_out_subjects(controller, subject):
+    # task 3's oblique subcostal window: the search slides the probe at 15 mm/s over the sloping skin while the
+    # plane is already acceptable, with normal breathing; a force loop without integral action held 1.2-1.8 N off
+    # the set-point there (issue: hold RMSE after first reaching 90 % of it); the literature holds < 0.57 N
+    from scenarios.policies.registry import make_policy
+    from scenarios.runner.episode import EpisodeSpec, run_episode
+
+    policy = make_policy(controller)
+    r = run_episode(policy, EpisodeSpec(task=3, subject=subject, seed=5, breathing="normal", max_duration_s=10.0),
+                    controller=controller)
+    assert r.metrics["success"]
+    assert r.metrics["force_hold_rmse_n"] < 0.5

@@ -208,3 +208,31 @@ def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, mon
     counted = fast[2]
     assert {"soft_force", "workspace", "probe_speed", "joint_speed", "joint_limit"} <= set(counted)
     assert 100 < sum(1 for _, _, s in fast[0] if s.code == "ok") < 500  # both paths taken often
+
+
+@pytest.mark.parametrize("body_type", ["slim", "normal", "obese"])
+def test_a_cough_under_position_control_never_reaches_the_hard_limit(world, body_type):
+    # the probe held still at 7 N on position control (what a motion-commanding policy does), then the body
+    # rises 5 mm in 50 ms (scenarios.runner.faults.COUGH): the supervisor must get out of the way below 25 N
+    from scenarios.runner.faults import PatientCough
+
+    subject = bare_subject(body_type)
+    world.reset(seed=0, subject=subject, breathing="none")
+    world.place_probe(skin_pose(subject.shape, 0.0, 0.1), 7.0)
+    sup = SafetySupervisor(PositionController(world.kin), world.kin, SafetyLimits())
+    state = world.robot_state()
+    sup.reset(state)
+    T = state.T_base_probe.copy()
+    cough, lift, peak = PatientCough(), 0.0, 0.0
+    for i in range(600):
+        since = i * SIM_DT - 0.1
+        target = cough._profile(since) if since >= 0 else 0.0
+        if target != lift:
+            world.shift_patient(0.0, 0.0, target - lift)
+            lift = target
+        cmd, _ = sup.compute(world.robot_state(), Reference(T, np.zeros(6), math.nan))
+        world.command(q=cmd.q, qd=cmd.qd)
+        world.step(1)
+        peak = max(peak, world.contact.normal_force_n)
+    assert sup.stopped and sup.interventions.get("force_rate") == 1  # the body's push was recognised
+    assert peak < 25.0, f"true force peaked at {peak:.1f} N"
