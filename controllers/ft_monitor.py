@@ -8,7 +8,8 @@ held between samples. So, with a probability too small to matter:
 * one force axis unchanged for ``PLATEAU_S`` (eight samples) at more than 1 N while others move is a saturated or
   clipped axis (``ft_saturated``).
 
-It also gives the probe-axis force's rate of rise over the last 20 ms, with which the supervisor stops early when the
+It also gives the probe-axis force's rate of rise between the last two samples (10 ms; the sensor's noise makes
+that about 14 N/s rms), with which the supervisor stops early when the
 body pushes back faster than any scan does (a cough). The supervisor answers a fault like a breach of the hard
 force limit: a protective stop and a retract along the
 probe axis, which needs no force reading. A noise-free simulated sensor would trip the stale check: the monitor is
@@ -26,7 +27,7 @@ STALE_S = 0.05
 PLATEAU_S = 0.08
 PLATEAU_MIN_N = 1.0
 LIVE_AFTER_CHANGES = 10  # 0.1 s of a real sensor's samples
-RATE_WINDOW_SAMPLES = 2  # the probe-axis force rate over the last two 100 Hz samples (20 ms)
+RATE_WINDOW_SAMPLES = 1  # the probe-axis force rate between the last two 100 Hz samples (10 ms)
 
 
 class FTMonitor:

@@ -4,8 +4,8 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 
 1. **Protective stop** (``protective_stop``): the FT reading reaches the hard limit (25 N), or the reading is one a
    real sensor cannot produce (``controllers.ft_monitor``: zeroed, stale or a saturated axis; counted as
-   ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 300 N/s above 10 N while the probe
-   does not advance into the tissue (``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract along
+   ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 150 N/s above 6 N, plus what the
+   probe's own advance into the tissue over the last 20 ms explains (12 N/s per mm/s) (``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract along
    the probe axis (−z of probe_tip) at ``retract_speed`` — faster while the force is above the soft limit
    (``retract_gain_m_s_per_n`` per newton, up to ``probe_speed``: a rising body, a cough, must not outrun it),
    at ``probe_speed`` from the start for a ``force_rate`` stop, and never slower than earlier in the same retract —
@@ -31,6 +31,7 @@ wrapped controller to that target (``sync``), so the controller does not jump wh
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -44,6 +45,13 @@ from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
 _NONE: frozenset = frozenset()  # no intervention this tick
 UR7E_REACH_M = 0.85
 SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (DESIGN §3)
+# A force_rate stop asks for more rate than the probe's own advance over the last 20 ms can explain: a probe that
+# slammed into the skin and was just braked by the soft barrier raises the force itself, the tissue's damping
+# turning each change of speed into force (measured: a policy pressing at 54 mm/s, the advance chattering
+# 12 -> 65 -> 2 mm/s while the force rose at 700 N/s, i.e. about 11 N/s per mm/s); a cough rises at 700-1200 N/s
+# under a probe held still or advancing at a few mm/s.
+FORCE_RATE_WINDOW_TICKS = 10
+FORCE_RATE_OWN_N_PER_M = 12_000.0  # [N/s per m/s]
 
 
 @dataclass(frozen=True)
@@ -55,9 +63,11 @@ class SafetyLimits:
     retract_distance_m: float = 0.02
     retract_speed_m_s: float = 0.03
     retract_gain_m_s_per_n: float = 0.01  # extra retract speed per newton above the soft limit (force stops only)
-    force_rate_stop_n_per_s: float = 300.0  # a stop when the force rises this fast above ``force_rate_from_n``
-    force_rate_from_n: float = 10.0
-    force_rate_max_advance_m_s: float = 0.005  # ... while the probe advances into the tissue slower than this
+    # a stop when the force rises this fast above ``force_rate_from_n``: ten times the sensor's noise on the 10 ms
+    # rate and five times the fastest rise a scan makes (a probe sliding up a slope, deep breathing: <= 30 N/s);
+    # a cough's first 10 ms already exceed it, and each 10 ms of waiting let the true force climb 5-10 N
+    force_rate_stop_n_per_s: float = 150.0
+    force_rate_from_n: float = 6.0
     ft_monitor: bool = True  # watch the F/T reading for faults (controllers.ft_monitor)
     joint_margin_rad: float = 0.01
     joint_speed_rad_s: float = 2.0
@@ -145,6 +155,7 @@ class SafetySupervisor:
         self.stopped = self.retracted = False
         self.stop_cause = None
         self._retract_speed = 0.0
+        self._advances = deque([0.0], maxlen=FORCE_RATE_WINDOW_TICKS)  # the probe's recent speeds into the tissue
         self.ft_monitor.reset()
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
@@ -213,10 +224,10 @@ class SafetySupervisor:
         T, J = self.kin.forward_and_jacobian(state.q)
         force = state.normal_force_n
         fault = self.ft_monitor.check(state.wrench) if lim.ft_monitor else None
-        if fault is None and force >= lim.force_rate_from_n and \
-                self.ft_monitor.force_rate_n_per_s() >= lim.force_rate_stop_n_per_s and \
-                float(T[:3, 2] @ (J[:3] @ np.asarray(state.qd, float))) < lim.force_rate_max_advance_m_s:
-            fault = "force_rate"  # the force climbs although the probe does not advance: the body pushes
+        self._advances.append(float(T[:3, 2] @ (J[:3] @ np.asarray(state.qd, float))))
+        if fault is None and force >= lim.force_rate_from_n and self.ft_monitor.force_rate_n_per_s() >= \
+                lim.force_rate_stop_n_per_s + FORCE_RATE_OWN_N_PER_M * max(0.0, max(self._advances)):
+            fault = "force_rate"  # the force climbs faster than the probe's own advance explains: the body pushes
         if not self.stopped and (force >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1
             self._stop_point, self._stop_axis = T[:3, 3].copy(), T[:3, 2].copy()

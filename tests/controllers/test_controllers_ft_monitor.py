@@ -18,9 +18,14 @@ def _live_readings(n_ticks, force_n=5.0, seed=0):
 
 
 def test_a_healthy_noisy_sensor_never_trips_it():
-    monitor = FTMonitor()
-    assert all(monitor.check(w) is None for w in _live_readings(20_000))  # 40 s at 500 Hz
-    assert abs(monitor.force_rate_n_per_s()) < 100
+    from controllers.safety import SafetyLimits
+
+    monitor, fastest = FTMonitor(), 0.0
+    for w in _live_readings(20_000):  # 40 s at 500 Hz
+        assert monitor.check(w) is None
+        fastest = max(fastest, abs(monitor.force_rate_n_per_s()))
+    # the sensor's noise alone never comes near the supervisor's force-rate stop (measured: 53 N/s at most)
+    assert fastest < 0.5 * SafetyLimits().force_rate_stop_n_per_s
 
 
 def test_zeroed_stale_and_saturated_readings_are_faults():

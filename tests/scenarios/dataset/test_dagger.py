@@ -108,7 +108,7 @@ def test_forceu_dagger_round_on_a_tiny_setup(tiny_checkpoint, tmp_path):
     args = ["dagger", "--run", str(run), "--data", str(tmp_path / "demos"), "--encoders", str(tmp_path / "enc"),
             "--out", str(tmp_path / "dagger"), "--rounds", "1", "--episodes", "1", "--steps", "2",
             "--batch-size", "4", "--validate", "0", "--workers", "1", "--max-duration", "1", "--no-progress",
-            "--tasks", "4"]
+            "--subjects", "7", "--tasks", "4"]
     (tmp_path / "enc").mkdir()
     from vla.config import get_config
     from vla.pretrain import load_frames, pretrain_encoders
@@ -123,8 +123,11 @@ def test_forceu_dagger_round_on_a_tiny_setup(tiny_checkpoint, tmp_path):
 
     rows = pq.read_table(next((tmp_path / "dagger/round-1/meta/episodes").glob("*/*.parquet"))).to_pylist()
     assert [r["task_id"] for r in rows] == [4]  # --tasks: the learner scanned only the task asked for
+    assert [r["subject"] for r in rows] == [7]  # --subjects: and only the subjects asked for
     with pytest.raises(SystemExit) as bad:
         main(args[:-1] + ["6"])
     assert bad.value.code == 2
+    reserved = args[:-4] + ["--subjects", "0-12", "--tasks", "4"]  # validation subjects 10-19 never train
+    assert main(reserved) == 2
     assert main(args) == 0  # resumed: the finished round is not run again
     assert len(json.loads((tmp_path / "dagger" / "dagger.json").read_text())["rounds"]) == 1
