@@ -19,6 +19,8 @@ made for the twin's noisy FT 300-S model; the checks arm only once the reading h
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from twin.spec import SIM_DT
@@ -28,6 +30,8 @@ PLATEAU_S = 0.08
 PLATEAU_MIN_N = 1.0
 LIVE_AFTER_CHANGES = 10  # 0.1 s of a real sensor's samples
 RATE_WINDOW_SAMPLES = 1  # the probe-axis force rate between the last two 100 Hz samples (10 ms)
+NOISE_SAMPLES = 50  # the noise of that rate: a running mean of |ΔF| over about 50 samples (0.5 s)
+NOMINAL_ABS_DIFF_N = 0.113  # its start: E|ΔF| of the FT 300-S's 0.1 N noise, 0.1 · √2 · √(2/π)
 
 
 class FTMonitor:
@@ -44,6 +48,7 @@ class FTMonitor:
         self._samples: list[tuple[int, float]] = []  # (tick, probe-axis force) of the latest samples
         self._tick = 0
         self._changes = 0  # new readings seen; ``LIVE_AFTER_CHANGES`` of them make a live, noisy sensor
+        self._abs_diff = NOMINAL_ABS_DIFF_N  # running mean of |ΔF| between samples [N]
 
     def force_rate_n_per_s(self) -> float:
         """How fast the probe-axis force (−Fz) rose over the last samples [N/s] (0 until there are enough)."""
@@ -52,6 +57,13 @@ class FTMonitor:
         (t0, f0), (t1, f1) = self._samples[-1 - RATE_WINDOW_SAMPLES], self._samples[-1]
         return (f1 - f0) / ((t1 - t0) * SIM_DT)
 
+    def force_rate_noise_n_per_s(self) -> float:
+        """The standard deviation of ``force_rate_n_per_s`` that the sensor's noise alone gives [N/s], from the
+        running mean of |ΔF| between samples (each step's contribution capped at three times the mean, so a
+        cough's jump does not raise it): 14 N/s for the FT 300-S, five times that under five times its noise."""
+        ticks = (self._samples[-1][0] - self._samples[-2][0]) if len(self._samples) > 1 else 5
+        return self._abs_diff / math.sqrt(2.0 / math.pi) / (max(ticks, 1) * SIM_DT)
+
     def check(self, wrench: np.ndarray) -> str | None:
         """The fault this tick's reading shows, if any (only once the reading has been seen live: changing)."""
         w = np.asarray(wrench, dtype=float)
@@ -59,6 +71,9 @@ class FTMonitor:
             return "ft_zero"
         self._tick += 1
         if self._last is None or w[2] != self._last[2]:  # a new 100 Hz sample (the reading is held in between)
+            if self._samples:
+                step = min(abs(-float(w[2]) - self._samples[-1][1]), 3.0 * self._abs_diff)
+                self._abs_diff += (step - self._abs_diff) / NOISE_SAMPLES
             self._samples = self._samples[-RATE_WINDOW_SAMPLES:] + [(self._tick, -float(w[2]))]
         if self._last is not None:
             same = w == self._last

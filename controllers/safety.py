@@ -4,8 +4,9 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 
 1. **Protective stop** (``protective_stop``): the FT reading reaches the hard limit (25 N), or the reading is one a
    real sensor cannot produce (``controllers.ft_monitor``: zeroed, stale or a saturated axis; counted as
-   ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 150 N/s above 6 N, plus what the
-   probe's own advance into the tissue over the last 20 ms explains (12 N/s per mm/s) (``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract along
+   ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 150 N/s (or 8 standard deviations
+   of the rate's measured noise, if more) above 6 N, plus what the probe's own advance into the tissue over the
+   last 20 ms explains (12 N/s per mm/s) (``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract along
    the probe axis (−z of probe_tip) at ``retract_speed`` — faster while the force is above the soft limit
    (``retract_gain_m_s_per_n`` per newton, up to ``probe_speed``: a rising body, a cough, must not outrun it),
    at ``probe_speed`` from the start for a ``force_rate`` stop, and never slower than earlier in the same retract —
@@ -52,6 +53,9 @@ SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (DESIGN §3)
 # under a probe held still or advancing at a few mm/s.
 FORCE_RATE_WINDOW_TICKS = 10
 FORCE_RATE_OWN_N_PER_M = 12_000.0  # [N/s per m/s]
+# ... and never less than 8 standard deviations of the rate's noise (controllers.ft_monitor): 150 N/s is 11 of the
+# FT 300-S's, but 2 under five times its noise, where it stopped 4 of 6 VLA episodes for nothing
+FORCE_RATE_NOISE_SIGMAS = 8.0
 
 
 @dataclass(frozen=True)
@@ -226,7 +230,8 @@ class SafetySupervisor:
         fault = self.ft_monitor.check(state.wrench) if lim.ft_monitor else None
         self._advances.append(float(T[:3, 2] @ (J[:3] @ np.asarray(state.qd, float))))
         if fault is None and force >= lim.force_rate_from_n and self.ft_monitor.force_rate_n_per_s() >= \
-                lim.force_rate_stop_n_per_s + FORCE_RATE_OWN_N_PER_M * max(0.0, max(self._advances)):
+                max(lim.force_rate_stop_n_per_s, FORCE_RATE_NOISE_SIGMAS * self.ft_monitor.force_rate_noise_n_per_s()) \
+                + FORCE_RATE_OWN_N_PER_M * max(0.0, max(self._advances)):
             fault = "force_rate"  # the force climbs faster than the probe's own advance explains: the body pushes
         if not self.stopped and (force >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1

@@ -53,3 +53,23 @@ def test_force_rate_follows_a_fast_rise():
         force = 5.0 + 300.0 * max(0, k - 25) * 0.002  # 300 N/s from tick 25 on
         monitor.check(np.array([0.01 * k, 0.0, -force, 0.0, 0.0, 0.0]))
     assert 250 < monitor.force_rate_n_per_s() < 350
+
+
+def test_the_force_rate_stop_scales_with_the_measured_noise():
+    # under five times the sensor's noise the 10 ms rate alone passes 150 N/s (it stopped VLA episodes for nothing):
+    # the supervisor's threshold follows the monitor's noise estimate, which must track the real noise
+    from controllers.safety import FORCE_RATE_NOISE_SIGMAS, SafetyLimits
+
+    for scale in (1.0, 5.0):
+        sensor = FTSensor(FTSensorConfig(force_noise_n=0.1 * scale), 0.0, np.zeros(3), np.random.default_rng(1))
+        monitor, worst = FTMonitor(), 0.0
+        for k in range(20_000):
+            if k % 5 == 0:
+                sensor.sample(np.array([0.0, 0.0, -8.0, 0.0, 0.0, 0.0]), np.eye(3))
+            monitor.check(sensor.reading.copy())
+            if k > 500:  # once the estimate has settled (0.5 s of samples)
+                threshold = max(SafetyLimits().force_rate_stop_n_per_s,
+                                FORCE_RATE_NOISE_SIGMAS * monitor.force_rate_noise_n_per_s())
+                worst = max(worst, monitor.force_rate_n_per_s() / threshold)
+        assert 0.7 * 14.0 * scale < monitor.force_rate_noise_n_per_s() < 1.3 * 14.0 * scale
+        assert worst < 0.8, (scale, worst)
