@@ -41,7 +41,7 @@ def _grouped_bars(ax, groups: list[str], arms: list[str], values, lows, highs, c
         ax.bar(pos[ok], v[ok], width * 0.92, color=colors[arm], label=arm, zorder=2)
         ax.errorbar(pos[ok], v[ok], yerr=err[:, ok], fmt="none", ecolor="0.25", elinewidth=0.9, capsize=2.5,
                     zorder=3)
-        if len(arms) * len(groups) <= 36:  # value labels above the error bar, only while they stay legible
+        if len(arms) * len(groups) <= 36 and ok.any():  # value labels above the error bar, while legible
             pad = 1.0 if percent else 0.012 * float(np.nanmax(np.asarray(highs, float)))
             for px, pv, ph in zip(pos[ok], v[ok], np.array(highs[k], float)[ok]):
                 ax.text(px, max(pv, ph) + pad, f"{pv:.0f}", ha="center", va="bottom", fontsize=6.5, color="0.2",
@@ -170,7 +170,8 @@ def plot_force_profiles(path: Path, task: int, example: dict[str, dict], aligned
     ax_a.set_title(f"one episode, every policy\n{example_title}", fontsize=8.5)
     ax_b.set_title("all episodes of the task, aligned at first contact\nmedian and 25-75% band", fontsize=8.5)
     for ax in (ax_a, ax_b):
-        ax.legend(fontsize=7, loc="upper left", framealpha=0.9, edgecolor="none")
+        if ax.get_legend_handles_labels()[1]:  # an arm without contact in this task draws no line
+            ax.legend(fontsize=7, loc="upper left", framealpha=0.9, edgecolor="none")
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
