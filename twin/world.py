@@ -71,6 +71,9 @@ class ScannerWorld:
     """
 
     def __init__(self, camera_size: tuple[int, int] = DEFAULT_CAMERA_SIZE, sensor: FTSensorConfig | None = None):
+        from twin.threads import single_blas_thread
+
+        single_blas_thread()  # small arrays: BLAS threads only cost (twin/threads.py)
         self.client = pb.connect(pb.DIRECT)
         self.camera_size = tuple(camera_size)
         self.sensor_config = sensor or FTSensorConfig()

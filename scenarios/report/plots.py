@@ -115,6 +115,13 @@ def _band(ax, top: float) -> None:
                     ha="right", va="bottom", fontsize=6.5, color=color)
 
 
+def _legends(*axes) -> None:
+    """A legend on each axis that has labelled artists (an arm without contact in a task draws no line)."""
+    for ax in axes:
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(fontsize=7, loc="upper left", framealpha=0.9, edgecolor="none")
+
+
 def plot_force_profiles(path: Path, task: int, example: dict[str, dict], aligned: dict[str, list[np.ndarray]],
                         arms: list[str], example_title: str) -> Path:
     """Normal force over time on one task (paper Fig. 6).
@@ -169,9 +176,7 @@ def plot_force_profiles(path: Path, task: int, example: dict[str, dict], aligned
     fig.suptitle(f"Normal force on Task {task}", fontsize=10)
     ax_a.set_title(f"one episode, every policy\n{example_title}", fontsize=8.5)
     ax_b.set_title("all episodes of the task, aligned at first contact\nmedian and 25-75% band", fontsize=8.5)
-    for ax in (ax_a, ax_b):
-        if ax.get_legend_handles_labels()[1]:  # an arm without contact in this task draws no line
-            ax.legend(fontsize=7, loc="upper left", framealpha=0.9, edgecolor="none")
+    _legends(ax_a, ax_b)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
