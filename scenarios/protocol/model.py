@@ -30,7 +30,9 @@ from twin.breathing import AMPLITUDES_M
 from twin.errors import ForceuError
 
 BREATHING_MODES = tuple(AMPLITUDES_M)  # none, normal, deep
-TRAINING_SUBJECTS = range(10)  # subjects 0-9 train the policies; held-out protocols never use them
+# subjects that train the shipped policies (0-9, the paper's ten; 20-49, the wider pool of
+# checkpoints/forceu-vla+dagger-wide); held-out protocols never use them
+TRAINING_SUBJECTS = frozenset((*range(10), *range(20, 50)))
 MAX_TRIALS = 1_000  # trials per (task, body class); keeps the seed formula collision-free
 MAX_SHIFT_M = 0.10
 
@@ -178,7 +180,7 @@ class Scenario:
         trials_per_body_type: trials per task and BMI class (the paper: 15).
         start_directions: approach directions cycled over the trials (``twin.spec.START_DIRECTIONS``).
         conditions: patient conditions cycled over the trials.
-        held_out: when true, subject ids 0-9 (the training subjects) are refused.
+        held_out: when true, the training subjects (0-9 and 20-49, ``TRAINING_SUBJECTS``) are refused.
         base_seed: first seed of the seed formula.
         max_duration_s: episode time limit [s]; None keeps the runner's default.
         force_setpoint_n: contact-force set-point [N]; None keeps the runner's default.
@@ -221,7 +223,7 @@ class Scenario:
                 if any(i < 0 for i in ids):
                     _fail(f"subjects.{body}", list(ids), "non-negative subject ids")
                 if self.held_out and any(i in TRAINING_SUBJECTS for i in ids):
-                    _fail(f"subjects.{body}", list(ids), "held-out subject ids outside 0-9 (0-9 are the training "
+                    _fail(f"subjects.{body}", list(ids), "held-out subject ids outside 0-9 and 20-49 (the training "
                           "subjects; set held_out to false to evaluate on them)")
             trials = self.trials_per_body_type
             if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials < MAX_TRIALS:
