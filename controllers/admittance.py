@@ -21,13 +21,21 @@ gives a hold and the status ``infeasible`` (the compliant frame is stopped), nev
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 
-from controllers.base import OK, ControlStatus, ForceFilter, JointCommand, Reference, check_gain, hold_command
+from controllers.base import (
+    OK,
+    ControlStatus,
+    ForceFilter,
+    ForceIntegral,
+    JointCommand,
+    Reference,
+    check_gain,
+    hold_command,
+)
 from controllers.limits import ForceLimit, JointPositionLimit, JointVelocityLimit, Limit, QPContext
 from controllers.qp import DEFAULT_SOLVER, build_velocity_qp, solve_velocity_qp
 from twin.kinematics import RobotKinematics
@@ -77,9 +85,10 @@ class AdmittanceController:
         self.contact_on = check_gain("contact_on_n", contact_on_n, 0.05, HARD_FORCE_LIMIT_N)
         self.release = check_gain("release_m", release_m, 0.0, 0.2)
         self.setpoint = check_gain("setpoint_n", setpoint_n, 0.0, HARD_FORCE_LIMIT_N)
-        self.ki = check_gain("force_ki", force_ki, 0.0, 1.0)
-        self.band = check_gain("integration_band_n", integration_band_n, 0.0, HARD_FORCE_LIMIT_N)
-        self.hold_after_step = check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0)
+        self.integrator = ForceIntegral(check_gain("force_ki", force_ki, 0.0, 1.0),
+                                        check_gain("integration_band_n", integration_band_n, 0.0, HARD_FORCE_LIMIT_N),
+                                        check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0),
+                                        self.v_in, self.v_out, dt_s)
         self.stiffness = (k_lat, k_lat, k_free)
         self.damping_pos = tuple(2.0 * (k * self.m_pos) ** 0.5 for k in self.stiffness)
         if solver != "daqp" and solver.removeprefix("qpsolvers:") not in __import__("qpsolvers").available_solvers:
@@ -98,9 +107,7 @@ class AdmittanceController:
         self.e = [0.0, 0.0, 0.0]  # offset of the compliant frame, reference probe axes [m] (floats: 500 Hz path)
         self.e_dot = [0.0, 0.0, 0.0]
         self.w_z = 0.0  # speed of the compliant frame along the probe axis relative to the patient [m/s]
-        self.integral = 0.0  # ∫(F_d − F) dt of force mode [N·s]
-        self._last_target = math.nan
-        self._steady_s = math.inf  # time since the target last moved [s]
+        self.integrator.reset()  # ∫(F_d − F) dt of force mode
         self.force_mode = False
         self.filter.reset()
         self.force_n = 0.0
@@ -151,19 +158,13 @@ class AdmittanceController:
         e[2] += dt * e_dot[2]
 
     def _integral_speed(self, target_n: float, force_n: float) -> float:
-        """k_i ∫(F_d − F) dt [m/s]: the integral of the force error, with the hybrid controller's anti-windup (in
-        contact, within ``integration_band_n``, not within ``integration_hold_s`` of a move of the target, not
-        driving a saturated output further; clamped to the output range)."""
-        error = target_n - force_n
-        moved = self._last_target == self._last_target and abs(target_n - self._last_target) > 1e-3
-        self._steady_s = 0.0 if moved else self._steady_s + self.dt
-        self._last_target = target_n
-        out = self.ki * self.integral
-        saturated_same_way = (self.w_z + out >= self.v_in and error > 0) or (self.w_z + out <= -self.v_out and error < 0)
-        if (force_n > 0.5 * self.contact_on and abs(error) < self.band and not saturated_same_way
-                and self._steady_s >= self.hold_after_step and self.ki > 0):
-            self.integral = min(self.v_in / self.ki, max(-self.v_out / self.ki, self.integral + error * self.dt))
-        return self.ki * self.integral
+        """k_i ∫(F_d − F) dt [m/s] after this tick (``controllers.base.ForceIntegral``, the hybrid's anti-windup)."""
+        error, integral = target_n - force_n, self.integrator
+        integral.target_rate(target_n)
+        out = self.w_z + integral.speed
+        integral.integrate(error, force_n > 0.5 * self.contact_on,
+                           (out >= self.v_in and error > 0) or (out <= -self.v_out and error < 0))
+        return integral.speed
 
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """One tick: admittance, then the QP; a failed QP holds and reports its status."""
@@ -177,7 +178,7 @@ class AdmittanceController:
             self.force_mode = True
         elif self.force_mode and self.e[2] < -self.release:  # the target-less reference pulls away
             self.force_mode = False
-            self.integral, self._last_target = 0.0, math.nan
+            self.integrator.release()
         v_ref_z = float(R_ref[:, 2] @ ref.twist[:3])
         w = state.wrench  # sensor axes are probe axes (twin/assets/ur7e), ≈ the reference's
         self._admittance((float(w[0]), float(w[1]), -force), v_ref_z, ref.force_n if has_target else self.setpoint)

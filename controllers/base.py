@@ -158,3 +158,50 @@ class ForceFilter:
         """Feed one sample [N]; return the filtered force [N]."""
         self.value += self.alpha * (sample_n - self.value)
         return self.value
+
+
+class ForceIntegral:
+    """The integral term of a probe-axis force loop, with the anti-windup both force controllers share.
+
+    It integrates the force error only in contact, within ``band_n`` of the target, not within ``hold_s`` of a
+    move of the target (a set-point step is the proportional part's and the feed-forward's: integrating through it
+    winds up and overshoots), and not while the loop's output is saturated in the error's direction; the integral
+    is clamped so that ``k_i ∫`` alone stays within the output range [−v_out, v_in].
+
+    Args:
+        ki: k_i [m/s per N·s]; band_n: the error band [N]; hold_s: the wait after a move of the target [s];
+        v_in, v_out: the loop's output bounds into / out of the tissue [m/s].
+    """
+
+    def __init__(self, ki: float, band_n: float, hold_s: float, v_in: float, v_out: float, dt_s: float = SIM_DT):
+        self.ki, self.band, self.hold_s, self.v_in, self.v_out, self.dt = ki, band_n, hold_s, v_in, v_out, dt_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Empty, no target seen."""
+        self.release()
+        self._steady_s = math.inf  # time since the target last moved [s]
+
+    def release(self) -> None:
+        """Force mode ended: empty the integral and forget the target (the wait after a move runs on)."""
+        self.integral = 0.0
+        self._last_target = math.nan
+
+    @property
+    def speed(self) -> float:
+        """k_i ∫(F_d − F) dt [m/s]."""
+        return self.ki * self.integral
+
+    def target_rate(self, target_n: float) -> float:
+        """Feed this tick's target [N]; returns its rate [N/s] (0 for the first) and times the wait after a move."""
+        rate = 0.0 if math.isnan(self._last_target) else (target_n - self._last_target) / self.dt
+        self._steady_s = 0.0 if abs(rate) * self.dt > 1e-3 else self._steady_s + self.dt
+        self._last_target = target_n
+        return rate
+
+    def integrate(self, error_n: float, in_contact: bool, saturated_same_way: bool) -> None:
+        """One tick of the integral (after :meth:`target_rate` of the same tick)."""
+        if in_contact and abs(error_n) < self.band and not saturated_same_way and self._steady_s >= self.hold_s:
+            self.integral += error_n * self.dt
+            if self.ki > 0:  # clamp: the integral alone never exceeds the output range
+                self.integral = min(self.v_in / self.ki, max(-self.v_out / self.ki, self.integral))

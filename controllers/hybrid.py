@@ -34,6 +34,7 @@ from controllers.base import (
     OK,
     ControlStatus,
     ForceFilter,
+    ForceIntegral,
     JointCommand,
     Reference,
     check_gain,
@@ -93,18 +94,18 @@ class HybridForceController:
         self.dt = dt_s
         self._q_cmd: np.ndarray | None = None
         self.filter = ForceFilter(filter_hz, dt_s)
-        self.hold_after_step = check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0)
+        self.integrator = ForceIntegral(self.ki_f, self.band,
+                                        check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0),
+                                        self.v_in, self.v_out, dt_s)
         self.gains = np.array([self.kp_pos] * 3 + [self.kp_rot] * 3)
         self.reset_state()
 
     def reset_state(self) -> None:
         """Zero the integrator, the filter and the mode."""
-        self.integral = 0.0
+        self.integrator.reset()
         self.force_mode = False
-        self._last_target = math.nan
         self.filter.reset()
         self.force_n = 0.0
-        self._steady_s = math.inf  # time since the target last moved [s]
 
     def reset(self, state) -> None:
         """Start from ``state`` (filter at its force, integrator empty, position mode)."""
@@ -119,16 +120,11 @@ class HybridForceController:
     def force_velocity(self, target_n: float, force_n: float, in_contact: bool) -> float:
         """The PI + feed-forward probe-axis speed [m/s] (positive into the tissue), updating the integrator."""
         error = target_n - force_n
-        rate = 0.0 if math.isnan(self._last_target) else (target_n - self._last_target) / self.dt
-        self._steady_s = 0.0 if abs(rate) * self.dt > 1e-3 else self._steady_s + self.dt
-        self._last_target = target_n
-        unsat = self.kp_f * error + self.ki_f * self.integral + rate / self.k_nominal
+        rate = self.integrator.target_rate(target_n)
+        unsat = self.kp_f * error + self.integrator.speed + rate / self.k_nominal
         v = min(self.v_in, max(-self.v_out, unsat))
         saturated_same_way = (unsat > self.v_in and error > 0) or (unsat < -self.v_out and error < 0)
-        if in_contact and abs(error) < self.band and not saturated_same_way and self._steady_s >= self.hold_after_step:
-            self.integral += error * self.dt
-            if self.ki_f > 0:  # clamp: the integral alone never exceeds the output range
-                self.integral = min(self.v_in / self.ki_f, max(-self.v_out / self.ki_f, self.integral))
+        self.integrator.integrate(error, in_contact, saturated_same_way)
         return v
 
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
@@ -143,7 +139,7 @@ class HybridForceController:
             self.force_mode = True
         elif self.force_mode and local[2] < -self.kp_pos * self.release:  # the reference lifts away
             self.force_mode = False
-            self.integral, self._last_target = 0.0, math.nan
+            self.integrator.release()
         if self.force_mode:
             target = ref.force_n if has_target else self.setpoint
             local[2] = self.force_velocity(target, force, force > 0.5 * self.contact_on)
