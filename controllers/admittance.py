@@ -158,7 +158,7 @@ class AdmittanceController:
         e[2] += dt * e_dot[2]
 
     def _integral_speed(self, target_n: float, force_n: float) -> float:
-        """k_i ∫(F_d − F) dt [m/s] after this tick (``controllers.base.ForceIntegral``, the hybrid's anti-windup)."""
+        """k_i ∫(F_d − F) dt [m/s] after this tick (``controllers.base.ForceIntegral``, as in the hybrid)."""
         error, integral = target_n - force_n, self.integrator
         integral.target_rate(target_n)
         out = self.w_z + integral.speed

@@ -8,8 +8,9 @@ position controlled. In probe axes, with S = diag(1, 1, 0, 1, 1, 1) selecting th
 
 ``v_f`` is a PI on the force error with a feed-forward of the target's rate through a nominal tissue stiffness
 k̂; it saturates at ``approach_speed`` into the tissue and ``retract_speed`` out of it. Anti-windup: the
-integrator only runs in contact, within ``integration_band_n`` of the target, not within ``integration_hold_s``
-of a move of the target (so a set-point step is taken by the P term and the feed-forward alone) and while the output is not saturated in the direction of the error; it is clamped to the
+integrator (``controllers.base.ForceIntegral``) only runs in contact, within ``integration_band_n`` of the target,
+not within ``integration_hold_s`` of a move of the target (so a set-point step is taken by the P term and the
+feed-forward alone) and while the output is not saturated in the direction of the error; it is clamped to the
 output range. The velocity-level loop on a tissue of stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the
 normal tissue, 2.4 N/mm). The tissue's Hunt–Crossley damping c feeds the commanded speed straight into the force
 (∂F/∂v = F·c), a loop of gain k_p·F·c closed through the sensor delay; the force low-pass (8 Hz) keeps it stable

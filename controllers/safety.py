@@ -6,8 +6,9 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
    real sensor cannot produce (``controllers.ft_monitor``: zeroed, stale or a saturated axis; counted as
    ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 150 N/s (or 8 standard deviations
    of the rate's measured noise, if more) above 6 N, plus what the probe's own advance into the tissue over the
-   last 20 ms explains (12 N/s per mm/s) (``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract along
-   the probe axis (−z of probe_tip) at ``retract_speed`` — faster while the force is above the soft limit
+   last 20 ms explains (12 N/s per mm/s) (``force_rate``: the body pushing back, a cough) → latched at this very
+   tick: the command becomes a retract along the probe axis (−z of probe_tip) at ``retract_speed`` — faster while
+   the force is above the soft limit
    (``retract_gain_m_s_per_n`` per newton, up to ``probe_speed``: a rising body, a cough, must not outrun it),
    at ``probe_speed`` from the start for a ``force_rate`` stop, and never slower than earlier in the same retract —
    until the probe is ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.

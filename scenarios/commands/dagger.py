@@ -122,16 +122,17 @@ def _tasks(text: str) -> tuple[int, ...]:
 def _subjects(text: str) -> tuple[int, ...]:
     """The learner's subjects; refuses the validation subjects and every held-out protocol's (UsageError)."""
     from scenarios.dataset.validation import VALIDATION_SUBJECTS
-    from scenarios.protocol.collection import parse_index_list
     from scenarios.protocol import held_out_subject_ids
+    from scenarios.protocol.collection import parse_index_list
     from twin.errors import UsageError
 
     subjects = tuple(parse_index_list(text, what="subject"))
-    reserved = sorted(set(subjects) & (set(VALIDATION_SUBJECTS) | held_out_subject_ids()))
+    evaluated = held_out_subject_ids()
+    reserved = sorted(set(subjects) & (set(VALIDATION_SUBJECTS) | evaluated))
     if reserved:
         raise UsageError(f"--subjects {text!r} holds {reserved}: validation subjects {min(VALIDATION_SUBJECTS)}-"
                          f"{max(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
-                         f"{sorted(held_out_subject_ids())} never train a policy; choose others, e.g. 0-9,20-49")
+                         f"{sorted(evaluated)} never train a policy; choose others, e.g. 0-9,20-49")
     return subjects
 
 

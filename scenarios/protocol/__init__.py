@@ -61,5 +61,5 @@ def resolve_scenario(name_or_path: str, **overrides: Any) -> Scenario:
 
 
 __all__ = ["BREATHING_MODES", "Condition", "EpisodePlan", "SCENARIOS", "Scenario", "ScenarioError",
-           "available_scenarios", "faults", "get_scenario", "held_out_subject_ids", "load_scenario_file", "paper", "quick",
-           "resolve_scenario", "robustness"]
+           "available_scenarios", "faults", "get_scenario", "held_out_subject_ids", "load_scenario_file", "paper",
+           "quick", "resolve_scenario", "robustness"]

@@ -8,8 +8,8 @@ Metric definitions (``EpisodeLog.metrics``):
   stage 1): ``force_mean_n``, ``force_std_n``, ``force_rmse_n`` (to the episode's set-point), ``force_in_band_frac``
   (3–8 N); ``force_hold_rmse_n``: to the set-point over every tick from the first that reaches 90 % of it (in
   contact) to the end or the first protective stop (None if never reached; the holding figure of the literature,
-  < 0.57 N for constant-force holding, Bao et al. 2023); over the whole episode: ``force_peak_n``, ``time_above_15n_s``; the true tissue force's
-  ``contact_force_peak_n``; ``contact_s`` (time in contact).
+  < 0.57 N for constant-force holding, Bao et al. 2023); over the whole episode: ``force_peak_n``,
+  ``time_above_15n_s``; the true tissue force's ``contact_force_peak_n``; ``contact_s`` (time in contact).
 * Safety: ``protective_stops``, ``interventions`` (events per kind, supervisor and controller statuses),
   ``controller_failures`` (ticks per failing status code), ``joint_speed_max_rad_s``.
 * Breaches (the fault protocol): ``true_force_breach_s`` and ``measured_force_breach_s`` (first time the true tissue
