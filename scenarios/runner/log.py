@@ -104,9 +104,9 @@ class EpisodeLog:
                 else None,
                 "true_force_peak_after_stop_n": float(after.max()) if after.size else None}
 
-    def hold_rmse(self) -> float | None:
-        """RMSE to the set-point from the first in-contact tick at >= 90 % of it to the end or a protective stop."""
-        force, stage = np.asarray(self.tick_force), np.asarray(self.tick_stage, dtype=bool)
+    def hold_rmse(self, force: np.ndarray, stage: np.ndarray) -> float | None:
+        """RMSE to the set-point from the first in-contact tick at >= 90 % of it to the end or a protective stop
+        (``force``, ``stage``: the 500 Hz trace as arrays, stage as booleans)."""
         reached = np.nonzero(stage & (force >= 0.9 * self.setpoint))[0]
         if not reached.size:
             return None
@@ -126,8 +126,9 @@ class EpisodeLog:
     def metrics(self, success: bool, timesteps: int | None, stop_reason: str, supervisor, wall_s: float,
                 extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """The episode's metrics (see the module docstring)."""
-        stats = force_statistics(np.asarray(self.tick_force), np.asarray(self.tick_stage, dtype=bool), SIM_DT)
-        contact = np.asarray(self.tick_force)[np.asarray(self.tick_stage, dtype=bool)]
+        force, stage = np.asarray(self.tick_force), np.asarray(self.tick_stage, dtype=bool)
+        stats = force_statistics(force, stage, SIM_DT)
+        contact = force[stage]
         n = int(contact.size)
         lat = np.asarray(self.latencies_s) * 1e3
         interventions = dict(supervisor.interventions)
@@ -145,7 +146,7 @@ class EpisodeLog:
             "force_mean_n": stats["mean_n"],
             "force_std_n": stats["std_n"],
             "force_rmse_n": float(math.sqrt(np.mean((contact - self.setpoint) ** 2))) if n else None,
-            "force_hold_rmse_n": self.hold_rmse(),
+            "force_hold_rmse_n": self.hold_rmse(force, stage),
             "force_in_band_frac": stats["in_band_frac"],
             "force_peak_n": stats["peak_n"] if stats["peak_n"] is not None else 0.0,
             "contact_force_peak_n": float(max(self.tick_contact_force)) if self.tick_contact_force else 0.0,
