@@ -2,7 +2,8 @@
 
 Per tick, in order (each intervention is counted by kind, as events — a condition becoming active — and ticks):
 
-1. **Protective stop** (``protective_stop``): the FT reading reaches the hard limit (25 N), or the reading is one a
+1. **Protective stop** (``protective_stop``): the FT force's magnitude (all three axes: on a tilted contact the
+   probe axis sees only part of it) reaches the hard limit (25 N), or the reading is one a
    real sensor cannot produce (``controllers.ft_monitor``: zeroed, stale or a saturated axis; counted as
    ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 150 N/s (or 8 standard deviations
    of the rate's measured noise, if more) above 6 N, plus what the probe's own advance into the tissue over the
@@ -13,13 +14,18 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
    at ``probe_speed`` from the start for a ``force_rate`` stop, and never slower than earlier in the same retract —
    until the probe is ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.
 2. **Non-finite command** (``non_finite_command``) → hold.
-3. **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on, the probe-axis speed
-   into the tissue may not exceed ``k_b · (F_soft − F)`` (``soft_barrier_m_s_per_n``; 1.5 cm/s at 7.5 N, zero
-   at the limit, a retreat of at most 1 cm/s above it). A continuous bound rather than a switch: a
-   position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
-   (measured: 13–28 N) each time it let go.
+3. **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on (the force's magnitude),
+   neither the probe-axis speed nor the speed in the direction the probe presses the tissue (minus the F/T force,
+   which on a tilted contact leans away from the probe axis) may exceed ``k_b · (F_soft − |F|)``
+   (``soft_barrier_m_s_per_n``; 1.5 cm/s at 7.5 N, zero at the limit, a retreat of at most 1 cm/s above it). A
+   continuous bound rather than a switch: a position-controlled reference that keeps pushing would otherwise make
+   the force oscillate about the limit (measured: 13–28 N) each time it let go.
 4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
    outward components of the commanded velocity are removed.
+
+   Steps 3 and 4 change the probe's linear velocity by the smallest amount that meets every bound at once
+   (``half_space_change``), and the joint velocity by the smallest change that realises it
+   (``corrected_joint_velocity``); the rest of the command is left as it was.
 5. **Probe speed** (``probe_speed``) and **joint speed** (``joint_speed``) → the command is scaled down.
 6. **Joint position** (``joint_limit``): a target beyond a limit (minus a margin) is clamped, that joint stopped.
 
@@ -57,6 +63,66 @@ FORCE_RATE_OWN_N_PER_M = 12_000.0  # [N/s per m/s]
 # ... and never less than 8 standard deviations of the rate's noise (controllers.ft_monitor): 150 N/s is 11 of the
 # FT 300-S's, but 2 under five times its noise, where it stopped 4 of 6 VLA episodes for nothing
 FORCE_RATE_NOISE_SIGMAS = 8.0
+
+
+def contact_force_magnitude(state) -> float:
+    """The magnitude of the F/T sensor's force [N]: on a tilted contact the probe axis (``normal_force_n``) sees
+    only part of it (measured: 24.3 N on the probe axis for a true 33.7 N against an obese flank)."""
+    w = state.wrench
+    return math.sqrt(float(w[0]) ** 2 + float(w[1]) ** 2 + float(w[2]) ** 2)
+
+
+def push_direction(state, T_base_probe: np.ndarray) -> np.ndarray:
+    """The unit direction (base_link) in which the probe presses the tissue: minus the measured contact force on the
+    tool (the sensor frame is the probe_tip's orientation); the probe axis when the sensor reads nothing."""
+    f = -(T_base_probe[:3, :3] @ np.asarray(state.wrench[:3], dtype=float))
+    n = float(np.linalg.norm(f))
+    return f / n if n > 1e-9 else T_base_probe[:3, 2].copy()
+
+
+def half_space_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float]) -> np.ndarray:
+    """The smallest change Δ of the velocity ``v`` with ``n · (v + Δ) ≤ bound`` for every given half-space: the
+    violated ones are brought to their bound together (least squares, minimum norm where two nearly coincide), and
+    any a correction violates joins them (at most as many rounds as half-spaces)."""
+    change = np.zeros_like(v)
+    active: list[int] = []
+    for _ in range(len(normals)):
+        new = [i for i, (n, b) in enumerate(zip(normals, bounds)) if i not in active and n @ (v + change) > b + 1e-12]
+        if not new:
+            break
+        active += new
+        N = np.array([normals[i] for i in active])
+        r = np.array([bounds[i] for i in active]) - N @ v
+        change = N.T @ np.linalg.lstsq(N @ N.T, r, rcond=1e-9)[0]
+    return change
+
+
+def corrected_joint_velocity(J: np.ndarray, qd: np.ndarray, change: np.ndarray, damping: float = 1e-2) -> np.ndarray:
+    """The command's joint velocity ``qd`` plus the smallest joint velocity that changes the probe's linear velocity
+    by ``change`` exactly, its side effect on the rotation undone as far as the remaining freedom allows (task
+    priority: the rotation is restored in the null space of the translational Jacobian, damped by ``damping``).
+
+    Only the change is solved for, and the translation through the translational Jacobian, which stays well
+    conditioned inside the reach margin the supervisor keeps. Measured on the quick protocol's ``t3-obese-001``
+    (``vla:checkpoints/forceu-vla+dagger-wide``) and ``tests/controllers/test_controllers_safety.py``:
+
+    * a re-solve of the whole corrected twist (what the supervisor did) differs from the command's own joint
+      velocity in the arm's weak directions, large near a wrist singularity: the servoj target ran 7 mrad ahead of
+      the joints within 8 ms, the probe lurched into the skin at 64 mm/s, 26 N of true force;
+    * a damped solve of the change through the whole Jacobian gave up part of it there (the probe pressed on at
+      17 mm/s against a barrier that allowed none);
+    * the translation alone, without restoring the rotation, turned the probe as a side effect (a commanded
+      1 mm lateral step realised 0.21 mm off); restoring it with a damping of 1e-4 amplified the weak directions
+      again (30 N); 1e-2 restores it where the arm is well conditioned and gives up near the singularity.
+    """
+    Jv, Jw = J[:3], J[3:]
+    A = np.linalg.solve(Jv @ Jv.T, Jv)  # (Jv Jvᵀ)⁻¹ Jv: Jv⁺ = Aᵀ
+    step = A.T @ change
+    N = np.eye(J.shape[1]) - A.T @ Jv  # the joint motions that leave the translation alone
+    JwN = Jw @ N
+    M = JwN @ JwN.T
+    M[np.diag_indices(3)] += damping
+    return qd + step - N @ (JwN.T @ np.linalg.solve(M, Jw @ step))
 
 
 @dataclass(frozen=True)
@@ -213,8 +279,9 @@ class SafetySupervisor:
             return JointCommand(self._hold_q.copy(), np.zeros(6))
         lim = self.limits
         speed = lim.retract_speed_m_s
-        if self.stop_cause == "force" and state.normal_force_n > lim.soft_force_n:
-            speed = min(speed + lim.retract_gain_m_s_per_n * (state.normal_force_n - lim.soft_force_n),
+        force = contact_force_magnitude(state)
+        if self.stop_cause == "force" and force > lim.soft_force_n:
+            speed = min(speed + lim.retract_gain_m_s_per_n * (force - lim.soft_force_n),
                         lim.probe_speed_m_s)
         # never slower than before in this retract: a speed that fell with the force let a rising body catch up
         # and press again (measured: 25 -> 12 -> 29 N under a cough on position control)
@@ -228,13 +295,14 @@ class SafetySupervisor:
         lim = self.limits
         T, J = self.kin.forward_and_jacobian(state.q)
         force = state.normal_force_n
+        magnitude = contact_force_magnitude(state)
         fault = self.ft_monitor.check(state.wrench) if lim.ft_monitor else None
         self._advances.append(float(T[:3, 2] @ (J[:3] @ np.asarray(state.qd, float))))
         if fault is None and force >= lim.force_rate_from_n and self.ft_monitor.force_rate_n_per_s() >= \
                 max(lim.force_rate_stop_n_per_s, FORCE_RATE_NOISE_SIGMAS * self.ft_monitor.force_rate_noise_n_per_s()) \
                 + FORCE_RATE_OWN_N_PER_M * max(0.0, max(self._advances)):
             fault = "force_rate"  # the force climbs faster than the probe's own advance explains: the body pushes
-        if not self.stopped and (force >= lim.hard_force_n or fault is not None):
+        if not self.stopped and (magnitude >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1
             self._stop_point, self._stop_axis = T[:3, 3].copy(), T[:3, 2].copy()
             self.stop_cause = "force" if fault in (None, "force_rate") else fault
@@ -244,7 +312,7 @@ class SafetySupervisor:
                 self.count_event(fault)
         if self.stopped:
             self._count({"protective_stop"})
-            return self._retract(state, T, J), ControlStatus(False, "protective_stop", f"force {force:.1f} N")
+            return self._retract(state, T, J), ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N")
         cmd, status = self.controller.compute(state, ref)
         qd = np.asarray(cmd.qd, dtype=float)
         if not np.isfinite(qd).all() or (cmd.q is not None and not np.isfinite(cmd.q).all()):
@@ -254,22 +322,26 @@ class SafetySupervisor:
         # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
-        if self._no_intervention(state, T, v, qd, force):
+        push = push_direction(state, T) if magnitude >= 0.5 * lim.soft_force_n else None
+        if self._no_intervention(state, T, v, qd, magnitude, push):
             self._count(_NONE)
             self._q_target = None
             return cmd, status
-        return self._filter(state, cmd, status, T, J, qd, v, force)
+        return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
 
-    def _no_intervention(self, state, T: np.ndarray, v: np.ndarray, qd: np.ndarray, force: float) -> bool:
+    def _no_intervention(self, state, T: np.ndarray, v: np.ndarray, qd: np.ndarray, force: float,
+                         push: np.ndarray | None) -> bool:
         """Whether :meth:`_filter` would leave the command alone — the common case, decided on Python floats
         with the same operations as ``_filter``'s numpy (element-wise, and dot products summed in order as numpy
         sums them), so the decision is the same; anything near a limit goes through ``_filter`` itself."""
         lim, dt = self.limits, self.dt
         (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = T.tolist()
         v0, v1, v2, *_ = v.tolist()
-        if force >= 0.5 * lim.soft_force_n and \
-                z0 * v0 + z1 * v1 + z2 * v2 > max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force)):
-            return False
+        if push is not None:
+            d0, d1, d2 = push.tolist()
+            allowed = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
+            if z0 * v0 + z1 * v1 + z2 * v2 > allowed or d0 * v0 + d1 * v1 + d2 * v2 > allowed:
+                return False
         n0, n1, n2 = p0 + v0 * dt, p1 + v1 * dt, p2 + v2 * dt
         if self.workspace is not None:
             (l0, l1, l2), (u0, u1, u2) = self._box
@@ -286,33 +358,37 @@ class SafetySupervisor:
         return all(lo <= q + x * dt <= hi for q, x, lo, hi in zip(state.q.tolist(), qds, self._lo_list, self._hi_list))
 
     def _filter(self, state, cmd: JointCommand, status: ControlStatus, T: np.ndarray, J: np.ndarray,
-                qd: np.ndarray, v: np.ndarray, force: float) -> tuple[JointCommand, ControlStatus]:
-        """Steps 3–6 of the module docstring on a finite command."""
+                qd: np.ndarray, v: np.ndarray, force: float,
+                push: np.ndarray | None) -> tuple[JointCommand, ControlStatus]:
+        """Steps 3–6 of the module docstring on a finite command (``force``: the contact force's magnitude,
+        ``push``: the unit direction the probe presses the tissue in, from half the soft limit on)."""
         lim = self.limits
         kinds: set[str] = set()
         qd_eff = qd
-        z = T[:3, 2]
-        change = np.zeros(3)
-        v_allowed = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
-        v_in = float(z @ v[:3])
-        if force >= 0.5 * lim.soft_force_n and v_in > v_allowed:
-            change -= (v_in - v_allowed) * z
-            kinds.add("soft_force")
+        normals: list[np.ndarray] = []  # half-spaces n · v ≤ bound for the probe's linear velocity v
+        bounds: list[float] = []
+        if push is not None:
+            v_allowed = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
+            # along the probe axis and along the direction the probe presses the tissue: on a tilted contact
+            # the two differ, and a bound on either alone leaks a fast command's component along the other
+            normals, bounds = [T[:3, 2], push], [v_allowed, v_allowed]
+            if float(T[:3, 2] @ v[:3]) > v_allowed or float(push @ v[:3]) > v_allowed:
+                kinds.add("soft_force")
+        change = half_space_change(v[:3], normals, bounds) if kinds else np.zeros(3)
         p_next = T[:3, 3] + (v[:3] + change) * self.dt
-        outward = self._outward(T[:3, 3], p_next)
-        for axis in outward:
-            comp = float(axis @ (v[:3] + change))
-            if comp > 0.0:
-                change -= comp * axis
+        for axis in self._outward(T[:3, 3], p_next):
+            normals.append(axis)
+            bounds.append(0.0)
+            if float(axis @ (v[:3] + change)) > 0.0:
                 kinds.add("workspace")
+        if "workspace" in kinds:
+            change = half_space_change(v[:3], normals, bounds)
+        if kinds:
+            qd_eff = corrected_joint_velocity(J, qd, change)
         speed = float(np.linalg.norm(v[:3] + change))
         scale = 1.0
         if speed > lim.probe_speed_m_s:
             scale, _ = lim.probe_speed_m_s / speed, kinds.add("probe_speed")
-        if kinds - {"probe_speed"}:
-            twist = v.copy()
-            twist[:3] += change
-            qd_eff = damped_joint_velocity(J, twist, damping=1e-8)
         qd_eff = qd_eff * scale
         ratio = float(np.max(np.abs(qd_eff))) / lim.joint_speed_rad_s
         if ratio > 1.0:

@@ -135,6 +135,67 @@ def test_workspace_removes_outward_motion(kin):
     assert sup.interventions == {"workspace": 1}
 
 
+def test_a_tilted_contact_stops_on_the_force_magnitude(kin):
+    # 20 N on the probe axis and 15 N across it: 25 N pressing the tissue, which the probe axis alone does not see
+    state = robot_state(kin, HOME_Q, force_n=20.0, lateral_n=(15.0, 0.0))
+    sup = SafetySupervisor(_Stub(np.zeros(6)), kin, SafetyLimits(ft_monitor=False))
+    sup.reset(state)
+    _, status = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
+    assert sup.stopped and status.code == "protective_stop" and "25.0 N" in status.detail
+    below = robot_state(kin, HOME_Q, force_n=20.0, lateral_n=(14.0, 0.0))
+    sup.reset(below)
+    sup.compute(below, Reference(below.T_base_probe, np.zeros(6), math.nan))
+    assert not sup.stopped
+
+
+def test_the_soft_barrier_bounds_the_speed_into_a_tilted_contact(kin):
+    """Above half the soft limit, neither the probe axis nor the direction the probe presses the tissue in (from
+    the F/T force) may be entered faster than the barrier allows, whatever direction the command takes."""
+    state = robot_state(kin, HOME_Q, force_n=10.0, lateral_n=(-6.0, 2.0))  # |F| = 11.8 N
+    T, J = state.T_base_probe, kin.jacobian(HOME_Q)
+    push = -(T[:3, :3] @ state.wrench[:3])
+    push /= np.linalg.norm(push)
+    allowed = 0.002 * (15.0 - np.linalg.norm(state.wrench[:3]))
+    rng = np.random.default_rng(3)
+    hit = 0
+    for _ in range(50):
+        v = rng.normal(0.0, 0.03, 3) + 0.02 * push
+        qd = np.linalg.solve(J, np.concatenate([v, rng.normal(0.0, 0.05, 3)]))
+        sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False))
+        sup.reset(state)
+        cmd, _ = sup.compute(state, Reference(T, np.zeros(6), math.nan))
+        out = J @ cmd.qd
+        assert push @ out[:3] <= allowed + 1e-9 and T[:3, 2] @ out[:3] <= allowed + 1e-9
+        if push @ v > allowed or T[:3, 2] @ v > allowed:
+            hit += 1
+            assert sup.interventions == {"soft_force": 1}
+            # the smallest change: nothing but the bounded components of the translation moves
+            lateral = np.cross(T[:3, 2], push)
+            assert lateral @ out[:3] == pytest.approx(lateral @ v, abs=1e-9)
+        else:
+            assert np.array_equal(cmd.qd, qd)
+    assert 20 < hit < 50
+
+
+def test_a_barrier_correction_near_a_wrist_singularity_stays_small(kin):
+    """Only the correction is solved for: near a wrist singularity (q5 → 0) a re-solve of the whole twist
+    changed the command's joint velocity by far more than the correction needs (a lurch into the skin)."""
+    q = HOME_Q.copy()
+    q[4] = 0.01  # the wrist almost singular
+    state = robot_state(kin, q, force_n=12.0)
+    T, J = state.T_base_probe, kin.jacobian(q)
+    from controllers.base import damped_joint_velocity
+    qd = damped_joint_velocity(J, np.array([0.0, 0.0, 0.0, 0.05, 0.02, 0.0]), damping=1e-4)  # a controller's
+    qd = qd + np.linalg.lstsq(J[:3], 0.012 * T[:3, 2], rcond=None)[0]  # and 12 mm/s into the tissue
+    sup = SafetySupervisor(_Stub(qd, servoj=True), kin, SafetyLimits(ft_monitor=False))
+    sup.reset(state)
+    cmd, _ = sup.compute(state, Reference(T, np.zeros(6), math.nan))
+    v = J[:3] @ cmd.qd
+    assert T[:3, 2] @ v == pytest.approx(0.002 * 3.0, abs=1e-9)  # the barrier's bound, exactly
+    assert np.max(np.abs(cmd.qd - qd)) < 0.1  # a correction of 6 mm/s: a small joint change
+    assert np.max(np.abs(cmd.q - state.q - cmd.qd * SIM_DT)) < 1e-12  # the target follows it, no jump
+
+
 def test_non_finite_command_holds(kin):
     state = robot_state(kin, HOME_Q)
     sup = SafetySupervisor(_Stub(np.array([np.nan, 0, 0, 0, 0, 0])), kin)
@@ -196,7 +257,8 @@ def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, mon
             if rng_local.random() < 0.2:  # a joint just inside its limit's margin
                 j = rng_local.integers(6)
                 q[j] = kin.q_upper[j] - 0.0101
-            state = robot_state(kin, q, force_n=float(rng_local.uniform(0.0, 16.0)))
+            lateral = rng_local.normal(0.0, 4.0, 2) if rng_local.random() < 0.5 else (0.0, 0.0)  # tilted contacts
+            state = robot_state(kin, q, force_n=float(rng_local.uniform(0.0, 16.0)), lateral_n=lateral)
             qd = rng_local.normal(0.0, 10 ** rng_local.uniform(-3, 0.6), 6)
             ctrl.cmd = JointCommand(q + qd * SIM_DT if rng_local.random() < 0.8 else None, qd)
             cmd, status = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
