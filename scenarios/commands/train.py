@@ -48,7 +48,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate", type=int, default=0, metavar="N",
                         help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
-    parser.add_argument("--out", metavar="DIR", required=True, help="run folder for checkpoints and the loss log")
+    parser.add_argument("--out", metavar="DIR", help="run folder for checkpoints and the loss log (required, except "
+                        "with --prepare-only, which writes only --encoders)")
     parser.add_argument("--steps", type=int, default=30_000, help="total optimiser steps (the paper: 30k)")
     parser.add_argument("--batch-size", type=int, default=8, help="batch size (the paper: 8)")
     parser.add_argument("--lr", type=float, default=3e-4, help="peak learning rate (AdamW, warmup + cosine)")
@@ -83,6 +84,11 @@ def _check_args(args: argparse.Namespace) -> None:
     for folder in args.data or ():
         if not Path(folder).is_dir():
             raise UsageError(f"--data {folder!r} is not a folder; give a LeRobot dataset written by forceu collect")
+    if args.out is None and (not args.prepare_only or args.resume):
+        raise UsageError("--out DIR is required: the run folder for checkpoints and the loss log (only "
+                         "--prepare-only, which writes nothing but --encoders, runs without it)")
+    if args.prepare_only and not args.encoders:
+        raise UsageError("--prepare-only needs --encoders DIR: it pretrains the encoders and caches the tokens there")
     check_output_dir("--out", args.out)
 
 
@@ -130,7 +136,7 @@ def _plan(args: argparse.Namespace, out: Path):
     if args.config is None:
         raise UsageError("--config NAME is required (or --resume)")
     config = get_config(args.config, **overrides)
-    if list_checkpoints(out):
+    if out is not None and list_checkpoints(out):
         raise UsageError(f"{str(out)!r} already has checkpoints: pass --resume, or choose another --out")
     return config, run
 
@@ -142,8 +148,8 @@ def main(args: argparse.Namespace) -> int:
     from vla.config import get_config
     from vla.train import TrainConfig, train
 
-    out = Path(args.out)
     _check_args(args)
+    out = Path(args.out) if args.out is not None else None
     if args.threads:
         torch.set_num_threads(args.threads)
     config, run = _plan(args, out)

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from scenarios import cli
 
 
@@ -36,3 +38,23 @@ def test_finished_stages_are_skipped_and_the_rest_resumed(tmp_path, capsys, monk
 def test_bad_workers_is_a_user_error(tmp_path, capsys):
     assert cli.main(["reproduce", "--out", str(tmp_path), "--workers", "0"]) == 2
     assert "forceu reproduce: error: --workers must be at least 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_every_stage_command_is_accepted_by_its_verb(tmp_path, quick):
+    """Each stage's argv parses with its verb's own parser and passes the verb's argument checks (the encoders
+    stage once asked ``forceu train --prepare-only`` without the ``--out`` that train required)."""
+    import importlib
+
+    from scenarios.commands import reproduce
+
+    out = tmp_path / "r"
+    (out / "data" / "demos").mkdir(parents=True)
+    stages = reproduce._stages(out, reproduce.QUICK if quick else reproduce.FULL, 2)
+    for stage in stages:
+        for argv in stage.argvs():
+            parser, module = cli.build_parser(argv[0])
+            args = parser.parse_args(argv)  # an argparse error exits (SystemExit): the test fails
+            if argv[0] == "train":
+                importlib.import_module("scenarios.commands.train")._check_args(args)
+            assert module is not None and args.verb == argv[0]

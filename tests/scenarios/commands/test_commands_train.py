@@ -25,3 +25,15 @@ def test_an_unwritable_out_is_a_clear_error(tmp_path, capsys):
     blocker.write_text("")
     assert main(["train", "--config", "forceu-vla-tiny", "--steps", "1", "--out", str(blocker / "run")]) == 2
     assert "forceu train: error: --out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    ([], "--out DIR is required"),
+    (["--prepare-only"], "--prepare-only needs --encoders DIR"),
+    (["--prepare-only", "--encoders", "enc", "--resume"], "--out DIR is required"),
+])
+def test_out_is_required_except_to_prepare_the_encoders(argv, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--config", "forceu-vla-tiny", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("forceu train: error: ") and message in err, err
