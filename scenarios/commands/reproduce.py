@@ -75,7 +75,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def _estimates(b: Budget, workers: int) -> dict[str, float]:
     """Minutes per stage on this project's 2-core reference machine, scaled from the measured figures of the
     last full run (docs/vla.md, checkpoints/README.md): collection 274 s for 450 demonstrations on 2 workers,
-    pretraining and caching 295 s, a preset 12–29 min for 2000 steps on one thread (about 0.5 s a step, two runs
+    pretraining 198 s (a fixed 1500 steps, whatever the data) and caching the tokens 150 s per 400 demonstrations, a preset 12–29 min for 2000 steps on one thread (about 0.5 s a step, two runs
     side by side), a DAgger round about 15 min for 60 learner episodes and 1500 steps, an episode of the paper
     protocol about 5 s of wall time on one core."""
     demos = 450 if b.episodes is None else b.episodes
@@ -83,7 +83,7 @@ def _estimates(b: Budget, workers: int) -> dict[str, float]:
     validation = 2 * b.validate * vla_min  # two checkpoints per run are validated
     episodes = 225 if b.protocol == "paper" else 30
     return {"collect": 274 / 60 * demos / 450 * 2 / max(workers, 1),
-            "encoders": 295 / 60 * (demos / 450) ** 0.5,
+            "encoders": (198 + 150 * demos / 400) / 60,
             "train": len(b.presets) * (b.steps * per_step_min + validation) / max(min(workers, 2), 1),
             "dagger": b.dagger_rounds * (b.dagger_episodes * vla_min + b.dagger_steps * per_step_min + validation),
             "compare": episodes * (2 * CLASSICAL_EPISODE_S + (len(b.presets) + 1) * VLA_EPISODE_S) / 60
