@@ -270,7 +270,8 @@ class SafetySupervisor:
         return True
 
     # ------------------------------------------------------------------ the tick
-    def _retract(self, state, T: np.ndarray, J: np.ndarray) -> JointCommand:
+    def _retract(self, state, T: np.ndarray, J: np.ndarray, force: float) -> JointCommand:
+        """The stop's retract (``force``: the F/T force's magnitude)."""
         if not self.retracted:
             moved = float(self._stop_axis @ (self._stop_point - T[:3, 3]))
             if moved >= self.limits.retract_distance_m:
@@ -279,7 +280,6 @@ class SafetySupervisor:
             return JointCommand(self._hold_q.copy(), np.zeros(6))
         lim = self.limits
         speed = lim.retract_speed_m_s
-        force = contact_force_magnitude(state)
         if self.stop_cause == "force" and force > lim.soft_force_n:
             speed = min(speed + lim.retract_gain_m_s_per_n * (force - lim.soft_force_n),
                         lim.probe_speed_m_s)
@@ -312,7 +312,7 @@ class SafetySupervisor:
                 self.count_event(fault)
         if self.stopped:
             self._count({"protective_stop"})
-            return self._retract(state, T, J), ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N")
+            return self._retract(state, T, J, magnitude), ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N")
         cmd, status = self.controller.compute(state, ref)
         qd = np.asarray(cmd.qd, dtype=float)
         if not np.isfinite(qd).all() or (cmd.q is not None and not np.isfinite(cmd.q).all()):

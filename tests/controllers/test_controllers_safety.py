@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from controllers_testlib import robot_state
 
-from controllers.base import OK, JointCommand, Reference
+from controllers.base import OK, JointCommand, Reference, damped_joint_velocity
 from controllers.position import PositionController
 from controllers.safety import SafetyLimits, SafetySupervisor, Workspace
 from twin.body import skin_pose
@@ -184,7 +184,6 @@ def test_a_barrier_correction_near_a_wrist_singularity_stays_small(kin):
     q[4] = 0.01  # the wrist almost singular
     state = robot_state(kin, q, force_n=12.0)
     T, J = state.T_base_probe, kin.jacobian(q)
-    from controllers.base import damped_joint_velocity
     qd = damped_joint_velocity(J, np.array([0.0, 0.0, 0.0, 0.05, 0.02, 0.0]), damping=1e-4)  # a controller's
     qd = qd + np.linalg.lstsq(J[:3], 0.012 * T[:3, 2], rcond=None)[0]  # and 12 mm/s into the tissue
     sup = SafetySupervisor(_Stub(qd, servoj=True), kin, SafetyLimits(ft_monitor=False))
