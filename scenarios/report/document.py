@@ -320,8 +320,8 @@ def _result_sections(d: SweepData, t: Tables, force_png: str) -> list[Section]:
             "Best point estimate per column in bold.", t.success]),
         Section("Timesteps to success (paper Table 1)", [
             "Mean 15 Hz policy steps from the start to success, over successful episodes; Average is the mean "
-            "of the task means (— where a task had no success). Lowest in bold.", t.steps,
-            Image(FILES["timesteps"], "Timesteps table")]),
+            "of the task means (— where a task had no success). Lowest in bold. The same table drawn in the "
+            f"paper's layout, for slides: `{FILES['timesteps']}` beside this report.", t.steps]),
         Section(f"Force in contact (paper Fig. 6, Task {task})", [
             Image(force_png, f"Normal force over time on Task {task}"),
             "Normal force while the probe touches the skin (stage 1), pooled over all episodes of each policy; "

@@ -32,10 +32,14 @@ def test_report_files_exist_and_the_html_is_self_contained(tiny_report):
     for name in PNGS:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     html = files.html.read_text()
-    assert html.count('src="data:image/png;base64,') == len(PNGS)
+    shown = [name for name in PNGS if name != "timesteps_table.png"]  # Table 1 is shown as a table, once
+    assert html.count('src="data:image/png;base64,') == len(shown)
     assert not re.search(r'(src|href)="(?!data:)', html)  # nothing outside the file
     md = files.markdown.read_text()
-    assert all(f"]({name})" in md for name in PNGS)
+    assert all(f"]({name})" in md for name in shown)
+    steps_section = md.split("## Timesteps to success", 1)[1].split("\n## ", 1)[0]
+    assert "![" not in steps_section and steps_section.count("| Method |") == 1
+    assert "`timesteps_table.png`" in steps_section
     assert "SYNTHETIC DATA" in md and "SYNTHETIC DATA" in html
 
 
