@@ -243,7 +243,7 @@ def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path
     if not (encoders / ENCODERS_FILE).is_file():
         if not args.pretrain_encoders:
             raise UsageError(f"{encoders} holds no pretrained encoders: add --pretrain-encoders to make them")
-        pretrain_encoders(config, _subset(store, store.subjects < 10), encoders, steps=args.pretrain_steps,
+        pretrain_encoders(config, pretraining_frames(store), encoders, steps=args.pretrain_steps,
                           progress=progress)
     probe = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
                                 us_size=config.us_size))  # builds both encoders whatever the preset
@@ -299,6 +299,25 @@ def _prepare(model, encoders: Path, init_from: str | None) -> None:
             raise UsageError(f"--init-from {init_from} is preset {previous.config.name!r}, not {model.config.name!r}")
         model.load_state_dict(previous.state_dict())
     load_encoders(model, encoders)
+
+
+def pretraining_frames(store):
+    """The frames the encoders are pretrained on: those of the training subjects (``TRAINING_SUBJECTS``: 0-9 and
+    the wider pool 20-49), never a validation (10-19) or held-out subject's, whichever datasets were given.
+
+    Raises:
+        UsageError: the data hold no frame of a training subject.
+    """
+    import numpy as np
+
+    from scenarios.protocol.model import TRAINING_SUBJECTS
+
+    mask = np.isin(store.subjects, sorted(TRAINING_SUBJECTS))
+    if not mask.any():
+        found = sorted({int(s) for s in store.subjects})
+        raise UsageError(f"the data hold no frame of a training subject (0-9, 20-49) to pretrain the encoders on "
+                         f"(subjects found: {found}); collect demonstrations with `forceu collect` first")
+    return _subset(store, mask)
 
 
 def _subset(store, mask):

@@ -227,3 +227,19 @@ def test_a_run_continued_from_a_checkpoint_keeps_its_encoders_and_normalisation(
     pretrain_encoders(get_config("forceu-vla-tiny"), _store(), tmp_path / "other", steps=1, batch_size=8,
                       progress=False)
     assert main(base + ["--encoders", str(tmp_path / "other"), "--out", str(tmp_path / "run2")]) == 2
+
+
+def test_encoders_pretrain_on_every_training_subject_and_no_other():
+    """The wider pool (20-49) is training data too; validation (10-19) and held-out (>= 100) frames never are."""
+    from scenarios.commands.train import pretraining_frames
+    from twin.errors import UsageError
+
+    store = _store(n=40)
+    store.subjects[:] = np.repeat([3, 12, 27, 101, 49], 8)
+    kept = pretraining_frames(store)
+    assert sorted(set(kept.subjects.tolist())) == [3, 27, 49] and len(kept) == 24
+    assert np.array_equal(kept.state, store.state[np.isin(store.subjects, [3, 27, 49])])
+    assert len(kept.prompts) == 24
+    store.subjects[:] = 15
+    with pytest.raises(UsageError, match="no frame of a training subject.*subjects found: \\[15\\]"):
+        pretraining_frames(store)
