@@ -104,7 +104,7 @@ def corrected_joint_velocity(J: np.ndarray, qd: np.ndarray, change: np.ndarray, 
 
     Only the change is solved for, and the translation through the translational Jacobian, which stays well
     conditioned inside the reach margin the supervisor keeps. Measured on the quick protocol's ``t3-obese-001``
-    (``vla:checkpoints/forceu-vla+dagger-wide``) and ``tests/controllers/test_controllers_safety.py``:
+    (``vla:checkpoints/lines/forceu-vla+dagger-wide``) and ``tests/controllers/test_controllers_safety.py``:
 
     * a re-solve of the whole corrected twist (what the supervisor did) differs from the command's own joint
       velocity in the arm's weak directions, large near a wrist singularity: the servoj target ran 7 mrad ahead of
@@ -312,7 +312,8 @@ class SafetySupervisor:
                 self.count_event(fault)
         if self.stopped:
             self._count({"protective_stop"})
-            return self._retract(state, T, J, magnitude), ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N")
+            return (self._retract(state, T, J, magnitude),
+                    ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N"))
         cmd, status = self.controller.compute(state, ref)
         qd = np.asarray(cmd.qd, dtype=float)
         if not np.isfinite(qd).all() or (cmd.q is not None and not np.isfinite(cmd.q).all()):

@@ -31,7 +31,7 @@ from twin.errors import ForceuError
 
 BREATHING_MODES = tuple(AMPLITUDES_M)  # none, normal, deep
 # subjects that train the shipped policies (0-9, the paper's ten; 20-49, the wider pool of
-# checkpoints/forceu-vla+dagger-wide); held-out protocols never use them
+# checkpoints/lines/forceu-vla+dagger-wide); held-out protocols never use them
 TRAINING_SUBJECTS = frozenset((*range(10), *range(20, 50)))
 MAX_TRIALS = 1_000  # trials per (task, body class); keeps the seed formula collision-free
 MAX_SHIFT_M = 0.10
