@@ -76,8 +76,9 @@ def _estimates(b: Budget, workers: int) -> dict[str, float]:
     """Minutes per stage on this project's 2-core reference machine, scaled from the measured figures of the
     last full run (docs/vla.md, checkpoints/README.md): collection 274 s for 450 demonstrations on 2 workers,
     pretraining 198 s (a fixed 1500 steps, whatever the data) and caching the tokens 150 s per 400 demonstrations,
-    a preset 12–29 min for 2000 steps on one thread (about 0.5 s a step, two runs side by side), a DAgger round about 15 min for 60 learner episodes and 1500 steps, an episode of the paper
-    protocol about 5 s of wall time on one core."""
+    a preset 12–29 min for 2000 steps on one thread (about 0.5 s a step, two runs side by side), a DAgger round
+    about 15 min for 60 learner episodes and 1500 steps, an episode of the paper protocol about 5 s of wall time
+    on one core."""
     demos = 450 if b.episodes is None else b.episodes
     per_step_min, vla_min = 0.5 / 60.0, VLA_EPISODE_S / 60.0
     validation = 2 * b.validate * vla_min  # two checkpoints per run are validated

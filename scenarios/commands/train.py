@@ -312,10 +312,14 @@ def pretraining_frames(store):
 
     from scenarios.protocol.model import TRAINING_SUBJECTS
 
-    mask = np.isin(store.subjects, sorted(TRAINING_SUBJECTS))
+    ids = sorted(TRAINING_SUBJECTS)
+    mask = np.isin(store.subjects, ids)
     if not mask.any():
+        starts = [i for i in ids if i - 1 not in TRAINING_SUBJECTS]
+        ends = [i for i in ids if i + 1 not in TRAINING_SUBJECTS]
+        pool = ", ".join(f"{a}-{b}" if b > a else str(a) for a, b in zip(starts, ends))
         found = sorted({int(s) for s in store.subjects})
-        raise UsageError(f"the data hold no frame of a training subject (0-9, 20-49) to pretrain the encoders on "
+        raise UsageError(f"the data hold no frame of a training subject ({pool}) to pretrain the encoders on "
                          f"(subjects found: {found}); collect demonstrations with `forceu collect` first")
     return _subset(store, mask)
 
