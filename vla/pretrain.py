@@ -3,7 +3,7 @@
 The paper's image encoders are pretrained and kept (nearly) frozen; none of those weights can be had here, so
 the camera ViT (SigLIP role, shared by wrist and side) and the ultrasound ViT (USFM role) are pretrained once on
 the twin's own images of the training subjects, then frozen, and their output tokens are computed once per frame
-and cached. A training step then costs only trunk + fusion + action expert.
+and cached (``vla.token_cache``). A training step then costs only trunk + fusion + action expert.
 
 **Pretraining objective** (training time only; nothing of it reaches a policy at run time). From each
 encoder's tokens, through an attention-pooling head that is thrown away afterwards, predict privileged facts of
@@ -336,102 +336,6 @@ def same_encoders(checkpoint: str | Path, folder: str | Path) -> bool:
     stored = load_file(str(Path(folder) / ENCODERS_FILE))
     inside = {k: v for k, v in weights.items() if k.startswith(("vision.", "us_encoder."))}
     return set(inside) == set(stored) and all(torch.equal(inside[k], stored[k]) for k in inside)
-
-
-# ---------------------------------------------------------------------------------------------- cached tokens
-@torch.no_grad()
-def cache_tokens(model: nn.Module, store: FrameStore, batch_size: int = 256,
-                 progress: bool = True) -> dict[str, torch.Tensor]:
-    """Run a model's (frozen) encoders over every frame once.
-
-    Returns:
-        ``camera_tokens`` float32 (n, 2, Tc, d) and, when the model has an ultrasound encoder, ``us_tokens``
-        (n, m, d) — exactly what ``VLAModel.camera_tokens`` / ``us_tokens`` compute from the images.
-    """
-    from tqdm.auto import tqdm
-
-    cams, uss = [], []
-    has_us = hasattr(model, "us_encoder")
-    for a in tqdm(range(0, len(store), batch_size), desc="cache tokens", disable=not progress, dynamic_ncols=True):
-        sl = slice(a, a + batch_size)
-        batch = {"wrist_image": torch.from_numpy(store.wrist[sl]), "side_image": torch.from_numpy(store.side[sl]),
-                 "ultrasound": torch.from_numpy(store.ultrasound[sl])}
-        b = len(batch["wrist_image"])
-        t = model.camera_tokens(batch)
-        cams.append(torch.stack([t[:b], t[b:]], dim=1))
-        if has_us:
-            uss.append(model.us_tokens(batch))
-    out = {"camera_tokens": torch.cat(cams)}
-    if has_us:
-        out["us_tokens"] = torch.cat(uss)
-    return out
-
-
-ARRAY_FIELDS = ("wrist", "side", "ultrasound", "state", "force", "actions", "action_is_pad", "stage", "goal_pose",
-                "episode", "subjects")
-
-
-def data_digest(roots: Sequence[str | Path], horizon: int) -> str:
-    """A short key of the datasets (their manifests' checksums) and the horizon: the name of their frame cache."""
-    import hashlib
-
-    h = hashlib.sha256(f"h{horizon}".encode())
-    for root in roots:
-        info = Path(root) / "meta/info.json"
-        h.update(info.read_bytes() if info.is_file() else str(root).encode())
-        manifest = Path(root) / "meta/forceu_manifest.json"
-        if manifest.is_file():
-            h.update(manifest.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def save_frame_cache(folder: str | Path, store: FrameStore, tokens: dict[str, torch.Tensor]) -> None:
-    """Write the decoded frames and their tokens as .npy files (loaded memory-mapped, shared between runs)."""
-    folder = Path(folder)
-    tmp = folder.with_name(folder.name + ".tmp")
-    tmp.mkdir(parents=True, exist_ok=True)
-    for name in ARRAY_FIELDS:
-        np.save(tmp / f"{name}.npy", getattr(store, name))
-    for name, value in tokens.items():
-        np.save(tmp / f"{name}.npy", value.numpy())
-    (tmp / "prompts.json").write_text(json.dumps(store.prompts))
-    tmp.rename(folder)
-
-
-def load_frame_cache(folder: str | Path) -> tuple[FrameStore, dict[str, torch.Tensor]] | None:
-    """The frames and tokens written by :func:`save_frame_cache` (memory-mapped), or None if absent."""
-    folder = Path(folder)
-    if not (folder / "prompts.json").is_file():
-        return None
-    arrays = {name: np.load(folder / f"{name}.npy", mmap_mode="r") for name in ARRAY_FIELDS}
-    store = FrameStore(prompts=json.loads((folder / "prompts.json").read_text()), **arrays)
-    import warnings
-
-    with warnings.catch_warnings():  # read-only memory maps: items are copied before use (CachedFrames)
-        warnings.simplefilter("ignore", UserWarning)
-        tokens = {name: torch.from_numpy(np.load(folder / f"{name}.npy", mmap_mode="r"))
-                  for name in ("camera_tokens", "us_tokens") if (folder / f"{name}.npy").is_file()}
-    return store, tokens
-
-
-class CachedFrames(torch.utils.data.Dataset):
-    """Training items with cached encoder tokens in place of the images (``vla.data`` format otherwise)."""
-
-    def __init__(self, store: FrameStore, tokens: dict[str, torch.Tensor], indices: np.ndarray | None = None):
-        self.store, self.tokens = store, tokens
-        self.indices = np.arange(len(store)) if indices is None else np.asarray(indices)
-
-    def __len__(self) -> int:
-        return len(self.indices)
-
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        j = int(self.indices[i])
-        s = self.store
-        item = {key: value[j].clone() for key, value in self.tokens.items()}
-        row = lambda a: torch.from_numpy(np.array(a[j]))  # noqa: E731  (a copy: the arrays may be memory-mapped)
-        item.update(state=row(s.state), force=row(s.force), prompt=s.prompts[j], actions=row(s.actions),
-                    action_is_pad=row(s.action_is_pad), stage=torch.tensor(int(s.stage[j]), dtype=torch.int64))
-        return item
 
 
 def store_stats(store: FrameStore) -> dict[str, dict[str, list[float]]]:

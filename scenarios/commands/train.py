@@ -188,7 +188,8 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
     validation keeping the best checkpoint (docs/vla.md "Recipe")."""
     import dataclasses
 
-    from vla.pretrain import CachedFrames, store_stats
+    from vla.pretrain import store_stats
+    from vla.token_cache import CachedFrames
     from vla.train import TrainConfig, train
 
     if not run["data"]:
@@ -197,10 +198,11 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
     encoders = Path(args.encoders)
     if args.encoders_from:
         _encoders_from(args.encoders_from, encoders)
-    store, tokens, cache = _cached_tokens(args, config, roots, encoders)
+    store, tokens, caches = _cached_tokens(args, config, roots, encoders)
     config = dataclasses.replace(config, frozen_encoders=True)
     if args.prepare_only:
-        print(f"encoders in {encoders}, {len(store)} frames and their tokens cached in {cache}")
+        print(f"encoders in {encoders}, {len(store)} frames and their tokens cached in "
+              f"{', '.join(c.name for c in caches)} (one folder a data root)")
         return 0
     if config.ultrasound == "none":
         tokens = {"camera_tokens": tokens["camera_tokens"]}
@@ -219,37 +221,35 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
 
 
 def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path):
-    """(frame store, tokens, cache folder): the frozen encoders' tokens of every frame, pretraining the encoders
-    (``--pretrain-encoders``) and computing the cache first where they are missing."""
+    """(frame store, tokens, cache folders): the frozen encoders' tokens of every frame, pretraining the encoders
+    (``--pretrain-encoders``) where they are missing and caching each data root once (``vla.token_cache``: a root
+    already cached under these encoders, e.g. an earlier DAgger round's, is read, not encoded again)."""
     from vla.config import get_config
     from vla.model import VLAModel
-    from vla.pretrain import (
-        ENCODERS_FILE,
-        cache_tokens,
-        data_digest,
-        load_encoders,
-        load_frame_cache,
-        load_frames,
-        pretrain_encoders,
-        save_frame_cache,
-    )
+    from vla.pretrain import ENCODERS_FILE, load_encoders, load_frames, pretrain_encoders
+    from vla.token_cache import cache_tokens, cached_frames, concat_stores
 
     progress = not args.no_progress
-    cache = encoders / f"frames-{data_digest(roots, config.horizon)}"
-    cached = load_frame_cache(cache) if (encoders / ENCODERS_FILE).is_file() else None
-    if cached is not None:
-        return (*cached, cache)
-    store = load_frames(roots, config.horizon, progress=progress)
+    decoded = {}
     if not (encoders / ENCODERS_FILE).is_file():
         if not args.pretrain_encoders:
             raise UsageError(f"{encoders} holds no pretrained encoders: add --pretrain-encoders to make them")
-        pretrain_encoders(config, pretraining_frames(store), encoders, steps=args.pretrain_steps,
+        stores = [load_frames([root], config.horizon, progress=progress) for root in roots]
+        pretrain_encoders(config, pretraining_frames(concat_stores(stores)), encoders, steps=args.pretrain_steps,
                           progress=progress)
+        decoded = {i: s for i, s in enumerate(stores)}  # cached below without decoding them again
+        del stores
     probe = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
                                 us_size=config.us_size))  # builds both encoders whatever the preset
     load_encoders(probe, encoders)
-    save_frame_cache(cache, store, cache_tokens(probe, store, progress=progress))
-    return (*load_frame_cache(cache), cache)  # memory-mapped: runs beside this one share the pages
+    index = {str(root): i for i, root in enumerate(roots)}
+
+    def decode(root):
+        store = decoded.pop(index[str(root)], None)
+        return store if store is not None else load_frames([root], config.horizon, progress=progress)
+
+    return cached_frames(roots, config.horizon, encoders, encode=lambda s: cache_tokens(probe, s, progress=progress),
+                         decode=decode)  # memory-mapped: runs beside this one share the pages
 
 
 def _recipe_summary(args: argparse.Namespace, out: Path, config, result, frames: int, roots: list,

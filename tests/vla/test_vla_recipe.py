@@ -30,7 +30,8 @@ def _store(n=24, seed=0, horizon=10):
 
 
 def test_cached_tokens_equal_the_frozen_encoders_outputs(tmp_path):
-    from vla.pretrain import cache_tokens, load_encoders, pretrain_encoders, store_stats
+    from vla.pretrain import load_encoders, pretrain_encoders, store_stats
+    from vla.token_cache import cache_tokens
 
     store = _store()
     cfg = get_config("forceu-vla-tiny")
@@ -102,7 +103,8 @@ def test_stage_normalisation_uses_each_observations_stage():
 
 
 def test_recipe_training_on_a_tiny_store_lowers_the_loss(tmp_path):
-    from vla.pretrain import CachedFrames, cache_tokens, load_encoders, pretrain_encoders, store_stats
+    from vla.pretrain import load_encoders, pretrain_encoders, store_stats
+    from vla.token_cache import CachedFrames, cache_tokens
     from vla.train import TrainConfig, train
 
     store = _store(n=16)
