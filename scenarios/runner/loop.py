@@ -98,8 +98,11 @@ class ChunkSchedule:
         return action
 
 
-def observe(ep: Episode, k: int, privileged: bool) -> Step:
-    """Render the B-mode frame at the measured pose and build the step's observation(s)."""
+def observe(ep: Episode, k: int, privileged: bool, policy_due: bool = True) -> Step:
+    """Render the B-mode frame at the measured pose and build the step's observation(s).
+
+    ``policy_due``: the policy is asked for a chunk at this step; the cameras are rendered only then (or when the
+    episode is recorded) — between re-plans nobody looks at them, and rendering changes nothing in the world."""
     world, state = ep.world, ep.world.robot_state()
     T_torso_probe = np.linalg.inv(world.T_base_torso) @ state.T_base_probe
     frame = ep.sim.render(T_torso_probe, max(world.contact.normal_force_n, 0.0), state.t_s)
@@ -107,7 +110,8 @@ def observe(ep: Episode, k: int, privileged: bool) -> Step:
     needs_keys = privileged or ep.labeller is not None
     priv = S.privileged_keys(world, ep.subject, ep.task.id, ep.atlas, ep.truth, frame, quality, state.t_s,
                              ep.spec.seed) if needs_keys else None
-    obs = S.observation(world, frame, state, ep.task.instruction, ep.policy, ep.record, priv, ep.camera_size)
+    obs = S.observation(world, frame, state, ep.task.instruction, ep.policy, ep.record, priv, ep.camera_size,
+                        cameras=policy_due)
     full = obs if priv else None
     if priv and not privileged:
         obs = spec.public_observation(obs)
@@ -155,7 +159,7 @@ def run_loop(ep: Episode, hooks: dict[str, list]):
     good_steps, success, timesteps, stop_reason = 0, False, None, "time_limit"
     schedule = ChunkSchedule(spec.policy_attr(ep.policy, "replan_steps"))
     for k in range(max_steps + 1):
-        step = observe(ep, k, privileged)
+        step = observe(ep, k, privileged, policy_due=schedule.due)
         in_band = lo <= step.normal_force_n <= hi
         good_steps = good_steps + 1 if (step.quality["ok"] and in_band and step.stage) else 0
         if good_steps >= hold_steps:

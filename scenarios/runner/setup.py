@@ -108,8 +108,9 @@ def plane_quality(frame, subject, task_id: int, T_torso_probe: np.ndarray, t_s: 
 
 
 def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, privileged: dict | None,
-                camera_size: tuple[int, int]) -> dict[str, Any]:
-    """The spec observation (plus privileged keys when given); cameras only when needed or recorded."""
+                camera_size: tuple[int, int], cameras: bool = True) -> dict[str, Any]:
+    """The spec observation (plus privileged keys when given); cameras when recorded, or when the policy observes
+    them and ``cameras`` (it is asked for a chunk at this step)."""
     obs: dict[str, Any] = {
         spec.ULTRASOUND: us_frame.bmode,
         spec.STATE: state_vector(state.q, state.T_base_probe),
@@ -117,7 +118,7 @@ def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, 
         spec.PROMPT: prompt,
     }
     for key, camera in ((spec.WRIST_IMAGE, "wrist"), (spec.SIDE_IMAGE, "side")):
-        if record or needs(policy, key):
+        if record or (cameras and needs(policy, key)):
             obs[key] = world.render_camera(camera, camera_size)
     if privileged:
         obs.update(privileged)

@@ -99,6 +99,36 @@ def test_privileged_keys_and_cameras_only_where_wanted():
     assert all(set(spec.OBS_KEYS) <= keys for keys in everything.seen)
 
 
+def test_cameras_are_rendered_only_when_the_policy_is_asked_and_change_nothing(monkeypatch):
+    """A policy that re-plans every 3 steps sees both cameras at each call; between calls none is rendered (a
+    rendering costs ~8 ms and nobody looks at it), and the episode is the same as with a rendering every step."""
+    from scenarios.runner import setup as S
+    from twin.world import ScannerWorld
+
+    class Looks(Press):
+        required_keys = None
+        replan_steps = 3
+
+    calls = []
+    render = ScannerWorld.render_camera
+    monkeypatch.setattr(ScannerWorld, "render_camera", lambda self, *a, **k: calls.append(a[0]) or render(self, *a, **k))
+    episode = EpisodeSpec(**{**SHORT, "max_duration_s": 1.0})
+    lazy = Looks(dz=0.003)
+    r = run_episode(lazy, episode, controller="position")
+    assert len(lazy.seen) == 5 and all({spec.WRIST_IMAGE, spec.SIDE_IMAGE} <= keys for keys in lazy.seen)
+    # 16 steps: calls at steps 0, 3, 6, 9, 12; step 15 is due too, but the episode ends there (time limit)
+    assert len(r.series["t"]) == 16 and sorted(calls) == ["side"] * 6 + ["wrist"] * 6
+    observation = S.observation
+    monkeypatch.setattr(S, "observation", lambda *a, **k: observation(*a, **{**k, "cameras": True}))
+    calls.clear()
+    eager = run_episode(Looks(dz=0.003), episode, controller="position")
+    assert len(calls) == 2 * len(r.series["t"])  # every step, as before
+    assert {k: v for k, v in eager.metrics.items() if "latency" not in k and "wall" not in k} == \
+        {k: v for k, v in r.metrics.items() if "latency" not in k and "wall" not in k}
+    for key, series in r.series.items():
+        np.testing.assert_array_equal(series, eager.series[key], err_msg=key)
+
+
 def test_non_finite_actions_and_late_answers_make_the_robot_hold():
     r = run_episode(Press(dx=0.003, nan=True), EpisodeSpec(**{**SHORT, "max_duration_s": 1.0}), controller="position")
     calls = r.metrics["policy_calls"]
