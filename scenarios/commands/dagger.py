@@ -31,7 +31,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=60, help="learner episodes per round (the first N of the "
                         "plan over --subjects and --tasks)")
     parser.add_argument("--subjects", default="0-9",
-                        help="training subjects of the learner episodes, e.g. 0-9 or 0-9,20-49; never the validation "
+                        help="training subjects of the learner episodes, e.g. 0-9 or 0-9,20-99; never the validation "
                         "subjects 10-19 nor a held-out protocol's")
     parser.add_argument("--tasks", metavar="TASKS", default=None, type=_tasks,
                         help="task ids of the learner episodes, e.g. 1,5 for the weak ones (default all five)")
@@ -132,7 +132,7 @@ def _subjects(text: str) -> tuple[int, ...]:
     if reserved:
         raise UsageError(f"--subjects {text!r} holds {reserved}: validation subjects {min(VALIDATION_SUBJECTS)}-"
                          f"{max(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
-                         f"{sorted(evaluated)} never train a policy; choose others, e.g. 0-9,20-49")
+                         f"{sorted(evaluated)} never train a policy; choose others, e.g. 0-9,20-99")
     return subjects
 
 

@@ -303,21 +303,18 @@ def _prepare(model, encoders: Path, init_from: str | None) -> None:
 
 def pretraining_frames(store):
     """The frames the encoders are pretrained on: those of the training subjects (``TRAINING_SUBJECTS``: 0-9 and
-    the wider pool 20-49), never a validation (10-19) or held-out subject's, whichever datasets were given.
+    the wider pool 20-99), never a validation (10-19) or held-out subject's, whichever datasets were given.
 
     Raises:
         UsageError: the data hold no frame of a training subject.
     """
     import numpy as np
 
-    from scenarios.protocol.model import TRAINING_SUBJECTS
+    from scenarios.protocol.model import TRAINING_SUBJECTS, training_pool
 
-    ids = sorted(TRAINING_SUBJECTS)
-    mask = np.isin(store.subjects, ids)
+    mask = np.isin(store.subjects, sorted(TRAINING_SUBJECTS))
     if not mask.any():
-        starts = [i for i in ids if i - 1 not in TRAINING_SUBJECTS]
-        ends = [i for i in ids if i + 1 not in TRAINING_SUBJECTS]
-        pool = ", ".join(f"{a}-{b}" if b > a else str(a) for a, b in zip(starts, ends))
+        pool = training_pool()
         found = sorted({int(s) for s in store.subjects})
         raise UsageError(f"the data hold no frame of a training subject ({pool}) to pretrain the encoders on "
                          f"(subjects found: {found}); collect demonstrations with `forceu collect` first")

@@ -31,8 +31,19 @@ from twin.errors import ForceuError
 
 BREATHING_MODES = tuple(AMPLITUDES_M)  # none, normal, deep
 # subjects that train the shipped policies (0-9, the paper's ten; 20-49, the wider pool of
-# checkpoints/lines/forceu-vla+dagger-wide); held-out protocols never use them
-TRAINING_SUBJECTS = frozenset((*range(10), *range(20, 50)))
+# checkpoints/lines/forceu-vla+dagger-wide; 50-99, that of the pool-encoder line's later rounds); held-out protocols
+# never use them
+TRAINING_SUBJECTS = frozenset((*range(10), *range(20, 100)))
+
+
+def training_pool(dash: str = "-") -> str:
+    """``TRAINING_SUBJECTS`` as ranges for messages and reports, e.g. ``0-9, 20-99``."""
+    ids = sorted(TRAINING_SUBJECTS)
+    starts = [i for i in ids if i - 1 not in TRAINING_SUBJECTS]
+    ends = [i for i in ids if i + 1 not in TRAINING_SUBJECTS]
+    return ", ".join(f"{a}{dash}{b}" if b > a else str(a) for a, b in zip(starts, ends))
+
+
 MAX_TRIALS = 1_000  # trials per (task, body class); keeps the seed formula collision-free
 MAX_SHIFT_M = 0.10
 
@@ -180,7 +191,7 @@ class Scenario:
         trials_per_body_type: trials per task and BMI class (the paper: 15).
         start_directions: approach directions cycled over the trials (``twin.spec.START_DIRECTIONS``).
         conditions: patient conditions cycled over the trials.
-        held_out: when true, the training subjects (0-9 and 20-49, ``TRAINING_SUBJECTS``) are refused.
+        held_out: when true, the training subjects (``TRAINING_SUBJECTS``: 0-9, 20-99) are refused.
         base_seed: first seed of the seed formula.
         max_duration_s: episode time limit [s]; None keeps the runner's default.
         force_setpoint_n: contact-force set-point [N]; None keeps the runner's default.
@@ -223,8 +234,8 @@ class Scenario:
                 if any(i < 0 for i in ids):
                     _fail(f"subjects.{body}", list(ids), "non-negative subject ids")
                 if self.held_out and any(i in TRAINING_SUBJECTS for i in ids):
-                    _fail(f"subjects.{body}", list(ids), "held-out subject ids outside 0-9 and 20-49 (the training "
-                          "subjects; set held_out to false to evaluate on them)")
+                    _fail(f"subjects.{body}", list(ids), f"held-out subject ids outside {training_pool()} (the "
+                          "training subjects; set held_out to false to evaluate on them)")
             trials = self.trials_per_body_type
             if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials < MAX_TRIALS:
                 _fail("trials_per_body_type", trials, f"an integer in 1-{MAX_TRIALS - 1}")

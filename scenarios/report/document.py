@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from scenarios.protocol import Scenario
+from scenarios.protocol.model import training_pool
 from scenarios.report import plots
 from scenarios.report.faults_section import faults_section
 from scenarios.report.paper_sections import paper_sections
@@ -399,8 +400,8 @@ def _provenance_section(d: SweepData) -> Section:
                      for r in prov["runs"])
     return Section("Provenance", [
         "- " + "\n- ".join([
-            f"Subjects: {subjects} (held-out: {'yes' if scenario.held_out else 'no'}; 0–9 and 20–49 train the "
-            "policies).",
+            f"Subjects: {subjects} (held-out: {'yes' if scenario.held_out else 'no'}; {training_pool('–')} train "
+            "the policies).",
             f"Seeds: {len(seeds)} per policy, {seeds[0]}–{seeds[-1]} (`{prov['seed_formula']}`, base_seed "
             f"{scenario.base_seed}); each episode's seed is in metrics.json and its record.",
             f"Code: {', '.join(prov['code_versions_of_records']) or 'no records'} (records); "

@@ -232,16 +232,16 @@ def test_a_run_continued_from_a_checkpoint_keeps_its_encoders_and_normalisation(
 
 
 def test_encoders_pretrain_on_every_training_subject_and_no_other():
-    """The wider pool (20-49) is training data too; validation (10-19) and held-out (>= 100) frames never are."""
+    """The wider pool (20-99) is training data too; validation (10-19) and held-out (>= 100) frames never are."""
     from scenarios.commands.train import pretraining_frames
     from twin.errors import UsageError
 
     store = _store(n=40)
-    store.subjects[:] = np.repeat([3, 12, 27, 101, 49], 8)
+    store.subjects[:] = np.repeat([3, 12, 27, 101, 73], 8)
     kept = pretraining_frames(store)
-    assert sorted(set(kept.subjects.tolist())) == [3, 27, 49] and len(kept) == 24
-    assert np.array_equal(kept.state, store.state[np.isin(store.subjects, [3, 27, 49])])
+    assert sorted(set(kept.subjects.tolist())) == [3, 27, 73] and len(kept) == 24
+    assert np.array_equal(kept.state, store.state[np.isin(store.subjects, [3, 27, 73])])
     assert len(kept.prompts) == 24
     store.subjects[:] = 15
-    with pytest.raises(UsageError, match="no frame of a training subject.*subjects found: \\[15\\]"):
+    with pytest.raises(UsageError, match="no frame of a training subject \\(0-9, 20-99\\).*subjects found: \\[15\\]"):
         pretraining_frames(store)
