@@ -80,12 +80,18 @@ def cache_folder(encoders: str | Path, root: str | Path, horizon: int) -> Path:
 def save_frame_cache(folder: str | Path, store: FrameStore, tokens: dict[str, torch.Tensor]) -> None:
     """Write the decoded frames and their tokens as .npy files (loaded memory-mapped, shared between runs).
 
-    Written into ``FOLDER.tmp`` and renamed at the end, so a killed run leaves no half-written cache behind.
+    Written into ``FOLDER.tmp<pid>`` and renamed at the end, so a killed run leaves no half-written cache (its
+    leftover is removed by the next write of that folder) and two runs caching the same root side by side do not
+    write into each other's files: the first to finish wins, the other discards its copy.
     """
+    import os
     import shutil
 
     folder = Path(folder)
-    tmp = folder.with_name(folder.name + ".tmp")
+    for stale in folder.parent.glob(folder.name + ".tmp*"):
+        if not _alive(stale.name.rpartition(".tmp")[2]):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = folder.with_name(f"{folder.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     for name in ARRAY_FIELDS:
@@ -93,7 +99,27 @@ def save_frame_cache(folder: str | Path, store: FrameStore, tokens: dict[str, to
     for name, value in tokens.items():
         np.save(tmp / f"{name}.npy", value.numpy())
     (tmp / "prompts.json").write_text(json.dumps(store.prompts))
-    tmp.rename(folder)
+    try:
+        tmp.rename(folder)
+    except OSError:  # another run wrote the same cache first (same data, same encoders)
+        if not (folder / "prompts.json").is_file():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _alive(pid: str) -> bool:
+    """Whether ``pid`` (text) names a running process (a non-number, e.g. an old ``.tmp`` suffix, is not)."""
+    import os
+
+    if not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def load_frame_cache(folder: str | Path) -> tuple[FrameStore, dict[str, torch.Tensor]] | None:

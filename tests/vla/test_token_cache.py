@@ -118,11 +118,23 @@ def test_a_changed_root_is_cached_again_and_a_killed_write_leaves_no_cache(tmp_p
     (root / "meta/info.json").write_text(json.dumps({"name": "demos", "total_frames": 6, "re-collected": True}))
     cached_frames([root], 4, enc, _encode, decode)
     assert calls == ["demos", "demos"] and cache_folder(enc, root, 4) != before
-    # a half-written folder (FOLDER.tmp, a run killed while writing) is not a cache
-    half = enc / "frames-0123456789abcdef.tmp"
-    half.mkdir()
-    (half / "state.npy").write_bytes(b"")
+    # a half-written folder (FOLDER.tmp<pid>, a run killed while writing) is not a cache, and the next write of
+    # that folder removes it; a live run's folder is left alone
+    import os
+
+    dead = enc / "frames-0123456789abcdef.tmp999999999"
+    dead.mkdir()
+    (dead / "state.npy").write_bytes(b"")
     assert load_frame_cache(enc / "frames-0123456789abcdef") is None
+    live = enc / f"frames-0123456789abcdef.tmp{os.getppid()}"
+    live.mkdir()
+    from vla.token_cache import save_frame_cache
+
+    save_frame_cache(enc / "frames-0123456789abcdef", _store(4, 9), _encode(_store(4, 9)))
+    assert not dead.exists() and live.is_dir() and load_frame_cache(enc / "frames-0123456789abcdef") is not None
+    # a second run finishing the same cache later keeps the first one's folder and discards its own
+    save_frame_cache(enc / "frames-0123456789abcdef", _store(4, 9), _encode(_store(4, 9)))
+    assert sorted(p.name for p in enc.glob("frames-0123456789abcdef*")) == ["frames-0123456789abcdef", live.name]
 
 
 def test_forceu_train_pretrains_then_caches_each_root_and_a_new_round_adds_one_folder(tmp_path, capsys):
