@@ -227,7 +227,7 @@ def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path
     from vla.config import get_config
     from vla.model import VLAModel
     from vla.pretrain import ENCODERS_FILE, load_encoders, load_frames, pretrain_encoders
-    from vla.token_cache import cache_tokens, cached_frames, concat_stores
+    from vla.token_cache import cache_tokens, cached_frames
 
     progress = not args.no_progress
     decoded = {}
@@ -235,7 +235,7 @@ def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path
         if not args.pretrain_encoders:
             raise UsageError(f"{encoders} holds no pretrained encoders: add --pretrain-encoders to make them")
         stores = [load_frames([root], config.horizon, progress=progress) for root in roots]
-        pretrain_encoders(config, pretraining_frames(concat_stores(stores)), encoders, steps=args.pretrain_steps,
+        pretrain_encoders(config, pretraining_frames(stores), encoders, steps=args.pretrain_steps,
                           progress=progress)
         decoded = {i: s for i, s in enumerate(stores)}  # cached below without decoding them again
         del stores
@@ -301,34 +301,41 @@ def _prepare(model, encoders: Path, init_from: str | None) -> None:
     load_encoders(model, encoders)
 
 
-def pretraining_frames(store):
+def pretraining_frames(stores):
     """The frames the encoders are pretrained on: those of the training subjects (``TRAINING_SUBJECTS``: 0-9 and
     the wider pool 20-99), never a validation (10-19) or held-out subject's, whichever datasets were given.
+
+    ``stores``: one ``vla.pretrain.FrameStore`` or several (one a data root, episodes renumbered one after the
+    other as ``vla.token_cache.concat_stores`` does); the kept rows are copied field by field, so the peak memory
+    is the stores plus the result, not a concatenation of the stores besides.
 
     Raises:
         UsageError: the data hold no frame of a training subject.
     """
+    import dataclasses
+
     import numpy as np
 
     from scenarios.protocol.model import TRAINING_SUBJECTS, training_pool
+    from vla.pretrain import FrameStore
 
-    mask = np.isin(store.subjects, sorted(TRAINING_SUBJECTS))
-    if not mask.any():
-        pool = training_pool()
-        found = sorted({int(s) for s in store.subjects})
-        raise UsageError(f"the data hold no frame of a training subject ({pool}) to pretrain the encoders on "
-                         f"(subjects found: {found}); collect demonstrations with `forceu collect` first")
-    return _subset(store, mask)
-
-
-def _subset(store, mask):
-    import dataclasses
-
+    stores = [stores] if isinstance(stores, FrameStore) else list(stores)
+    masks = [np.isin(s.subjects, sorted(TRAINING_SUBJECTS)) for s in stores]
+    if not any(m.any() for m in masks):
+        found = sorted({int(v) for s in stores for v in s.subjects})
+        raise UsageError(f"the data hold no frame of a training subject ({training_pool()}) to pretrain the encoders "
+                         f"on (subjects found: {found}); collect demonstrations with `forceu collect` first")
+    offsets = np.cumsum([0] + [int(np.max(s.episode)) + 1 if len(s.episode) else 0 for s in stores[:-1]])
+    kept = [(s, m, o) for s, m, o in zip(stores, masks, offsets) if m.any()]
     fields = {}
-    for f in dataclasses.fields(store):
-        value = getattr(store, f.name)
-        fields[f.name] = [v for v, m in zip(value, mask) if m] if isinstance(value, list) else value[mask]
-    return type(store)(**fields)
+    for f in dataclasses.fields(FrameStore):
+        if f.name == "prompts":
+            fields[f.name] = [p for s, m, _ in kept for p, k in zip(s.prompts, m) if k]
+        elif f.name == "episode":
+            fields[f.name] = np.concatenate([np.asarray(s.episode)[m] + o for s, m, o in kept])
+        else:
+            fields[f.name] = np.concatenate([np.asarray(getattr(s, f.name))[m] for s, m, _ in kept])
+    return FrameStore(**fields)
 
 
 class _Validator:

@@ -242,6 +242,16 @@ def test_encoders_pretrain_on_every_training_subject_and_no_other():
     assert sorted(set(kept.subjects.tolist())) == [3, 27, 73] and len(kept) == 24
     assert np.array_equal(kept.state, store.state[np.isin(store.subjects, [3, 27, 73])])
     assert len(kept.prompts) == 24
+    # several roots' stores: the same rows as their concatenation, episodes numbered one after the other
+    from vla.token_cache import concat_stores
+
+    a, b = _store(n=16, seed=1), _store(n=24, seed=2)
+    a.subjects[:], b.subjects[:] = np.repeat([12, 5], 8), np.repeat([101, 60, 33], 8)
+    joined, together = pretraining_frames([a, b]), pretraining_frames(concat_stores([a, b]))
+    assert sorted(set(joined.subjects.tolist())) == [5, 33, 60] and len(joined) == 24
+    for name in ("wrist", "ultrasound", "state", "actions", "stage", "goal_pose", "episode", "subjects"):
+        np.testing.assert_array_equal(getattr(joined, name), getattr(together, name), err_msg=name)
+    assert joined.prompts == together.prompts
     store.subjects[:] = 15
     with pytest.raises(UsageError, match="no frame of a training subject \\(0-9, 20-99\\).*subjects found: \\[15\\]"):
         pretraining_frames(store)
