@@ -185,23 +185,27 @@ class RowConcat:
         return out if dtype is None else out.astype(dtype)
 
 
-def concat_stores(stores: Sequence[FrameStore], lazy: bool = False) -> FrameStore:
+def concat_stores(stores: Sequence[FrameStore], lazy: bool = False,
+                  rows: Sequence[np.ndarray] | None = None) -> FrameStore:
     """One FrameStore of several, episode indices renumbered to follow one another (as ``load_frames`` numbers
     the episodes of several roots). ``lazy``: the images are joined by :class:`RowConcat` (for memory-mapped
-    caches), else copied into one array (pretraining indexes them at random)."""
-    if len(stores) == 1:
+    caches), else copied into one array (pretraining indexes them at random). ``rows``: a boolean mask per store,
+    keeping only those rows (copied field by field, so the peak memory is the stores plus the result); the
+    episodes are renumbered over the whole stores all the same."""
+    if len(stores) == 1 and rows is None:
         return stores[0]
+    offsets = np.cumsum([0] + [int(np.max(s.episode)) + 1 if len(s.episode) else 0 for s in stores[:-1]])
+    masks = [slice(None)] * len(stores) if rows is None else [np.asarray(m, bool) for m in rows]
     fields: dict[str, Any] = {}
     for name in ARRAY_FIELDS:
         parts = [getattr(s, name) for s in stores]
-        if name == "episode":
-            offsets = np.cumsum([0] + [int(np.max(p)) + 1 if len(p) else 0 for p in parts[:-1]])
-            fields[name] = np.concatenate([np.asarray(p) + o for p, o in zip(parts, offsets)])
-        elif name in LARGE_FIELDS and lazy:
+        if name in LARGE_FIELDS and lazy and rows is None:
             fields[name] = RowConcat(parts)
-        else:
-            fields[name] = np.concatenate([np.asarray(p) for p in parts])
-    return FrameStore(prompts=[p for s in stores for p in s.prompts], **fields)
+            continue
+        picked = [np.asarray(p)[m] for p, m in zip(parts, masks)]
+        fields[name] = np.concatenate([p + o for p, o in zip(picked, offsets)] if name == "episode" else picked)
+    prompts = [str(p) for s, m in zip(stores, masks) for p in np.asarray(s.prompts, dtype=object)[m]]
+    return FrameStore(prompts=prompts, **fields)
 
 
 def concat_tokens(tokens: Sequence[dict[str, torch.Tensor]]) -> dict[str, Any]:

@@ -237,15 +237,13 @@ def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path
         stores = [load_frames([root], config.horizon, progress=progress) for root in roots]
         pretrain_encoders(config, pretraining_frames(stores), encoders, steps=args.pretrain_steps,
                           progress=progress)
-        decoded = {i: s for i, s in enumerate(stores)}  # cached below without decoding them again
+        decoded = {str(root): s for root, s in zip(roots, stores)}  # cached below without decoding them again
         del stores
     probe = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
                                 us_size=config.us_size))  # builds both encoders whatever the preset
     load_encoders(probe, encoders)
-    index = {str(root): i for i, root in enumerate(roots)}
-
     def decode(root):
-        store = decoded.pop(index[str(root)], None)
+        store = decoded.pop(str(root), None)
         return store if store is not None else load_frames([root], config.horizon, progress=progress)
 
     return cached_frames(roots, config.horizon, encoders, encode=lambda s: cache_tokens(probe, s, progress=progress),
@@ -305,19 +303,18 @@ def pretraining_frames(stores):
     """The frames the encoders are pretrained on: those of the training subjects (``TRAINING_SUBJECTS``: 0-9 and
     the wider pool 20-99), never a validation (10-19) or held-out subject's, whichever datasets were given.
 
-    ``stores``: one ``vla.pretrain.FrameStore`` or several (one a data root, episodes renumbered one after the
-    other as ``vla.token_cache.concat_stores`` does); the kept rows are copied field by field, so the peak memory
-    is the stores plus the result, not a concatenation of the stores besides.
+    ``stores``: one ``vla.pretrain.FrameStore`` or several (one a data root), joined by
+    ``vla.token_cache.concat_stores`` keeping the training subjects' rows only (the peak memory is the stores plus
+    the result, not a concatenation of the stores besides).
 
     Raises:
         UsageError: the data hold no frame of a training subject.
     """
-    import dataclasses
-
     import numpy as np
 
     from scenarios.protocol.model import TRAINING_SUBJECTS, training_pool
     from vla.pretrain import FrameStore
+    from vla.token_cache import concat_stores
 
     stores = [stores] if isinstance(stores, FrameStore) else list(stores)
     masks = [np.isin(s.subjects, sorted(TRAINING_SUBJECTS)) for s in stores]
@@ -325,17 +322,7 @@ def pretraining_frames(stores):
         found = sorted({int(v) for s in stores for v in s.subjects})
         raise UsageError(f"the data hold no frame of a training subject ({training_pool()}) to pretrain the encoders "
                          f"on (subjects found: {found}); collect demonstrations with `forceu collect` first")
-    offsets = np.cumsum([0] + [int(np.max(s.episode)) + 1 if len(s.episode) else 0 for s in stores[:-1]])
-    kept = [(s, m, o) for s, m, o in zip(stores, masks, offsets) if m.any()]
-    fields = {}
-    for f in dataclasses.fields(FrameStore):
-        if f.name == "prompts":
-            fields[f.name] = [p for s, m, _ in kept for p, k in zip(s.prompts, m) if k]
-        elif f.name == "episode":
-            fields[f.name] = np.concatenate([np.asarray(s.episode)[m] + o for s, m, o in kept])
-        else:
-            fields[f.name] = np.concatenate([np.asarray(getattr(s, f.name))[m] for s, m, _ in kept])
-    return FrameStore(**fields)
+    return concat_stores(stores, rows=masks)
 
 
 class _Validator:
