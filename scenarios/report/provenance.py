@@ -14,11 +14,22 @@ PACKAGES = ("forceu-twin", "numpy", "scipy", "pybullet", "pin", "ruckig", "qpsol
             "ray", "matplotlib")
 
 
-@lru_cache(maxsize=1)
-def code_version() -> str:
-    """``git describe --always --dirty --tags`` of the source checkout, else ``forceu-twin <version>``."""
-    repo = Path(__file__).resolve().parents[1]
-    if (repo / ".git").exists():
+def source_root(start: Path | None = None) -> Path | None:
+    """The git work tree holding ``start`` (default: this package's source), found by walking up to a ``.git``;
+    None for an installed wheel."""
+    here = Path(start or __file__).resolve()
+    for folder in (here, *here.parents):
+        if (folder / ".git").exists():
+            return folder
+    return None
+
+
+@lru_cache(maxsize=8)
+def code_version(start: Path | None = None) -> str:
+    """``git describe --always --dirty --tags`` of the source checkout holding ``start`` (default: this package),
+    else ``forceu-twin <version>``."""
+    repo = source_root(start)
+    if repo is not None:
         try:
             out = subprocess.run(["git", "-C", str(repo), "describe", "--always", "--dirty", "--tags"],
                                  capture_output=True, text=True, timeout=10, check=True)
