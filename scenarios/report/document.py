@@ -8,21 +8,19 @@ What the files contain is described in ``docs/report.md``.
 from __future__ import annotations
 
 import json
-import shlex
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from scenarios.protocol import Scenario
-from scenarios.protocol.model import training_pool
 from scenarios.report import plots
 from scenarios.report.faults_section import faults_section
 from scenarios.report.paper_sections import paper_sections
-from scenarios.report.provenance import code_version, machine, package_versions
-from scenarios.report.render import Code, Image, Section, Table, Video, to_html, to_markdown
+from scenarios.report.render import Image, Section, Table, to_html, to_markdown
+from scenarios.report.sources_sections import (SEARCH_FIGURE, arm_privileges, provenance, provenance_section,
+                                                videos_section)
 from scenarios.report.stats import body_type_of, compute_metrics
 from scenarios.sweep.engine import Arm, arm_labels, make_jobs
 from scenarios.sweep.store import SweepError, SweepStore
@@ -30,7 +28,7 @@ from twin.io import atomic_write_json, json_safe
 
 REPORT_FORMAT = "forceu-report/1"
 FILES = {"success": "success_per_task.png", "timesteps": "timesteps_table.png", "force": "force_profile_task{task}.png",
-         "bmi": "per_bmi.png", "search": "search_paths.png"}
+         "bmi": "per_bmi.png", "search": SEARCH_FIGURE}
 
 
 @dataclass
@@ -121,24 +119,6 @@ def _shift_note(scenario: Scenario, records: list[dict], labels: list[str]) -> s
             f"that reached the plane sooner never saw it. Episodes that saw the shift: {', '.join(parts)}.")
 
 
-def _provenance(scenario: Scenario, records: list[dict], manifest: dict) -> dict[str, Any]:
-    subjects = {}
-    for plan in scenario.expand():
-        subjects[plan.subject] = plan.body_type
-    for r in records:  # the runner's own body type wins where it reports one
-        subjects[r["plan"]["subject"]] = body_type_of(r)
-    seeds = sorted({p.seed for p in scenario.expand()})
-    return {
-        "subjects": {str(k): v for k, v in sorted(subjects.items())},
-        "seeds": seeds, "seed_formula": "base_seed + 10000 * task + 1000 * body_index + trial",
-        "base_seed": scenario.base_seed,
-        "code_versions_of_records": sorted({r.get("code_version", "unknown") for r in records}),
-        "code_version_of_report": code_version(), "packages": package_versions(), "machine": machine(),
-        "episode_fn": manifest.get("episode_fn"), "episode_options": manifest.get("episode_options", {}),
-        "runs": manifest.get("runs", []), "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-
-
 class SweepData(NamedTuple):
     """What a report is made of: the sweep's manifest, protocol, arms, records and errors, and their metrics."""
 
@@ -191,7 +171,7 @@ def load_sweep(out_dir: str | Path, arms: list[Arm] | None = None, force_task: i
     tasks, bodies, conds = list(scenario.tasks), list(scenario.body_types), [c.name for c in scenario.conditions]
     return SweepData(Path(out_dir), manifest, scenario, arms, labels, records, errors, len(make_jobs(scenario, arms)),
                      tasks, bodies, conds, compute_metrics(records, labels, tasks, bodies, conds),
-                     _provenance(scenario, records, manifest), _force_task(scenario, force_task))
+                     provenance(scenario, records, manifest), _force_task(scenario, force_task))
 
 
 def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task: int | None = None) -> ReportFiles:
@@ -212,8 +192,8 @@ def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task:
     fault_section, comparison_data["faults"] = faults_section(d.records, d.labels, d.conds, d.scenario.name)
     if fault_section is not None:
         comparisons.insert(0, fault_section)
-    sections = [_protocol_section(d), *_result_sections(d, tables, force_png), *comparisons, *_videos_section(d),
-                _provenance_section(d)]
+    sections = [_protocol_section(d), *_result_sections(d, tables, force_png), *comparisons, *videos_section(d),
+                provenance_section(d)]
     title = f"forceu-twin comparison — protocol {d.scenario.name}"
     (d.root / "report.md").write_text(to_markdown(title, sections))
     (d.root / "report.html").write_text(to_html(title, sections, d.root))
@@ -346,105 +326,6 @@ def _result_sections(d: SweepData, t: Tables, force_png: str) -> list[Section]:
             f"{len(d.errors)} episodes raised instead of finishing; they are not counted above and are retried by "
             "`--resume`.", Table(["Episode", "Error"], [[e["key"], e["error"][:160]] for e in d.errors[:50]])]))
     return sections
-
-
-def _videos_section(d: SweepData) -> list[Section]:
-    """The recorded episode videos of the reported arms (``forceu compare --videos N``), if any."""
-    from scenarios.sweep.videos import VIDEO_DIR
-
-    by_id = {(r["arm"], r["episode_id"]): r for r in d.records}
-    blocks = []
-    for arm, label in zip(d.arms, d.labels):
-        for path in sorted((d.root / VIDEO_DIR / arm.slug).glob("*.mp4")):
-            record = by_id.get((label, path.stem))
-            outcome = "" if record is None else (" — success" if record["success"] else " — no success")
-            blocks.append(Video(str(path.relative_to(d.root)), f"{label}, episode {path.stem}{outcome}: side "
-                                "camera, B-mode, force in contact"))
-    if not blocks:
-        return []
-    figure = _search_path_figure(d)
-    return [Section("Episode videos", blocks)] + ([Section("Search paths (paper Fig. 5)", [
-        Image(figure.name, "Search path of each arm on the same episode over the body (torso frame, from above) "
-              "and its B-mode frames at steps 150, 200, 300")])] if figure else [])
-
-
-def _search_path_figure(d: SweepData) -> Path | None:
-    """Fig. 5 from the videos' traces of the first episode every reported arm has a video of."""
-    from scenarios.sweep.videos import VIDEO_DIR
-
-    ids = [{p.stem for p in (d.root / VIDEO_DIR / a.slug).glob("*.npz")} for a in d.arms]
-    common = sorted(set.intersection(*ids)) if ids else []
-    if not common:
-        return None
-    episode = common[0]
-    traces = {label: dict(np.load(d.root / VIDEO_DIR / a.slug / f"{episode}.npz"))
-              for a, label in zip(d.arms, d.labels)}
-    plan = next(r["plan"] for r in d.records if r["episode_id"] == episode)
-    target = None
-    try:
-        from twin.anatomy import make_subject, standard_plane
-
-        subject = make_subject(int(plan["subject"]), plan.get("body_type"))
-        target = tuple(standard_plane(subject, int(plan["task"])).T_torso_probe[:2, 3])
-    except (ImportError, KeyError, ValueError):
-        pass
-    return plots.plot_search_paths(d.root / FILES["search"], episode, traces, target, d.labels)
-
-
-def _provenance_section(d: SweepData) -> Section:
-    prov, scenario = d.prov, d.scenario
-    last_argv = next((r.get("argv") for r in reversed(prov["runs"]) if r.get("argv")), None)
-    subjects = ", ".join(f"{k} ({v})" for k, v in prov["subjects"].items())
-    seeds = prov["seeds"]
-    runs = "; ".join(f"{r['started']} {r['backend']} ×{r['workers']}: {r['ran']} episodes in {r.get('wall_s', 0):.0f} s"
-                     for r in prov["runs"])
-    return Section("Provenance", [
-        "- " + "\n- ".join([
-            f"Subjects: {subjects} (held-out: {'yes' if scenario.held_out else 'no'}; {training_pool('–')} train "
-            "the policies).",
-            f"Seeds: {len(seeds)} per policy, {seeds[0]}–{seeds[-1]} (`{prov['seed_formula']}`, base_seed "
-            f"{scenario.base_seed}); each episode's seed is in metrics.json and its record.",
-            f"Code: {', '.join(prov['code_versions_of_records']) or 'no records'} (records); "
-            f"{prov['code_version_of_report']} (this report).",
-            "Packages: " + ", ".join(f"{k} {v}" for k, v in prov["packages"].items()) + ".",
-            f"Machine: {prov['machine']['platform']}, {prov['machine']['cpu_count']} CPUs; episode function "
-            f"`{prov['episode_fn']}`; runs: " + runs + ".",
-            "Policies: " + "; ".join(f"{label} = `{a.policy}` on the {a.controller} controller"
-                                     for a, label in zip(d.arms, d.labels))
-            + ".",
-        ]),
-        _privileges_paragraph(d),
-        *([f"Command: `{shlex.join(['forceu', *last_argv])}`"] if last_argv else []),
-        "The protocol (pass this file to `--protocol` to rebuild it):",
-        Code(json.dumps(scenario.to_dict(), indent=2), "json")])
-
-
-def arm_privileges(d: SweepData) -> dict[str, list[str] | None]:
-    """What each arm observed beyond the public observation, as its episodes' records say (None: not recorded,
-    a sweep from before privileges were recorded)."""
-    out: dict[str, list[str] | None] = {}
-    for label in d.labels:
-        seen = [r["metrics"].get("privileges") for r in d.records if r["arm"] == label]
-        known = [tuple(p) for p in seen if p is not None]
-        out[label] = sorted({name for p in known for name in p}) if known else None
-    return out
-
-
-def _privileges_paragraph(d: SweepData) -> str:
-    from controllers.scanners.privileges import PRIVILEGES
-
-    privileges = arm_privileges(d)
-    parts = []
-    for label, names in privileges.items():
-        parts.append(f"{label}: " + ("not recorded" if names is None else ", ".join(names) if names
-                                     else "nothing (the public observation only)"))
-    used = sorted({n for names in privileges.values() if names for n in names})
-    meaning = "; ".join(f"*{n}* = {PRIVILEGES.get(n, n)}" for n in used)
-    return ("What each arm observed beyond the public observation (B-mode, cameras, state, force, prompt): "
-            + "; ".join(parts) + "." + (f" ({meaning}.)" if meaning else "") +
-            " An arm with a perfect segmentation or registration sees what no real system does, so its results "
-            "bound what perception could give; compare it with its `?perception=learned` variant (image-based "
-            "segmentation, registration error) and with the learned policies, which observe nothing more.")
 
 
 def _write_metrics_json(d: SweepData, example_id: str | None, comparisons: dict) -> dict:
