@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import random
 import re
 import sys
@@ -21,6 +22,7 @@ import time
 import traceback
 import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from functools import partial
 from typing import Any, Callable, Iterator
 
@@ -264,6 +266,46 @@ class SweepSummary:
         return self.already_done + len(self.ran) == self.total
 
 
+def arm_fingerprint(policy: str) -> str | None:
+    """What a ``vla:`` arm's episodes are made with: a digest of its checkpoint folder's files (weights, config,
+    normalisation, training state). The arm's record folder is named after the path, so without it a sweep resumed
+    after the checkpoint there was replaced would mix two models under one label. None for other policies and for
+    a path that does not resolve (its episodes report that error)."""
+    if not policy.startswith("vla:"):
+        return None
+    from vla.checkpoint import resolve_checkpoint
+
+    try:
+        folder = resolve_checkpoint(policy[4:].split("?", 1)[0])
+    except ForceuError:
+        return None
+    digest = hashlib.sha256()
+    for path in sorted(p for p in Path(folder).iterdir() if p.is_file()):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _check_fingerprints(root, manifest: dict, arms: list[Arm]) -> None:
+    """Refuse to resume an arm whose checkpoint changed since its records were made; note each arm's fingerprint
+    (an arm of a manifest from before fingerprints gets the current one: its earlier records cannot be checked).
+
+    Raises:
+        SweepError: names the arm, both fingerprints and what to do.
+    """
+    now = {a.slug: arm_fingerprint(a.policy) for a in arms}
+    for entry in manifest["arms"]:
+        fingerprint, recorded = now.get(entry["slug"]), entry.get("fingerprint")
+        if recorded and fingerprint and recorded != fingerprint:
+            raise SweepError(f"{root}: arm {entry['label']!r} was recorded with checkpoint {recorded}, but "
+                             f"{entry['policy'][4:]} now holds {fingerprint} (another model); choose another --out, "
+                             f"or move its records ({entry['slug']}/) away to run it again")
+        if fingerprint and not recorded and entry["slug"] in now:
+            entry["fingerprint"] = fingerprint
+    known = {a["slug"] for a in manifest["arms"]}
+    manifest["arms"] += [{**a.to_dict(), **({"fingerprint": now[a.slug]} if now[a.slug] else {})}
+                         for a in arms if a.slug not in known]
+
+
 def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str | EpisodeFn = DEFAULT_EPISODE_FN,
               episode_options: dict[str, Any] | None = None, workers: int = 1, backend: str = "local",
               address: str | None = None, resume: bool = False, progress: bool = True,
@@ -298,8 +340,7 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
     try:
         store.remove_stale_temp_files()
         manifest = store.check_compatible(scenario.to_dict(), fn_name, options, resume)
-        known = {a["slug"] for a in manifest["arms"]}
-        manifest["arms"] += [a.to_dict() for a in arms if a.slug not in known]
+        _check_fingerprints(out_dir, manifest, arms)
         run_entry = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version(),
                      "backend": backend, "address": address, "workers": workers, "argv": argv, "ran": 0,
                      "errors": 0, "interrupted": False, "finished": None}

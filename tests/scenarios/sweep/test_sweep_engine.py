@@ -162,3 +162,29 @@ def test_arm_folders_are_unique_and_filesystem_safe():
     slugs = [a.slug for a in arms]
     assert len(set(slugs)) == 4 and all("/" not in s and ":" not in s for s in slugs)
     assert arms[2].label == "vla:forceu-vla" and arms[3].label == "vla:forceu-vla [hybrid]"
+
+
+def test_resume_refuses_an_arm_whose_checkpoint_changed(tmp_path):
+    """A ``vla:`` arm's records are named after the checkpoint's path; replacing the model there must not mix two
+    models under one label when the sweep is resumed."""
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text("{}")
+    (ckpt / "model.safetensors").write_bytes(b"weights of model A")
+    arm = Arm(f"vla:{ckpt}", "position")
+    scenario = get_scenario("quick", tasks=[1], trials_per_body_type=1)
+    out = tmp_path / "sweep"
+    run_sweep(out, scenario, [arm], episode_fn=SYNTHETIC, progress=False)
+    recorded = json.loads((out / "sweep.json").read_text())["arms"][0]["fingerprint"]
+    assert len(recorded) == 16
+    assert run_sweep(out, scenario, [arm], episode_fn=SYNTHETIC, resume=True, progress=False).ran == []
+    (ckpt / "model.safetensors").write_bytes(b"weights of model B")
+    with pytest.raises(SweepError, match="another model") as err:
+        run_sweep(out, scenario, [arm], episode_fn=SYNTHETIC, resume=True, progress=False)
+    assert arm.slug in str(err.value) and recorded in str(err.value)
+    # a manifest from before fingerprints: the current checkpoint's is noted at the next resume
+    manifest = json.loads((out / "sweep.json").read_text())
+    del manifest["arms"][0]["fingerprint"]
+    (out / "sweep.json").write_text(json.dumps(manifest))
+    run_sweep(out, scenario, [arm], episode_fn=SYNTHETIC, resume=True, progress=False)
+    assert json.loads((out / "sweep.json").read_text())["arms"][0]["fingerprint"] not in (None, recorded)
