@@ -138,24 +138,33 @@ def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
 DEFAULT_CONTROLLER = "position"  # the paper's VLAs command motion on position control
 
 
-def checkpoint_config_json(path: str) -> dict[str, Any]:
-    """The config.json of a checkpoint folder, or of the latest checkpoint of a run folder (no torch import)."""
+def checkpoint_folder(path: str):
+    """The checkpoint folder a ``vla:`` path names: the folder itself when it holds config.json, else the latest
+    checkpoint of a run folder (no torch import).
+
+    Raises:
+        PolicyLoadError: no checkpoint there (names where it looked).
+    """
     from pathlib import Path
 
     root = Path(path)
-    candidates = [root / "config.json"]
     steps = sorted((p for p in (root / "checkpoints").glob("*") if p.name.isdigit()), key=lambda p: int(p.name)) \
         if (root / "checkpoints").is_dir() else []
-    candidates += [p / "config.json" for p in reversed(steps)]
-    for candidate in candidates:
-        if candidate.is_file():
-            try:
-                data = json.loads(candidate.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise PolicyLoadError(f"policy 'vla:{path}': {candidate} is not readable JSON ({exc})") from exc
-            return data if isinstance(data, dict) else {}
+    for folder in (root, *reversed(steps)):
+        if (folder / "config.json").is_file():
+            return folder
     raise PolicyLoadError(f"policy 'vla:{path}': no checkpoint there (looked for config.json in {root} and in "
                           f"{root / 'checkpoints'}/<step>/)")
+
+
+def checkpoint_config_json(path: str) -> dict[str, Any]:
+    """The config.json of a checkpoint folder, or of the latest checkpoint of a run folder (no torch import)."""
+    candidate = checkpoint_folder(path) / "config.json"
+    try:
+        data = json.loads(candidate.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PolicyLoadError(f"policy 'vla:{path}': {candidate} is not readable JSON ({exc})") from exc
+    return data if isinstance(data, dict) else {}
 
 
 def default_controller(policy: Any) -> str:

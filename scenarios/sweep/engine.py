@@ -22,7 +22,6 @@ import time
 import traceback
 import zlib
 from dataclasses import dataclass, field
-from pathlib import Path
 from functools import partial
 from typing import Any, Callable, Iterator
 
@@ -270,17 +269,18 @@ def arm_fingerprint(policy: str) -> str | None:
     """What a ``vla:`` arm's episodes are made with: a digest of its checkpoint folder's files (weights, config,
     normalisation, training state). The arm's record folder is named after the path, so without it a sweep resumed
     after the checkpoint there was replaced would mix two models under one label. None for other policies and for
-    a path that does not resolve (its episodes report that error)."""
-    if not policy.startswith("vla:"):
-        return None
-    from vla.checkpoint import resolve_checkpoint
+    a name that does not resolve (its episodes report that error). Reads files only (no torch import)."""
+    from scenarios.policies.registry import checkpoint_folder, split_name
 
     try:
-        folder = resolve_checkpoint(policy[4:].split("?", 1)[0])
+        target, _ = split_name(policy)
+        if not target.startswith("vla:"):
+            return None
+        folder = checkpoint_folder(target[len("vla:"):])
     except ForceuError:
         return None
     digest = hashlib.sha256()
-    for path in sorted(p for p in Path(folder).iterdir() if p.is_file()):
+    for path in sorted(p for p in folder.iterdir() if p.is_file()):
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()[:16]
 
@@ -299,7 +299,7 @@ def _check_fingerprints(root, manifest: dict, arms: list[Arm]) -> None:
             raise SweepError(f"{root}: arm {entry['label']!r} was recorded with checkpoint {recorded}, but "
                              f"{entry['policy'][4:]} now holds {fingerprint} (another model); choose another --out, "
                              f"or move its records ({entry['slug']}/) away to run it again")
-        if fingerprint and not recorded and entry["slug"] in now:
+        if fingerprint and not recorded:
             entry["fingerprint"] = fingerprint
     known = {a["slug"] for a in manifest["arms"]}
     manifest["arms"] += [{**a.to_dict(), **({"fingerprint": now[a.slug]} if now[a.slug] else {})}
