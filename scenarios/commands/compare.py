@@ -73,6 +73,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true",
                         help="print the protocol's episodes and policies, run nothing")
     parser.add_argument("--force-task", type=int, metavar="T", help="task of the force-profile figure (default 2)")
+    parser.add_argument("--reference", metavar="POLICY",
+                        help="the paired comparisons' reference arm, as named in --policies or by its report label "
+                             "(default: the first forceu-vla arm, else the first arm)")
     parser.add_argument("--videos", type=int, default=0, metavar="N",
                         help="record MP4s (side camera, B-mode, force) of N episodes per policy, starting with the "
                         "force figure's; the report embeds them (default 0)")
@@ -202,6 +205,20 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
     check_ray_address(args.address)
 
 
+def _check_reference(reference: str | None, arms) -> None:
+    """Refuse a ``--reference`` that is none of the arms before any episode runs."""
+    from scenarios.report.paper_sections import reference_arm
+    from scenarios.sweep.engine import arm_labels
+    from twin.errors import ForceuError
+
+    if reference is None:
+        return
+    try:
+        reference_arm(arm_labels(arms), {}, reference, [a.policy for a in arms])
+    except ForceuError as exc:
+        raise CompareError(str(exc)) from None
+
+
 def _check_runner(episode_fn: str) -> None:
     from scenarios.sweep.engine import DEFAULT_EPISODE_FN
 
@@ -220,7 +237,7 @@ def _with_videos(args: argparse.Namespace, scenario, arms, files):
     ids = choose_episodes(records, [a.slug for a in arms], files.data.get("force_example_episode"), args.videos)
     print(f"recording {len(ids) * len(arms)} episode videos ...", file=sys.stderr)
     record_videos(args.out, scenario, arms, ids, workers=args.workers)
-    return write_report(args.out, arms, args.force_task)
+    return write_report(args.out, arms, args.force_task, args.reference)
 
 
 def _report_only(args: argparse.Namespace) -> int:
@@ -235,7 +252,7 @@ def _report_only(args: argparse.Namespace) -> int:
     if manifest is None:
         raise SweepError(f"{args.out} holds no sweep (no sweep.json) to report on")
     arms = resolve_arms(args.policies, args.controller) if args.policies else None
-    files = write_report(args.out, arms, args.force_task)
+    files = write_report(args.out, arms, args.force_task, args.reference)
     print(f"report: {files.markdown}, {files.html}, {files.metrics}")
     return 0
 
@@ -256,6 +273,7 @@ def main(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.protocol, **_parse_pairs(args.overrides, "--set"))
     check_inputs(args, scenario)
     arms = resolve_arms(args.policies, args.controller, args.checkpoints)
+    _check_reference(args.reference, arms)
     options = _parse_pairs(args.episode_option, "--episode-option")
     if args.dry_run:
         plans = scenario.expand()
@@ -271,7 +289,7 @@ def main(args: argparse.Namespace) -> int:
     summary = run_sweep(args.out, scenario, arms, episode_fn=args.episode_fn, episode_options=options,
                         workers=args.workers, backend=args.backend, address=args.address, resume=args.resume,
                         progress=not args.no_progress and not args.json, argv=sys.argv[1:])
-    files = write_report(args.out, arms, args.force_task)
+    files = write_report(args.out, arms, args.force_task, args.reference)
     if args.videos > 0 and not summary.interrupted:
         files = _with_videos(args, scenario, arms, files)
     metrics = files.data

@@ -17,7 +17,7 @@ import numpy as np
 from scenarios.protocol import Scenario
 from scenarios.report import plots
 from scenarios.report.faults_section import faults_section
-from scenarios.report.paper_sections import paper_sections
+from scenarios.report.paper_sections import paper_sections, reference_arm
 from scenarios.report.render import Image, Section, Table, to_html, to_markdown
 from scenarios.report.sources_sections import (SEARCH_FIGURE, arm_privileges, provenance, provenance_section,
                                                 videos_section)
@@ -174,21 +174,27 @@ def load_sweep(out_dir: str | Path, arms: list[Arm] | None = None, force_task: i
                      provenance(scenario, records, manifest), _force_task(scenario, force_task))
 
 
-def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task: int | None = None) -> ReportFiles:
+def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task: int | None = None,
+                 reference: str | None = None) -> ReportFiles:
     """Compute the metrics of a sweep directory and write the report files into it.
 
     Args:
         out_dir: a directory written by ``scenarios.sweep.run_sweep``.
         arms: the arms to report, in order (default: every arm of the manifest).
         force_task: task of the force-profile figure (default 2, as the paper's Fig. 6).
+        reference: the paired comparisons' reference arm, by report label or policy name (default: the first
+            forceu-vla arm, else the first arm).
 
     Raises:
         SweepError: not a sweep directory, or ``force_task`` not in the protocol.
+        ForceuError: ``reference`` is none of the arms (raised before any file is written).
     """
     d = load_sweep(out_dir, arms, force_task)
+    if len(d.labels) >= 2:
+        reference_arm(d.labels, {}, reference, [a.policy for a in d.arms])  # a wrong name fails before writing
     tables = _tables(d)
     images, example_id, force_png = _figures(d, tables)
-    comparisons, comparison_data = paper_sections(d)
+    comparisons, comparison_data = paper_sections(d, reference)
     fault_section, comparison_data["faults"] = faults_section(d.records, d.labels, d.conds, d.scenario.name)
     if fault_section is not None:
         comparisons.insert(0, fault_section)

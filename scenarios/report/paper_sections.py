@@ -46,14 +46,27 @@ def _interval(iv, spec: str = ".1f", scale: float = 1.0) -> str:
     return f"{_fmt(iv.value, spec, scale)} [{_fmt(iv.low, spec, scale)}, {_fmt(iv.high, spec, scale)}] (n={iv.n})"
 
 
-def reference_arm(labels: list[str], presets: dict[str, str | None]) -> str:
-    """The arm the others are compared with: the first forceu-vla arm, else the first arm."""
-    return next((a for a in labels if presets.get(a) == "forceu-vla"), labels[0])
+def reference_arm(labels: list[str], presets: dict[str, str | None], reference: str | None = None,
+                  policies: list[str] | None = None) -> str:
+    """The arm the others are compared with: ``reference`` (an arm's report label or its policy name, as given to
+    ``--policies``) when given, else the first forceu-vla arm, else the first arm.
+
+    Raises:
+        ForceuError: ``reference`` is none of the arms.
+    """
+    if reference is None:
+        return next((a for a in labels if presets.get(a) == "forceu-vla"), labels[0])
+    for i, label in enumerate(labels):
+        if reference == label or (policies is not None and reference == policies[i]):
+            return label
+    options = ", ".join(dict.fromkeys([*labels, *(policies or ())]))
+    raise ForceuError(f"--reference {reference!r} is not an arm of this comparison; choose one of: {options}")
 
 
-def paired_section(records: list[dict], labels: list[str], presets: dict[str, str | None]) -> tuple[Section, list]:
-    """Every arm against the reference arm, episode by episode (arms by their report labels)."""
-    ref = reference_arm(labels, presets)
+def paired_section(records: list[dict], labels: list[str], presets: dict[str, str | None],
+                   reference: str | None = None, policies: list[str] | None = None) -> tuple[Section, list]:
+    """Every arm against the reference arm (``reference_arm``), episode by episode (arms by their report labels)."""
+    ref = reference_arm(labels, presets, reference, policies)
     comparisons = [compare_pair(records, a, ref) for a in labels if a != ref]
     rows = [[c.a, str(c.episodes), _fmt(c.success_pts, "+.1f"), f"{c.a_only} / {c.b_only}",
              _fmt(c.mcnemar_p, ".3g"), _interval(c.timesteps_rel, "+.1f", 100.0), _interval(c.peak_force_n, "+.1f"),
@@ -154,14 +167,17 @@ def _force_claims(by_preset: dict[str, str], metrics: dict) -> list[list[str]]:
     return rows
 
 
-def paper_sections(d) -> tuple[list[Section], dict[str, Any]]:
-    """The sections comparing arms with each other and with the paper, and what metrics.json keeps of them."""
+def paper_sections(d, reference: str | None = None) -> tuple[list[Section], dict[str, Any]]:
+    """The sections comparing arms with each other and with the paper, and what metrics.json keeps of them;
+    ``reference`` picks the paired comparisons' reference arm (``reference_arm``)."""
     presets = {label: arm_preset(a.policy) for a, label in zip(d.arms, d.labels)}
     sections, data = [], {"presets": presets}
     if len(d.labels) >= 2:
-        section, comparisons = paired_section(d.records, d.labels, presets)
+        policies = [a.policy for a in d.arms]
+        section, comparisons = paired_section(d.records, d.labels, presets, reference, policies)
         sections.append(section)
         data["paired"] = [as_dict(c) for c in comparisons]
+        data["paired_reference"] = reference_arm(d.labels, presets, reference, policies)
     ablation = ablation_section(d, presets)
     if ablation is not None:
         sections.append(ablation)

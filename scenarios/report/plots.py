@@ -252,7 +252,9 @@ def plot_search_paths(path: Path, episode_id: str, traces: dict[str, dict], targ
             sub.imshow(image, cmap="gray", vmin=0, vmax=255, aspect="auto")
             sub.set_xticks([])
             sub.set_yticks([])
-            sub.set_title(f"{arm}: {label}" if col == 0 else label, fontsize=7, color=colors[arm])
+            sub.set_title(label, fontsize=7, color=colors[arm])
+            if col == 0:  # the arm names its row at the side: in a title it ran into the next panel's
+                sub.set_ylabel(arm.replace(":", ":\n", 1), fontsize=7, color=colors[arm])
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -57,3 +57,26 @@ def test_the_report_of_a_preset_sweep_has_the_paper_sections(tmp_path, monkeypat
     data = files.data["comparisons"]
     assert data["presets"]["vla:forceu-vla"] == "forceu-vla" and len(data["paired"]) == 2
     assert {c["arm"] for c in data["claims"]} == {"vla:forceu-vla"}
+
+
+def test_reference_picks_the_paired_reference_and_a_wrong_one_is_refused_before_any_episode(tmp_path, capsys):
+    from scenarios.cli import main
+
+    common = ["--episode-fn", "scenarios.sweep.synthetic:synthetic_episode", "--no-progress", "--workers", "1",
+              "--set", "trials_per_body_type=1", "--set", "tasks=[2]", "--policies", "hybrid", "admittance",
+              "expert"]
+    out = tmp_path / "out"
+    assert main(["compare", "--out", str(out), *common, "--reference", "nonsense"]) == 2
+    err = capsys.readouterr().err
+    assert "--reference 'nonsense' is not an arm" in err and "hybrid" in err and "admittance" in err, err
+    assert not (out / "episodes").exists()  # refused before the sweep ran
+    assert main(["compare", "--out", str(out), *common, "--reference", "admittance"]) == 0
+    text = (out / "report.md").read_text()
+    assert "Paired comparisons (against admittance)" in text
+    metrics = __import__("json").loads((out / "metrics.json").read_text())
+    assert metrics["comparisons"]["paired_reference"] == "admittance"
+    assert {c["b"] for c in metrics["comparisons"]["paired"]} == {"admittance"}
+    assert main(["compare", "--out", str(out), *common, "--report-only"]) == 0  # the default: the first arm
+    assert "Paired comparisons (against hybrid)" in (out / "report.md").read_text()
+    assert main(["compare", "--out", str(out), *common, "--report-only", "--reference", "missing"]) == 2
+    assert "Paired comparisons (against hybrid)" in (out / "report.md").read_text()  # nothing overwritten
