@@ -45,12 +45,36 @@ def record_video(item: tuple[str, EpisodeJob]) -> dict[str, Any]:
 
 
 def choose_episodes(records: list[dict], slugs: list[str], first: str | None, n: int) -> list[str]:
-    """``n`` episode ids every arm (by record folder) recorded, starting with ``first`` (the force figure's
-    example) if given."""
+    """``n`` episode ids every arm (by record folder) recorded: ``first`` (the force figure's example) if given,
+    then the episodes the arms disagree on (some solved it, some not), then the rest; within each group the tasks
+    take turns (task 1, 2, ... then again), so that a few videos show different tasks and what tells the arms
+    apart rather than the first trials of task 1."""
     per_arm = [{r["episode_id"] for r in records if r["key"].split("/", 1)[0] == s} for s in slugs]
     common = sorted(set.intersection(*per_arm)) if per_arm else []
-    ordered = ([first] if first in common else []) + [e for e in common if e != first]
+    task: dict[str, int] = {}
+    outcomes: dict[str, set] = {}
+    for r in records:
+        if r["key"].split("/", 1)[0] in slugs:
+            task.setdefault(r["episode_id"], int((r.get("plan") or {}).get("task") or 0))
+            outcomes.setdefault(r["episode_id"], set()).add(bool(r.get("success")))
+    rest = [e for e in common if e != first]
+    disagree = [e for e in rest if len(outcomes.get(e, ())) > 1]
+    agree = [e for e in rest if len(outcomes.get(e, ())) <= 1]
+    ordered = ([first] if first in common else []) + _tasks_in_turn(disagree, task) + _tasks_in_turn(agree, task)
     return ordered[:max(n, 0)]
+
+
+def _tasks_in_turn(episode_ids: list[str], task: dict[str, int]) -> list[str]:
+    """``episode_ids`` reordered so that the tasks take turns, each task's episodes in their given order."""
+    queues: dict[int, list[str]] = {}
+    for e in episode_ids:
+        queues.setdefault(task.get(e, 0), []).append(e)
+    out: list[str] = []
+    while any(queues.values()):
+        for t in sorted(queues):
+            if queues[t]:
+                out.append(queues[t].pop(0))
+    return out
 
 
 def record_videos(root: str | Path, scenario, arms: list, episode_ids: list[str], workers: int = 1) -> list[dict]:
