@@ -29,7 +29,8 @@ class Image:
 
 @dataclass
 class Video:
-    """An MP4 beside the report (``file`` relative to the output directory), embedded in the HTML."""
+    """An MP4 beside the report (``file`` relative to the output directory), embedded in the HTML or linked
+    (``to_html``'s ``inline_video_bytes``)."""
 
     file: str
     alt: str
@@ -97,8 +98,17 @@ font-size:.85em}blockquote{border-left:4px solid #e0a000;background:#fff8e6;marg
 """
 
 
-def to_html(title: str, sections: list[Section], image_dir: Path) -> str:
-    """One HTML file with every image embedded (``image_dir`` holds the PNGs)."""
+INLINE_VIDEO_BYTES = 4 * 2 ** 20  # videos embedded in the HTML up to this total; the others are linked files
+
+
+def to_html(title: str, sections: list[Section], image_dir: Path, inline_video_bytes: int = INLINE_VIDEO_BYTES) -> str:
+    """One HTML file with every image embedded (``image_dir`` holds the PNGs and videos).
+
+    Videos are embedded in order while their total stays within ``inline_video_bytes`` (the report stays one
+    file for a few videos); later ones play from their file beside the report (``src`` relative to it), so a sweep
+    with many long videos does not make a report of tens of megabytes that repeats them.
+    """
+    inlined = 0
     out = ["<!DOCTYPE html>", "<html lang=\"en\"><head><meta charset=\"utf-8\">",
            f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>", f"<h1>{html.escape(title)}</h1>"]
     for section in sections:
@@ -124,10 +134,15 @@ def to_html(title: str, sections: list[Section], image_dir: Path) -> str:
                 out.append(f"<figure><img alt=\"{html.escape(block.alt)}\" src=\"data:image/png;base64,{data}\">"
                            f"<figcaption>{_inline(block.alt)}</figcaption></figure>")
             elif isinstance(block, Video):
-                data = base64.b64encode((image_dir / block.file).read_bytes()).decode("ascii")
-                out.append(f"<figure><video controls muted playsinline width=\"960\" src=\"data:video/mp4;base64,"
-                           f"{data}\"></video><figcaption>{_inline(block.alt)} (<a href=\"{html.escape(block.file)}\">"
-                           "file</a>)</figcaption></figure>")
+                raw = (image_dir / block.file).read_bytes()
+                if inlined + len(raw) <= inline_video_bytes:
+                    inlined += len(raw)
+                    src = "data:video/mp4;base64," + base64.b64encode(raw).decode("ascii")
+                else:
+                    src = html.escape(block.file)
+                out.append(f"<figure><video controls muted playsinline width=\"960\" src=\"{src}\"></video>"
+                           f"<figcaption>{_inline(block.alt)} (<a href=\"{html.escape(block.file)}\">file</a>)"
+                           "</figcaption></figure>")
             elif isinstance(block, Code):
                 out.append(f"<pre>{html.escape(block.text)}</pre>")
     out.append("</body></html>")
