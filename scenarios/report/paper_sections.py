@@ -121,11 +121,12 @@ def _verdict(estimate: float | None, paper: float, p: float | None, interval=Non
     return "not reproduced"
 
 
-def claims_section(records: list[dict], labels: list[str], presets: dict[str, str | None], metrics: dict) -> tuple[
-        Section | None, list[dict]]:
-    """The paper's claims that the sweep's arms can test, each with the twin's paired estimate and a verdict."""
+def claims_section(records: list[dict], labels: list[str], presets: dict[str, str | None], metrics: dict,
+                   reference: str | None = None) -> tuple[Section | None, list[dict]]:
+    """The paper's claims that the sweep's arms can test, each with the twin's paired estimate and a verdict; a
+    preset's claims use the first arm of that preset, the ``reference`` arm (a report label) first."""
     by_preset: dict[str, str] = {}
-    for a in labels:
+    for a in ([reference] if reference in labels else []) + labels:
         if presets.get(a) and presets[a] not in by_preset:
             by_preset[presets[a]] = a
     out, rows = [], []
@@ -181,7 +182,8 @@ def paper_sections(d, reference: str | None = None) -> tuple[list[Section], dict
     ablation = ablation_section(d, presets)
     if ablation is not None:
         sections.append(ablation)
-    claims, data["claims"] = claims_section(d.records, d.labels, presets, d.metrics)
+    ref = data.get("paired_reference")
+    claims, data["claims"] = claims_section(d.records, d.labels, presets, d.metrics, ref)
     if claims is not None:
         sections.append(claims)
     return sections, data

@@ -80,3 +80,20 @@ def test_reference_picks_the_paired_reference_and_a_wrong_one_is_refused_before_
     assert "Paired comparisons (against hybrid)" in (out / "report.md").read_text()
     assert main(["compare", "--out", str(out), *common, "--report-only", "--reference", "missing"]) == 2
     assert "Paired comparisons (against hybrid)" in (out / "report.md").read_text()  # nothing overwritten
+
+
+def test_the_claims_use_the_reference_arm_of_its_preset(tmp_path, monkeypatch):
+    monkeypatch.chdir(Path(__file__).resolve().parents[3])  # the shipped checkpoints' config.json name the presets
+    from scenarios.protocol import get_scenario
+    from scenarios.report.document import write_report
+    from scenarios.sweep.engine import Arm, run_sweep
+
+    scenario = get_scenario("quick", trials_per_body_type=1, tasks=[2])
+    arms = [Arm("vla:checkpoints/pi0.5", "position"), Arm("vla:checkpoints/forceu-vla", "position"),
+            Arm("vla:checkpoints/forceu-vla+pool-dagger", "position")]
+    run_sweep(tmp_path, scenario, arms, episode_fn="scenarios.sweep.synthetic:synthetic_episode", progress=False)
+    default = write_report(tmp_path, arms).data["comparisons"]
+    assert {c["arm"] for c in default["claims"]} == {"vla:forceu-vla"}  # the first forceu-vla arm
+    chosen = write_report(tmp_path, arms, reference="vla:checkpoints/forceu-vla+pool-dagger").data["comparisons"]
+    assert chosen["paired_reference"] == "vla:forceu-vla+pool-dagger"
+    assert {c["arm"] for c in chosen["claims"]} == {"vla:forceu-vla+pool-dagger"}
