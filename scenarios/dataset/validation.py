@@ -23,8 +23,9 @@ LAYOUTS = ("crossed", "paired")
 def validation_episodes(n: int, layout: str = "crossed") -> list[Any]:
     """The first ``n`` validation EpisodeSpecs: subjects, tasks, directions and lying positions interleaved.
 
-    ``layout`` ``"crossed"`` (the default since 2026-12-21): episode i scans task 1 + i mod 5 on subject (3i + i div 10) mod 10, so the first 50
-    episodes cover every (task, subject) pair of the 10 validation subjects once, 100 twice. ``"paired"`` (the
+    ``layout`` ``"crossed"`` (the default since 2026-12-21): episode i scans task 1 + i mod 5 on subject
+    (3i + i div 10) mod 10, so the first 50 episodes cover every (task, subject) pair of the 10 validation subjects
+    once, 100 twice. ``"paired"`` (the
     layout until 2026-12-21): subject 3i mod 10, which ties each task to two subjects (task 5 is only ever scanned
     on subjects 12 and 17), however many episodes are run.
 
