@@ -1,6 +1,6 @@
 """Closed-loop validation of a learned policy on the validation subjects (DESIGN §8: ids 10-19).
 
-Validation subjects are disjoint from the training pool (0-9) and from every evaluation protocol's subjects
+Validation subjects are disjoint from the training pool (0-9 and 20-99) and from every evaluation protocol's subjects
 (101-103), so choosing a checkpoint by its validation success does not tune anything on held-out subjects.
 The episodes are a fixed function of their index (subject, task, start direction, lying position), so every
 checkpoint of a run is scored on the same episodes.
