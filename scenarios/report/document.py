@@ -17,7 +17,7 @@ import numpy as np
 from scenarios.protocol import Scenario
 from scenarios.report import plots
 from scenarios.report.faults_section import faults_section
-from scenarios.report.paper_sections import paper_sections, reference_arm
+from scenarios.report.paper_sections import paper_sections
 from scenarios.report.render import Image, Section, Table, to_html, to_markdown
 from scenarios.report.sources_sections import (SEARCH_FIGURE, arm_privileges, provenance, provenance_section,
                                                 videos_section)
@@ -190,11 +190,9 @@ def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task:
         ForceuError: ``reference`` is none of the arms (raised before any file is written).
     """
     d = load_sweep(out_dir, arms, force_task)
-    if len(d.labels) >= 2:
-        reference_arm(d.labels, {}, reference, [a.policy for a in d.arms])  # a wrong name fails before writing
+    comparisons, comparison_data = paper_sections(d, reference)  # before any file: a wrong reference writes none
     tables = _tables(d)
     images, example_id, force_png = _figures(d, tables)
-    comparisons, comparison_data = paper_sections(d, reference)
     fault_section, comparison_data["faults"] = faults_section(d.records, d.labels, d.conds, d.scenario.name)
     if fault_section is not None:
         comparisons.insert(0, fault_section)

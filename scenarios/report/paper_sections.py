@@ -63,10 +63,8 @@ def reference_arm(labels: list[str], presets: dict[str, str | None], reference: 
     raise ForceuError(f"--reference {reference!r} is not an arm of this comparison; choose one of: {options}")
 
 
-def paired_section(records: list[dict], labels: list[str], presets: dict[str, str | None],
-                   reference: str | None = None, policies: list[str] | None = None) -> tuple[Section, list]:
-    """Every arm against the reference arm (``reference_arm``), episode by episode (arms by their report labels)."""
-    ref = reference_arm(labels, presets, reference, policies)
+def paired_section(records: list[dict], labels: list[str], ref: str) -> tuple[Section, list]:
+    """Every arm against the reference arm ``ref`` (a report label, ``reference_arm``), episode by episode."""
     comparisons = [compare_pair(records, a, ref) for a in labels if a != ref]
     rows = [[c.a, str(c.episodes), _fmt(c.success_pts, "+.1f"), f"{c.a_only} / {c.b_only}",
              _fmt(c.mcnemar_p, ".3g"), _interval(c.timesteps_rel, "+.1f", 100.0), _interval(c.peak_force_n, "+.1f"),
@@ -170,15 +168,19 @@ def _force_claims(by_preset: dict[str, str], metrics: dict) -> list[list[str]]:
 
 def paper_sections(d, reference: str | None = None) -> tuple[list[Section], dict[str, Any]]:
     """The sections comparing arms with each other and with the paper, and what metrics.json keeps of them;
-    ``reference`` picks the paired comparisons' reference arm (``reference_arm``)."""
+    ``reference`` picks the paired comparisons' reference arm (``reference_arm``).
+
+    Raises:
+        ForceuError: ``reference`` is none of the arms.
+    """
     presets = {label: arm_preset(a.policy) for a, label in zip(d.arms, d.labels)}
     sections, data = [], {"presets": presets}
     if len(d.labels) >= 2:
-        policies = [a.policy for a in d.arms]
-        section, comparisons = paired_section(d.records, d.labels, presets, reference, policies)
+        ref = reference_arm(d.labels, presets, reference, [a.policy for a in d.arms])
+        section, comparisons = paired_section(d.records, d.labels, ref)
         sections.append(section)
         data["paired"] = [as_dict(c) for c in comparisons]
-        data["paired_reference"] = reference_arm(d.labels, presets, reference, policies)
+        data["paired_reference"] = ref
     ablation = ablation_section(d, presets)
     if ablation is not None:
         sections.append(ablation)
