@@ -126,16 +126,29 @@ def to_base(R_base_probe: np.ndarray, twist_local: np.ndarray) -> np.ndarray:
 def damped_joint_velocity(J: np.ndarray, twist: np.ndarray, damping: float = 1e-4) -> np.ndarray:
     """Damped least squares q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ twist: exact away from singularities, bounded near them."""
     JJt = J @ J.T
-    JJt[np.diag_indices(6)] += damping
+    JJt.flat[::7] += damping  # the diagonal (the same additions as indexing it, without building index arrays)
     return J.T @ np.linalg.solve(JJt, twist)
 
 
 def scale_to_limit(qd: np.ndarray, v_limit: np.ndarray) -> tuple[np.ndarray, bool]:
     """Scale q̇ uniformly (direction kept) so that |q̇_i| ≤ v_limit_i; return (q̇, whether it was scaled)."""
-    ratio = float(np.max(np.abs(qd) / v_limit))
+    ratio = abs_max_ratio(qd.tolist(), v_limit.tolist())
     if ratio <= 1.0:
         return qd, False
     return qd / ratio, True
+
+
+def all_finite(values) -> bool:
+    """Whether every Python float of ``values`` is finite (``np.isfinite(a).all()`` without numpy's per-call cost)."""
+    return all(map(math.isfinite, values))
+
+
+def abs_max_ratio(values, bounds=None) -> float:
+    """max_i |values_i| / bounds_i (bounds 1 when None) on Python floats, NaN if any term is NaN — what
+    ``float(np.max(np.abs(values) / bounds))`` gives, bit for bit (the same divisions; the largest is exact), at a
+    fraction of numpy's per-call cost on six joints."""
+    terms = [abs(v) for v in values] if bounds is None else [abs(v) / b for v, b in zip(values, bounds)]
+    return math.nan if any(t != t for t in terms) else max(terms)
 
 
 class ForceFilter:

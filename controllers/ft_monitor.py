@@ -42,9 +42,9 @@ class FTMonitor:
 
     def reset(self) -> None:
         """Forget the history (a new episode)."""
-        self._last: np.ndarray | None = None
+        self._last: list[float] | None = None
         self._same_all = 0
-        self._same_axis = np.zeros(3, dtype=int)
+        self._same_axis = [0, 0, 0]
         self._samples: list[tuple[int, float]] = []  # (tick, probe-axis force) of the latest samples
         self._tick = 0
         self._changes = 0  # new readings seen; ``LIVE_AFTER_CHANGES`` of them make a live, noisy sensor
@@ -65,27 +65,33 @@ class FTMonitor:
         return self._abs_diff / math.sqrt(2.0 / math.pi) / (max(ticks, 1) * SIM_DT)
 
     def check(self, wrench: np.ndarray) -> str | None:
-        """The fault this tick's reading shows, if any (only once the reading has been seen live: changing)."""
-        w = np.asarray(wrench, dtype=float)
-        if self._changes >= LIVE_AFTER_CHANGES and not w.any():
+        """The fault this tick's reading shows, if any (only once the reading has been seen live: changing).
+
+        On Python floats: the checks are comparisons and counts, so they decide exactly as numpy's element-wise
+        forms would, at a tenth of the per-call cost of six-element arrays (the check runs every 500 Hz tick)."""
+        w = np.asarray(wrench, dtype=float).tolist()
+        if self._changes >= LIVE_AFTER_CHANGES and not any(x != 0.0 for x in w):
             return "ft_zero"
         self._tick += 1
-        if self._last is None or w[2] != self._last[2]:  # a new 100 Hz sample (the reading is held in between)
+        last = self._last
+        fz = w[2]
+        if last is None or fz != last[2]:  # a new 100 Hz sample (the reading is held in between)
             if self._samples:
-                step = min(abs(-float(w[2]) - self._samples[-1][1]), 3.0 * self._abs_diff)
+                step = min(abs(-fz - self._samples[-1][1]), 3.0 * self._abs_diff)
                 self._abs_diff += (step - self._abs_diff) / NOISE_SAMPLES
-            self._samples = self._samples[-RATE_WINDOW_SAMPLES:] + [(self._tick, -float(w[2]))]
-        if self._last is not None:
-            same = w == self._last
-            self._changes += int(not same.all())
-            self._same_all = self._same_all + 1 if same.all() else 0
-            self._same_axis = np.where(same[:3], self._same_axis + 1, 0)
-        self._last = w.copy()
+            self._samples = self._samples[-RATE_WINDOW_SAMPLES:] + [(self._tick, -fz)]
+        if last is not None:
+            all_same = all(a == b for a, b in zip(w, last))  # element-wise, as numpy's (NaN never equals itself)
+            self._changes += int(not all_same)
+            self._same_all = self._same_all + 1 if all_same else 0
+            a = self._same_axis
+            self._same_axis = [a[i] + 1 if w[i] == last[i] else 0 for i in range(3)]
+        self._last = w
         if self._changes < LIVE_AFTER_CHANGES:
             return None
         if self._same_all * SIM_DT > STALE_S:
             return "ft_stale"
-        plateau = (self._same_axis * SIM_DT > PLATEAU_S) & (np.abs(w[:3]) > PLATEAU_MIN_N)
-        if plateau.any() and self._same_all == 0:
+        if self._same_all == 0 and any(self._same_axis[i] * SIM_DT > PLATEAU_S and abs(w[i]) > PLATEAU_MIN_N
+                                       for i in range(3)):
             return "ft_saturated"
         return None

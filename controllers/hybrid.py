@@ -38,6 +38,7 @@ from controllers.base import (
     ForceIntegral,
     JointCommand,
     Reference,
+    abs_max_ratio,
     check_gain,
     damped_joint_velocity,
     pose_error,
@@ -145,7 +146,7 @@ class HybridForceController:
             target = ref.force_n if has_target else self.setpoint
             local[2] = self.force_velocity(target, force, force > 0.5 * self.contact_on)
         qd, scaled = scale_to_limit(damped_joint_velocity(J, to_base(R, local)), self.v_limit)
-        if self._q_cmd is None or float(np.max(np.abs(self._q_cmd - state.q))) > self.resync:
+        if self._q_cmd is None or abs_max_ratio((self._q_cmd - state.q).tolist()) > self.resync:
             self._q_cmd = state.q.copy()
         self._q_cmd = self._q_cmd + qd * self.dt
         return JointCommand(self._q_cmd.copy(), qd), (ControlStatus(True, "saturated", "joint speed limit")

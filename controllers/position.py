@@ -19,6 +19,7 @@ from controllers.base import (
     ControlStatus,
     JointCommand,
     Reference,
+    abs_max_ratio,
     check_gain,
     damped_joint_velocity,
     pose_error,
@@ -59,7 +60,7 @@ class PositionController:
 
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """One servoj tick towards ``ref`` (the force target is ignored)."""
-        if self._q_cmd is None or float(np.max(np.abs(self._q_cmd - state.q))) > self.resync:
+        if self._q_cmd is None or abs_max_ratio((self._q_cmd - state.q).tolist()) > self.resync:
             self._q_cmd = state.q.copy()
         T_cmd, J = self.kin.forward_and_jacobian(self._q_cmd)
         twist = ref.twist + self.kp * pose_error(ref.T_base_probe, T_cmd)

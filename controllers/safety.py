@@ -46,7 +46,8 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.barrier import contact_force_magnitude, corrected_joint_velocity, half_space_change, push_direction
-from controllers.base import ControlStatus, JointCommand, Reference, check_gain, damped_joint_velocity, hold_command
+from controllers.base import (ControlStatus, JointCommand, Reference, all_finite, check_gain, damped_joint_velocity,
+                              hold_command)
 from controllers.ft_monitor import FTMonitor
 from twin.kinematics import RobotKinematics
 from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
@@ -257,7 +258,7 @@ class SafetySupervisor:
                     ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N"))
         cmd, status = self.controller.compute(state, ref)
         qd = np.asarray(cmd.qd, dtype=float)
-        if not np.isfinite(qd).all() or (cmd.q is not None and not np.isfinite(cmd.q).all()):
+        if not all_finite(qd.tolist()) or (cmd.q is not None and not all_finite(np.asarray(cmd.q, float).tolist())):
             self._count({"non_finite_command"})
             self._sync(state.q)
             return hold_command(state), ControlStatus(False, "non_finite_command")

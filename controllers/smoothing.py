@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from bisect import bisect_left
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +30,8 @@ from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ru
 from controllers.base import Reference, check_gain
 from twin.spec import POLICY_HZ, SIM_DT
 
+_EYE4 = np.eye(4)
+_EYE4.setflags(write=False)  # copied for each reference pose (a copy is cheaper than np.eye)
 REANCHOR_RAD = 1.0  # re-anchor the rotation coordinates beyond this angle (the rotation vector stays far from π)
 
 
@@ -105,6 +108,7 @@ class ChunkSmoother:
         self._targets = np.zeros((0, 6))
         self._target_vel = np.zeros((0, 6))
         self._times = np.zeros(0)
+        self._tlist: list[float] = []  # the same times as Python floats (bisect: numpy's per-call cost is 10x)
         self._forces: np.ndarray | None = None
         self._force_start, self._force_n = math.nan, math.nan
         self._t_chunk = self._t
@@ -161,6 +165,7 @@ class ChunkSmoother:
         self._targets = coords
         self._target_vel = np.clip(vel, -0.9 * self._vmax, 0.9 * self._vmax)
         self._times = self._t_chunk + self.step_s * np.arange(1, len(coords) + 1)
+        self._tlist = self._times.tolist()
         if force_targets is None:
             self._forces = None
         else:
@@ -170,7 +175,7 @@ class ChunkSmoother:
 
     def hold(self) -> None:
         """Stop smoothly where the trajectory is (drop the chunk; keep the force target)."""
-        self._targets, self._times = np.zeros((0, 6)), np.zeros(0)
+        self._targets, self._times, self._tlist = np.zeros((0, 6)), np.zeros(0), []
         self._set_hold()
 
     def _set_hold(self) -> None:
@@ -211,9 +216,9 @@ class ChunkSmoother:
     def step(self) -> Reference:
         """Advance one tick and return the reference for the new time (``t + dt``)."""
         t_next = self._t + self.dt
-        if self._times.size:
-            j = int(np.searchsorted(self._times, t_next - 1e-9))
-            j = min(j, len(self._times) - 1)
+        times = self._tlist
+        if times:
+            j = min(bisect_left(times, t_next - 1e-9), len(times) - 1)  # np.searchsorted's side="left"
             if j != self._active:
                 self._retarget(j, t_next)
         inp, out = self._inp, self._out
@@ -231,7 +236,7 @@ class ChunkSmoother:
             self._replan_pending = False
         if result not in (Result.Working, Result.Finished):
             self.errors += 1  # keep the state; hold from here
-            self._targets, self._times = np.zeros((0, 6)), np.zeros(0)
+            self._targets, self._times, self._tlist = np.zeros((0, 6)), np.zeros(0), []
             self._set_hold()
             self._vel, self._acc = np.zeros(6), np.zeros(6)
         else:
@@ -247,14 +252,15 @@ class ChunkSmoother:
         if self._forces is None:
             self._force_n = math.nan
             return
-        if not self._times.size:
+        times = self._tlist
+        if not times:
             return  # holding: keep the last target
-        k = int(np.searchsorted(self._times, self._t - 1e-9))
+        k = bisect_left(times, self._t - 1e-9)
         goal = float(self._forces[min(k, len(self._forces) - 1)])
         if k < len(self._forces):  # linear ramp from the previous waypoint's target over the step
             prev = self._forces[k - 1] if k > 0 else self._force_start
             if math.isfinite(prev):
-                frac = min(1.0, max(0.0, 1.0 - (self._times[k] - self._t) / self.step_s))
+                frac = min(1.0, max(0.0, 1.0 - (times[k] - self._t) / self.step_s))
                 goal = float(prev + frac * (goal - prev))
         if math.isnan(self._force_n):
             self._force_n = goal
@@ -266,7 +272,7 @@ class ChunkSmoother:
         """The Reference at the current time (pose, twist in base axes, force target)."""
         r = self._pos[3:]
         R = self._R_anchor @ pin.exp3(r)
-        T = np.eye(4)
+        T = _EYE4.copy()
         T[:3, :3], T[:3, 3] = R, self._pos[:3]
         twist = np.empty(6)
         twist[:3] = self._vel[:3]

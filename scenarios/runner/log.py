@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.base import abs_max_ratio
 from twin.spec import FORCE_BAND_N, HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
 
 SERIES_FLOAT_KEYS = ("t", "normal_force", "contact_force", "force_target", "visible_frac", "angle_err_rad",
@@ -73,7 +74,7 @@ class EpisodeLog:
         self.tick_force.append(force_n)
         self.tick_contact_force.append(contact_force_n)
         self.tick_stage.append(stage)
-        speed = float(np.max(np.abs(qd)))
+        speed = abs_max_ratio(np.asarray(qd, dtype=float).tolist())
         if speed > self.qd_max:
             self.qd_max = speed
 
