@@ -12,6 +12,7 @@ the frame of ``RobotKinematics.jacobian``) unless a name says ``local`` (probe_t
 from __future__ import annotations
 
 import math
+import operator
 from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
@@ -147,8 +148,9 @@ def abs_max_ratio(values, bounds=None) -> float:
     """max_i |values_i| / bounds_i (bounds 1 when None) on Python floats, NaN if any term is NaN — what
     ``float(np.max(np.abs(values) / bounds))`` gives, bit for bit (the same divisions; the largest is exact), at a
     fraction of numpy's per-call cost on six joints."""
-    terms = [abs(v) for v in values] if bounds is None else [abs(v) / b for v, b in zip(values, bounds)]
-    return math.nan if any(t != t for t in terms) else max(terms)
+    terms = list(map(abs, values)) if bounds is None else list(map(operator.truediv, map(abs, values), bounds))
+    total = sum(terms)  # of terms >= 0: NaN only if one of them is NaN
+    return math.nan if total != total else max(terms)
 
 
 class ForceFilter:

@@ -296,7 +296,7 @@ class SafetySupervisor:
         if math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) > lim.probe_speed_m_s:
             return False
         qds = qd.tolist()
-        if max(abs(x) for x in qds) / lim.joint_speed_rad_s > 1.0:
+        if max(map(abs, qds)) / lim.joint_speed_rad_s > 1.0:
             return False
         return all(lo <= q + x * dt <= hi for q, x, lo, hi in zip(state.q.tolist(), qds, self._lo_list, self._hi_list))
 
