@@ -23,7 +23,9 @@ def time_inference(config_name: str = "forceu-vla", n: int = 50, threads: int | 
                    size: str | None = None, seed: int = 0) -> dict[str, Any]:
     """Time ``VLAPolicy.infer`` (one full chunk: preprocessing, prefix once, all Euler steps) on the CPU.
 
-    The model is randomly initialised (timing does not depend on the weights).
+    The model is randomly initialised (timing does not depend on the weights). The policy's default path (the
+    denoising steps traced, ``vla.traced``) and the eager one are timed call by call in turn, so that their ratio
+    holds on a loaded machine; both give the same chunk bit for bit.
 
     Args:
         config_name: a preset name (``vla.config.config_names()``).
@@ -34,7 +36,8 @@ def time_inference(config_name: str = "forceu-vla", n: int = 50, threads: int | 
 
     Returns:
         ``{"config", "size", "params", "horizon", "num_steps", "threads", "n", "median_ms", "p10_ms",
-        "p90_ms", "min_ms"}`` (milliseconds per chunk).
+        "p90_ms", "min_ms", "eager_median_ms", "eager_over_traced"}`` (milliseconds per chunk; the first four
+        timings are the traced default's; the last is the median of the call-by-call ratios).
     """
     from vla.config import get_config
     from vla.model import VLAModel
@@ -46,15 +49,18 @@ def time_inference(config_name: str = "forceu-vla", n: int = 50, threads: int | 
         torch.set_num_threads(int(threads))
     try:
         torch.manual_seed(seed)
-        policy = VLAPolicy(VLAModel(config).to("cpu"), seed=seed)
+        model = VLAModel(config).to("cpu")
+        policy, eager = VLAPolicy(model, seed=seed), VLAPolicy(model, seed=seed, trace=False)
         obs = _observation(config, seed)
         for _ in range(warmup):
             policy.infer(obs)
-        times_ms = []
+            eager.infer(obs)
+        times_ms, eager_ms = [], []
         for _ in range(n):
-            t0 = time.perf_counter()
-            policy.infer(obs)
-            times_ms.append(1000.0 * (time.perf_counter() - t0))
+            for pol, out in ((policy, times_ms), (eager, eager_ms)):
+                t0 = time.perf_counter()
+                pol.infer(obs)
+                out.append(1000.0 * (time.perf_counter() - t0))
     finally:
         torch.set_num_threads(previous)
     ordered = sorted(times_ms)
@@ -62,4 +68,6 @@ def time_inference(config_name: str = "forceu-vla", n: int = 50, threads: int | 
             "params": sum(p.numel() for p in policy.model.parameters()), "horizon": config.horizon,
             "num_steps": config.num_steps, "threads": torch.get_num_threads() if threads is None else int(threads),
             "n": n, "median_ms": statistics.median(ordered), "p10_ms": ordered[int(0.1 * (n - 1))],
-            "p90_ms": ordered[int(0.9 * (n - 1))], "min_ms": ordered[0]}
+            "p90_ms": ordered[int(0.9 * (n - 1))], "min_ms": ordered[0],
+            "eager_median_ms": statistics.median(eager_ms),
+            "eager_over_traced": statistics.median(e / t for e, t in zip(eager_ms, times_ms))}

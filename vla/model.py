@@ -269,9 +269,14 @@ class VLAModel(nn.Module):
 
     @torch.no_grad()
     def sample_actions(self, batch: dict[str, Any], noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None, num_steps: int | None = None) -> torch.Tensor:
-        """Raw (unnormalised) action chunks (b, H, 6): Euler integration from noise (t = 1) to t = 0."""
+                       generator: torch.Generator | None = None, num_steps: int | None = None,
+                       velocity=None) -> torch.Tensor:
+        """Raw (unnormalised) action chunks (b, H, 6): Euler integration from noise (t = 1) to t = 0.
+
+        ``velocity``: what computes a denoising step, ``self.velocity`` by default (``vla.traced.TracedVelocity``:
+        the same result through a trace)."""
         cfg = self.config
+        velocity = velocity or self.velocity
         cache = self.encode_prefix(batch)  # once per chunk
         b, dev = cache.mask.shape[0], cache.mask.device
         steps = num_steps or cfg.num_steps
@@ -280,5 +285,5 @@ class VLAModel(nn.Module):
         dt = -1.0 / steps
         for i in range(steps):
             time = torch.full((b,), 1.0 - i / steps, device=dev)
-            x = x + dt * self.velocity(cache, x, time).float()
+            x = x + dt * velocity(cache, x, time).float()
         return self.normalizer.unnormalize_actions(x, batch["force"])

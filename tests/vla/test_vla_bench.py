@@ -13,3 +13,4 @@ def test_time_inference_reports_milliseconds_per_chunk():
     assert result["horizon"] == 10 and result["num_steps"] == 10 and result["n"] == 5
     assert 0.0 < result["min_ms"] <= result["median_ms"] <= result["p90_ms"] < 5000.0
     assert result["params"] > 10_000
+    assert result["eager_median_ms"] > 0.0 and result["eager_over_traced"] > 0.0
