@@ -14,8 +14,12 @@ ATLAS_PLANE = PRIVILEGED_PREFIX + "atlas_plane"  # (4, 4) T_torso_probe of the a
 STANDARD_PLANE = PRIVILEGED_PREFIX + "standard_plane"  # (4, 4) T_torso_probe of the subject's own plane
 US_LABELS = PRIVILEGED_PREFIX + "us_labels"  # (H, W) uint8 visible tissue labels of the B-mode frame
 TARGET_LABELS = PRIVILEGED_PREFIX + "target_labels"  # (k,) int label ids of the task's target structure
-PLANE_QUALITY = PRIVILEGED_PREFIX + "plane_quality"  # dict: visible_frac, angle_err_rad, offset_err_m, ok
+PLANE_QUALITY = PRIVILEGED_PREFIX + "plane_quality"  # dict: visible_frac, angle_err_rad, offset_err_m, ok,
+# breath_offset_m, ok_breath (the offset's largest value over a breath at this pose, and ok with it)
+BREATH_SHIFT = PRIVILEGED_PREFIX + "breath_shift"  # (3,) the target landmark's mean breathing displacement [m]
+# (torso frame): the standard plane moved by it keeps the landmark's offset smallest through the breath
 TIME_S = PRIVILEGED_PREFIX + "t_s"  # float simulation time [s]
 TASK_ID = PRIVILEGED_PREFIX + "task_id"  # int 1-5
 SEED = PRIVILEGED_PREFIX + "seed"  # int episode seed (the expert's own variations are part of the episode)
-ALL = (T_BASE_TORSO, ATLAS_PLANE, STANDARD_PLANE, US_LABELS, TARGET_LABELS, PLANE_QUALITY, TIME_S, TASK_ID, SEED)
+ALL = (T_BASE_TORSO, ATLAS_PLANE, STANDARD_PLANE, BREATH_SHIFT, US_LABELS, TARGET_LABELS, PLANE_QUALITY, TIME_S,
+       TASK_ID, SEED)

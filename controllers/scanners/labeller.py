@@ -15,10 +15,14 @@ control), the probe-axis force regulation included:
   remaining lateral and angular error: ``h = clip(k_h * (e_lat + r_rot * e_ang - e_land), 0, h_max)``. Far off
   it flies high; once the error drops below the landing allowance ``e_land`` the hover height is zero and the
   probe descends onto the skin (slowing near it: speed proportional to the distance, bounded below).
-* **On the skin, view not yet acceptable** (the privileged plane quality is not ``ok``): the lateral and angular
-  parts slide straight (in SE(3)) towards the subject's true plane at search speeds — the search on the skin
-  under image guidance.
-* **On the skin, view acceptable**: no lateral motion — the hold.
+* **On the skin, view not yet steadily acceptable** (the privileged plane quality's ``ok_breath`` is false: the
+  view is not acceptable, or it is now but the breath will carry the target out of the tolerance): the lateral
+  and angular parts slide straight (in SE(3)) towards the subject's true plane, moved by the target's mean
+  breathing displacement (``BREATH_SHIFT``, so that the breath swings the target by half its excursion either
+  side instead of all of it one side), at search speeds — the search on the skin under image guidance.
+* **On the skin, view steadily acceptable**: no lateral motion — the hold. (Holding on the instantaneous ``ok``
+  stopped the demonstrations at the edge of the tolerance, where the next half-breath undid the view, and made
+  the label at one pose alternate between hold and move with the breathing phase: 2026-12-22, docs/vla.md.)
 * In both contact cases the probe-axis part is a force loop towards the set-point, spread over the chunk as the
   expected indentation change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per
   step), so that a chunk executed open loop on the position controller still regulates the force.
@@ -58,7 +62,7 @@ class MarkovLabeller:
     controller = "position"
     privileged = True
     replan_steps = 1
-    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.PLANE_QUALITY)
+    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.BREATH_SHIFT, K.PLANE_QUALITY)
     privileges = ("true_plane", "plane_quality", "registration", "atlas")  # controllers.scanners.privileges
     ROT_WEIGHT_M_PER_RAD = 0.03  # 1 rad of orientation error counts as 30 mm in the hover height
     HOVER_GAIN = 1.5
@@ -87,8 +91,13 @@ class MarkovLabeller:
 
     # ------------------------------------------------------------------ the pieces
     def goal(self, obs: dict[str, Any]) -> np.ndarray:
-        """T_base_probe of the true plane (contact onset on the undeformed skin)."""
-        return np.asarray(obs[K.T_BASE_TORSO], float) @ np.asarray(obs[K.STANDARD_PLANE], float)
+        """T_base_probe of the true plane (contact onset on the undeformed skin), moved by the target's mean
+        breathing displacement (none when the observation has no ``BREATH_SHIFT``)."""
+        T_torso_goal = np.array(obs[K.STANDARD_PLANE], float)
+        shift = obs.get(K.BREATH_SHIFT)
+        if shift is not None:
+            T_torso_goal[:3, 3] += np.asarray(shift, float)
+        return np.asarray(obs[K.T_BASE_TORSO], float) @ T_torso_goal
 
     def landing(self, obs: dict[str, Any]) -> np.ndarray:
         """T_base_probe of the atlas plane of the task and body type, where the probe lands."""
@@ -146,7 +155,8 @@ class MarkovLabeller:
         force = normal_force(obs)
         if force < CONTACT_FORCE_N:
             return self._free_chunk(T_now, self.landing(obs))
-        hold = bool(obs[K.PLANE_QUALITY]["ok"])
+        quality = obs[K.PLANE_QUALITY]
+        hold = bool(quality.get("ok_breath", quality["ok"]))
         return self._contact_chunk(T_now, self.goal(obs), force, hold)
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:

@@ -96,7 +96,8 @@ def needs(policy: Any, key: str) -> bool:
 
 
 def plane_quality(frame, subject, task_id: int, T_torso_probe: np.ndarray, t_s: float, breathing=None) -> dict:
-    """The plane quality of a frame as a plain dict (visible_frac, angle_err_rad, offset_err_m, ok).
+    """The plane quality of a frame as a plain dict (visible_frac, angle_err_rad, offset_err_m, ok, and the
+    breath-long breath_offset_m and ok_breath of ``twin.ultrasound.PlaneQuality``).
 
     With ``breathing`` the target landmark moves with the subject's breathing (the episode's criterion).
     """
@@ -104,7 +105,8 @@ def plane_quality(frame, subject, task_id: int, T_torso_probe: np.ndarray, t_s: 
 
     q = quality(frame.labels, subject, task_id, T_torso_probe, t_s, breathing)
     return {"visible_frac": float(q.visible_frac), "angle_err_rad": float(q.angle_err_rad),
-            "offset_err_m": float(q.offset_err_m), "ok": bool(q.ok)}
+            "offset_err_m": float(q.offset_err_m), "ok": bool(q.ok), "breath_offset_m": float(q.breath_offset_m),
+            "ok_breath": bool(q.ok_breath)}
 
 
 def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, privileged: dict | None,
@@ -126,11 +128,12 @@ def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, 
 
 
 def privileged_keys(world, subject, task_id: int, atlas, truth, us_frame, quality: dict, t_s: float,
-                    seed: int) -> dict:
-    """The privileged keys of one step (see controllers.scanners.keys)."""
-    from twin.anatomy.planes import target_labels
+                    seed: int, breathing=None) -> dict:
+    """The privileged keys of one step (see controllers.scanners.keys); ``breathing``: the subject's."""
+    from twin.anatomy.planes import breath_centre_shift, target_labels
 
     return {K.T_BASE_TORSO: world.T_base_torso.copy(), K.ATLAS_PLANE: atlas.T_torso_probe.copy(),
-            K.STANDARD_PLANE: truth.T_torso_probe.copy(), K.US_LABELS: us_frame.labels,
+            K.STANDARD_PLANE: truth.T_torso_probe.copy(),
+            K.BREATH_SHIFT: breath_centre_shift(subject, task_id, breathing), K.US_LABELS: us_frame.labels,
             K.TARGET_LABELS: np.asarray(target_labels(task_id)), K.PLANE_QUALITY: dict(quality),
             K.TIME_S: float(t_s), K.TASK_ID: int(task_id), K.SEED: int(seed)}

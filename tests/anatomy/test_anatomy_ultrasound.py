@@ -157,3 +157,19 @@ def test_image_size_is_configurable():
     f = sim.render(pose_at_force(s, standard_plane(s, 4).T_torso_probe, 5.0), 5.0)
     assert f.bmode.shape == (96, 64) and f.labels.shape == (96, 64) and f.coupling.shape == (64,)
     assert (f.labels == LABELS["left_kidney"]).sum() > 100
+
+
+def test_the_breath_offset_is_the_largest_offset_over_a_breath_and_the_centre_halves_it():
+    from twin.anatomy.planes import breath_centre_shift, breath_offset, plane_error, standard_plane
+    from twin.anatomy.subjects import make_subject
+    from twin.breathing import Breathing
+
+    s, breathing = make_subject(101), Breathing("normal", 0.29, 0.4)
+    T = standard_plane(s, 5).T_torso_probe
+    sampled = max(plane_error(s, 5, T, t, breathing)[1] for t in np.linspace(0.0, 1 / 0.29, 400))
+    assert breath_offset(s, 5, T, breathing) == pytest.approx(sampled, abs=2e-5)
+    assert breath_offset(s, 5, T, breathing) > 0.005  # the kidney's 7.5 mm excursion, mostly across the plane
+    centred = T.copy()
+    centred[:3, 3] += breath_centre_shift(s, 5, breathing)
+    assert breath_offset(s, 5, centred, breathing) == pytest.approx(0.5 * breath_offset(s, 5, T, breathing), rel=0.02)
+    assert breath_offset(s, 5, T, Breathing("none")) == pytest.approx(plane_error(s, 5, T)[1], abs=1e-12)

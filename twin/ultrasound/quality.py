@@ -8,12 +8,14 @@ classical scanners read it, learned policies see only the B-mode image (``observ
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from twin.anatomy.planes import (
     WINDOW_FORCE_N,
+    breath_offset,
     check_task,
     plane_error,
     pose_at_force,
@@ -35,12 +37,18 @@ class PlaneQuality(NamedTuple):
         angle_err_rad: angle between the imaging plane and the standard plane (plane_error).
         offset_err_m: distance of the target landmark from the imaging plane.
         ok: visible_frac and both errors within the task's tolerances (the success criterion).
+        breath_offset_m: the largest offset over a whole breath at this pose (``planes.breath_offset``; the
+            offset itself without breathing).
+        ok_breath: ``ok`` with the offset tolerance met through the whole breath — a view that stays acceptable
+            while the patient breathes, not only at this instant (the privileged labeller holds on it).
     """
 
     visible_frac: float
     angle_err_rad: float
     offset_err_m: float
     ok: bool
+    breath_offset_m: float = math.nan
+    ok_breath: bool = False
 
 
 def expected_section_px(subject, task_id: int, size: tuple[int, int]) -> int:
@@ -88,4 +96,6 @@ def plane_quality(frame_labels: np.ndarray, subject, task_id: int, T_torso_probe
     angle, offset = plane_error(subject, task_id, T, t_s, breathing)
     tol = plane.tolerance
     ok = visible >= tol.visible_frac and angle <= tol.angle_rad and offset <= tol.offset_m
-    return PlaneQuality(float(visible), float(angle), float(offset), bool(ok))
+    worst = breath_offset(subject, task_id, T, breathing) if breathing is not None else offset
+    return PlaneQuality(float(visible), float(angle), float(offset), bool(ok), float(worst),
+                        bool(ok and worst <= tol.offset_m))
