@@ -15,14 +15,15 @@ control), the probe-axis force regulation included:
   remaining lateral and angular error: ``h = clip(k_h * (e_lat + r_rot * e_ang - e_land), 0, h_max)``. Far off
   it flies high; once the error drops below the landing allowance ``e_land`` the hover height is zero and the
   probe descends onto the skin (slowing near it: speed proportional to the distance, bounded below).
-* **On the skin, view not yet steadily acceptable** (the privileged plane quality's ``ok_breath`` is false: the
-  view is not acceptable, or it is now but the breath will carry the target out of the tolerance): the lateral
-  and angular parts slide straight (in SE(3)) towards the subject's true plane, moved by the target's mean
-  breathing displacement (``BREATH_SHIFT``, so that the breath swings the target by half its excursion either
-  side instead of all of it one side), at search speeds — the search on the skin under image guidance.
-* **On the skin, view steadily acceptable**: no lateral motion — the hold. (Holding on the instantaneous ``ok``
-  stopped the demonstrations at the edge of the tolerance, where the next half-breath undid the view, and made
-  the label at one pose alternate between hold and move with the breathing phase: 2026-12-22, docs/vla.md.)
+* **On the skin, view not yet acceptable** (the privileged plane quality is not ``ok``): the lateral and angular
+  parts slide straight (in SE(3)) towards the subject's true plane at search speeds — the search on the skin
+  under image guidance.
+* **On the skin, view acceptable**: no lateral motion — the hold.
+* ``hold="breath"`` (an experiment of 2026-12-22, not the default: docs/vla.md, "The breathing hold") holds only
+  on a view that stays acceptable through the whole breath (the quality's ``ok_breath``) and slides towards the
+  true plane moved by the target's mean breathing displacement (``BREATH_SHIFT``). Its demonstrations end in
+  the middle of the tolerance rather than at its edge, but a learner fine-tuned on them scanned worse (validation
+  86 % against 91 %), so the instantaneous hold stays the default.
 * In both contact cases the probe-axis part is a force loop towards the set-point, spread over the chunk as the
   expected indentation change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per
   step), so that a chunk executed open loop on the position controller still regulates the force.
@@ -44,6 +45,7 @@ TISSUE_STIFFNESS_N_PER_M = 1500.0  # planning stiffness: abdominal wall 1.0-2.6 
 FORCE_SHARE = 0.35  # share of the remaining indentation change planned per step
 MAX_INDENT_STEP_M = 0.0012  # bound of one step's probe-axis advance [m]
 DESCENT_M_S = 0.01  # advance along the probe axis over the landing point until contact [m/s]
+HOLD_RULES = ("view", "breath")  # when the labeller holds: see the module docstring
 
 
 class MarkovLabeller:
@@ -57,6 +59,8 @@ class MarkovLabeller:
         hover_max_m: highest hover above the plane's skin point.
         land_error_m: lateral (+ weighted angular) error below which the probe descends onto the skin.
         horizon: steps per chunk (15 Hz).
+        hold: ``view`` holds while the view is acceptable (``ok``); ``breath`` holds on a view acceptable
+            through the breath (``ok_breath``) and aims at the breath-centred plane (see the module docstring).
     """
 
     controller = "position"
@@ -70,7 +74,9 @@ class MarkovLabeller:
     def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, approach_speed_m_s: float = 0.04,
                  approach_speed_rad_s: float = 0.4, search_speed_m_s: float = 0.012,
                  search_speed_rad_s: float = 0.2, hover_max_m: float = 0.03, land_error_m: float = 0.008,
-                 horizon: int = 10):
+                 horizon: int = 10, hold: str = "view"):
+        if hold not in HOLD_RULES:
+            raise ValueError(f"hold must be one of {', '.join(HOLD_RULES)}, got {hold!r}")
         if not 2.0 <= force_setpoint_n <= 10.0:
             raise ValueError(f"force_setpoint_n must lie in [2, 10] N, got {force_setpoint_n}")
         if horizon < 1:
@@ -85,6 +91,7 @@ class MarkovLabeller:
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
         self.hover_max, self.land_error = float(hover_max_m), float(land_error_m)
         self.horizon = int(horizon)
+        self.hold = hold
 
     def reset(self) -> None:
         """Nothing to forget: the labeller has no memory."""
@@ -92,9 +99,9 @@ class MarkovLabeller:
     # ------------------------------------------------------------------ the pieces
     def goal(self, obs: dict[str, Any]) -> np.ndarray:
         """T_base_probe of the true plane (contact onset on the undeformed skin), moved by the target's mean
-        breathing displacement (none when the observation has no ``BREATH_SHIFT``)."""
+        breathing displacement with ``hold="breath"`` (none when the observation has no ``BREATH_SHIFT``)."""
         T_torso_goal = np.array(obs[K.STANDARD_PLANE], float)
-        shift = obs.get(K.BREATH_SHIFT)
+        shift = obs.get(K.BREATH_SHIFT) if self.hold == "breath" else None
         if shift is not None:
             T_torso_goal[:3, 3] += np.asarray(shift, float)
         return np.asarray(obs[K.T_BASE_TORSO], float) @ T_torso_goal
@@ -156,7 +163,7 @@ class MarkovLabeller:
         if force < CONTACT_FORCE_N:
             return self._free_chunk(T_now, self.landing(obs))
         quality = obs[K.PLANE_QUALITY]
-        hold = bool(quality.get("ok_breath", quality["ok"]))
+        hold = bool(quality.get("ok_breath", quality["ok"]) if self.hold == "breath" else quality["ok"])
         return self._contact_chunk(T_now, self.goal(obs), force, hold)
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:

@@ -16,6 +16,7 @@ import json
 import os
 from pathlib import Path
 
+from controllers.scanners.labeller import HOLD_RULES
 from scenarios.dataset.features import FORMATS
 from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S
 from scenarios.protocol.collection import PAPER_REPETITIONS, parse_index_list
@@ -43,8 +44,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep-staging", action="store_true", help="keep the per-episode staging files")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--hold", choices=HOLD_RULES, default="view",
+                        help="the labeller's hold rule: view (while the view is acceptable, the default) or breath "
+                        "(on a view acceptable through the whole breath; an experiment, docs/vla.md)")
     # Not for users: tests and writer timing swap the episode source (see scenarios.dataset.sources).
     parser.add_argument("--source", default="expert", help=argparse.SUPPRESS)
+
+
+def _source(args: argparse.Namespace) -> str:
+    """The episode source: the labeller with the hold rule asked for (``--source`` swaps it in tests)."""
+    if args.hold == "view":
+        return args.source
+    if args.source != "expert":
+        raise SystemExit("--hold applies to the expert demonstrations, not to --source " + args.source)
+    return f"expert?hold={args.hold}"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -57,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
         out=args.out, subjects=tuple(parse_index_list(args.subjects, what="subject")),
         tasks=tuple(parse_index_list(args.tasks, tuple(spec.TASKS), what="task")),
         repetitions=args.repetitions, episodes=args.episodes, workers=max(1, args.workers), fmt=args.fmt,
-        source=args.source, base_seed=args.seed, max_attempts=args.max_attempts,
+        source=_source(args), base_seed=args.seed, max_attempts=args.max_attempts,
         max_duration_s=args.max_duration,
         keep_staging=args.keep_staging, progress=not args.no_progress and not args.json)
     summary = collect(config)

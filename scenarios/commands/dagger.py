@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+from controllers.scanners.labeller import HOLD_RULES
+
 STATE_FILE = "dagger.json"
 ROUND_SEED_STRIDE = 7_000_001  # each round's episodes get their own seeds, away from the demonstrations'
 
@@ -42,6 +44,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="collection worker processes")
     parser.add_argument("--max-duration", type=float, default=20.0, help="time limit of a learner episode [s]")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
+    parser.add_argument("--hold", choices=HOLD_RULES, default="view",
+                        help="the labeller's hold rule (as forceu collect --hold): view or breath")
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -68,7 +72,8 @@ def main(args: argparse.Namespace) -> int:
         learner = _learner(run)
         print(f"dagger round {k}/{args.rounds}: learner {learner}", file=sys.stderr)
         round_data = out / f"round-{k}"
-        summary = collect(CollectConfig(out=round_data, source=f"dagger:{learner}?round={k}",
+        summary = collect(CollectConfig(out=round_data, source=f"dagger:{learner}?round={k}"
+                                        + ("" if args.hold == "view" else f"&hold={args.hold}"),
                                         episodes=args.episodes, workers=args.workers, max_attempts=1,
                                         subjects=subjects,
                                         **({"tasks": args.tasks} if args.tasks else {}),

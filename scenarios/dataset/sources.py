@@ -17,6 +17,7 @@ Sources are resolved by name inside each worker process, so they never need to b
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -69,17 +70,29 @@ def _cached_policy(name: str) -> Any:
     return policy
 
 
-def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
+def _labeller_name(hold: str) -> str:
+    """The policy name of the Markov labeller with hold rule ``hold`` (``controllers.scanners.labeller``)."""
+    from controllers.scanners.labeller import HOLD_RULES
+
+    if hold not in HOLD_RULES:
+        raise SourceError(f"unknown labeller hold rule {hold!r}; valid: {', '.join(HOLD_RULES)}")
+    return "expert" if hold == "view" else f"expert?hold={hold}"
+
+
+def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S,
+                  hold: str = "view") -> SourceEpisode:
     """Record one demonstration of the Markov labeller on the controller it names (position control)."""
-    policy = _cached_policy("expert")
+    policy = _cached_policy(_labeller_name(hold))
     return _record(policy, entry, seed, max_duration_s, labeller=None, source="expert")
 
 
-def dagger_source(checkpoint: str, round_index: int = 1) -> EpisodeSource:
+def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view") -> EpisodeSource:
     """A DAgger source: the checkpoint's policy acts, the labeller labels each visited state; all attempts kept."""
+    name = _labeller_name(hold)
+
     def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
         learner = _cached_policy(f"vla:{checkpoint}")
-        labeller = _cached_policy("expert")
+        labeller = _cached_policy(name)
         episode = _record(learner, entry, seed, max_duration_s, labeller=labeller, source=f"dagger-{round_index}")
         episode.keep = bool(episode.frames)
         return episode
@@ -132,6 +145,11 @@ def _parse_options(text: str) -> dict[str, str]:
     return options
 
 
+def _checked_hold(hold: str) -> str:
+    _labeller_name(hold)  # raises SourceError naming the valid rules
+    return hold
+
+
 def resolve_source(name: str) -> EpisodeSource:
     """Return the source callable a name denotes.
 
@@ -141,15 +159,22 @@ def resolve_source(name: str) -> EpisodeSource:
     head, _, rest = name.partition(":")
     if head == "expert" and not rest:
         return expert_source
+    if head.startswith("expert?") and not rest:  # expert?hold=breath
+        options = _parse_options(head[len("expert?"):].replace("&", ","))
+        if set(options) - {"hold"}:
+            raise SourceError(f"bad expert source {name!r}; write expert or expert?hold=RULE")
+        return functools.partial(expert_source, hold=_checked_hold(options.get("hold", "view")))
     if head == "dagger":
         path, _, query = rest.partition("?")
         options = _parse_options(query.replace("&", ","))
-        if not path or set(options) - {"round"}:
-            raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or dagger:CHECKPOINT?round=K")
+        if not path or set(options) - {"round", "hold"}:
+            raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or "
+                              "dagger:CHECKPOINT?round=K (&hold=RULE)")
         try:
-            return dagger_source(path, int(options.get("round", 1)))
+            round_index = int(options.get("round", 1))
         except ValueError:
             raise SourceError(f"DAgger round must be an integer, got {options['round']!r}") from None
+        return dagger_source(path, round_index, _checked_hold(options.get("hold", "view")))
     if head == "synthetic":
         from scenarios.dataset.synthetic import SyntheticSource
 

@@ -92,29 +92,37 @@ def test_labeller_scans_training_subjects_on_position_control(task, direction, l
     assert r.metrics["force_peak_n"] < 10.0 and r.metrics["protective_stops"] == 0
 
 
-def test_it_holds_only_on_a_view_that_stays_acceptable_through_the_breath(truth):
-    """ok at this instant but not through the breath (``ok_breath`` false): it goes on sliding; ok_breath: hold."""
+def test_the_breath_hold_holds_only_on_a_view_that_stays_acceptable_through_the_breath(truth):
+    """hold="breath": ok at this instant but not through the breath (``ok_breath`` false) goes on sliding;
+    ok_breath holds. The default (hold="view") holds on the instantaneous ok."""
     T_base_torso, T_plane = truth
     T_goal = T_base_torso @ T_plane
     import pinocchio as pin
 
     aside = T_goal @ np.array([[1, 0, 0, -0.01], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
     rv = pin.log3(aside[:3, :3])
-    lab = MarkovLabeller()
+    lab = MarkovLabeller(hold="breath")
     obs = _obs(aside[:3, 3], rv, 5.0, T_base_torso, T_plane)
     obs[K.PLANE_QUALITY] = {"ok": True, "ok_breath": False}
     assert np.abs(lab.label(obs)[:, 0]).sum() > 0.005  # still searching
+    assert np.allclose(MarkovLabeller().label(obs)[:, [0, 1, 3, 4, 5]], 0.0)  # the default holds on ok
     obs[K.PLANE_QUALITY] = {"ok": True, "ok_breath": True}
     assert np.allclose(lab.label(obs)[:, [0, 1, 3, 4, 5]], 0.0)  # held
 
 
-def test_the_search_aims_at_the_plane_moved_by_the_mean_breathing_displacement(truth):
+def test_the_breath_hold_aims_at_the_plane_moved_by_the_mean_breathing_displacement(truth):
     T_base_torso, T_plane = truth
     shift = np.array([-0.004, 0.0, 0.0])  # half a 7.5 mm kidney excursion, caudal (-x of the torso)
-    lab = MarkovLabeller()
+    lab = MarkovLabeller(hold="breath")
     obs = _obs((0, 0, 0), (0, 0, 0), 5.0, T_base_torso, T_plane)
     plain = lab.goal(obs)
     obs[K.BREATH_SHIFT] = shift
     moved = lab.goal(obs)
+    np.testing.assert_array_equal(MarkovLabeller().goal(obs), plain)  # the default aims at the plane itself
     np.testing.assert_allclose(moved[:3, 3] - plain[:3, 3], T_base_torso[:3, :3] @ shift, atol=1e-12)
     np.testing.assert_array_equal(moved[:3, :3], plain[:3, :3])
+
+
+def test_an_unknown_hold_rule_is_refused_with_the_valid_ones():
+    with pytest.raises(ValueError, match="view, breath"):
+        MarkovLabeller(hold="forever")

@@ -91,6 +91,25 @@ def test_bad_dagger_source_names_are_refused():
             resolve_source(bad)
 
 
+def test_the_labeller_hold_rule_reaches_both_sources_and_a_bad_one_is_refused(tiny_checkpoint):
+    from scenarios.dataset import sources
+    from scenarios.dataset.errors import SourceError
+    from scenarios.protocol.collection import PlanEntry
+
+    expert = sources.resolve_source("expert?hold=breath")
+    entry = PlanEntry(subject=1, task=5, repetition=0, start_direction=3, lying_position="nominal")
+    episode = expert(entry, seed=5, max_duration_s=1.0)
+    assert episode.source == "expert" and sources._POLICY_CACHE["expert?hold=breath"].hold == "breath"
+    dagger = sources.resolve_source(f"dagger:{tiny_checkpoint}?round=1&hold=breath")
+    assert dagger(entry, seed=5, max_duration_s=0.5).source == "dagger-1"
+    assert sources._POLICY_CACHE["expert?hold=breath"].hold == "breath"
+    for bad in ("expert?hold=forever", f"dagger:{tiny_checkpoint}?round=1&hold=forever"):
+        with pytest.raises(SourceError, match="view, breath"):
+            sources.resolve_source(bad)
+    with pytest.raises(SourceError, match="expert or expert"):
+        sources.resolve_source("expert?speed=2")
+
+
 def test_forceu_dagger_round_on_a_tiny_setup(tiny_checkpoint, tmp_path):
     """One round end to end: learner episodes labelled, aggregated, trained from the learner, recorded."""
     import json
