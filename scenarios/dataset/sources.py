@@ -145,11 +145,6 @@ def _parse_options(text: str) -> dict[str, str]:
     return options
 
 
-def _checked_hold(hold: str) -> str:
-    _labeller_name(hold)  # raises SourceError naming the valid rules
-    return hold
-
-
 def resolve_source(name: str) -> EpisodeSource:
     """Return the source callable a name denotes.
 
@@ -163,7 +158,9 @@ def resolve_source(name: str) -> EpisodeSource:
         options = _parse_options(head[len("expert?"):].replace("&", ","))
         if set(options) - {"hold"}:
             raise SourceError(f"bad expert source {name!r}; write expert or expert?hold=RULE")
-        return functools.partial(expert_source, hold=_checked_hold(options.get("hold", "view")))
+        hold = options.get("hold", "view")
+        _labeller_name(hold)  # an unknown rule is refused now, not at the first episode
+        return functools.partial(expert_source, hold=hold)
     if head == "dagger":
         path, _, query = rest.partition("?")
         options = _parse_options(query.replace("&", ","))
@@ -174,7 +171,7 @@ def resolve_source(name: str) -> EpisodeSource:
             round_index = int(options.get("round", 1))
         except ValueError:
             raise SourceError(f"DAgger round must be an integer, got {options['round']!r}") from None
-        return dagger_source(path, round_index, _checked_hold(options.get("hold", "view")))
+        return dagger_source(path, round_index, options.get("hold", "view"))  # it refuses an unknown rule
     if head == "synthetic":
         from scenarios.dataset.synthetic import SyntheticSource
 

@@ -343,10 +343,13 @@ def breath_offset(subject, task_id: int, T_torso_probe: np.ndarray, breathing: B
 
 def breath_centre_shift(subject, task_id: int, breathing: Breathing | None = None) -> np.ndarray:
     """The target landmark's mean displacement over a breath [m] (torso frame): the standard plane moved by it is
-    the pose whose offset stays smallest through the breath (half the excursion instead of all of it)."""
-    plane = standard_plane(subject, check_task(task_id))
-    a, b = breath_extremes(breathing, plane.target_group)
-    return 0.5 * (a + b)
+    the pose whose offset stays smallest through the breath (half the excursion instead of all of it). Constant
+    over an episode, so cached on the subject (the runner asks at every step)."""
+    key = ("breath_centre_shift", check_task(task_id), breathing)
+    if key not in subject.cache:
+        a, b = breath_extremes(breathing, standard_plane(subject, task_id).target_group)
+        subject.cache[key] = 0.5 * (a + b)
+    return subject.cache[key].copy()
 
 
 def atlas_plane(task_id: int, body_type: str) -> StandardPlane:
