@@ -139,11 +139,17 @@ class VLAModel(nn.Module):
                 us = self.us_encoder(torch.zeros(1, *cfg.us_size, dtype=torch.uint8)).shape[1]
         return cfg.prompt_len + 2 * cam + us
 
-    def embed_prefix(self, batch: dict[str, Any], state_norm: torch.Tensor):
-        """Prefix tokens [F_l; F_w; F_s (; F_u for 'prefix' ultrasound)] (b, n, d) and their mask (b, n)."""
+    def embed_prefix(self, batch: dict[str, Any], state_norm: torch.Tensor,
+                     words: tuple[torch.Tensor, torch.Tensor] | None = None):
+        """Prefix tokens [F_l; F_w; F_s (; F_u for 'prefix' ultrasound)] (b, n, d) and their mask (b, n).
+
+        ``words``: the prompt's word ids and mask (``tokenizer.encode_words``) on the model's device, when the
+        caller has them (``vla.traced.TracedPrefix``); else they come from ``batch["prompt"]``."""
         cfg, b = self.config, state_norm.shape[0]
-        ids, lang_mask = self.tokenizer.encode(batch["prompt"], state_norm if cfg.base == "pi0.5" else None,
-                                               device=state_norm.device)
+        if words is None:
+            words = self.tokenizer.encode_words(batch["prompt"])
+        ids, lang_mask = self.tokenizer.with_state(words[0].to(state_norm.device), words[1].to(state_norm.device),
+                                                   state_norm if cfg.base == "pi0.5" else None)
         lang = self.lang_embed(ids) * math.sqrt(cfg.width)  # (b, L, d), Gemma's embedding scale
         cams = self.camera_tokens(batch)  # (2b, Tc, d): wrist then side
         parts = [lang, cams[:b], cams[b:]]
@@ -179,11 +185,13 @@ class VLAModel(nn.Module):
         allowed = torch.cat([prefix_mask[:, None, :].expand(b, s, n), suffix.expand(b, s, s)], dim=2)[:, None]
         return torch.zeros(allowed.shape, dtype=dtype, device=allowed.device).masked_fill(~allowed, float("-inf"))
 
-    def encode_prefix(self, batch: dict[str, Any]) -> PrefixCache:
-        """Everything that depends on the observation only: run once per chunk."""
+    def encode_prefix(self, batch: dict[str, Any],
+                      words: tuple[torch.Tensor, torch.Tensor] | None = None) -> PrefixCache:
+        """Everything that depends on the observation only: run once per chunk (``words``: see
+        :meth:`embed_prefix`)."""
         cfg, H = self.config, self.config.horizon
         state_norm = self.normalizer.normalize("state", batch["state"])
-        x, mask = self.embed_prefix(batch, state_norm)
+        x, mask = self.embed_prefix(batch, state_norm, words)
         hidden, f_vl = self.trunk(x, mask)  # hidden: n_layers + 1 tensors (b, n, d); F_vl (b, n, d)
         n_layers = len(hidden) - 1
         # expert layer i reads the output of VLM layer i (scaled when the trunk has more layers), so the last
@@ -270,14 +278,14 @@ class VLAModel(nn.Module):
     @torch.no_grad()
     def sample_actions(self, batch: dict[str, Any], noise: torch.Tensor | None = None,
                        generator: torch.Generator | None = None, num_steps: int | None = None,
-                       velocity=None) -> torch.Tensor:
+                       velocity=None, prefix=None) -> torch.Tensor:
         """Raw (unnormalised) action chunks (b, H, 6): Euler integration from noise (t = 1) to t = 0.
 
-        ``velocity``: what computes a denoising step, ``self.velocity`` by default (``vla.traced.TracedVelocity``:
-        the same result through a trace)."""
+        ``velocity`` / ``prefix``: what computes a denoising step and the prefix, ``self.velocity`` and
+        ``self.encode_prefix`` by default (``vla.traced``: the same results through traces)."""
         cfg = self.config
         velocity = velocity or self.velocity
-        cache = self.encode_prefix(batch)  # once per chunk
+        cache = (prefix or self.encode_prefix)(batch)  # once per chunk
         b, dev = cache.mask.shape[0], cache.mask.device
         steps = num_steps or cfg.num_steps
         x = noise if noise is not None else torch.randn(b, cfg.horizon, cfg.action_dim, generator=generator,

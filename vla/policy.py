@@ -17,7 +17,7 @@ import torch
 from twin import spec
 from vla.checkpoint import CheckpointError, load_model  # noqa: F401  (CheckpointError: part of the API)
 from vla.data import observation_to_batch, resolve_device
-from vla.traced import TracedVelocity
+from vla.traced import TracedPrefix, TracedVelocity
 
 
 class VLAPolicy:
@@ -26,8 +26,8 @@ class VLAPolicy:
     Args:
         model: the model.
         seed: seed of the initial-noise generator, reapplied by :meth:`reset`.
-        trace: run the denoising steps through a TorchScript trace (``vla.traced``: bit-identical, about 1.6x
-            faster on the CPU); False runs them eagerly.
+        trace: run the prefix and the denoising steps through TorchScript traces (``vla.traced``:
+            bit-identical, faster on the CPU); False runs them eagerly.
     """
 
     def __init__(self, model, seed: int = 0, trace: bool = True):
@@ -36,6 +36,7 @@ class VLAPolicy:
         self.device = next(model.parameters()).device
         self.seed = int(seed)
         self._velocity = TracedVelocity(self.model) if trace else None
+        self._prefix = TracedPrefix(self.model) if trace else None
         self.reset()
 
     @classmethod
@@ -88,5 +89,6 @@ class VLAPolicy:
         batch = observation_to_batch(obs, self.device)
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
         with torch.inference_mode():
-            actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity)
+            actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity,
+                                               prefix=self._prefix)
         return {"actions": actions[0].float().cpu().numpy().astype(np.float32)}

@@ -61,7 +61,12 @@ class PromptTokenizer:
                device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
         """Full prompt ids and mask, (b, prompt_len); ``state_norm`` is required for pi0.5."""
         ids, mask = self.encode_words(prompts)
-        ids, mask = ids.to(device), mask.to(device)
+        return self.with_state(ids.to(device), mask.to(device), state_norm)
+
+    def with_state(self, ids: torch.Tensor, mask: torch.Tensor,
+                   state_norm: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Word ids and mask (``encode_words``) -> the full prompt: for pi0.5 the state tokens appended (tensor
+        operations only, so a trace can take the word ids as inputs); unchanged for pi0."""
         if self.config.base == "pi0.5":
             if state_norm is None:
                 raise ValueError("pi0.5 prompts need the normalised state")

@@ -1,11 +1,15 @@
-"""The action expert's denoising step through a TorchScript trace: the same kernels without eager dispatch.
+"""The prefix and the action expert's denoising step through TorchScript traces: the same kernels without eager
+dispatch.
 
 A chunk costs one prefix and ``num_steps`` (10) Euler steps of :meth:`vla.model.VLAModel.velocity`. Each step is
 about 550 small tensor operations on (1, 10, 128) tensors, so on the CPU its time is Python and dispatcher overhead,
 not arithmetic: 1.16 ms a step eager, 0.70 ms traced (``forceu-vla``, one thread, median of 40; measured with
 ``python -m vla.bench`` beside the eager path, see docs/vla.md). The trace records the same ATen calls, and on the CPU
 TorchScript fuses nothing by default, so the traced step returns the eager one's result bit for bit
-(``tests/vla/test_vla_traced.py``; the VLA golden episode).
+(``tests/vla/test_vla_traced.py``; the VLA golden episode). The prefix (image and B-mode encoders, the trunk,
+FUSFM / SAMM or the force MoE: everything of ``encode_prefix`` but the prompt's word lookup, which stays in Python) is
+traced the same way, the prompt entering as its word ids; being mostly arithmetic (convolutions, attention over
+the prefix tokens), it gains less: about ×1.09 on the whole chunk over tracing the steps alone.
 
 A trace is specialised to its inputs' shapes and to which optional prefix parts exist (pi0's state token, the
 fused force/ultrasound features), so one is kept per layout, built at its first use (about 0.2 s). It shares the
@@ -40,45 +44,107 @@ class _Step(nn.Module):
                                    x, time)
 
 
-class TracedVelocity:
-    """Callable like ``model.velocity(cache, x_t, time)``, through one trace per input layout.
+class _Traces:
+    """One trace per input layout, built at first use; the eager function when tracing fails."""
 
-    Args:
-        model: a :class:`vla.model.VLAModel` in eval mode.
-    """
+    what = "a part of the model"
 
     def __init__(self, model: nn.Module):
         self.model = model
         self._traces: dict[Any, Any] = {}
         self.failed: str | None = None  # why tracing was given up (then every call runs eagerly)
 
-    @staticmethod
-    def _inputs(cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> tuple[tuple, list[torch.Tensor]]:
-        tensors = [x_t, time, cache.mask]
-        tensors += [t for t in (cache.state_token, cache.fused) if t is not None]
-        tensors += [t for pair in cache.kv for t in pair]
-        key = (cache.state_token is not None, cache.fused is not None, len(cache.kv),
-               tuple((tuple(t.shape), t.dtype, t.device) for t in tensors))
-        return key, tensors
-
-    def __call__(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+    def _run(self, key: Any, tensors: list[torch.Tensor], module, eager):
+        """The trace of ``key`` (``module()`` traced on ``tensors`` at the first call) applied to ``tensors``;
+        ``eager()`` after a failure."""
         if self.failed is not None:
-            return self.model.velocity(cache, x_t, time)
-        key, tensors = self._inputs(cache, x_t, time)
+            return eager()
         fn = self._traces.get(key)
         if fn is None:
-            step = _Step(self.model, key[0], key[1], key[2])
             try:
                 with torch.no_grad(), warnings.catch_warnings():
                     # torch 2.13 marks TorchScript deprecated in favour of torch.compile / torch.export; neither
                     # serves here (export's module ran a step in 2.5 ms against eager 1.4; compile is not
                     # bit-identical and compiles for minutes). Should a later torch drop it, the eager path runs.
                     warnings.simplefilter("ignore", DeprecationWarning)
-                    fn = torch.jit.trace(step, tuple(tensors), check_trace=False)
+                    fn = torch.jit.trace(module().eval(), tuple(tensors), check_trace=False)
             except Exception as exc:  # noqa: BLE001 - any tracing failure: the eager path gives the same result
                 self.failed = f"{type(exc).__name__}: {exc}"
-                warnings.warn(f"the action expert could not be traced ({self.failed}); running it eagerly",
-                              RuntimeWarning, stacklevel=2)
-                return self.model.velocity(cache, x_t, time)
+                warnings.warn(f"{self.what} could not be traced ({self.failed}); running it eagerly",
+                              RuntimeWarning, stacklevel=3)
+                return eager()
             self._traces[key] = fn
         return fn(*tensors)
+
+
+def _layout(tensors: list[torch.Tensor]) -> tuple:
+    return tuple((tuple(t.shape), t.dtype, t.device) for t in tensors)
+
+
+class TracedVelocity(_Traces):
+    """Callable like ``model.velocity(cache, x_t, time)``, through one trace per input layout.
+
+    Args:
+        model: a :class:`vla.model.VLAModel` in eval mode.
+    """
+
+    what = "the action expert"
+
+    @staticmethod
+    def _inputs(cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> tuple[tuple, list[torch.Tensor]]:
+        tensors = [x_t, time, cache.mask]
+        tensors += [t for t in (cache.state_token, cache.fused) if t is not None]
+        tensors += [t for pair in cache.kv for t in pair]
+        key = (cache.state_token is not None, cache.fused is not None, len(cache.kv), _layout(tensors))
+        return key, tensors
+
+    def __call__(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        key, tensors = self._inputs(cache, x_t, time)
+        return self._run(key, tensors, lambda: _Step(self.model, key[0], key[1], key[2]),
+                         lambda: self.model.velocity(cache, x_t, time))
+
+
+# the batch's tensors a prefix can read, in the order a trace takes them (cached tokens replace the images when a
+# batch has them, as in training)
+PREFIX_KEYS = ("wrist_image", "side_image", "ultrasound", "camera_tokens", "us_tokens", "state", "force")
+
+
+class _Prefix(nn.Module):
+    """``model.encode_prefix`` on tensors only, its cache flattened: mask, [state token], [fused], [alpha], kv."""
+
+    def __init__(self, model: nn.Module, keys: tuple[str, ...]):
+        super().__init__()
+        self.model, self.keys = model, keys
+
+    def forward(self, ids: torch.Tensor, words_mask: torch.Tensor, *tensors: torch.Tensor) -> tuple:
+        cache = self.model.encode_prefix(dict(zip(self.keys, tensors)), words=(ids, words_mask))
+        out = [cache.mask] + [t for t in (cache.state_token, cache.fused, cache.alpha) if t is not None]
+        return tuple(out + [t for pair in cache.kv for t in pair])
+
+
+class TracedPrefix(_Traces):
+    """Callable like ``model.encode_prefix(batch)``, through one trace per input layout.
+
+    The prompt is looked up in Python (``tokenizer.encode_words``) and enters the trace as word ids, so any
+    instruction runs on the same trace.
+
+    Args:
+        model: a :class:`vla.model.VLAModel` in eval mode.
+    """
+
+    what = "the prefix"
+
+    def __call__(self, batch: dict[str, Any]) -> PrefixCache:
+        model, cfg = self.model, self.model.config
+        device = batch["state"].device
+        ids, words_mask = model.tokenizer.encode_words(batch["prompt"])
+        keys = tuple(k for k in PREFIX_KEYS if k in batch)
+        tensors = [ids.to(device), words_mask.to(device)] + [batch[k] for k in keys]
+        out = list(self._run((keys, _layout(tensors)), tensors, lambda: _Prefix(model, keys),
+                             lambda: _Prefix(model, keys)(*tensors)))
+        mask = out.pop(0)
+        state_token = out.pop(0) if cfg.base == "pi0" else None
+        fused = out.pop(0) if (cfg.ultrasound == "fusfm" or cfg.force_moe) else None
+        alpha = out.pop(0) if cfg.ultrasound == "fusfm" else None
+        return PrefixCache(kv=[(out[2 * i], out[2 * i + 1]) for i in range(len(out) // 2)], mask=mask,
+                           state_token=state_token, fused=fused, alpha=alpha)

@@ -8,7 +8,7 @@ from vla.bench import _observation
 from vla.config import PRESET_NAMES, get_config
 from vla.model import VLAModel
 from vla.policy import VLAPolicy
-from vla.traced import TracedVelocity
+from vla.traced import TracedPrefix, TracedVelocity
 
 
 def _model(name: str, seed: int = 0) -> VLAModel:
@@ -29,6 +29,7 @@ def test_traced_chunks_equal_eager_ones(name):
         a, b = eager.infer(obs)["actions"], traced.infer(obs)["actions"]
         assert np.array_equal(a, b)
     assert traced._velocity.failed is None and len(traced._velocity._traces) == 1
+    assert traced._prefix.failed is None and len(traced._prefix._traces) == 1
 
 
 def test_the_trace_follows_later_weight_changes_and_new_shapes(batch):
@@ -63,3 +64,35 @@ def test_a_failing_trace_falls_back_to_the_eager_step(batch, monkeypatch):
             out = step(cache, x, t)
         assert torch.equal(out, model.velocity(cache, x, t))
     assert "no tracer here" in step.failed
+
+
+def _same_cache(a, b) -> bool:
+    pairs = [(a.mask, b.mask)] + [(x, y) for p, q in zip(a.kv, b.kv) for x, y in zip(p, q)]
+    pairs += [(x, y) for x, y in ((a.state_token, b.state_token), (a.fused, b.fused), (a.alpha, b.alpha))]
+    return len(a.kv) == len(b.kv) and all(
+        (x is None and y is None) or (x is not None and y is not None and torch.equal(x, y)) for x, y in pairs)
+
+
+@pytest.mark.parametrize("name", ["forceu-vla", "pi0", "forcevla"])
+def test_the_traced_prefix_takes_any_prompt_and_follows_weight_changes(batch, name):
+    model = _model(name)
+    prefix = TracedPrefix(model)
+    with torch.inference_mode():
+        assert _same_cache(prefix(batch), model.encode_prefix(batch))
+        other = {**batch, "prompt": ["scan the left kidney in its long axis"] * 4}  # new words, same trace
+        assert _same_cache(prefix(other), model.encode_prefix(other))
+        assert not _same_cache(prefix(other), prefix(batch))
+    with torch.no_grad():
+        model.prefix_pos.add_(0.5)
+    with torch.inference_mode():
+        assert _same_cache(prefix(batch), model.encode_prefix(batch))
+    assert prefix.failed is None and len(prefix._traces) == 1
+
+
+def test_a_failing_prefix_trace_falls_back_to_the_eager_prefix(batch, monkeypatch):
+    model = _model("pi0.5+us+f")
+    prefix = TracedPrefix(model)
+    monkeypatch.setattr(torch.jit, "trace", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("no tracer")))
+    with torch.inference_mode(), pytest.warns(RuntimeWarning, match="the prefix could not be traced"):
+        assert _same_cache(prefix(batch), model.encode_prefix(batch))
+    assert "no tracer" in prefix.failed
