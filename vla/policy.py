@@ -8,6 +8,7 @@ reseeded by ``reset()``, so an episode replays exactly.
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -28,20 +29,30 @@ class VLAPolicy:
         seed: seed of the initial-noise generator, reapplied by :meth:`reset`.
         trace: run the prefix and the denoising steps through TorchScript traces (``vla.traced``:
             bit-identical, faster on the CPU); False runs them eagerly.
+        ensemble: temporal ensembling of overlapping chunks (ACT, Zhao et al. 2023): the increment returned for
+            a step is the mean of every stored chunk's prediction for it, weighted ``exp(-ensemble * i)`` with
+            ``i`` the chunk's rank from the oldest (ACT's weighting: older predictions count more; ACT used 0.01).
+            Chunks are placed in time by counting calls, one every ``replan_steps`` steps, which is how the
+            episode runner asks. None (the default) returns each chunk as sampled.
     """
 
-    def __init__(self, model, seed: int = 0, trace: bool = True):
+    def __init__(self, model, seed: int = 0, trace: bool = True, ensemble: float | None = None):
         self.model = model.eval()
         self.config = model.config
         self.device = next(model.parameters()).device
         self.seed = int(seed)
+        if ensemble is not None and not (isinstance(ensemble, (int, float)) and not isinstance(ensemble, bool)
+                                         and math.isfinite(ensemble) and ensemble >= 0.0):
+            raise ValueError(f"ensemble={ensemble!r}: give a finite weight decay >= 0 per step of age "
+                             "(0: a plain mean of the overlapping chunks), or None for no ensembling")
+        self.ensemble = None if ensemble is None else float(ensemble)
         self._velocity = TracedVelocity(self.model) if trace else None
         self._prefix = TracedPrefix(self.model) if trace else None
         self.reset()
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
-                        threads: int | None = 1) -> VLAPolicy:
+                        threads: int | None = 1, ensemble: float | None = None) -> VLAPolicy:
         """Load a checkpoint folder (or the latest checkpoint of a training run folder).
 
         Args:
@@ -54,7 +65,7 @@ class VLAPolicy:
         """
         if threads is not None:
             torch.set_num_threads(int(threads))
-        return cls(load_model(path, device=resolve_device(device)), seed=seed)
+        return cls(load_model(path, device=resolve_device(device)), seed=seed, ensemble=ensemble)
 
     @property
     def controller(self) -> str:
@@ -72,11 +83,13 @@ class VLAPolicy:
         cfg = self.config
         return {"policy": "vla", "preset": cfg.name, "size": cfg.size, "action_horizon": cfg.horizon,
                 "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ, "controller": cfg.controller,
-                "replan_steps": cfg.replan_steps, "force_targets": cfg.force_targets}
+                "replan_steps": cfg.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble}
 
     def reset(self) -> None:
         """Restart the noise generator (the model itself is stateless between chunks)."""
         self._generator = torch.Generator().manual_seed(self.seed)
+        self._chunks: list[tuple[int, np.ndarray]] = []  # (first step, chunk) of the chunks still overlapping
+        self._calls = 0
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """One action chunk for one observation.
@@ -91,4 +104,23 @@ class VLAPolicy:
         with torch.inference_mode():
             actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity,
                                                prefix=self._prefix)
-        return {"actions": actions[0].float().cpu().numpy().astype(np.float32)}
+        chunk = actions[0].float().cpu().numpy().astype(np.float32)
+        if self.ensemble is not None:
+            chunk = self._ensembled(chunk)
+        return {"actions": chunk}
+
+    def _ensembled(self, chunk: np.ndarray) -> np.ndarray:
+        """The weighted mean, step by step, of ``chunk`` and the earlier chunks that cover the same steps."""
+        start = self._calls * self.config.replan_steps
+        self._calls += 1
+        horizon = len(chunk)
+        self._chunks = [(s, c) for s, c in self._chunks if s + len(c) > start] + [(start, chunk)]
+        total = np.zeros(chunk.shape, np.float64)
+        weight = np.zeros((horizon, 1), np.float64)
+        for rank, (s, c) in enumerate(self._chunks):  # oldest first, as ACT weights them
+            w = math.exp(-self.ensemble * rank)
+            lo = start - s
+            n = min(len(c) - lo, horizon)
+            total[:n] += w * c[lo:lo + n]
+            weight[:n] += w
+        return (total / weight).astype(np.float32)
