@@ -34,16 +34,24 @@ class VLAPolicy:
             ``i`` the chunk's rank from the oldest (ACT's weighting: older predictions count more; ACT used 0.01).
             Chunks are placed in time by counting calls, one every ``replan_steps`` steps, which is how the
             episode runner asks. None (the default) returns each chunk as sampled.
+        replan_steps: executed steps of a chunk before the next inference, overriding the checkpoint's
+            (``config.replan_steps``, 2 for the presets); None keeps it.
     """
 
-    def __init__(self, model, seed: int = 0, trace: bool = True, ensemble: float | None = None):
+    def __init__(self, model, seed: int = 0, trace: bool = True, ensemble: float | None = None,
+                 replan_steps: int | None = None):
         self.model = model.eval()
         self.config = model.config
         self.device = next(model.parameters()).device
         self.seed = int(seed)
+        if replan_steps is not None and not (isinstance(replan_steps, int) and not isinstance(replan_steps, bool)
+                                             and 1 <= replan_steps <= self.config.horizon):
+            raise ValueError(f"replan_steps={replan_steps!r}: give an integer in 1..{self.config.horizon} (the "
+                             f"chunk's horizon), or None for the checkpoint's {self.config.replan_steps}")
+        self._replan_steps = self.config.replan_steps if replan_steps is None else replan_steps
         if ensemble is not None and not (isinstance(ensemble, (int, float)) and not isinstance(ensemble, bool)
                                          and math.isfinite(ensemble) and ensemble >= 0.0):
-            raise ValueError(f"ensemble={ensemble!r}: give a finite weight decay >= 0 per step of age "
+            raise ValueError(f"ensemble={ensemble!r}: give a finite weight decay >= 0 per chunk of age "
                              "(0: a plain mean of the overlapping chunks), or None for no ensembling")
         self.ensemble = None if ensemble is None else float(ensemble)
         self._velocity = TracedVelocity(self.model) if trace else None
@@ -52,7 +60,8 @@ class VLAPolicy:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
-                        threads: int | None = 1, ensemble: float | None = None) -> VLAPolicy:
+                        threads: int | None = 1, ensemble: float | None = None,
+                        replan_steps: int | None = None) -> VLAPolicy:
         """Load a checkpoint folder (or the latest checkpoint of a training run folder).
 
         Args:
@@ -65,7 +74,8 @@ class VLAPolicy:
         """
         if threads is not None:
             torch.set_num_threads(int(threads))
-        return cls(load_model(path, device=resolve_device(device)), seed=seed, ensemble=ensemble)
+        return cls(load_model(path, device=resolve_device(device)), seed=seed, ensemble=ensemble,
+                   replan_steps=replan_steps)
 
     @property
     def controller(self) -> str:
@@ -74,8 +84,8 @@ class VLAPolicy:
 
     @property
     def replan_steps(self) -> int:
-        """Executed steps of a chunk before the next inference (recorded in the checkpoint's config)."""
-        return self.config.replan_steps
+        """Executed steps of a chunk before the next inference (the checkpoint's config unless overridden)."""
+        return self._replan_steps
 
     @property
     def metadata(self) -> dict[str, Any]:
@@ -83,7 +93,7 @@ class VLAPolicy:
         cfg = self.config
         return {"policy": "vla", "preset": cfg.name, "size": cfg.size, "action_horizon": cfg.horizon,
                 "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ, "controller": cfg.controller,
-                "replan_steps": cfg.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble}
+                "replan_steps": self.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble}
 
     def reset(self) -> None:
         """Restart the noise generator (the model itself is stateless between chunks)."""
@@ -111,7 +121,7 @@ class VLAPolicy:
 
     def _ensembled(self, chunk: np.ndarray) -> np.ndarray:
         """The weighted mean, step by step, of ``chunk`` and the earlier chunks that cover the same steps."""
-        start = self._calls * self.config.replan_steps
+        start = self._calls * self.replan_steps
         self._calls += 1
         horizon = len(chunk)
         self._chunks = [(s, c) for s, c in self._chunks if s + len(c) > start] + [(start, chunk)]

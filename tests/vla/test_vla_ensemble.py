@@ -53,3 +53,18 @@ def test_the_option_reaches_the_policy_through_its_name(tmp_path):
     save_checkpoint(tmp_path / "ck", model)
     policy = make_policy(f"vla:{tmp_path / 'ck'}?ensemble=0.01")
     assert policy.ensemble == 0.01 and policy.metadata["ensemble"] == 0.01
+
+
+def test_replan_steps_can_be_overridden_and_the_runner_follows_it():
+    from scenarios.runner.loop import ChunkSchedule
+
+    model = _model()
+    assert VLAPolicy(model).replan_steps == model.config.replan_steps
+    policy = VLAPolicy(model, replan_steps=1)
+    assert policy.replan_steps == 1 and policy.metadata["replan_steps"] == 1
+    schedule = ChunkSchedule(policy.replan_steps)
+    schedule.chunk, schedule.length, schedule.step = np.zeros((model.config.horizon, 6)), model.config.horizon, 1
+    assert schedule.due  # one executed step, and the next chunk is asked for
+    for bad in (0, model.config.horizon + 1, 1.5, True):
+        with pytest.raises(ValueError, match="replan_steps="):
+            VLAPolicy(model, replan_steps=bad)
