@@ -24,8 +24,8 @@ def time_inference(config_name: str = "forceu-vla", n: int = 50, threads: int | 
     """Time ``VLAPolicy.infer`` (one full chunk: preprocessing, prefix once, all Euler steps) on the CPU.
 
     The model is randomly initialised (timing does not depend on the weights). The policy's default path (the
-    prefix and the denoising steps traced, ``vla.traced``) and the eager one are timed call by call in turn, so that their ratio
-    holds on a loaded machine; both give the same chunk bit for bit.
+    prefix and the denoising steps traced, ``vla.traced``) and the eager one are timed call by call in turn, so
+    that their ratio holds on a loaded machine; both give the same chunk bit for bit.
 
     Args:
         config_name: a preset name (``vla.config.config_names()``).
