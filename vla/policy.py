@@ -56,7 +56,26 @@ class VLAPolicy:
         self.ensemble = None if ensemble is None else float(ensemble)
         self._velocity = TracedVelocity(self.model) if trace else None
         self._prefix = TracedPrefix(self.model) if trace else None
+        if trace:
+            self.warmup()
         self.reset()
+
+    def warmup(self) -> None:
+        """Build the traces now, on a blank observation of the spec's shapes (the layout every episode's
+        observations have), so that no episode's first chunk pays for them: the runner times each answer
+        against the supervisor's deadline (1 s), and two traces built on a loaded machine came close to it.
+        The noise generator is not touched, so episodes replay exactly whether or not this ran."""
+        cfg = self.config
+        blank = {spec.WRIST_IMAGE: np.zeros((*cfg.camera_size, 3), np.uint8),
+                 spec.SIDE_IMAGE: np.zeros((*cfg.camera_size, 3), np.uint8),
+                 spec.ULTRASOUND: np.zeros(tuple(cfg.us_size), np.uint8),
+                 spec.STATE: np.zeros(spec.STATE_DIM, np.float32), spec.FORCE: np.zeros(spec.FORCE_DIM, np.float32),
+                 spec.PROMPT: ""}
+        spec.check_observation(blank, camera_size=cfg.camera_size, us_size=cfg.us_size)
+        with torch.inference_mode():
+            self.model.sample_actions(observation_to_batch(blank, self.device),
+                                      noise=torch.zeros(1, cfg.horizon, cfg.action_dim, device=self.device),
+                                      velocity=self._velocity, prefix=self._prefix)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,

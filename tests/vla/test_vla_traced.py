@@ -25,6 +25,8 @@ def test_traced_chunks_equal_eager_ones(name):
     model = _model(name)
     obs = _observation(model.config, 0)
     eager, traced = VLAPolicy(model, seed=3, trace=False), VLAPolicy(model, seed=3)
+    # built at construction (a blank observation), so that no episode's first chunk pays for them
+    assert len(traced._velocity._traces) == 1 and len(traced._prefix._traces) == 1
     for _ in range(2):  # the second call runs the trace built by the first
         a, b = eager.infer(obs)["actions"], traced.infer(obs)["actions"]
         assert np.array_equal(a, b)
