@@ -62,12 +62,21 @@ class _Traces:
         fn = self._traces.get(key)
         if fn is None:
             try:
-                with torch.no_grad(), warnings.catch_warnings():
+                with torch.no_grad(), warnings.catch_warnings(record=True) as caught:
                     # torch 2.13 marks TorchScript deprecated in favour of torch.compile / torch.export; neither
                     # serves here (export's module ran a step in 2.5 ms against eager 1.4; compile is not
                     # bit-identical and compiles for minutes). Should a later torch drop it, the eager path runs.
-                    warnings.simplefilter("ignore", DeprecationWarning)
+                    warnings.simplefilter("always")
                     fn = torch.jit.trace(module().eval(), tuple(tensors), check_trace=False)
+                # a TracerWarning means a branch or a Python number taken from the example's values was frozen
+                # into the trace (the built-in modules raise none; a Hugging Face backbone might): such a trace
+                # could be wrong for other inputs, so it is not used
+                frozen = [str(w.message) for w in caught if issubclass(w.category, torch.jit.TracerWarning)]
+                if frozen:
+                    raise RuntimeError(f"the trace froze a value-dependent step ({frozen[0][:200]})")
+                for w in caught:  # anything else is the caller's to see, TorchScript's deprecation excepted
+                    if not issubclass(w.category, DeprecationWarning):
+                        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             except Exception as exc:  # noqa: BLE001 - any tracing failure: the eager path gives the same result
                 self.failed = f"{type(exc).__name__}: {exc}"
                 warnings.warn(f"{self.what} could not be traced ({self.failed}); running it eagerly",

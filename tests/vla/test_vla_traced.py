@@ -98,3 +98,21 @@ def test_a_failing_prefix_trace_falls_back_to_the_eager_prefix(batch, monkeypatc
     with torch.inference_mode(), pytest.warns(RuntimeWarning, match="the prefix could not be traced"):
         assert _same_cache(prefix(batch), model.encode_prefix(batch))
     assert "no tracer" in prefix.failed
+
+
+def test_a_trace_that_froze_a_value_dependent_step_is_not_used(batch, monkeypatch):
+    import warnings
+
+    model = _model("forceu-vla")
+    prefix = TracedPrefix(model)
+    real_trace = torch.jit.trace
+
+    def tracer_warning(*args, **kwargs):  # as a backbone with `if mask.any():` would make the tracer say
+        warnings.warn("Converting a tensor to a Python boolean might cause the trace to be incorrect",
+                      torch.jit.TracerWarning)
+        return real_trace(*args, **kwargs)
+
+    monkeypatch.setattr(torch.jit, "trace", tracer_warning)
+    with torch.inference_mode(), pytest.warns(RuntimeWarning, match="froze a value-dependent step"):
+        assert _same_cache(prefix(batch), model.encode_prefix(batch))
+    assert "Python boolean" in prefix.failed and not prefix._traces
