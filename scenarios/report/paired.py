@@ -51,6 +51,10 @@ PAPER_CLAIMS = (
     ("pi0.5+us+f", "pi0.5+us", "success_pts", 7.2, "FUSFM: +7.2 points success (Table 2)"),
     ("forceu-vla", "pi0.5+us+f", "success_pts", 5.7, "SAMM: +5.7 points success (Table 2)"),
     ("forceu-vla", "pi0.5", "timesteps_rel", -0.297, "ForceU-VLA vs π0.5: −29.7 % timesteps (Table 1)"),
+    ("forceu-vla", "forcevla", "success_pts", 50.2, "ForceU-VLA vs ForceVLA: +50.2 points success (Fig. 4)"),
+    ("forceu-vla", "forcevla", "timesteps_rel", -0.348, "ForceU-VLA vs ForceVLA: −34.8 % timesteps (Table 1)"),
+    ("forceu-vla", "pi0+us+f+s", "success_pts", 35.1, "ForceU-VLA vs π0+US+F+S: +35.1 points success (Fig. 4)"),
+    ("forceu-vla", "pi0", "timesteps_rel", -0.413, "ForceU-VLA vs π0: −41.3 % timesteps (Table 1)"),
 )
 
 

@@ -97,3 +97,20 @@ def test_the_claims_use_the_reference_arm_of_its_preset(tmp_path, monkeypatch):
     chosen = write_report(tmp_path, arms, reference="vla:checkpoints/forceu-vla+pool-dagger").data["comparisons"]
     assert chosen["paired_reference"] == "vla:forceu-vla+pool-dagger"
     assert {c["arm"] for c in chosen["claims"]} == {"vla:forceu-vla+pool-dagger"}
+
+
+def test_the_forcevla_claims_appear_with_a_forcevla_arm(tmp_path, monkeypatch):
+    monkeypatch.chdir(Path(__file__).resolve().parents[3])  # the shipped checkpoints' config.json name the presets
+    from scenarios.protocol import get_scenario
+    from scenarios.report.document import write_report
+    from scenarios.sweep.engine import Arm, run_sweep
+
+    scenario = get_scenario("quick", trials_per_body_type=1, tasks=[2])
+    arms = [Arm("vla:checkpoints/forceu-vla", "position"), Arm("vla:checkpoints/presets/forcevla", "position")]
+    run_sweep(tmp_path, scenario, arms, episode_fn="scenarios.sweep.synthetic:synthetic_episode", progress=False)
+    claims = write_report(tmp_path, arms).data["comparisons"]["claims"]
+    by_text = {c["claim"]: c for c in claims}
+    for text in ("ForceU-VLA vs ForceVLA: +50.2 points success (Fig. 4)",
+                 "ForceU-VLA vs ForceVLA: −34.8 % timesteps (Table 1)"):
+        assert by_text[text]["arm"] == "vla:forceu-vla" and by_text[text]["baseline"] == "vla:forcevla"
+    assert not any("π0" in c["claim"] for c in claims)  # no pi0-family or pi0.5 arm: those claims are left out
