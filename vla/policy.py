@@ -71,11 +71,7 @@ class VLAPolicy:
                  spec.ULTRASOUND: np.zeros(tuple(cfg.us_size), np.uint8),
                  spec.STATE: np.zeros(spec.STATE_DIM, np.float32), spec.FORCE: np.zeros(spec.FORCE_DIM, np.float32),
                  spec.PROMPT: ""}
-        spec.check_observation(blank, camera_size=cfg.camera_size, us_size=cfg.us_size)
-        with torch.inference_mode():
-            self.model.sample_actions(observation_to_batch(blank, self.device),
-                                      noise=torch.zeros(1, cfg.horizon, cfg.action_dim, device=self.device),
-                                      velocity=self._velocity, prefix=self._prefix)
+        self._sample(blank, torch.zeros(1, cfg.horizon, cfg.action_dim))
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
@@ -126,17 +122,20 @@ class VLAPolicy:
         Raises:
             twin.spec.SpecError: the observation lacks a key or has the wrong shape/dtype for this checkpoint.
         """
-        obs = spec.public_observation(obs)
-        spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
-        batch = observation_to_batch(obs, self.device)
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
-        with torch.inference_mode():
-            actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity,
-                                               prefix=self._prefix)
-        chunk = actions[0].float().cpu().numpy().astype(np.float32)
+        chunk = self._sample(spec.public_observation(obs), noise)
         if self.ensemble is not None:
             chunk = self._ensembled(chunk)
         return {"actions": chunk}
+
+    def _sample(self, obs: dict[str, Any], noise: torch.Tensor) -> np.ndarray:
+        """The raw chunk (H, 6) float32 for a public observation, checked against the spec, from ``noise``."""
+        spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
+        batch = observation_to_batch(obs, self.device)
+        with torch.inference_mode():
+            actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity,
+                                               prefix=self._prefix)
+        return actions[0].float().cpu().numpy().astype(np.float32)
 
     def _ensembled(self, chunk: np.ndarray) -> np.ndarray:
         """The weighted mean, step by step, of ``chunk`` and the earlier chunks that cover the same steps."""
