@@ -213,6 +213,7 @@ def _run(ep: Episode, subscribers: list[Any], wall0: float):
                                        "task": ep.task.id, "controller": ep.supervisor.name, "timesteps_run": k,
                                        "smoother_errors": ep.smoother.errors,
                                        "privileges": list(privileges_of(ep.policy))})
+    metrics["policy_latency_ms"]["queued_total"] = 1e3 * ep.policy_queued_s  # CPU contention left out of them
     result = EpisodeResult(ep.spec, success, metrics, metrics_log.log.series(), recorder.frames if recorder else [],
                            ep.subject.body_type, stop_reason)
     for fn in hooks["on_episode_end"]:

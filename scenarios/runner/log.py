@@ -15,7 +15,8 @@ Metric definitions (``EpisodeLog.metrics``):
 * Breaches (the fault protocol): ``true_force_breach_s`` and ``measured_force_breach_s`` (first time the true tissue
   force / the F/T reading reached the 25 N hard limit), ``protective_stop_s``, ``breach_to_stop_ms``,
   ``true_force_peak_after_stop_n``.
-* Policy: ``policy_calls``, ``policy_latency_ms`` (mean, median, p95, max of the wall time of ``infer``).
+* Policy: ``policy_calls``, ``policy_latency_ms`` (mean, median, p95, max of each ``infer``'s wall time less the
+  time the host's other processes held the CPU, which is ``queued_total``: ``scenarios.runner.latency``).
 """
 
 from __future__ import annotations

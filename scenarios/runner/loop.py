@@ -10,13 +10,13 @@ names another anchor (``chunk_anchor``: the admittance controller's intended com
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from scenarios.runner import setup as S
+from scenarios.runner.latency import CallTimer
 from scenarios.runner.subscribers import Step
 from twin import spec
 
@@ -42,6 +42,7 @@ class Episode:
     record: bool  # render the cameras every step (a recorded episode keeps them)
     labeller: Any = None
     t0: float = 0.0
+    policy_queued_s: float = 0.0  # run-queue wait removed from the policy's latencies (scenarios.runner.latency)
 
 
 def ticks_between(k: int) -> int:
@@ -158,6 +159,7 @@ def run_loop(ep: Episode, hooks: dict[str, list]):
     hold_steps, lo, hi = round(SUCCESS_HOLD_S * spec.POLICY_HZ), *spec.FORCE_BAND_N
     good_steps, success, timesteps, stop_reason = 0, False, None, "time_limit"
     schedule = ChunkSchedule(spec.policy_attr(ep.policy, "replan_steps"))
+    timer = CallTimer()
     for k in range(max_steps + 1):
         step = observe(ep, k, privileged, policy_due=schedule.due)
         in_band = lo <= step.normal_force_n <= hi
@@ -172,9 +174,10 @@ def run_loop(ep: Episode, hooks: dict[str, list]):
         if step.done:
             break
         if schedule.due:
-            t_call = time.perf_counter()
+            timer.start()
             reply = yield step.obs  # the driver calls the policy (run_episode) or the agent acts (Gymnasium)
-            latency = time.perf_counter() - t_call
+            latency, queued = timer.stop()  # wall time less the host's CPU contention (see runner.latency)
+            ep.policy_queued_s += queued
             accepted = schedule.accept(ep, step.state, reply, latency)
             for fn in hooks["on_chunk"]:
                 fn(latency, accepted)

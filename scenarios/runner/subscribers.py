@@ -5,7 +5,8 @@ A subscriber defines any of these hooks; the loop calls each at its moment and n
 * ``on_episode_start(spec, info)`` — once, before the first step (``info``: subject, body type, task, controller,
   privileged, the B-mode geometry).
 * ``on_step(step)`` — every 15 Hz step, after the observation is made (a :class:`Step`).
-* ``on_chunk(latency_s, accepted)`` — after each policy reply (its wall time, whether the supervisor took it).
+* ``on_chunk(latency_s, accepted)`` — after each policy reply (its latency: wall time less the host's CPU
+  contention, ``scenarios.runner.latency``; whether the supervisor took it).
 * ``on_command(action)`` — every step that goes on: the increment commanded for that step.
 * ``on_tick(world, state, status)`` — every 500 Hz tick of the scan, after the command, before physics.
 * ``after_tick(world)`` — after every physics tick (the scan's and a protective stop's retract).
