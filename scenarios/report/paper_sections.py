@@ -121,46 +121,53 @@ def _verdict(estimate: float | None, paper: float, p: float | None, interval=Non
 
 def claims_section(records: list[dict], labels: list[str], presets: dict[str, str | None], metrics: dict,
                    reference: str | None = None) -> tuple[Section | None, list[dict]]:
-    """The paper's claims that the sweep's arms can test, each with the twin's paired estimate and a verdict; a
-    preset's claims use the first arm of that preset, the ``reference`` arm (a report label) first."""
-    by_preset: dict[str, str] = {}
+    """The paper's claims that the sweep's arms can test, each with the twin's paired estimate and a verdict.
+
+    A claim is tested for every arm of its preset (a ForceU-VLA preset trained with the shared recipe and a DAgger
+    checkpoint of the same preset each get their row: which rows compare equal recipes is for the reader, as the
+    checkpoints do not record their training data), against the first arm of the baseline's preset; the
+    ``reference`` arm (a report label) comes first in both."""
+    by_preset: dict[str, list[str]] = {}
     for a in ([reference] if reference in labels else []) + labels:
-        if presets.get(a) and presets[a] not in by_preset:
-            by_preset[presets[a]] = a
+        if presets.get(a) and a not in by_preset.get(presets[a], []):
+            by_preset.setdefault(presets[a], []).append(a)
     out, rows = [], []
     for arm_p, base_p, what, paper, text in PAPER_CLAIMS:
         if arm_p not in by_preset or base_p not in by_preset:
             continue
-        c: PairedComparison = compare_pair(records, by_preset[arm_p], by_preset[base_p])
-        if what == "success_pts":
-            est, shown, verdict = c.success_pts, f"{_fmt(c.success_pts, '+.1f')} pts (McNemar p "\
-                f"{_fmt(c.mcnemar_p, '.3g')})", _verdict(c.success_pts, paper, c.mcnemar_p)
-        else:
-            est, shown = c.timesteps_rel.value, _interval(c.timesteps_rel, "+.1f", 100.0) + " %"
-            verdict = _verdict(est, paper, None, c.timesteps_rel)
-        rows.append([text, f"{c.a} vs {c.b}", shown, verdict])
-        out.append({"claim": text, "paper": paper, "arm": c.a, "baseline": c.b, "estimate": est,
-                    "verdict": verdict, "comparison": as_dict(c)})
+        for arm in by_preset[arm_p]:
+            c: PairedComparison = compare_pair(records, arm, by_preset[base_p][0])
+            if what == "success_pts":
+                est, shown, verdict = c.success_pts, f"{_fmt(c.success_pts, '+.1f')} pts (McNemar p "\
+                    f"{_fmt(c.mcnemar_p, '.3g')})", _verdict(c.success_pts, paper, c.mcnemar_p)
+            else:
+                est, shown = c.timesteps_rel.value, _interval(c.timesteps_rel, "+.1f", 100.0) + " %"
+                verdict = _verdict(est, paper, None, c.timesteps_rel)
+            rows.append([text, f"{c.a} vs {c.b}", shown, verdict])
+            out.append({"claim": text, "paper": paper, "arm": c.a, "baseline": c.b, "estimate": est,
+                        "verdict": verdict, "comparison": as_dict(c)})
     force_rows = _force_claims(by_preset, metrics)
     rows += force_rows
     if not rows:
         return None, out
     return Section("The paper's claims in the twin", [
         "Each claim of the paper that this sweep's arms can test, with the twin's paired estimate (95% interval or "
-        "exact McNemar p) and whether it is reproduced (same sign and significant at 5%).",
+        "exact McNemar p) and whether it is reproduced (same sign and significant at 5%). A claim has a row for "
+        "every arm of its preset; the paper's claims compare models trained alike, so read the rows whose arms "
+        "share a recipe.",
         Table(["Claim", "arms", "twin", "verdict"], rows)]), out
 
 
-def _force_claims(by_preset: dict[str, str], metrics: dict) -> list[list[str]]:
+def _force_claims(by_preset: dict[str, list[str]], metrics: dict) -> list[list[str]]:
     rows = []
-    if "forceu-vla" in by_preset:
-        f = metrics["overall"][by_preset["forceu-vla"]]["force"]
-        rows.append(["ForceU-VLA holds about 7.5 N (Fig. 6)", by_preset["forceu-vla"],
+    for arm in by_preset.get("forceu-vla", []):
+        f = metrics["overall"][arm]["force"]
+        rows.append(["ForceU-VLA holds about 7.5 N (Fig. 6)", arm,
                      f"mean {_fmt(f['mean_n'], '.2f')} ± {_fmt(f['std_n'], '.2f')} N in contact",
                      "descriptive (the twin's set-point is 5 N)"])
-    if "pi0.5" in by_preset:
-        f = metrics["overall"][by_preset["pi0.5"]]["force"]
-        rows.append(["π0.5 peaks at about 30 N (Fig. 6)", by_preset["pi0.5"],
+    for arm in by_preset.get("pi0.5", [])[:1]:
+        f = metrics["overall"][arm]["force"]
+        rows.append(["π0.5 peaks at about 30 N (Fig. 6)", arm,
                      f"peak max {_fmt(f['peak_n'], '.1f')} N, median {_fmt(f['peak_n_median'], '.1f')} N",
                      "descriptive"])
     return rows

@@ -82,7 +82,7 @@ def test_reference_picks_the_paired_reference_and_a_wrong_one_is_refused_before_
     assert "Paired comparisons (against hybrid)" in (out / "report.md").read_text()  # nothing overwritten
 
 
-def test_the_claims_use_the_reference_arm_of_its_preset(tmp_path, monkeypatch):
+def test_each_arm_of_a_claims_preset_gets_its_row_the_reference_first(tmp_path, monkeypatch):
     monkeypatch.chdir(Path(__file__).resolve().parents[3])  # the shipped checkpoints' config.json name the presets
     from scenarios.protocol import get_scenario
     from scenarios.report.document import write_report
@@ -93,10 +93,14 @@ def test_the_claims_use_the_reference_arm_of_its_preset(tmp_path, monkeypatch):
             Arm("vla:checkpoints/forceu-vla+pool-dagger", "position")]
     run_sweep(tmp_path, scenario, arms, episode_fn="scenarios.sweep.synthetic:synthetic_episode", progress=False)
     default = write_report(tmp_path, arms).data["comparisons"]
-    assert {c["arm"] for c in default["claims"]} == {"vla:forceu-vla"}  # the first forceu-vla arm
+    timesteps = [c for c in default["claims"] if c["claim"].startswith("ForceU-VLA vs π0.5")]
+    # one row per forceu-vla arm, in the arms' order, each against the one pi0.5 arm
+    assert [(c["arm"], c["baseline"]) for c in timesteps] == [("vla:forceu-vla", "vla:pi0.5"),
+                                                             ("vla:forceu-vla+pool-dagger", "vla:pi0.5")]
     chosen = write_report(tmp_path, arms, reference="vla:checkpoints/forceu-vla+pool-dagger").data["comparisons"]
     assert chosen["paired_reference"] == "vla:forceu-vla+pool-dagger"
-    assert {c["arm"] for c in chosen["claims"]} == {"vla:forceu-vla+pool-dagger"}
+    timesteps = [c for c in chosen["claims"] if c["claim"].startswith("ForceU-VLA vs π0.5")]
+    assert [c["arm"] for c in timesteps] == ["vla:forceu-vla+pool-dagger", "vla:forceu-vla"]  # the reference first
 
 
 def test_the_forcevla_claims_appear_with_a_forcevla_arm(tmp_path, monkeypatch):
