@@ -68,6 +68,10 @@ class VLAConfig:
     # on it, told apart by the observed probe-axis force), so the sub-millimetre corrections in contact count
     stage_norm: bool = False
     frozen_encoders: bool = False  # camera and ultrasound ViTs pretrained (vla.pretrain) and frozen
+    # a deviation from the paper (issue 11's "short history"): the B-mode frame of the previous chunk request
+    # (replan_steps policy steps earlier) is encoded too and joins the current frame's tokens, marked by a learned
+    # embedding, so that the breathing's phase and direction can be seen (one frame shows neither)
+    us_history: bool = False
 
     # action chunk: H probe-frame increments at 15 Hz (twin.spec action convention)
     horizon: int = 10
@@ -130,6 +134,8 @@ class VLAConfig:
             problems.append(f"ultrasound {self.ultrasound!r} not in {ULTRASOUND_MODES}")
         if self.size not in SIZES:
             problems.append(f"size {self.size!r} not in {SIZES}")
+        if self.us_history and self.ultrasound == "none":
+            problems.append("us_history=True needs an ultrasound input (ultrasound='prefix' or 'fusfm')")
         if self.samm and self.ultrasound != "fusfm":
             problems.append("samm=True needs ultrasound='fusfm' (SAMM scales the FUSFM features)")
         if self.force_moe and self.ultrasound == "fusfm":
@@ -177,8 +183,9 @@ class VLAConfig:
 
     @property
     def prefix_len(self) -> int:
-        """Tokens of the VLM prefix [F_l; F_w; F_s (; F_u)] for the built-in encoders."""
-        us = self.us_tokens if self.ultrasound == "prefix" else 0
+        """Tokens of the VLM prefix [F_l; F_w; F_s (; F_u (; F_u of the previous frame))] for the built-in
+        encoders."""
+        us = self.us_tokens * (2 if self.us_history else 1) if self.ultrasound == "prefix" else 0
         return self.prompt_len + 2 * self.camera_tokens + us
 
     @property

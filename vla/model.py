@@ -6,7 +6,8 @@ not exist. Conventions (openpi): actions are normalised, flow time t = 1 is pure
 ``num_steps`` Euler steps from t = 1 to t = 0 with the prefix computed once per chunk.
 
 Batch format (``vla.data``): ``wrist_image``/``side_image`` uint8 (b, H, W, 3), ``ultrasound`` uint8 (b, Hu, Wu),
-``state`` (b, 12), ``force`` (b, 6) [N, N m], ``prompt`` list of b str; for training also ``actions`` (b, H, 6)
+``state`` (b, 12), ``force`` (b, 6) [N, N m], ``prompt`` list of b str (with ``us_history`` also
+``ultrasound_prev`` uint8 (b, Hu, Wu) or its cached ``us_tokens_prev``); for training also ``actions`` (b, H, 6)
 raw, ``action_is_pad`` bool (b, H) and ``stage`` int (b,) (0 no contact, 1 skin contact).
 """
 
@@ -90,6 +91,8 @@ class VLAModel(nn.Module):
         self.vision = _image_encoder(cfg, cfg.vision_backbone, cfg.camera_size, 3, cfg.patch, cfg.vision_depth)
         if cfg.ultrasound != "none":
             self.us_encoder = _image_encoder(cfg, cfg.us_backbone, cfg.us_size, 1, cfg.us_patch, cfg.us_depth)
+        if cfg.us_history:  # marks the previous frame's tokens (the frozen encoder gives both frames alike)
+            self.us_prev_embed = nn.Parameter(torch.randn(1, 1, d) * 0.02)
         if cfg.ultrasound == "fusfm" or cfg.force_moe:
             self.force_proj = nn.Linear(cfg.force_dim, d)  # F_f = Linear(6 -> d)
         if cfg.vlm_backbone:
@@ -137,6 +140,7 @@ class VLAModel(nn.Module):
             us = 0
             if cfg.ultrasound == "prefix":
                 us = self.us_encoder(torch.zeros(1, *cfg.us_size, dtype=torch.uint8)).shape[1]
+                us *= 2 if cfg.us_history else 1
         return cfg.prompt_len + 2 * cam + us
 
     def embed_prefix(self, batch: dict[str, Any], state_norm: torch.Tensor,
@@ -155,6 +159,8 @@ class VLAModel(nn.Module):
         parts = [lang, cams[:b], cams[b:]]
         if cfg.ultrasound == "prefix":
             parts.append(self.us_tokens(batch))
+            if cfg.us_history:
+                parts.append(self.us_prev_tokens(batch))
         x = torch.cat(parts, dim=1) + self.prefix_pos  # (b, n, d)
         mask = torch.cat([lang_mask, torch.ones(b, x.shape[1] - lang_mask.shape[1], dtype=torch.bool,
                                                 device=x.device)], dim=1)
@@ -173,6 +179,18 @@ class VLAModel(nn.Module):
         if "us_tokens" in batch:
             return batch["us_tokens"].float()
         return self.us_encoder(batch["ultrasound"])
+
+    def us_prev_tokens(self, batch: dict[str, Any]) -> torch.Tensor:
+        """The previous frame's F_u (b, m, d) plus the learned marker (``us_history``): cached ``us_tokens_prev``
+        when present, else from the ``ultrasound_prev`` image."""
+        if "us_tokens_prev" in batch:
+            tokens = batch["us_tokens_prev"].float()
+        elif "ultrasound_prev" in batch:
+            tokens = self.us_encoder(batch["ultrasound_prev"])
+        else:
+            raise KeyError("this model has us_history=True: the batch needs 'ultrasound_prev' (the B-mode frame of "
+                           "the previous chunk request) or 'us_tokens_prev' (its cached tokens)")
+        return tokens + self.us_prev_embed
 
     def _suffix_mask(self, prefix_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
         """(b, n) -> additive (b, 1, s, n + s), built once per chunk (a bool mask would be converted at every
@@ -202,6 +220,8 @@ class VLAModel(nn.Module):
             f_f = self.force_proj(self.normalizer.normalize("force", batch["force"]))[:, None]  # (b, 1, d)
         if cfg.ultrasound == "fusfm":
             f_u = self.us_tokens(batch)  # (b, m, d)
+            if cfg.us_history:
+                f_u = torch.cat([f_u, self.us_prev_tokens(batch)], dim=1)  # (b, 2m, d)
             # FUSFM acts per query token, so only the last H F_vl tokens (the ones read out) are computed
             f_m = self.fusfm(f_vl[:, -H:], f_u, f_f)  # (b, H, d)
             alpha = self.samm(batch["force"]) if cfg.samm else torch.ones(f_m.shape[0], device=f_m.device)

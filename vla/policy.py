@@ -48,6 +48,10 @@ class VLAPolicy:
                                              and 1 <= replan_steps <= self.config.horizon):
             raise ValueError(f"replan_steps={replan_steps!r}: give an integer in 1..{self.config.horizon} (the "
                              f"chunk's horizon), or None for the checkpoint's {self.config.replan_steps}")
+        if self.config.us_history and replan_steps not in (None, self.config.replan_steps):
+            raise ValueError(f"replan_steps={replan_steps!r}: this checkpoint (us_history) was trained on the frame "
+                             f"{self.config.replan_steps} steps earlier, so it must re-plan every "
+                             f"{self.config.replan_steps} steps (leave replan_steps at None)")
         self._replan_steps = self.config.replan_steps if replan_steps is None else replan_steps
         if ensemble is not None and not (isinstance(ensemble, (int, float)) and not isinstance(ensemble, bool)
                                          and math.isfinite(ensemble) and ensemble >= 0.0):
@@ -71,7 +75,7 @@ class VLAPolicy:
                  spec.ULTRASOUND: np.zeros(tuple(cfg.us_size), np.uint8),
                  spec.STATE: np.zeros(spec.STATE_DIM, np.float32), spec.FORCE: np.zeros(spec.FORCE_DIM, np.float32),
                  spec.PROMPT: ""}
-        self._sample(blank, torch.zeros(1, cfg.horizon, cfg.action_dim))
+        self._sample(blank, torch.zeros(1, cfg.horizon, cfg.action_dim), blank[spec.ULTRASOUND])
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
@@ -111,10 +115,11 @@ class VLAPolicy:
                 "replan_steps": self.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble}
 
     def reset(self) -> None:
-        """Restart the noise generator (the model itself is stateless between chunks)."""
+        """Restart the noise generator (and forget the previous B-mode frame of a ``us_history`` model)."""
         self._generator = torch.Generator().manual_seed(self.seed)
         self._chunks: list[tuple[int, np.ndarray]] = []  # (first step, chunk) of the chunks still overlapping
         self._calls = 0
+        self._previous_us: np.ndarray | None = None  # us_history: the B-mode frame of the previous request
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """One action chunk for one observation.
@@ -123,15 +128,23 @@ class VLAPolicy:
             twin.spec.SpecError: the observation lacks a key or has the wrong shape/dtype for this checkpoint.
         """
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
-        chunk = self._sample(spec.public_observation(obs), noise)
+        obs = spec.public_observation(obs)
+        previous = None
+        if self.config.us_history:  # the episode's first request sees its own frame twice (as in training)
+            current = np.array(obs[spec.ULTRASOUND], copy=True)
+            previous, self._previous_us = (current if self._previous_us is None else self._previous_us), current
+        chunk = self._sample(obs, noise, previous)
         if self.ensemble is not None:
             chunk = self._ensembled(chunk)
         return {"actions": chunk}
 
-    def _sample(self, obs: dict[str, Any], noise: torch.Tensor) -> np.ndarray:
-        """The raw chunk (H, 6) float32 for a public observation, checked against the spec, from ``noise``."""
+    def _sample(self, obs: dict[str, Any], noise: torch.Tensor, previous_us: np.ndarray | None = None) -> np.ndarray:
+        """The raw chunk (H, 6) float32 for a public observation, checked against the spec, from ``noise``
+        (``previous_us``: the previous request's B-mode frame, for ``us_history`` models)."""
         spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
         batch = observation_to_batch(obs, self.device)
+        if self.config.us_history:
+            batch["ultrasound_prev"] = torch.from_numpy(np.ascontiguousarray(previous_us))[None].to(self.device)
         with torch.inference_mode():
             actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity,
                                                prefix=self._prefix)

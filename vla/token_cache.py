@@ -235,12 +235,35 @@ def cached_frames(roots: Sequence[str | Path], horizon: int, encoders: str | Pat
     return store, concat_tokens([p[1] for p in parts]), folders
 
 
-class CachedFrames(torch.utils.data.Dataset):
-    """Training items with cached encoder tokens in place of the images (``vla.data`` format otherwise)."""
+def previous_rows(episode: np.ndarray, offset: int) -> np.ndarray:
+    """For every frame, the row of the frame ``offset`` steps earlier in the same episode (the episode's first
+    frame where there is none): what a policy with ``us_history`` saw at its previous chunk request.
 
-    def __init__(self, store: FrameStore, tokens: dict[str, Any], indices: np.ndarray | None = None):
+    The frames of an episode are consecutive rows in time order (``vla.pretrain.load_frames``)."""
+    episode = np.asarray(episode)
+    rows = np.arange(len(episode))
+    if not len(rows):
+        return rows
+    new_episode = np.r_[True, episode[1:] != episode[:-1]]
+    first = np.maximum.accumulate(np.where(new_episode, rows, 0))
+    return np.maximum(rows - int(offset), first)
+
+
+class CachedFrames(torch.utils.data.Dataset):
+    """Training items with cached encoder tokens in place of the images (``vla.data`` format otherwise).
+
+    ``history_offset`` > 0 adds ``us_tokens_prev``: the cached B-mode tokens of the frame that many steps earlier
+    in the same episode (:func:`previous_rows`), for models with ``us_history``."""
+
+    def __init__(self, store: FrameStore, tokens: dict[str, Any], indices: np.ndarray | None = None,
+                 history_offset: int = 0):
         self.store, self.tokens = store, tokens
         self.indices = np.arange(len(store)) if indices is None else np.asarray(indices)
+        self.previous = None
+        if history_offset:
+            if "us_tokens" not in tokens:
+                raise ValueError("history_offset needs the frames' us_tokens (a model with an ultrasound input)")
+            self.previous = previous_rows(store.episode, history_offset)
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -249,6 +272,8 @@ class CachedFrames(torch.utils.data.Dataset):
         j = int(self.indices[i])
         s = self.store
         item = {key: value[j].clone() for key, value in self.tokens.items()}
+        if self.previous is not None:
+            item["us_tokens_prev"] = self.tokens["us_tokens"][int(self.previous[j])].clone()
         row = lambda a: torch.from_numpy(np.array(a[j]))  # noqa: E731  (a copy: the arrays may be memory-mapped)
         item.update(state=row(s.state), force=row(s.force), prompt=s.prompts[j], actions=row(s.actions),
                     action_is_pad=row(s.action_is_pad), stage=torch.tensor(int(s.stage[j]), dtype=torch.int64))

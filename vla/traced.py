@@ -115,7 +115,8 @@ class TracedVelocity(_Traces):
 
 # the batch's tensors a prefix can read, in the order a trace takes them (cached tokens replace the images when a
 # batch has them, as in training)
-PREFIX_KEYS = ("wrist_image", "side_image", "ultrasound", "camera_tokens", "us_tokens", "state", "force")
+PREFIX_KEYS = ("wrist_image", "side_image", "ultrasound", "ultrasound_prev", "camera_tokens", "us_tokens",
+               "us_tokens_prev", "state", "force")
 
 
 class _Prefix(nn.Module):

@@ -131,6 +131,10 @@ def _check_dataset(dataset, config: VLAConfig) -> None:
         if got != want:
             raise TrainError(f"dataset {key} has shape {list(got)} but the config wants {list(want)}: build the "
                              "config with camera_size=(H, W) / us_size=(rows, columns) of the data")
+    if config.us_history and not {"us_tokens_prev", "ultrasound_prev"} & set(item):
+        raise TrainError("us_history models need each item's previous B-mode frame ('us_tokens_prev' or "
+                         "'ultrasound_prev'): train them with --encoders (vla.token_cache.CachedFrames with "
+                         "history_offset = replan_steps)")
     if config.samm and "stage" not in item:
         raise TrainError("SAMM presets need the 'stage' label in every item")
 

@@ -46,6 +46,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
     parser.add_argument("--hold", choices=HOLD_RULES, default="view",
                         help="the labeller's hold rule (as forceu collect --hold): view or breath")
+    parser.add_argument("--us-history", action="store_true",
+                        help="the retrained models also see the previous chunk request's B-mode frame (forceu train "
+                             "--us-history; a learner without it is the first round's starting weights)")
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -92,6 +95,8 @@ def main(args: argparse.Namespace) -> int:
         learned = load_config(learner)
         preset = f"{learned.name}-tiny" if learned.size == "tiny" else learned.name
         argv += ["--resume"] if list_checkpoints(next_run) else ["--config", preset]
+        if (learned.us_history or args.us_history) and not list_checkpoints(next_run):
+            argv.append("--us-history")
         if args.threads:
             argv += ["--threads", str(args.threads)]
         if args.no_progress:

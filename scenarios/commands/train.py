@@ -45,6 +45,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --encoders: pretrain the encoders and cache the frames' tokens, then stop")
     parser.add_argument("--init-from", metavar="CHECKPOINT",
                         help="start from this checkpoint's weights (DAgger rounds); same preset and size")
+    parser.add_argument("--us-history", action="store_true",
+                        help="a deviation from the paper: the model also sees the B-mode frame of its previous "
+                             "chunk request (replan_steps steps earlier), so breathing's phase and direction show "
+                             "(needs --encoders; with --init-from a checkpoint without it, its marker starts fresh)")
     parser.add_argument("--validate", type=int, default=0, metavar="N",
                         help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
@@ -87,6 +91,8 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.out is None and (not args.prepare_only or args.resume):
         raise UsageError("--out DIR is required: the run folder for checkpoints and the loss log (only "
                          "--prepare-only, which writes nothing but --encoders, runs without it)")
+    if args.us_history and not args.encoders:
+        raise UsageError("--us-history needs --encoders DIR: the previous frame's tokens come from the token cache")
     if args.prepare_only and not args.encoders:
         raise UsageError("--prepare-only needs --encoders DIR: it pretrains the encoders and caches the tokens there")
     check_output_dir("--out", args.out)
@@ -118,6 +124,8 @@ def _plan(args: argparse.Namespace, out: Path):
     from vla.config import get_config
 
     overrides = {"horizon": args.horizon} if args.horizon is not None else {}
+    if args.us_history:
+        overrides["us_history"] = True
     data = args.data[0] if args.data and len(args.data) == 1 else args.data  # one folder: a plain path
     run = {"data": data, "synthetic_items": args.synthetic_items, "seed": args.seed}
     if args.resume:
@@ -130,6 +138,9 @@ def _plan(args: argparse.Namespace, out: Path):
             if (asked.name, asked.size, asked.horizon) != (config.name, config.size, config.horizon):
                 raise UsageError(f"--config {args.config} (horizon {asked.horizon}) does not match the "
                                  f"checkpoint's preset {config.name!r} ({config.size}, horizon {config.horizon})")
+        if args.us_history and not config.us_history:
+            raise UsageError(f"--us-history: the checkpoints in {str(out)!r} were trained without it; resume "
+                             "without --us-history, or start a new --out")
         if (out / RUN_FILE).is_file():
             run = {**run, **json.loads((out / RUN_FILE).read_text()), **({"data": data} if args.data else {})}
         return config, run
@@ -206,7 +217,7 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
         return 0
     if config.ultrasound == "none":
         tokens = {"camera_tokens": tokens["camera_tokens"]}
-    dataset = CachedFrames(store, tokens)
+    dataset = CachedFrames(store, tokens, history_offset=config.replan_steps if config.us_history else 0)
     out.mkdir(parents=True, exist_ok=True)
     (out / RUN_FILE).write_text(json.dumps({**run, "encoders": str(encoders)}, indent=1) + "\n")
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
@@ -295,8 +306,27 @@ def _prepare(model, encoders: Path, init_from: str | None) -> None:
         previous = load_model(init_from)
         if previous.config.name != model.config.name:
             raise UsageError(f"--init-from {init_from} is preset {previous.config.name!r}, not {model.config.name!r}")
-        model.load_state_dict(previous.state_dict())
+        if model.config.us_history and not previous.config.us_history:
+            _load_adding_history(model, previous, init_from)
+        elif previous.config.us_history and not model.config.us_history:
+            raise UsageError(f"--init-from {init_from} was trained with --us-history: add --us-history")
+        else:
+            model.load_state_dict(previous.state_dict())
     load_encoders(model, encoders)
+
+
+def _load_adding_history(model, previous, init_from: str) -> None:
+    """Start a ``us_history`` model from a checkpoint without it: every weight is the checkpoint's, the previous
+    frame's marker keeps its fresh initialisation. Only FUSFM models qualify (their prefix keeps its length; a
+    'prefix' ultrasound model gains 64 prefix positions that the checkpoint has no weights for)."""
+    if model.config.ultrasound != "fusfm":
+        raise UsageError(f"--us-history with --init-from {init_from}: only FUSFM presets can start from a checkpoint "
+                         f"without the history ({model.config.name!r} puts the frames in the prefix, whose positions "
+                         "would change); train it from scratch")
+    missing, unexpected = model.load_state_dict(previous.state_dict(), strict=False)
+    if unexpected or set(missing) != {"us_prev_embed"}:
+        raise UsageError(f"--init-from {init_from}: weights do not fit the --us-history model (missing {missing}, "
+                         f"unexpected {unexpected})")
 
 
 def pretraining_frames(stores):

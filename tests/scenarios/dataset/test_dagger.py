@@ -150,3 +150,10 @@ def test_forceu_dagger_round_on_a_tiny_setup(tiny_checkpoint, tmp_path):
     assert main(reserved) == 2
     assert main(args) == 0  # resumed: the finished round is not run again
     assert len(json.loads((tmp_path / "dagger" / "dagger.json").read_text())["rounds"]) == 1
+    # --us-history: the round's retrained model gains the previous frame (the learner had none)
+    hist = [a if a != str(tmp_path / "dagger") else str(tmp_path / "dagger-hist") for a in args] + ["--us-history"]
+    assert main(hist) == 0
+    from vla.checkpoint import load_config
+
+    assert load_config(tmp_path / "dagger-hist" / "train-1").us_history
+    assert not load_config(run).us_history
