@@ -11,6 +11,8 @@ import numpy as np
 from twin.spec import FORCE_BAND_N, HARD_FORCE_LIMIT_N, POLICY_HZ, SOFT_FORCE_LIMIT_N
 
 DPI = 130
+MAX_WIDTH_IN = 16.0  # a bar figure wider than this is unreadable in the HTML report: its bars get narrower instead
+LEGEND_INSIDE_MAX = 6  # more labelled lines than this and the legend moves below its axis, off the curves
 
 
 def _plt():
@@ -23,10 +25,11 @@ def _plt():
 
 
 def arm_colors(arms: list[str]) -> dict[str, Any]:
-    """One colour per arm, the same in every figure."""
+    """One colour per arm, the same in every figure: tab10 up to ten arms, tab20 beyond (distinct up to 20)."""
     plt = _plt()
-    cmap = plt.get_cmap("tab10")
-    return {arm: cmap(i % 10) for i, arm in enumerate(arms)}
+    n = 10 if len(arms) <= 10 else 20
+    cmap = plt.get_cmap(f"tab{n}")
+    return {arm: cmap(i % n) for i, arm in enumerate(arms)}
 
 
 def _grouped_bars(ax, groups: list[str], arms: list[str], values, lows, highs, colors, percent: bool) -> None:
@@ -64,14 +67,15 @@ def plot_success_per_task(path: Path, metrics: dict, arms: list[str], tasks: lis
         values.append(rate)
         lows.append([100 * s["success_ci95"][0] for s in per])
         highs.append([100 * s["success_ci95"][1] for s in per])
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.0 + 0.45 * len(groups) * max(2, len(arms))), 3.6))
+    width = min(MAX_WIDTH_IN, max(6.0, 1.0 + 0.45 * len(groups) * max(2, len(arms))))
+    fig, ax = plt.subplots(figsize=(width, 3.6))
     _grouped_bars(ax, groups, arms, values, lows, highs, arm_colors(arms), percent=True)
     ax.set_ylim(0, 112)
     ax.set_ylabel("success rate [%]")
     ax.set_title("Success rate per task (error bars: Wilson 95% interval)", fontsize=10)
-    ax.legend(fontsize=7.5, ncol=min(len(arms), 4), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
+    ax.legend(fontsize=7.5, ncol=min(len(arms), 5), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -116,9 +120,13 @@ def _band(ax, top: float) -> None:
 
 
 def _legends(*axes) -> None:
-    """A legend on each axis that has labelled artists (an arm without contact in a task draws no line)."""
+    """A legend on each axis that has labelled artists (an arm without contact in a task draws no line); with
+    more than ``LEGEND_INSIDE_MAX`` of them it goes below the axis, where it hides no curve."""
     for ax in axes:
-        if ax.get_legend_handles_labels()[1]:
+        labels = ax.get_legend_handles_labels()[1]
+        if len(labels) > LEGEND_INSIDE_MAX:
+            ax.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+        elif labels:
             ax.legend(fontsize=7, loc="upper left", framealpha=0.9, edgecolor="none")
 
 
@@ -176,9 +184,9 @@ def plot_force_profiles(path: Path, task: int, example: dict[str, dict], aligned
     fig.suptitle(f"Normal force on Task {task}", fontsize=10)
     ax_a.set_title(f"one episode, every policy\n{example_title}", fontsize=8.5)
     ax_b.set_title("all episodes of the task, aligned at first contact\nmedian and 25-75% band", fontsize=8.5)
+    fig.tight_layout()  # before the legends: ones below the axes then widen the image, not squeeze the axes
     _legends(ax_a, ax_b)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")  # the legends below the axes stay in the image
     plt.close(fig)
     return path
 
@@ -187,7 +195,10 @@ def plot_per_bmi(path: Path, metrics: dict, arms: list[str], body_types: list[st
     """Success rate (Wilson 95%) and timesteps (mean +- std) per BMI class and policy."""
     plt = _plt()
     colors = arm_colors(arms)
-    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(max(8.0, 3.0 + 1.1 * len(body_types) * len(arms)), 3.5))
+    legend_rows = -(-len(arms) // 5)
+    height = 3.5 + 0.2 * legend_rows
+    width = min(MAX_WIDTH_IN, max(8.0, 3.0 + 1.1 * len(body_types) * len(arms)))
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(width, height))
     rates, lows, highs, steps, steps_lo, steps_hi = [], [], [], [], [], []
     for arm in arms:
         per = [metrics["per_body_type"][arm][b] for b in body_types]
@@ -208,8 +219,8 @@ def plot_per_bmi(path: Path, metrics: dict, arms: list[str], body_types: list[st
     ax_t.set_title("Timesteps per BMI class (mean +- std, successes)", fontsize=9)
     ax_t.set_ylim(bottom=0)
     handles, labels = ax_s.get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=7.5, ncol=min(len(arms), 4), loc="lower center", frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.legend(handles, labels, fontsize=7.5, ncol=min(len(arms), 5), loc="lower center", frameon=False)
+    fig.tight_layout(rect=(0, (0.2 * legend_rows + 0.1) / height, 1, 1))
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
