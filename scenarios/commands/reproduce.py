@@ -50,6 +50,9 @@ class Budget:
 FULL = Budget(None, 2000, PRESETS, 4, 60, 1500, "paper", 2, 10)
 QUICK = Budget(90, 300, QUICK_PRESETS, 1, 20, 300, "quick", 1, 4)
 CLASSICAL_EPISODE_S, VLA_EPISODE_S = 5.0, 15.0  # wall time of an episode on one loaded core (rough)
+# The paper protocol's 90 s limit makes a VLA's failures longer: the mean wall time per episode over the 2,475 VLA
+# and 450 classical episodes of docs/results/paper/ (their records' wall_s, 2 workers, 2026-12-21/22)
+PAPER_CLASSICAL_EPISODE_S, PAPER_VLA_EPISODE_S = 4.2, 20.6
 
 
 @dataclass
@@ -77,18 +80,19 @@ def _estimates(b: Budget, workers: int) -> dict[str, float]:
     last full run (docs/vla.md, checkpoints/README.md): collection 274 s for 450 demonstrations on 2 workers,
     pretraining 198 s (a fixed 1500 steps, whatever the data) and caching the tokens 150 s per 400 demonstrations,
     a preset 12–29 min for 2000 steps on one thread (about 0.5 s a step, two runs side by side), a DAgger round
-    about 15 min for 60 learner episodes and 1500 steps, an episode of the paper protocol about 5 s of wall time
-    on one core."""
+    about 15 min for 60 learner episodes and 1500 steps; an episode of the quick protocol about 5 s (classical)
+    and 15 s (VLA) of wall time on one core, of the paper protocol 4.2 s and 20.6 s (its 90 s limit)."""
     demos = 450 if b.episodes is None else b.episodes
     per_step_min, vla_min = 0.5 / 60.0, VLA_EPISODE_S / 60.0
     validation = 2 * b.validate * vla_min  # two checkpoints per run are validated
     episodes = 225 if b.protocol == "paper" else 30
+    classical_s, vla_s = ((PAPER_CLASSICAL_EPISODE_S, PAPER_VLA_EPISODE_S) if b.protocol == "paper"
+                          else (CLASSICAL_EPISODE_S, VLA_EPISODE_S))
     return {"collect": 274 / 60 * demos / 450 * 2 / max(workers, 1),
             "encoders": (198 + 150 * demos / 400) / 60,
             "train": len(b.presets) * (b.steps * per_step_min + validation) / max(min(workers, 2), 1),
             "dagger": b.dagger_rounds * (b.dagger_episodes * vla_min + b.dagger_steps * per_step_min + validation),
-            "compare": episodes * (2 * CLASSICAL_EPISODE_S + (len(b.presets) + 1) * VLA_EPISODE_S) / 60
-            / max(workers, 1)}
+            "compare": episodes * (2 * classical_s + (len(b.presets) + 1) * vla_s) / 60 / max(workers, 1)}
 
 
 def _stages(out: Path, b: Budget, workers: int) -> list[Stage]:
