@@ -90,7 +90,8 @@ def _estimates(b: Budget, workers: int) -> dict[str, float]:
                           else (CLASSICAL_EPISODE_S, VLA_EPISODE_S))
     return {"collect": 274 / 60 * demos / 450 * 2 / max(workers, 1),
             "encoders": (198 + 150 * demos / 400) / 60,
-            "train": len(b.presets) * (b.steps * per_step_min + validation) / max(min(workers, 2), 1),
+            # the presets train one after another on one thread each (_run_stage runs a stage's commands in turn)
+            "train": len(b.presets) * (b.steps * per_step_min + validation),
             "dagger": b.dagger_rounds * (b.dagger_episodes * vla_min + b.dagger_steps * per_step_min + validation),
             "compare": episodes * (2 * classical_s + (len(b.presets) + 1) * vla_s) / 60 / max(workers, 1)}
 
