@@ -75,6 +75,7 @@ class VLAPolicy:
                  spec.ULTRASOUND: np.zeros(tuple(cfg.us_size), np.uint8),
                  spec.STATE: np.zeros(spec.STATE_DIM, np.float32), spec.FORCE: np.zeros(spec.FORCE_DIM, np.float32),
                  spec.PROMPT: ""}
+        spec.check_observation(blank, camera_size=cfg.camera_size, us_size=cfg.us_size)
         self._sample(blank, torch.zeros(1, cfg.horizon, cfg.action_dim), blank[spec.ULTRASOUND])
 
     @classmethod
@@ -127,8 +128,10 @@ class VLAPolicy:
         Raises:
             twin.spec.SpecError: the observation lacks a key or has the wrong shape/dtype for this checkpoint.
         """
-        noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
         obs = spec.public_observation(obs)
+        # checked before the noise is drawn and the frame kept: a refused observation leaves the episode as it was
+        spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
+        noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
         previous = None
         if self.config.us_history:  # the episode's first request sees its own frame twice (as in training)
             current = np.array(obs[spec.ULTRASOUND], copy=True)
@@ -139,9 +142,8 @@ class VLAPolicy:
         return {"actions": chunk}
 
     def _sample(self, obs: dict[str, Any], noise: torch.Tensor, previous_us: np.ndarray | None = None) -> np.ndarray:
-        """The raw chunk (H, 6) float32 for a public observation, checked against the spec, from ``noise``
-        (``previous_us``: the previous request's B-mode frame, for ``us_history`` models)."""
-        spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
+        """The raw chunk (H, 6) float32 for a public observation already checked against the spec, from
+        ``noise`` (``previous_us``: the previous request's B-mode frame, for ``us_history`` models)."""
         batch = observation_to_batch(obs, self.device)
         if self.config.us_history:
             batch["ultrasound_prev"] = torch.from_numpy(np.ascontiguousarray(previous_us))[None].to(self.device)

@@ -53,6 +53,10 @@ def test_policy_from_checkpoint_infers_a_chunk(saved, synthetic):
     assert np.array_equal(policy.infer(obs)["actions"], first)  # reset replays the episode
     with pytest.raises(spec.SpecError, match="observation/ultrasound"):
         policy.infer({**obs, spec.ULTRASOUND: np.zeros((64, 64), np.uint8)})
+    policy.reset()
+    with pytest.raises(spec.SpecError, match="observation/ultrasound"):
+        policy.infer({**obs, spec.ULTRASOUND: np.zeros((64, 64), np.uint8)})
+    assert np.array_equal(policy.infer(obs)["actions"], first)  # the refused call drew no noise
 
 
 def test_a_run_folder_resolves_to_its_latest_checkpoint(saved, tmp_path):

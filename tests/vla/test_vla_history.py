@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from twin import spec
 from vla.config import get_config
 from vla.model import VLAModel
 from vla.policy import VLAPolicy
@@ -112,6 +113,10 @@ def test_the_policy_feeds_the_previous_requests_frame_and_forgets_it_on_reset(mo
     assert torch.equal(seen[0][1], us[0])  # the first request sees its own frame as the previous one
     assert torch.equal(seen[1][1], us[0]) and torch.equal(seen[2][1], us[1])
     assert torch.equal(seen[3][1], us[2])  # after reset: the episode starts afresh
+    with pytest.raises(spec.SpecError):  # a refused observation does not become the previous frame
+        policy.infer({**frames[1], "observation/ultrasound": np.zeros((8, 8), np.uint8)})
+    policy.infer(frames[0])
+    assert torch.equal(seen[4][1], us[2])
 
 
 def test_traced_history_chunks_equal_eager_ones():
