@@ -94,9 +94,10 @@ def main(args: argparse.Namespace) -> int:
                 "--validate", str(args.validate), "--init-from", str(learner)]
         learned = load_config(learner)
         preset = f"{learned.name}-tiny" if learned.size == "tiny" else learned.name
-        argv += ["--resume"] if list_checkpoints(next_run) else ["--config", preset]
-        if (learned.us_history or args.us_history) and not list_checkpoints(next_run):
-            argv.append("--us-history")
+        if list_checkpoints(next_run):  # a resumed run keeps the config its checkpoints were trained with
+            argv.append("--resume")
+        else:
+            argv += ["--config", preset] + (["--us-history"] if learned.us_history or args.us_history else [])
         if args.threads:
             argv += ["--threads", str(args.threads)]
         if args.no_progress:

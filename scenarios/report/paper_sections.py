@@ -165,7 +165,8 @@ def _force_claims(by_preset: dict[str, list[str]], metrics: dict) -> list[list[s
         rows.append(["ForceU-VLA holds about 7.5 N (Fig. 6)", arm,
                      f"mean {_fmt(f['mean_n'], '.2f')} ± {_fmt(f['std_n'], '.2f')} N in contact",
                      "descriptive (the twin's set-point is 5 N)"])
-    for arm in by_preset.get("pi0.5", [])[:1]:
+    if "pi0.5" in by_preset:  # the claim is about π0.5 itself: its first arm (the reference first)
+        arm = by_preset["pi0.5"][0]
         f = metrics["overall"][arm]["force"]
         rows.append(["π0.5 peaks at about 30 N (Fig. 6)", arm,
                      f"peak max {_fmt(f['peak_n'], '.1f')} N, median {_fmt(f['peak_n_median'], '.1f')} N",
