@@ -136,8 +136,8 @@ class Policy(Protocol):
     * ``privileged`` (False) — the built-in scanners' flag: the runner adds the privileged keys
       (``controllers.scanners.keys``) to their observation; never honoured for plug-in, remote or learned policies.
     * ``replan_steps`` (None) — ask for a new chunk after this many steps (None: when the chunk is spent).
-    * ``required_keys`` (None) — the observation keys the policy reads (None: all; cameras are rendered only when
-      read or recorded).
+    * ``required_keys`` (None) — the observation keys the policy reads (None: all; the cameras and the B-mode
+      image are formed only when read or recorded).
     * ``controller`` (None) — the low-level controller the policy expects (``position``, ``hybrid``,
       ``admittance``); None means position (``scenarios.policies.registry.default_controller``).
     * ``metadata`` (None) — a dict a policy server announces to its clients.

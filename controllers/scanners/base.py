@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from controllers.scanners import keys as K
-from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, POLICY_HZ, STATE, ULTRASOUND, pose_exp, pose_log
+from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, POLICY_HZ, STATE, pose_exp, pose_log
 
 DT_STEP = 1.0 / POLICY_HZ
 
@@ -110,7 +110,7 @@ class ScannerPhases:
     horizon = 8
     replan_steps = 1
     privileged = True
-    required_keys = (STATE, FORCE, ULTRASOUND, *K.ALL)
+    required_keys = (STATE, FORCE, *K.ALL)  # the privileged labels, not the B-mode image (see search.LEARNED_KEYS)
     privileges: tuple[str, ...] = ("segmentation", "plane_quality", "registration", "atlas")
 
     def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, approach_speed_m_s: float = 0.04,

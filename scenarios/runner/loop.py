@@ -118,7 +118,7 @@ def observe(ep: Episode, k: int, privileged: bool, policy_due: bool = True) -> S
         obs = spec.public_observation(obs)
     return Step(step=k, t_s=state.t_s - ep.t0, obs=obs, labeller_obs=full, quality=quality,
                 normal_force_n=state.normal_force_n, stage=world.stage, done=False, state=state, world=world,
-                T_torso_probe=T_torso_probe, force_target=ep.smoother.reference().force_n)
+                T_torso_probe=T_torso_probe, force_target=ep.smoother.reference().force_n, frame=frame)
 
 
 def scan_ticks(ep: Episode, n_ticks: int, hooks: dict[str, list]) -> None:

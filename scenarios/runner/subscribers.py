@@ -40,7 +40,9 @@ class Step:
         labeller_obs: the observation with privileged keys (only when a labeller or a privileged policy needs it);
         quality: the plane quality dict; normal_force_n: F/T probe-axis force; stage: 1 in skin contact;
         done: the episode ends at this step; state: the RobotState; world: the ScannerWorld;
-        T_torso_probe: the probe pose in the torso frame; force_target: the smoother's force reference [N].
+        T_torso_probe: the probe pose in the torso frame; force_target: the smoother's force reference [N];
+        frame: the step's ``twin.ultrasound.UltrasoundFrame`` (``frame.bmode`` forms the image if the observation
+        does not carry it).
     """
 
     step: int
@@ -55,6 +57,7 @@ class Step:
     world: Any
     T_torso_probe: np.ndarray
     force_target: float
+    frame: Any = None
 
     def __getitem__(self, key: str) -> Any:  # subscribers written for the earlier dict form keep working
         return getattr(self, key)

@@ -87,7 +87,7 @@ class VideoRecorder:
         if side is None or tuple(side.shape[:2]) != (h, w):
             side = step.world.render_camera("side", (h, w))
         self.forces.append(float(step.normal_force_n))
-        bmode = step.obs[spec.ULTRASOUND]
+        bmode = step.obs[spec.ULTRASOUND] if spec.ULTRASOUND in step.obs else step.frame.bmode
         self.path_m.append(np.asarray(step.T_torso_probe[:3, 3], float))
         self.stages.append(int(step.stage))
         self.last_bmode = bmode

@@ -76,6 +76,29 @@ def _corr(a, b):
     return float(np.corrcoef(a, b)[0, 1])
 
 
+def test_the_image_is_formed_when_first_read_and_is_the_same_whenever_it_is(normal_sim):
+    """``render`` forms the labels at once and the B-mode image at its first read: read at once, after other
+    frames were rendered, or after a pickle round trip, it is the same image."""
+    import pickle
+
+    s = normal_sim.subject
+    T = pose_at_force(s, standard_plane(s, 2).T_torso_probe, 5.0)
+    at_once = normal_sim.render(T, 5.0, t_s=0.4)
+    image = at_once.bmode.copy()
+    late = normal_sim.render(T, 5.0, t_s=0.4)
+    assert not late.formed and late.labels.max() > 0
+    for task in (1, 3, 4):  # other frames in between
+        normal_sim.render(pose_at_force(s, standard_plane(s, task).T_torso_probe, 5.0), 5.0).bmode
+    np.testing.assert_array_equal(late.labels, at_once.labels)
+    np.testing.assert_array_equal(late.bmode, image)
+    assert late.formed and late.bmode is late.bmode  # formed once, then kept
+    shipped = pickle.loads(pickle.dumps(normal_sim.render(T, 5.0, t_s=0.4)))
+    assert shipped.formed
+    np.testing.assert_array_equal(shipped.bmode, image)
+    np.testing.assert_array_equal(shipped.anatomy, at_once.anatomy)
+    assert shipped.coupled_frac == at_once.coupled_frac and shipped.t_s == at_once.t_s
+
+
 def test_speckle_moves_with_the_anatomy(normal_sim):
     """Rotating the probe about its arc centre by k scan-line angles shifts the deep image by k columns."""
     s = normal_sim.subject

@@ -24,7 +24,7 @@ Deterministic: the same pose, force and time give the identical image.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 
@@ -49,12 +49,14 @@ _TABLE = TissueTable()
 _LABEL_SHIFT = np.random.default_rng(7).uniform(0, speckle.N_VOXELS, (256, 3)).astype(np.float32)
 
 
-@dataclass
 class UltrasoundFrame:
     """One B-mode frame.
 
     Attributes:
-        bmode: (H, W) uint8 image, rows = depth, columns = scan lines (geometry.py).
+        bmode: (H, W) uint8 image, rows = depth, columns = scan lines (geometry.py). Formed when first read
+            (``UltrasoundSimulator.render``): the labels, coupling and plane quality need only the label pass and
+            the shadows, so an episode whose policy never looks at the image does not pay for echoes, blur and
+            log compression. The image is the same whenever it is read.
         labels: (H, W) uint8 structures *visible* in the image: tissue label where an echo comes back, 0 in
             uncoupled columns, acoustic shadow and outside the body. The segmentation stand-in.
         anatomy: (H, W) uint8 tissue at every sample of the sector (ground truth, shadows included).
@@ -65,14 +67,43 @@ class UltrasoundFrame:
         t_s: time of the frame [s].
     """
 
-    bmode: np.ndarray
-    labels: np.ndarray
-    anatomy: np.ndarray
-    coupling: np.ndarray
-    coupled_frac: float
-    indentation_m: float
-    contact_force_n: float
-    t_s: float
+    __slots__ = ("_bmode", "_form", "labels", "anatomy", "coupling", "coupled_frac", "indentation_m",
+                 "contact_force_n", "t_s")
+
+    def __init__(self, bmode: np.ndarray | None, labels: np.ndarray, anatomy: np.ndarray, coupling: np.ndarray,
+                 coupled_frac: float, indentation_m: float, contact_force_n: float, t_s: float,
+                 form: Callable[[], np.ndarray] | None = None):
+        if bmode is None and form is None:
+            raise ValueError("an UltrasoundFrame needs its bmode image or the function that forms it")
+        self._bmode, self._form = bmode, form
+        self.labels, self.anatomy, self.coupling = labels, anatomy, coupling
+        self.coupled_frac, self.indentation_m = coupled_frac, indentation_m
+        self.contact_force_n, self.t_s = contact_force_n, t_s
+
+    @property
+    def bmode(self) -> np.ndarray:
+        """The (H, W) uint8 image (formed at the first read, then kept)."""
+        if self._bmode is None:
+            self._bmode, self._form = self._form(), None  # the formation's inputs are released with it
+        return self._bmode
+
+    @property
+    def formed(self) -> bool:
+        """Whether the image has been formed (tests and benchmarks)."""
+        return self._bmode is not None
+
+    def __getstate__(self):  # a pickled frame carries its image, not the closure that forms it
+        return {name: getattr(self, name) for name in ("bmode", *self.__slots__[2:])}
+
+    def __setstate__(self, state):
+        self._bmode, self._form = state.pop("bmode"), None
+        for name, value in state.items():
+            setattr(self, name, value)
+
+    def __repr__(self) -> str:
+        h, w = self.labels.shape
+        return (f"UltrasoundFrame({h}x{w}, coupled_frac={self.coupled_frac:.2f}, "
+                f"contact_force_n={self.contact_force_n:.2f}, t_s={self.t_s:.3f}, formed={self.formed})")
 
 
 class UltrasoundSimulator:
@@ -117,6 +148,8 @@ class UltrasoundSimulator:
         self._shift = (_LABEL_SHIFT + subject_shift).astype(np.float32)  # speckle offset per label (decorrelates)
         self._grain_per_vox = (_TABLE.grain / speckle.VOXEL_M).astype(np.float32)
         self._volume = speckle.speckle_volume(0)
+        # the backscatter's dtype (echogenicity × speckle), which the interface losses were computed in
+        self._echo_dtype = np.result_type(_TABLE.echo, self._volume)
         self._textured = _TABLE.texture != 1.0
         self._tex_norm = np.array([math.gamma(1.0 + t) for t in _TABLE.texture], np.float32)
         self._is_muscle = np.isin(np.arange(256), _MUSCLE)
@@ -231,10 +264,25 @@ class UltrasoundSimulator:
             return self._black(cp, t_s)
         offsets = self._offsets(t_s)
         G, P, depth, labels, ang = self._label_image(R, p, wall_lift, offsets)
-        tab = _TABLE
         li = labels.astype(np.intp)
+        lit, losses = self._shadows(li, G, cp.coupled)
+        vis_labels = np.where(lit, labels, 0).astype(np.uint8)
+
+        def form() -> np.ndarray:
+            return self._form_image(li, G, P, depth, ang, offsets, cp, lit, losses, R, p, scatterers)
+
+        frame = UltrasoundFrame(None, vis_labels, labels, cp.c, cp.fraction, cp.indentation_m, cp.force_n, t_s,
+                                form=form)
+        if scatterers is not None:  # calibration: form now, the caller's array may change afterwards
+            frame.bmode
+        return frame
+
+    def _form_image(self, li, G, P, depth, ang, offsets, cp: Coupling, lit, losses, R, p,
+                    scatterers: np.ndarray | None) -> np.ndarray:
+        """Echoes, TGC, gas ring-down, point-spread blur, coupling and log compression of a labelled frame."""
+        tab = _TABLE
         diffuse = self._backscatter(li, P, depth, ang, offsets)
-        inten, lit, row_excess, excess = self._losses(li, G, diffuse, cp.coupled)
+        inten, row_excess, excess = self._gain(diffuse, lit, losses)
         gas_in = np.take(tab.gas, li[1:]) & ~np.take(tab.gas, li[:-1])
         if gas_in.any():  # ring-down behind bowel gas and the lung surface ("dirty" shadow)
             rows, cols = np.nonzero(gas_in)
@@ -256,8 +304,7 @@ class UltrasoundSimulator:
         db = np.log10(out + np.float32(1e-12)) * np.float32(10.0 * 255.0 / self.dynamic_range_db)
         bmode = np.clip(db - np.float32(self._floor_db * 255.0 / self.dynamic_range_db), 0, 255).astype(np.uint8)
         bmode[:, ~cp.coupled] = 0
-        vis_labels = np.where(lit, labels, 0).astype(np.uint8)
-        return UltrasoundFrame(bmode, vis_labels, labels, cp.c, cp.fraction, cp.indentation_m, cp.force_n, t_s)
+        return bmode
 
     def _backscatter(self, li: np.ndarray, P: np.ndarray, depth: np.ndarray, ang: np.ndarray,
                      offsets: np.ndarray) -> np.ndarray:
@@ -286,24 +333,29 @@ class UltrasoundSimulator:
         diffuse[1:] += np.take(self._spec_flat, pair) * (0.15 + 0.85 * ang[1:] ** 2).astype(np.float32)
         return diffuse
 
-    def _losses(self, li: np.ndarray, G: np.ndarray, diffuse: np.ndarray, coupled: np.ndarray):
-        """Attenuation, interface losses, shadows and the auto-TGC: (intensity, lit mask, row excess, excess)."""
+    def _shadows(self, li: np.ndarray, G: np.ndarray, coupled: np.ndarray):
+        """Attenuation, interface losses and acoustic shadows: (lit mask, the per-sample losses the TGC needs)."""
         pair = li[:-1] * 256 + li[1:]
-        interface_db = np.zeros_like(diffuse)
+        interface_db = np.zeros(li.shape, self._echo_dtype)
         interface_db[1:] = np.take(self._trans_flat, pair)
         dG = np.diff(G, axis=0, prepend=G[:1] - self.geometry.row_m).astype(np.float32)
         atten = np.take(self._att_per_m, li)
         att_db = atten * dG
         step_db = att_db + interface_db
-        loss_db = np.cumsum(step_db, axis=0) - interface_db - 0.5 * att_db
         opaque = np.where(atten >= self._opaque_per_m, step_db, interface_db)
         shadow_db = np.cumsum(opaque, axis=0) - interface_db - np.where(atten >= self._opaque_per_m, 0.5 * att_db, 0)
-        excess = loss_db - self._tgc_db
         lit = coupled[None, :] & (shadow_db < SHADOW_DB)
+        return lit, (interface_db, att_db, step_db)
+
+    def _gain(self, diffuse: np.ndarray, lit: np.ndarray, losses):
+        """The loss along each line and the auto-TGC applied to the backscatter: (intensity, row excess, excess)."""
+        interface_db, att_db, step_db = losses
+        loss_db = np.cumsum(step_db, axis=0) - interface_db - 0.5 * att_db
+        excess = loss_db - self._tgc_db
         row_excess = np.sum(np.where(lit, np.clip(excess, 0.0, AUTO_TGC_MAX_DB), 0.0), axis=1) / np.maximum(
             np.count_nonzero(lit, axis=1), 1)
         inten = diffuse * np.power(np.float32(10.0), (AUTO_TGC * row_excess[:, None] - excess) * np.float32(0.1))
-        return inten, lit, row_excess, excess
+        return inten, row_excess, excess
 
     def _add_scatterers(self, inten, gain, G, R, p, scat) -> None:
         geo = self.geometry

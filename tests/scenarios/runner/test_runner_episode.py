@@ -181,6 +181,38 @@ def test_setup_errors_name_the_valid_options():
         run_episode(Press(), EpisodeSpec(task=1, subject=0, max_duration_s=0.1), controller="servo")
 
 
+def test_the_b_mode_image_is_formed_only_for_policies_that_read_it():
+    """A policy whose ``required_keys`` omit the ultrasound gets no image and none is formed (the labels and the
+    plane quality need only the label pass); one that reads it gets it; a recorded episode keeps it."""
+    from scenarios.policies.registry import make_policy
+
+    class Frames:
+        def __init__(self):
+            self.frames = []
+
+        def on_step(self, step):
+            self.frames.append(step.frame)
+
+    episode = EpisodeSpec(**{**SHORT, "max_duration_s": 2.0})
+    for policy, reads in ((Press(dz=0.004), False), (make_policy("hybrid"), False)):
+        seen = Frames()
+        run_episode(policy, episode, controller="hybrid", subscribers=(seen,))
+        coupled = [f for f in seen.frames if f.coupled_frac > 0]
+        assert coupled, "the probe never imaged"
+        assert not any(f.formed for f in coupled)
+    reader = Press(dz=0.004)
+    reader.required_keys = (spec.STATE, spec.FORCE, spec.ULTRASOUND)
+    seen = Frames()
+    r = run_episode(reader, episode, controller="hybrid", subscribers=(seen,))
+    assert all(spec.ULTRASOUND in keys for keys in reader.seen)
+    assert all(f.formed for f in seen.frames[:-1])  # the last step ends the episode before the policy is asked
+    assert np.max([f.bmode.max() for f in seen.frames]) > 0
+    recorded = run_episode(Press(dz=0.004), episode, controller="hybrid", record=True)
+    assert all(f[spec.ULTRASOUND].shape == (128, 128) for f in recorded.frames)
+    assert {k: v for k, v in r.metrics.items() if "latency" not in k and "wall" not in k} == \
+        {k: v for k, v in recorded.metrics.items() if "latency" not in k and "wall" not in k}
+
+
 def test_subscribers_see_the_episode():
     class Counter:
         def __init__(self):
