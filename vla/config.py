@@ -72,6 +72,10 @@ class VLAConfig:
     # (replan_steps policy steps earlier) is encoded too and joins the current frame's tokens, marked by a learned
     # embedding, so that the breathing's phase and direction can be seen (one frame shows neither)
     us_history: bool = False
+    # policy steps between the current frame and the history frame (0: replan_steps, the previous request's); a
+    # multiple of replan_steps. The breath moves the kidney by at most about 0.9 mm in 2 steps (7.5 mm peak to peak
+    # at 0.29 Hz, twin.breathing), about a pixel of the 128-row image, and by up to 3.5 mm in 8 steps
+    us_history_gap: int = 0
 
     # action chunk: H probe-frame increments at 15 Hz (twin.spec action convention)
     horizon: int = 10
@@ -136,6 +140,14 @@ class VLAConfig:
             problems.append(f"size {self.size!r} not in {SIZES}")
         if self.us_history and self.ultrasound == "none":
             problems.append("us_history=True needs an ultrasound input (ultrasound='prefix' or 'fusfm')")
+        if not isinstance(self.us_history_gap, int) or isinstance(self.us_history_gap, bool) \
+                or self.us_history_gap < 0:
+            problems.append(f"us_history_gap={self.us_history_gap!r} is not a whole number of steps >= 0")
+        elif self.us_history_gap and not self.us_history:
+            problems.append(f"us_history_gap={self.us_history_gap} needs us_history=True")
+        elif self.us_history_gap % max(self.replan_steps, 1):
+            problems.append(f"us_history_gap={self.us_history_gap} is not a multiple of replan_steps="
+                            f"{self.replan_steps} (the history frame must be one the policy was asked with)")
         if self.samm and self.ultrasound != "fusfm":
             problems.append("samm=True needs ultrasound='fusfm' (SAMM scales the FUSFM features)")
         if self.force_moe and self.ultrasound == "fusfm":
@@ -187,6 +199,11 @@ class VLAConfig:
         encoders."""
         us = self.us_tokens * (2 if self.us_history else 1) if self.ultrasound == "prefix" else 0
         return self.prompt_len + 2 * self.camera_tokens + us
+
+    @property
+    def history_steps(self) -> int:
+        """Policy steps from the history frame to the current one (``us_history``; 0 without it)."""
+        return (self.us_history_gap or self.replan_steps) if self.us_history else 0
 
     @property
     def uses_last_prefix_tokens(self) -> bool:

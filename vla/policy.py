@@ -8,6 +8,7 @@ reseeded by ``reset()``, so an episode replays exactly.
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 from typing import Any
@@ -50,7 +51,7 @@ class VLAPolicy:
                              f"chunk's horizon), or None for the checkpoint's {self.config.replan_steps}")
         if self.config.us_history and replan_steps not in (None, self.config.replan_steps):
             raise ValueError(f"replan_steps={replan_steps!r}: this checkpoint (us_history) was trained on the frame "
-                             f"{self.config.replan_steps} steps earlier, so it must re-plan every "
+                             f"{self.config.history_steps} steps earlier, so it must re-plan every "
                              f"{self.config.replan_steps} steps (leave replan_steps at None)")
         self._replan_steps = self.config.replan_steps if replan_steps is None else replan_steps
         if ensemble is not None and not (isinstance(ensemble, (int, float)) and not isinstance(ensemble, bool)
@@ -120,7 +121,9 @@ class VLAPolicy:
         self._generator = torch.Generator().manual_seed(self.seed)
         self._chunks: list[tuple[int, np.ndarray]] = []  # (first step, chunk) of the chunks still overlapping
         self._calls = 0
-        self._previous_us: np.ndarray | None = None  # us_history: the B-mode frame of the previous request
+        # us_history: the B-mode frames of the last history_steps / replan_steps requests and this one
+        self._us_frames: collections.deque = collections.deque(
+            maxlen=self.config.history_steps // self.config.replan_steps + 1 if self.config.us_history else 1)
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """One action chunk for one observation.
@@ -133,9 +136,9 @@ class VLAPolicy:
         spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
         previous = None
-        if self.config.us_history:  # the episode's first request sees its own frame twice (as in training)
-            current = np.array(obs[spec.ULTRASOUND], copy=True)
-            previous, self._previous_us = (current if self._previous_us is None else self._previous_us), current
+        if self.config.us_history:  # the history frame: the request history_steps earlier, else the episode's first
+            self._us_frames.append(np.array(obs[spec.ULTRASOUND], copy=True))
+            previous = self._us_frames[0]
         chunk = self._sample(obs, noise, previous)
         if self.ensemble is not None:
             chunk = self._ensembled(chunk)

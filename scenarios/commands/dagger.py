@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--us-history", action="store_true",
                         help="the retrained models also see the previous chunk request's B-mode frame (forceu train "
                              "--us-history; a learner without it is the first round's starting weights)")
+    parser.add_argument("--us-history-gap", type=int, default=None, metavar="STEPS",
+                        help="with --us-history: how many policy steps old the history frame is (forceu train "
+                             "--us-history-gap; default the learner's, else replan_steps)")
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -98,6 +101,8 @@ def main(args: argparse.Namespace) -> int:
             argv.append("--resume")
         else:
             argv += ["--config", preset] + (["--us-history"] if learned.us_history or args.us_history else [])
+            gap = args.us_history_gap if args.us_history_gap is not None else learned.us_history_gap or None
+            argv += ["--us-history-gap", str(gap)] if gap is not None else []
         if args.threads:
             argv += ["--threads", str(args.threads)]
         if args.no_progress:

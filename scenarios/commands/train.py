@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="a deviation from the paper: the model also sees the B-mode frame of its previous "
                              "chunk request (replan_steps steps earlier), so breathing's phase and direction show "
                              "(needs --encoders; with --init-from a checkpoint without it, its marker starts fresh)")
+    parser.add_argument("--us-history-gap", type=int, default=None, metavar="STEPS",
+                        help="with --us-history: the history frame is this many policy steps old instead of "
+                             "replan_steps (a multiple of it; e.g. 8 = 0.53 s, where the breath shows more)")
     parser.add_argument("--validate", type=int, default=0, metavar="N",
                         help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
@@ -91,6 +94,8 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.out is None and (not args.prepare_only or args.resume):
         raise UsageError("--out DIR is required: the run folder for checkpoints and the loss log (only "
                          "--prepare-only, which writes nothing but --encoders, runs without it)")
+    if args.us_history_gap is not None and not args.us_history:
+        raise UsageError("--us-history-gap needs --us-history (it sets how old the history frame is)")
     if args.us_history and not args.encoders:
         raise UsageError("--us-history needs --encoders DIR: the previous frame's tokens come from the token cache")
     if args.prepare_only and not args.encoders:
@@ -126,6 +131,8 @@ def _plan(args: argparse.Namespace, out: Path):
     overrides = {"horizon": args.horizon} if args.horizon is not None else {}
     if args.us_history:
         overrides["us_history"] = True
+    if args.us_history_gap is not None:
+        overrides["us_history_gap"] = args.us_history_gap
     data = args.data[0] if args.data and len(args.data) == 1 else args.data  # one folder: a plain path
     run = {"data": data, "synthetic_items": args.synthetic_items, "seed": args.seed}
     if args.resume:
@@ -141,6 +148,9 @@ def _plan(args: argparse.Namespace, out: Path):
         if args.us_history and not config.us_history:
             raise UsageError(f"--us-history: the checkpoints in {str(out)!r} were trained without it; resume "
                              "without --us-history, or start a new --out")
+        if args.us_history_gap is not None and args.us_history_gap != config.us_history_gap:
+            raise UsageError(f"--us-history-gap {args.us_history_gap}: the checkpoints in {str(out)!r} were trained "
+                             f"with a gap of {config.us_history_gap} (0: replan_steps); resume without it")
         if (out / RUN_FILE).is_file():
             run = {**run, **json.loads((out / RUN_FILE).read_text()), **({"data": data} if args.data else {})}
         return config, run
@@ -163,7 +173,12 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out is not None else None
     if args.threads:
         torch.set_num_threads(args.threads)
-    config, run = _plan(args, out)
+    try:
+        config, run = _plan(args, out)
+    except UsageError:
+        raise
+    except ValueError as exc:  # an invalid combination of preset and options (VLAConfig names the problem)
+        raise UsageError(str(exc)) from exc
     if args.encoders:
         return _train_recipe(args, out, config, run)
     dataset = _dataset(run["data"], config.horizon, config, run["synthetic_items"], run["seed"])
@@ -217,7 +232,7 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
         return 0
     if config.ultrasound == "none":
         tokens = {"camera_tokens": tokens["camera_tokens"]}
-    dataset = CachedFrames(store, tokens, history_offset=config.replan_steps if config.us_history else 0)
+    dataset = CachedFrames(store, tokens, history_offset=config.history_steps)
     out.mkdir(parents=True, exist_ok=True)
     (out / RUN_FILE).write_text(json.dumps({**run, "encoders": str(encoders)}, indent=1) + "\n")
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,

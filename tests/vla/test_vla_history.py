@@ -163,3 +163,54 @@ def test_forceu_train_adds_the_history_to_a_checkpoint_without_it(tmp_path, caps
     assert main(base[:base.index("--init-from") + 1] + [str(tmp_path / "run")] + base[base.index("--init-from") + 2:]
                 + ["--out", str(tmp_path / "run2")]) == 2
     assert "add --us-history" in capsys.readouterr().err
+
+
+def test_a_longer_history_gap_feeds_the_request_that_many_steps_earlier(monkeypatch):
+    """``us_history_gap=6`` with re-planning every 2 steps: request c sees request c - 3's frame (the episode's first
+    before that), the token cache gives the row 6 steps earlier, and the config refuses a gap the policy is never
+    asked at."""
+    from vla.bench import _observation
+
+    model = _model("forceu-vla", us_history_gap=6).eval()
+    assert model.config.history_steps == 6 and _model("forceu-vla").config.history_steps == 2
+    policy = VLAPolicy(model, trace=False)
+    seen = []
+    real = model.sample_actions
+    monkeypatch.setattr(model, "sample_actions", lambda batch, **kw: seen.append(batch["ultrasound_prev"][0].clone())
+                        or real(batch, **kw))
+    frames = [_observation(model.config, k) for k in range(6)]
+    for obs in frames:
+        policy.infer(obs)
+    us = [torch.from_numpy(np.asarray(o["observation/ultrasound"])) for o in frames]
+    assert all(not torch.equal(us[0], u) for u in us[1:])
+    assert [next(j for j, u in enumerate(us) if torch.equal(s, u)) for s in seen] == [0, 0, 0, 0, 1, 2]
+    policy.reset()
+    policy.infer(frames[5])
+    assert torch.equal(seen[-1], us[5])
+    for bad, match in ((dict(us_history_gap=3), "multiple of replan_steps"), (dict(us_history_gap=-2), ">= 0")):
+        with pytest.raises(ValueError, match=match):
+            get_config("forceu-vla", size="tiny", us_history=True, **bad)
+    with pytest.raises(ValueError, match="needs us_history=True"):
+        get_config("forceu-vla", size="tiny", us_history_gap=4)
+
+
+def test_forceu_train_records_the_history_gap_and_refuses_it_alone(tmp_path, capsys):
+    from scenarios.cli import main
+    from scenarios.dataset.collect import CollectConfig, collect
+    from vla.checkpoint import load_config, save_checkpoint
+
+    collect(CollectConfig(out=tmp_path / "demos", source="synthetic:frames=20-30", subjects=(0,), tasks=(1,),
+                          repetitions=2, workers=1, progress=False))
+    torch.manual_seed(3)
+    ckpt = tmp_path / "ckpt"
+    save_checkpoint(ckpt, VLAModel(get_config("forceu-vla-tiny", frozen_encoders=True)))
+    base = ["train", "--config", "forceu-vla-tiny", "--data", str(tmp_path / "demos"), "--encoders-from", str(ckpt),
+            "--encoders", str(tmp_path / "enc"), "--steps", "1", "--batch-size", "4", "--warmup-steps", "1",
+            "--no-progress"]
+    assert main(base + ["--out", str(tmp_path / "x"), "--us-history-gap", "8"]) == 2
+    assert "--us-history-gap needs --us-history" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "bad"), "--us-history", "--us-history-gap", "5"]) == 2
+    assert "multiple of replan_steps" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "run"), "--us-history", "--us-history-gap", "8"]) == 0
+    config = load_config(tmp_path / "run")
+    assert config.us_history and config.us_history_gap == 8 and config.history_steps == 8
