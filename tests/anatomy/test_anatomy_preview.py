@@ -32,3 +32,4 @@ def test_time_render_reports_median_milliseconds():
     figures = time_render(n=10)
     assert figures["n"] == 10 and figures["size"] == [128, 128]
     assert 0.0 < figures["black_median_ms"] < figures["median_ms"]
+    assert figures["labels_cpu_median_ms"] > 0.0 and figures["cpu_median_ms"] > 0.0  # the label pass alone, too
