@@ -102,8 +102,9 @@ class ChunkSchedule:
 def observe(ep: Episode, k: int, privileged: bool, policy_due: bool = True) -> Step:
     """Render the B-mode frame at the measured pose and build the step's observation(s).
 
-    ``policy_due``: the policy is asked for a chunk at this step; the cameras are rendered only then (or when the
-    episode is recorded) — between re-plans nobody looks at them, and rendering changes nothing in the world."""
+    ``policy_due``: the policy is asked for a chunk at this step; the cameras are rendered and the B-mode image
+    formed only then (or when the episode is recorded) — between re-plans nobody looks at them, and neither changes
+    anything in the world."""
     world, state = ep.world, ep.world.robot_state()
     T_torso_probe = np.linalg.inv(world.T_base_torso) @ state.T_base_probe
     frame = ep.sim.render(T_torso_probe, max(world.contact.normal_force_n, 0.0), state.t_s)
@@ -112,7 +113,7 @@ def observe(ep: Episode, k: int, privileged: bool, policy_due: bool = True) -> S
     priv = S.privileged_keys(world, ep.subject, ep.task.id, ep.atlas, ep.truth, frame, quality, state.t_s,
                              ep.spec.seed, ep.sim.breathing) if needs_keys else None
     obs = S.observation(world, frame, state, ep.task.instruction, ep.policy, ep.record, priv, ep.camera_size,
-                        cameras=policy_due)
+                        due=policy_due)
     full = obs if priv else None
     if priv and not privileged:
         obs = spec.public_observation(obs)

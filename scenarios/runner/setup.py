@@ -110,20 +110,21 @@ def plane_quality(frame, subject, task_id: int, T_torso_probe: np.ndarray, t_s: 
 
 
 def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, privileged: dict | None,
-                camera_size: tuple[int, int], cameras: bool = True) -> dict[str, Any]:
-    """The spec observation (plus privileged keys when given); cameras when recorded, or when the policy observes
-    them and ``cameras`` (it is asked for a chunk at this step). The B-mode image when recorded or when the policy
-    reads it: a frame forms its image when first read (``twin.ultrasound.UltrasoundFrame``), so a policy that
-    declares ``required_keys`` without it (the privileged scanners read the labels) does not pay for it."""
+                camera_size: tuple[int, int], due: bool = True) -> dict[str, Any]:
+    """The spec observation (plus privileged keys when given). The images — the cameras and the B-mode image —
+    when the episode is recorded, or when the policy reads them (its ``required_keys``) and is asked for a chunk
+    at this step (``due``): between re-plans nobody looks at them. A frame forms its B-mode image when first read
+    (``twin.ultrasound.UltrasoundFrame``), so a policy that does not read it (the privileged scanners read the
+    labels) does not pay for it; subscribers find it as ``Step.frame.bmode``."""
     obs: dict[str, Any] = {
         spec.STATE: state_vector(state.q, state.T_base_probe),
         spec.FORCE: state.wrench.astype(np.float32),
         spec.PROMPT: prompt,
     }
-    if record or needs(policy, spec.ULTRASOUND):
+    if record or (due and needs(policy, spec.ULTRASOUND)):
         obs[spec.ULTRASOUND] = us_frame.bmode
     for key, camera in ((spec.WRIST_IMAGE, "wrist"), (spec.SIDE_IMAGE, "side")):
-        if record or (cameras and needs(policy, key)):
+        if record or (due and needs(policy, key)):
             obs[key] = world.render_camera(camera, camera_size)
     if privileged:
         obs.update(privileged)

@@ -119,7 +119,7 @@ def test_cameras_are_rendered_only_when_the_policy_is_asked_and_change_nothing(m
     # 16 steps: calls at steps 0, 3, 6, 9, 12; step 15 is due too, but the episode ends there (time limit)
     assert len(r.series["t"]) == 16 and sorted(calls) == ["side"] * 6 + ["wrist"] * 6
     observation = S.observation
-    monkeypatch.setattr(S, "observation", lambda *a, **k: observation(*a, **{**k, "cameras": True}))
+    monkeypatch.setattr(S, "observation", lambda *a, **k: observation(*a, **{**k, "due": True}))
     calls.clear()
     eager = run_episode(Looks(dz=0.003), episode, controller="position")
     assert len(calls) == 2 * len(r.series["t"])  # every step, as before
@@ -183,7 +183,8 @@ def test_setup_errors_name_the_valid_options():
 
 def test_the_b_mode_image_is_formed_only_for_policies_that_read_it():
     """A policy whose ``required_keys`` omit the ultrasound gets no image and none is formed (the labels and the
-    plane quality need only the label pass); one that reads it gets it; a recorded episode keeps it."""
+    plane quality need only the label pass); one that reads it gets it at the steps it is asked; a recorded
+    episode keeps it at every step; forming it or not changes nothing in the episode."""
     from scenarios.policies.registry import make_policy
 
     class Frames:
@@ -193,24 +194,35 @@ def test_the_b_mode_image_is_formed_only_for_policies_that_read_it():
         def on_step(self, step):
             self.frames.append(step.frame)
 
+    def imaged(frames):  # (step, formed) of the frames in skin contact (a black frame is formed at once)
+        return [(k, f.formed) for k, f in enumerate(frames[:-1]) if f.coupled_frac > 0]
+
+    def press(replan_steps, reads):
+        policy = Press(dz=0.004)
+        policy.replan_steps = replan_steps
+        if reads:
+            policy.required_keys = (spec.STATE, spec.FORCE, spec.ULTRASOUND)
+        return policy
+
     episode = EpisodeSpec(**{**SHORT, "max_duration_s": 2.0})
-    for policy, reads in ((Press(dz=0.004), False), (make_policy("hybrid"), False)):
+    for policy in (press(1, reads=False), make_policy("hybrid")):
         seen = Frames()
         run_episode(policy, episode, controller="hybrid", subscribers=(seen,))
-        coupled = [f for f in seen.frames if f.coupled_frac > 0]
-        assert coupled, "the probe never imaged"
-        assert not any(f.formed for f in coupled)
-    reader = Press(dz=0.004)
-    reader.required_keys = (spec.STATE, spec.FORCE, spec.ULTRASOUND)
-    seen = Frames()
-    r = run_episode(reader, episode, controller="hybrid", subscribers=(seen,))
-    assert all(spec.ULTRASOUND in keys for keys in reader.seen)
-    assert all(f.formed for f in seen.frames[:-1])  # the last step ends the episode before the policy is asked
-    assert np.max([f.bmode.max() for f in seen.frames]) > 0
-    recorded = run_episode(Press(dz=0.004), episode, controller="hybrid", record=True)
+        assert imaged(seen.frames), "the probe never imaged"
+        assert not any(formed for _, formed in imaged(seen.frames))
+    results = {}
+    for replan in (1, 3):  # asked at every step, then every third: the image is formed at those steps only
+        reader, seen = press(replan, reads=True), Frames()
+        results[replan] = run_episode(reader, episode, controller="hybrid", subscribers=(seen,))
+        assert reader.seen and all(spec.ULTRASOUND in keys for keys in reader.seen)
+        assert imaged(seen.frames) and all(formed == (k % replan == 0) for k, formed in imaged(seen.frames))
+    recorded = run_episode(press(1, reads=False), episode, controller="hybrid", record=True)
     assert all(f[spec.ULTRASOUND].shape == (128, 128) for f in recorded.frames)
-    assert {k: v for k, v in r.metrics.items() if "latency" not in k and "wall" not in k} == \
-        {k: v for k, v in recorded.metrics.items() if "latency" not in k and "wall" not in k}
+    plain = run_episode(press(1, reads=False), episode, controller="hybrid")
+    same = lambda r: {k: v for k, v in r.metrics.items() if "latency" not in k and "wall" not in k}  # noqa: E731
+    assert same(results[1]) == same(recorded) == same(plain)
+    for key, series in plain.series.items():
+        np.testing.assert_array_equal(series, results[1].series[key], err_msg=key)
 
 
 def test_subscribers_see_the_episode():
