@@ -137,16 +137,24 @@ def test_another_replan_interval_is_refused():
     assert VLAPolicy(model, trace=False, replan_steps=2).replan_steps == 2
 
 
-def test_forceu_train_adds_the_history_to_a_checkpoint_without_it(tmp_path, capsys):
-    from scenarios.cli import main
+def _demos_and_checkpoint(tmp_path):
+    """A tiny synthetic dataset and a tiny forceu-vla checkpoint with frozen encoders (without the history)."""
     from scenarios.dataset.collect import CollectConfig, collect
-    from vla.checkpoint import load_model, save_checkpoint
+    from vla.checkpoint import save_checkpoint
 
     collect(CollectConfig(out=tmp_path / "demos", source="synthetic:frames=20-30", subjects=(0,), tasks=(1,),
                           repetitions=2, workers=1, progress=False))
     torch.manual_seed(3)
     ckpt = tmp_path / "ckpt"
     save_checkpoint(ckpt, VLAModel(get_config("forceu-vla-tiny", frozen_encoders=True)))
+    return ckpt
+
+
+def test_forceu_train_adds_the_history_to_a_checkpoint_without_it(tmp_path, capsys):
+    from scenarios.cli import main
+    from vla.checkpoint import load_model
+
+    ckpt = _demos_and_checkpoint(tmp_path)
     base = ["train", "--config", "forceu-vla-tiny", "--data", str(tmp_path / "demos"), "--init-from", str(ckpt),
             "--encoders-from", str(ckpt), "--encoders", str(tmp_path / "enc"), "--steps", "1", "--batch-size", "4",
             "--warmup-steps", "1", "--lr", "1e-12", "--no-progress"]
@@ -196,14 +204,9 @@ def test_a_longer_history_gap_feeds_the_request_that_many_steps_earlier(monkeypa
 
 def test_forceu_train_records_the_history_gap_and_refuses_it_alone(tmp_path, capsys):
     from scenarios.cli import main
-    from scenarios.dataset.collect import CollectConfig, collect
-    from vla.checkpoint import load_config, save_checkpoint
+    from vla.checkpoint import load_config
 
-    collect(CollectConfig(out=tmp_path / "demos", source="synthetic:frames=20-30", subjects=(0,), tasks=(1,),
-                          repetitions=2, workers=1, progress=False))
-    torch.manual_seed(3)
-    ckpt = tmp_path / "ckpt"
-    save_checkpoint(ckpt, VLAModel(get_config("forceu-vla-tiny", frozen_encoders=True)))
+    ckpt = _demos_and_checkpoint(tmp_path)
     base = ["train", "--config", "forceu-vla-tiny", "--data", str(tmp_path / "demos"), "--encoders-from", str(ckpt),
             "--encoders", str(tmp_path / "enc"), "--steps", "1", "--batch-size", "4", "--warmup-steps", "1",
             "--no-progress"]
