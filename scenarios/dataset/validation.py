@@ -17,7 +17,8 @@ LYING = ("nominal", "higher", "lower")
 VALIDATION_MAX_DURATION_S = 25.0
 
 
-LAYOUTS = ("crossed", "paired")
+LAYOUTS = ("crossed", "paired", "bodies")
+BODY_TYPES = ("slim", "normal", "obese")
 
 
 def validation_episodes(n: int, layout: str = "crossed") -> list[Any]:
@@ -27,7 +28,10 @@ def validation_episodes(n: int, layout: str = "crossed") -> list[Any]:
     (3i + i div 10) mod 10, so the first 50 episodes cover every (task, subject) pair of the 10 validation subjects
     once, 100 twice. ``"paired"`` (the
     layout until 2026-12-21): subject 3i mod 10, which ties each task to two subjects (task 5 is only ever scanned
-    on subjects 12 and 17), however many episodes are run.
+    on subjects 12 and 17), however many episodes are run. ``"bodies"``: the crossed episodes with the body type
+    set in blocks of 15 (slim, normal, obese, …; every task three times in a block), as the evaluation protocols set
+    it on their subjects, instead of each subject's own (one obese body among the ten validation subjects, against
+    one in three in the protocols).
 
     Raises:
         ValueError: an unknown ``layout``.
@@ -38,8 +42,9 @@ def validation_episodes(n: int, layout: str = "crossed") -> list[Any]:
         raise ValueError(f"unknown validation layout {layout!r}; choose one of {', '.join(LAYOUTS)}")
     out = []
     for i in range(n):
-        k = (i * 3 + (i // 10 if layout == "crossed" else 0)) % len(VALIDATION_SUBJECTS)
-        out.append(EpisodeSpec(task=1 + i % 5, subject=VALIDATION_SUBJECTS[k],
+        k = (i * 3 + (i // 10 if layout != "paired" else 0)) % len(VALIDATION_SUBJECTS)
+        body = BODY_TYPES[(i // 15) % 3] if layout == "bodies" else None
+        out.append(EpisodeSpec(task=1 + i % 5, subject=VALIDATION_SUBJECTS[k], body_type=body,
                                seed=1000 + i, start_direction=(i * 3) % 8, lying_position=LYING[(i // 5) % 3],
                                max_duration_s=VALIDATION_MAX_DURATION_S))
     return out
