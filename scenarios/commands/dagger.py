@@ -52,6 +52,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--us-history-gap", type=int, default=None, metavar="STEPS",
                         help="with --us-history: how many policy steps old the history frame is (forceu train "
                              "--us-history-gap; default the learner's, else replan_steps)")
+    parser.add_argument("--validate-layout", default="crossed", choices=("crossed", "paired", "bodies"),
+                        help="the validation episodes of the retrained models (forceu train --validate-layout)")
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -94,7 +96,8 @@ def main(args: argparse.Namespace) -> int:
         argv = ["--out", str(next_run), "--data", *args.data, *rounds, "--encoders", args.encoders,
                 "--steps", str(args.steps), "--batch-size", str(args.batch_size), "--lr", str(args.lr),
                 "--warmup-steps", "100", "--save-every", str(max(args.steps // 3, 1)),
-                "--validate", str(args.validate), "--init-from", str(learner)]
+                "--validate", str(args.validate), "--validate-layout", args.validate_layout,
+                "--init-from", str(learner)]
         learned = load_config(learner)
         preset = f"{learned.name}-tiny" if learned.size == "tiny" else learned.name
         if list_checkpoints(next_run):  # a resumed run keeps the config its checkpoints were trained with

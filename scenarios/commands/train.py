@@ -55,6 +55,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate", type=int, default=0, metavar="N",
                         help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
+    parser.add_argument("--validate-layout", default="crossed", choices=("crossed", "paired", "bodies"),
+                        help="which validation episodes (scenarios.dataset.validation): crossed (every task on every "
+                             "subject), paired (the layout before 2026-12-21) or bodies (crossed, with the body "
+                             "types weighted as the evaluation protocols weight them)")
     parser.add_argument("--out", metavar="DIR", help="run folder for checkpoints and the loss log (required, except "
                         "with --prepare-only, which writes only --encoders)")
     parser.add_argument("--steps", type=int, default=30_000, help="total optimiser steps (the paper: 30k)")
@@ -239,7 +243,7 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
                                warmup_steps=args.warmup_steps, decay_steps=args.steps, final_lr_ratio=0.02,
                                seed=args.seed, bf16=args.bf16, device=args.device, save_every=args.save_every,
                                workers=args.workers)
-    validator = _Validator(out, args.validate) if args.validate else None
+    validator = _Validator(out, args.validate, args.validate_layout) if args.validate else None
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
                    stats=_learner_stats(args.init_from) or store_stats(store), progress=not args.no_progress,
                    prepare_model=lambda m: _prepare(m, encoders, args.init_from), on_checkpoint=validator)
@@ -373,19 +377,20 @@ def pretraining_frames(stores):
 class _Validator:
     """Closed-loop success of each checkpoint on validation subjects 10-19; the best is copied to OUT/best."""
 
-    def __init__(self, out: Path, episodes: int):
-        self.out, self.episodes, self.history, self.best = out, episodes, [], -1.0
+    def __init__(self, out: Path, episodes: int, layout: str = "crossed"):
+        self.out, self.episodes, self.layout, self.history, self.best = out, episodes, layout, [], -1.0
 
     def __call__(self, step: int, checkpoint: Path) -> None:
         import shutil
 
         from scenarios.dataset.validation import validation_success
 
-        rate, details = validation_success(str(checkpoint), self.episodes)
+        rate, details = validation_success(str(checkpoint), self.episodes, self.layout)
         self.history.append({"step": step, "success": rate, **details})
         with (self.out / "validation.jsonl").open("a") as fh:
             fh.write(json.dumps(self.history[-1]) + "\n")
-        print(f"validation at step {step}: {rate:.0%} of {self.episodes} episodes on subjects 10-19",
+        print(f"validation at step {step}: {rate:.0%} of {self.episodes} episodes on subjects 10-19 "
+              f"({self.layout})",
               file=sys.stderr)
         if rate >= self.best:
             self.best = rate

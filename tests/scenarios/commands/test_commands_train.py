@@ -37,3 +37,33 @@ def test_out_is_required_except_to_prepare_the_encoders(argv, message, tmp_path,
     assert main(["train", "--config", "forceu-vla-tiny", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("forceu train: error: ") and message in err, err
+
+
+def test_the_validator_scores_on_the_chosen_layout_and_keeps_the_best(tmp_path, monkeypatch, capsys):
+    """``--validate-layout`` reaches ``validation_success``; the first checkpoint of the best rate stays in best/
+    unless a later one is as good (ties go to the later); an unknown layout is refused with the choices."""
+    import json
+
+    from scenarios.commands.train import _Validator
+    from scenarios.dataset import validation
+
+    rates, asked = iter([0.5, 0.8, 0.8, 0.6]), []
+
+    def fake(name, n, layout="crossed"):
+        asked.append((name, n, layout))
+        return next(rates), {"layout": layout}
+
+    monkeypatch.setattr(validation, "validation_success", fake)
+    validator = _Validator(tmp_path, 7, "bodies")
+    for step in (1, 2, 3, 4):
+        (tmp_path / f"c{step}").mkdir()
+        (tmp_path / f"c{step}" / "step.txt").write_text(str(step))
+        validator(step, tmp_path / f"c{step}")
+    assert [a[2] for a in asked] == ["bodies"] * 4 and all(a[1] == 7 for a in asked)
+    assert (tmp_path / "best" / "step.txt").read_text() == "3"
+    assert [json.loads(line)["layout"] for line in (tmp_path / "validation.jsonl").read_text().splitlines()] == \
+        ["bodies"] * 4
+    assert "(bodies)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--config", "forceu-vla-tiny", "--out", str(tmp_path / "r"), "--validate-layout", "diagonal"])
+    assert "invalid choice: 'diagonal'" in capsys.readouterr().err
