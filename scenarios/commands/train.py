@@ -56,9 +56,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
     parser.add_argument("--validate-layout", default="crossed", choices=("crossed", "paired", "bodies"),
-                        help="which validation episodes (scenarios.dataset.validation): crossed (every task on every "
-                             "subject), paired (the layout before 2026-12-21) or bodies (crossed, with the body "
-                             "types weighted as the evaluation protocols weight them)")
+                        help="the validation episodes (scenarios.dataset.validation): crossed, paired (before "
+                             "2026-12-21) or bodies (crossed, body types weighted as in the evaluation protocols)")
     parser.add_argument("--out", metavar="DIR", help="run folder for checkpoints and the loss log (required, except "
                         "with --prepare-only, which writes only --encoders)")
     parser.add_argument("--steps", type=int, default=30_000, help="total optimiser steps (the paper: 30k)")
