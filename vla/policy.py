@@ -123,7 +123,7 @@ class VLAPolicy:
         self._calls = 0
         # us_history: the B-mode frames of the last history_steps / replan_steps requests and this one
         self._us_frames: collections.deque = collections.deque(
-            maxlen=self.config.history_steps // self.config.replan_steps + 1 if self.config.us_history else 1)
+            maxlen=self.config.history_steps // self.config.replan_steps + 1)  # history_steps is 0 without it
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """One action chunk for one observation.
@@ -146,7 +146,7 @@ class VLAPolicy:
 
     def _sample(self, obs: dict[str, Any], noise: torch.Tensor, previous_us: np.ndarray | None = None) -> np.ndarray:
         """The raw chunk (H, 6) float32 for a public observation already checked against the spec, from
-        ``noise`` (``previous_us``: the previous request's B-mode frame, for ``us_history`` models)."""
+        ``noise`` (``previous_us``: the history frame, for ``us_history`` models)."""
         batch = observation_to_batch(obs, self.device)
         if self.config.us_history:
             batch["ultrasound_prev"] = torch.from_numpy(np.ascontiguousarray(previous_us))[None].to(self.device)

@@ -24,6 +24,8 @@ ROUND_SEED_STRIDE = 7_000_001  # each round's episodes get their own seeds, away
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the verb's arguments."""
+    from scenarios.dataset.validation import LAYOUTS
+
     parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
     parser.add_argument("--run", required=True, metavar="DIR", help="the learner's training run (round 0)")
     parser.add_argument("--data", required=True, nargs="+", metavar="DIR", help="the expert demonstrations")
@@ -52,7 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--us-history-gap", type=int, default=None, metavar="STEPS",
                         help="with --us-history: how many policy steps old the history frame is (forceu train "
                              "--us-history-gap; default the learner's, else replan_steps)")
-    parser.add_argument("--validate-layout", default="crossed", choices=("crossed", "paired", "bodies"),
+    parser.add_argument("--validate-layout", default="crossed", choices=LAYOUTS,
                         help="the validation episodes of the retrained models (forceu train --validate-layout)")
     parser.add_argument("--no-progress", action="store_true")
 

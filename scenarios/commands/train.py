@@ -10,6 +10,7 @@ import json
 import sys
 from pathlib import Path
 
+from scenarios.dataset.validation import LAYOUTS
 from twin.errors import UsageError
 
 RUN_FILE = "run.json"  # how the run's data was chosen, so that --resume rebuilds the same dataset
@@ -55,7 +56,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate", type=int, default=0, metavar="N",
                         help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
-    parser.add_argument("--validate-layout", default="crossed", choices=("crossed", "paired", "bodies"),
+    parser.add_argument("--validate-layout", default="crossed", choices=LAYOUTS,
                         help="the validation episodes (scenarios.dataset.validation): crossed, paired (before "
                              "2026-12-21) or bodies (crossed, body types weighted as in the evaluation protocols)")
     parser.add_argument("--out", metavar="DIR", help="run folder for checkpoints and the loss log (required, except "
