@@ -37,10 +37,14 @@ class VLAPolicy:
             episode runner asks. None (the default) returns each chunk as sampled.
         replan_steps: executed steps of a chunk before the next inference, overriding the checkpoint's
             (``config.replan_steps``, 2 for the presets); None keeps it.
+        noise_scale: the initial noise's standard deviation (1.0, the default, is the distribution the model was
+            trained from; 0 starts every chunk at the noise's mean, so the chunk is a deterministic function of
+            the observation; values between sharpen the sampled distribution, as a sampling temperature would).
+            The generator is drawn from either way, so the draws of later chunks do not depend on it.
     """
 
     def __init__(self, model, seed: int = 0, trace: bool = True, ensemble: float | None = None,
-                 replan_steps: int | None = None):
+                 replan_steps: int | None = None, noise_scale: float = 1.0):
         self.model = model.eval()
         self.config = model.config
         self.device = next(model.parameters()).device
@@ -59,6 +63,11 @@ class VLAPolicy:
             raise ValueError(f"ensemble={ensemble!r}: give a finite weight decay >= 0 per chunk of age "
                              "(0: a plain mean of the overlapping chunks), or None for no ensembling")
         self.ensemble = None if ensemble is None else float(ensemble)
+        if not (isinstance(noise_scale, (int, float)) and not isinstance(noise_scale, bool)
+                and math.isfinite(noise_scale) and noise_scale >= 0.0):
+            raise ValueError(f"noise_scale={noise_scale!r}: give a finite standard deviation >= 0 of the initial "
+                             "noise (1.0: as trained; 0: every chunk from the noise's mean)")
+        self.noise_scale = float(noise_scale)
         self._velocity = TracedVelocity(self.model) if trace else None
         self._prefix = TracedPrefix(self.model) if trace else None
         if trace:
@@ -82,7 +91,7 @@ class VLAPolicy:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
                         threads: int | None = 1, ensemble: float | None = None,
-                        replan_steps: int | None = None) -> VLAPolicy:
+                        replan_steps: int | None = None, noise_scale: float = 1.0) -> VLAPolicy:
         """Load a checkpoint folder (or the latest checkpoint of a training run folder).
 
         Args:
@@ -96,7 +105,7 @@ class VLAPolicy:
         if threads is not None:
             torch.set_num_threads(int(threads))
         return cls(load_model(path, device=resolve_device(device)), seed=seed, ensemble=ensemble,
-                   replan_steps=replan_steps)
+                   replan_steps=replan_steps, noise_scale=noise_scale)
 
     @property
     def controller(self) -> str:
@@ -114,7 +123,8 @@ class VLAPolicy:
         cfg = self.config
         return {"policy": "vla", "preset": cfg.name, "size": cfg.size, "action_horizon": cfg.horizon,
                 "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ, "controller": cfg.controller,
-                "replan_steps": self.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble}
+                "replan_steps": self.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble,
+                "noise_scale": self.noise_scale}
 
     def reset(self) -> None:
         """Restart the noise generator (and forget the previous B-mode frame of a ``us_history`` model)."""
@@ -135,6 +145,8 @@ class VLAPolicy:
         # checked before the noise is drawn and the frame kept: a refused observation leaves the episode as it was
         spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
+        if self.noise_scale != 1.0:
+            noise = noise * self.noise_scale
         previous = None
         if self.config.us_history:  # the history frame: the request history_steps earlier, else the episode's first
             self._us_frames.append(np.array(obs[spec.ULTRASOUND], copy=True))
