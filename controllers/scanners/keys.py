@@ -18,8 +18,10 @@ PLANE_QUALITY = PRIVILEGED_PREFIX + "plane_quality"  # dict: visible_frac, angle
 # breath_offset_m, ok_breath (the offset's largest value over a breath at this pose, and ok with it)
 BREATH_SHIFT = PRIVILEGED_PREFIX + "breath_shift"  # (3,) the target landmark's mean breathing displacement [m]
 # (torso frame): the standard plane moved by it keeps the landmark's offset smallest through the breath
+NEAREST_WINDOW = PRIVILEGED_PREFIX + "nearest_window"  # (4, 4) T_torso_probe of the clear acoustic window nearest
+# the atlas plane (twin.anatomy.planes.nearest_clear_plane; the standard plane for tasks without windows)
 TIME_S = PRIVILEGED_PREFIX + "t_s"  # float simulation time [s]
 TASK_ID = PRIVILEGED_PREFIX + "task_id"  # int 1-5
 SEED = PRIVILEGED_PREFIX + "seed"  # int episode seed (the expert's own variations are part of the episode)
-ALL = (T_BASE_TORSO, ATLAS_PLANE, STANDARD_PLANE, BREATH_SHIFT, US_LABELS, TARGET_LABELS, PLANE_QUALITY, TIME_S,
+ALL = (T_BASE_TORSO, ATLAS_PLANE, STANDARD_PLANE, NEAREST_WINDOW, BREATH_SHIFT, US_LABELS, TARGET_LABELS, PLANE_QUALITY, TIME_S,
        TASK_ID, SEED)

@@ -24,6 +24,10 @@ control), the probe-axis force regulation included:
   true plane moved by the target's mean breathing displacement (``BREATH_SHIFT``). Its demonstrations end in
   the middle of the tolerance rather than at its edge, but a learner fine-tuned on them scanned worse (validation
   86 % against 91 %), so the instantaneous hold stays the default.
+* ``target="nearest"`` (an experiment of 2026-12-22, not the default: docs/vla.md, "The nearest clear window")
+  slides towards the clear acoustic window nearest the atlas plane (``twin.anatomy.planes.nearest_clear_plane``)
+  instead of the best window: for task 5 both image the same plane, so the criterion accepts either, and the
+  label then turns away from the atlas window only where the image shows it shadowed. Other tasks: unchanged.
 * In both contact cases the probe-axis part is a force loop towards the set-point, spread over the chunk as the
   expected indentation change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per
   step), so that a chunk executed open loop on the position controller still regulates the force.
@@ -46,6 +50,7 @@ FORCE_SHARE = 0.35  # share of the remaining indentation change planned per step
 MAX_INDENT_STEP_M = 0.0012  # bound of one step's probe-axis advance [m]
 DESCENT_M_S = 0.01  # advance along the probe axis over the landing point until contact [m/s]
 HOLD_RULES = ("view", "breath")  # when the labeller holds: see the module docstring
+TARGETS = ("standard", "nearest")  # where the labeller slides on the skin: see the module docstring
 
 
 class MarkovLabeller:
@@ -61,12 +66,15 @@ class MarkovLabeller:
         horizon: steps per chunk (15 Hz).
         hold: ``view`` holds while the view is acceptable (``ok``); ``breath`` holds on a view acceptable
             through the breath (``ok_breath``) and aims at the breath-centred plane (see the module docstring).
+        target: ``standard`` slides towards the subject's standard plane; ``nearest`` towards the clear acoustic
+            window nearest the atlas plane (task 5; see the module docstring).
     """
 
     controller = "position"
     privileged = True
     replan_steps = 1
-    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.BREATH_SHIFT, K.PLANE_QUALITY)
+    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.NEAREST_WINDOW, K.BREATH_SHIFT,
+                     K.PLANE_QUALITY)
     privileges = ("true_plane", "plane_quality", "registration", "atlas")  # controllers.scanners.privileges
     ROT_WEIGHT_M_PER_RAD = 0.03  # 1 rad of orientation error counts as 30 mm in the hover height
     HOVER_GAIN = 1.5
@@ -74,9 +82,11 @@ class MarkovLabeller:
     def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, approach_speed_m_s: float = 0.04,
                  approach_speed_rad_s: float = 0.4, search_speed_m_s: float = 0.012,
                  search_speed_rad_s: float = 0.2, hover_max_m: float = 0.03, land_error_m: float = 0.008,
-                 horizon: int = 10, hold: str = "view"):
+                 horizon: int = 10, hold: str = "view", target: str = "standard"):
         if hold not in HOLD_RULES:
             raise ValueError(f"hold must be one of {', '.join(HOLD_RULES)}, got {hold!r}")
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
         if not 2.0 <= force_setpoint_n <= 10.0:
             raise ValueError(f"force_setpoint_n must lie in [2, 10] N, got {force_setpoint_n}")
         if horizon < 1:
@@ -91,7 +101,7 @@ class MarkovLabeller:
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
         self.hover_max, self.land_error = float(hover_max_m), float(land_error_m)
         self.horizon = int(horizon)
-        self.hold = hold
+        self.hold, self.target = hold, target
 
     def reset(self) -> None:
         """Nothing to forget: the labeller has no memory."""
@@ -99,8 +109,9 @@ class MarkovLabeller:
     # ------------------------------------------------------------------ the pieces
     def goal(self, obs: dict[str, Any]) -> np.ndarray:
         """T_base_probe of the true plane (contact onset on the undeformed skin), moved by the target's mean
-        breathing displacement with ``hold="breath"`` (none when the observation has no ``BREATH_SHIFT``)."""
-        T_torso_goal = np.array(obs[K.STANDARD_PLANE], float)
+        breathing displacement with ``hold="breath"`` (none when the observation has no ``BREATH_SHIFT``); the
+        nearest clear window instead with ``target="nearest"``."""
+        T_torso_goal = np.array(obs[K.NEAREST_WINDOW if self.target == "nearest" else K.STANDARD_PLANE], float)
         shift = obs.get(K.BREATH_SHIFT) if self.hold == "breath" else None
         if shift is not None:
             T_torso_goal[:3, 3] += np.asarray(shift, float)

@@ -16,7 +16,7 @@ import json
 import os
 from pathlib import Path
 
-from controllers.scanners.labeller import HOLD_RULES
+from controllers.scanners.labeller import HOLD_RULES, TARGETS
 from scenarios.dataset.features import FORMATS
 from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S
 from scenarios.protocol.collection import PAPER_REPETITIONS, parse_index_list
@@ -47,17 +47,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hold", choices=HOLD_RULES, default="view",
                         help="the labeller's hold rule: view (while the view is acceptable, the default) or breath "
                         "(on a view acceptable through the whole breath; an experiment, docs/vla.md)")
+    parser.add_argument("--target", choices=TARGETS, default="standard",
+                        help="where the labeller slides on the skin: standard (the subject's standard plane, the "
+                        "default) or nearest (task 5: the clear window nearest the atlas; an experiment, docs/vla.md)")
     # Not for users: tests and writer timing swap the episode source (see scenarios.dataset.sources).
     parser.add_argument("--source", default="expert", help=argparse.SUPPRESS)
 
 
 def _source(args: argparse.Namespace) -> str:
-    """The episode source: the labeller with the hold rule asked for (``--source`` swaps it in tests)."""
-    if args.hold == "view":
+    """The episode source: the labeller with the hold rule and target asked for (``--source`` swaps it in
+    tests)."""
+    from scenarios.dataset.sources import _labeller_name
+
+    name = _labeller_name(args.hold, args.target)
+    if name == "expert":
         return args.source
     if args.source != "expert":
-        raise SystemExit("--hold applies to the expert demonstrations, not to --source " + args.source)
-    return f"expert?hold={args.hold}"
+        raise SystemExit("--hold and --target apply to the expert demonstrations, not to --source " + args.source)
+    return name
 
 
 def main(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from controllers.scanners.labeller import HOLD_RULES
+from controllers.scanners.labeller import HOLD_RULES, TARGETS
 
 STATE_FILE = "dagger.json"
 ROUND_SEED_STRIDE = 7_000_001  # each round's episodes get their own seeds, away from the demonstrations'
@@ -48,6 +48,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
     parser.add_argument("--hold", choices=HOLD_RULES, default="view",
                         help="the labeller's hold rule (as forceu collect --hold): view or breath")
+    parser.add_argument("--target", choices=TARGETS, default="standard",
+                        help="the labeller's slide target (as forceu collect --target): standard or nearest")
     parser.add_argument("--us-history", action="store_true",
                         help="the retrained models also see the previous chunk request's B-mode frame (forceu train "
                              "--us-history; a learner without it is the first round's starting weights)")
@@ -57,6 +59,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate-layout", default="crossed", choices=LAYOUTS,
                         help="the validation episodes of the retrained models (forceu train --validate-layout)")
     parser.add_argument("--no-progress", action="store_true")
+
+
+def _round_source(args: argparse.Namespace, learner: Path, k: int) -> str:
+    """The collection source of round ``k``: the learner acts, the labeller (its hold rule and target) labels."""
+    options = "".join(f"&{name}={value}" for name, value, default in (("hold", args.hold, "view"),
+                                                                       ("target", args.target, "standard"))
+                      if value != default)
+    return f"dagger:{learner}?round={k}{options}"
 
 
 def _learner(run: Path) -> Path:
@@ -82,8 +92,7 @@ def main(args: argparse.Namespace) -> int:
         learner = _learner(run)
         print(f"dagger round {k}/{args.rounds}: learner {learner}", file=sys.stderr)
         round_data = out / f"round-{k}"
-        summary = collect(CollectConfig(out=round_data, source=f"dagger:{learner}?round={k}"
-                                        + ("" if args.hold == "view" else f"&hold={args.hold}"),
+        summary = collect(CollectConfig(out=round_data, source=_round_source(args, learner, k),
                                         episodes=args.episodes, workers=args.workers, max_attempts=1,
                                         subjects=subjects,
                                         **({"tasks": args.tasks} if args.tasks else {}),

@@ -70,25 +70,34 @@ def _cached_policy(name: str) -> Any:
     return policy
 
 
-def _labeller_name(hold: str) -> str:
-    """The policy name of the Markov labeller with hold rule ``hold`` (``controllers.scanners.labeller``)."""
-    from controllers.scanners.labeller import HOLD_RULES
+LABELLER_OPTIONS = ("hold", "target")  # MarkovLabeller's options a source name may carry
+
+
+def _labeller_name(hold: str = "view", target: str = "standard") -> str:
+    """The policy name of the Markov labeller with hold rule ``hold`` and slide target ``target``
+    (``controllers.scanners.labeller``)."""
+    from controllers.scanners.labeller import HOLD_RULES, TARGETS
 
     if hold not in HOLD_RULES:
         raise SourceError(f"unknown labeller hold rule {hold!r}; valid: {', '.join(HOLD_RULES)}")
-    return "expert" if hold == "view" else f"expert?hold={hold}"
+    if target not in TARGETS:
+        raise SourceError(f"unknown labeller target {target!r}; valid: {', '.join(TARGETS)}")
+    options = [f"{k}={v}" for k, v, default in (("hold", hold, "view"), ("target", target, "standard"))
+               if v != default]
+    return "expert" + ("?" + "&".join(options) if options else "")
 
 
 def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S,
-                  hold: str = "view") -> SourceEpisode:
+                  hold: str = "view", target: str = "standard") -> SourceEpisode:
     """Record one demonstration of the Markov labeller on the controller it names (position control)."""
-    policy = _cached_policy(_labeller_name(hold))
+    policy = _cached_policy(_labeller_name(hold, target))
     return _record(policy, entry, seed, max_duration_s, labeller=None, source="expert")
 
 
-def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view") -> EpisodeSource:
+def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view",
+                  target: str = "standard") -> EpisodeSource:
     """A DAgger source: the checkpoint's policy acts, the labeller labels each visited state; all attempts kept."""
-    name = _labeller_name(hold)
+    name = _labeller_name(hold, target)
 
     def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
         learner = _cached_policy(f"vla:{checkpoint}")
@@ -154,24 +163,24 @@ def resolve_source(name: str) -> EpisodeSource:
     head, _, rest = name.partition(":")
     if head == "expert" and not rest:
         return expert_source
-    if head.startswith("expert?") and not rest:  # expert?hold=breath
+    if head.startswith("expert?") and not rest:  # expert?hold=breath&target=nearest
         options = _parse_options(head[len("expert?"):].replace("&", ","))
-        if set(options) - {"hold"}:
-            raise SourceError(f"bad expert source {name!r}; write expert or expert?hold=RULE")
-        hold = options.get("hold", "view")
-        _labeller_name(hold)  # an unknown rule is refused now, not at the first episode
-        return functools.partial(expert_source, hold=hold)
+        if set(options) - set(LABELLER_OPTIONS):
+            raise SourceError(f"bad expert source {name!r}; write expert or expert?hold=RULE&target=TARGET")
+        _labeller_name(**options)  # an unknown rule or target is refused now, not at the first episode
+        return functools.partial(expert_source, **options)
     if head == "dagger":
         path, _, query = rest.partition("?")
         options = _parse_options(query.replace("&", ","))
-        if not path or set(options) - {"round", "hold"}:
+        if not path or set(options) - {"round", *LABELLER_OPTIONS}:
             raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or "
-                              "dagger:CHECKPOINT?round=K (&hold=RULE)")
+                              "dagger:CHECKPOINT?round=K (&hold=RULE&target=TARGET)")
         try:
             round_index = int(options.get("round", 1))
         except ValueError:
             raise SourceError(f"DAgger round must be an integer, got {options['round']!r}") from None
-        return dagger_source(path, round_index, options.get("hold", "view"))  # it refuses an unknown rule
+        return dagger_source(path, round_index, options.get("hold", "view"),
+                             options.get("target", "standard"))  # it refuses an unknown rule or target
     if head == "synthetic":
         from scenarios.dataset.synthetic import SyntheticSource
 

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from scenarios.policies.registry import make_policy
+from twin import spec
 from vla.bench import _observation
 from vla.config import get_config
 from vla.model import VLAModel
@@ -68,3 +69,31 @@ def test_replan_steps_can_be_overridden_and_the_runner_follows_it():
     for bad in (0, model.config.horizon + 1, 1.5, True):
         with pytest.raises(ValueError, match="replan_steps="):
             VLAPolicy(model, replan_steps=bad)
+
+
+def test_noise_scale_scales_the_initial_noise_and_zero_makes_the_chunk_deterministic(tmp_path):
+    from vla.checkpoint import save_checkpoint
+
+    model = _model()
+    obs = _observation(model.config, 0)
+    plain = VLAPolicy(model, seed=5)
+    assert plain.noise_scale == 1.0 and plain.metadata["noise_scale"] == 1.0
+    same = VLAPolicy(model, seed=5, noise_scale=1.0)
+    assert np.array_equal(plain.infer(obs)["actions"], same.infer(obs)["actions"])  # the default, bit for bit
+    # 0: the chunk no longer depends on the seed or on how many chunks came before
+    a, b = VLAPolicy(model, seed=5, noise_scale=0), VLAPolicy(model, seed=6, noise_scale=0.0)
+    first = a.infer(obs)["actions"]
+    assert np.array_equal(first, b.infer(obs)["actions"]) and np.array_equal(first, a.infer(obs)["actions"])
+    # in between: the same draws, scaled (the chunk from half the noise is neither the plain nor the zero one)
+    half = VLAPolicy(model, seed=5, noise_scale=0.5)
+    noise = torch.randn(1, model.config.horizon, model.config.action_dim, generator=torch.Generator().manual_seed(5))
+    want = half._sample(spec.public_observation(obs), noise * 0.5)
+    assert np.array_equal(half.infer(obs)["actions"], want)
+    plain.reset()
+    assert not np.array_equal(want, plain.infer(obs)["actions"]) and not np.array_equal(want, first)
+    for bad in (-0.1, float("inf"), float("nan"), "low", True):
+        with pytest.raises(ValueError, match="noise_scale="):
+            VLAPolicy(model, noise_scale=bad)
+    save_checkpoint(tmp_path / "ck", model)
+    policy = make_policy(f"vla:{tmp_path / 'ck'}?noise_scale=0")
+    assert policy.noise_scale == 0.0 and policy.metadata["noise_scale"] == 0.0

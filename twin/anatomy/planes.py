@@ -249,10 +249,16 @@ def check_task(task_id) -> int:
     return int(task_id)
 
 
-def standard_plane(subject, task_id: int) -> StandardPlane:
-    """The standard plane of ``task_id`` (1–5) for ``subject`` (memoised on the subject)."""
+def window_shares(subject, task_id: int) -> tuple[list, np.ndarray, np.ndarray]:
+    """The candidate poses of ``task_id`` with their target section in the label image at ``WINDOW_FORCE_N``:
+    (candidates as ``(T_torso_probe, target_point, group)``, visible target pixels, target pixels without the
+    shadows and uncoupled lines); memoised on the subject.
+
+    Raises:
+        RuntimeError: the task has no candidate pose on this subject.
+    """
     task_id = check_task(task_id)
-    key = ("standard_plane", task_id)
+    key = ("window_shares", task_id)
     if key in subject.cache:
         return subject.cache[key]
     from twin.ultrasound.simulator import UltrasoundSimulator  # the window choice renders label images
@@ -268,11 +274,66 @@ def standard_plane(subject, task_id: int) -> StandardPlane:
         frame = sim.render(pose_at_force(subject, T, WINDOW_FORCE_N), WINDOW_FORCE_N)
         seen[i] = np.count_nonzero(target_section_mask(frame.labels, labels, sim.geometry, T, target, tol.roi_m))
         section[i] = np.count_nonzero(target_section_mask(frame.anatomy, labels, sim.geometry, T, target, tol.roi_m))
+    subject.cache[key] = (cands, seen, section)
+    return subject.cache[key]
+
+
+def _plane(subject, task_id: int, candidate) -> StandardPlane:
+    T, target, group = candidate
+    return StandardPlane(task_id, T, TASKS[task_id].organ, tuple(int(v) for v in target_labels(task_id)),
+                         np.asarray(target), group, T[:3, 1].copy(), EXPECTED_LABELS[task_id], TOLERANCES[task_id],
+                         subject.name)
+
+
+def standard_plane(subject, task_id: int) -> StandardPlane:
+    """The standard plane of ``task_id`` (1–5) for ``subject`` (memoised on the subject)."""
+    task_id = check_task(task_id)
+    key = ("standard_plane", task_id)
+    if key in subject.cache:
+        return subject.cache[key]
+    cands, seen, section = window_shares(subject, task_id)
     # the unobstructed share of the section first, its size second; earlier (more standard) candidates win ties
     score = seen / np.maximum(section, 1.0) + 0.25 * seen / max(float(seen.max()), 1.0)
-    T, target, group = cands[int(np.argmax(score >= score.max() - 0.02))]
-    plane = StandardPlane(task_id, T, TASKS[task_id].organ, tuple(int(v) for v in labels), np.asarray(target),
-                          group, T[:3, 1].copy(), EXPECTED_LABELS[task_id], tol, subject.name)
+    plane = _plane(subject, task_id, cands[int(np.argmax(score >= score.max() - 0.02))])
+    subject.cache[key] = plane
+    return plane
+
+
+# nearest_clear_plane: the tasks whose candidates are different acoustic windows of one imaging plane (task 5: the
+# approach angle about the kidney's axis), and the unobstructed share of the section a window must show
+WINDOW_TASKS = (5,)
+CLEAR_SHARE = 0.85
+
+
+def nearest_clear_plane(subject, task_id: int, T_torso_atlas: np.ndarray) -> StandardPlane:
+    """The clear acoustic window nearest the atlas plane ``T_torso_atlas`` (an experiment's labeller target,
+    ``MarkovLabeller(target="nearest")``; not the task's definition, which stays ``standard_plane``).
+
+    For the tasks of ``WINDOW_TASKS`` every candidate images the same plane from another window, so the success
+    criterion accepts any of them whose view is not shadowed. Of the candidates showing at least ``CLEAR_SHARE``
+    of their section unobstructed at 5 N (or the best share, if none does), it is the one whose orientation is
+    nearest the atlas's (then the nearest in position). The standard plane is the best window wherever it lies,
+    which makes a learner turn 40° away from an atlas window it sees clear (docs/vla.md, "Why task 5 stays the
+    weak one"); this target holds at such a window. Other tasks: the standard plane. Memoised on the subject.
+    """
+    task_id = check_task(task_id)
+    if task_id not in WINDOW_TASKS:
+        return standard_plane(subject, task_id)
+    T_atlas = np.asarray(T_torso_atlas, float)
+    key = ("nearest_clear_plane", task_id, T_atlas.tobytes())
+    if key in subject.cache:
+        return subject.cache[key]
+    cands, seen, section = window_shares(subject, task_id)
+    share = seen / np.maximum(section, 1.0)
+    clear = share >= min(CLEAR_SHARE, float(share.max()))
+    R_atlas = T_atlas[:3, :3]
+
+    def distance(i: int) -> tuple[float, float]:
+        T = cands[i][0]
+        cos = (float(np.trace(R_atlas.T @ T[:3, :3])) - 1.0) / 2.0
+        return math.acos(min(1.0, max(-1.0, cos))), float(np.linalg.norm(T[:3, 3] - T_atlas[:3, 3]))
+
+    plane = _plane(subject, task_id, cands[min(np.flatnonzero(clear).tolist(), key=distance)])
     subject.cache[key] = plane
     return plane
 
