@@ -74,3 +74,48 @@ def test_atlas_plane_is_a_prior_not_the_subjects_plane():
 def test_unknown_task_lists_valid_ids():
     with pytest.raises(UnknownNameError, match="Valid: 1, 2, 3, 4, 5"):
         standard_plane(make_subject(0), 9)
+
+
+def _turn(Ra, Rb) -> float:
+    return math.acos(min(1.0, max(-1.0, (float(np.trace(Ra.T @ Rb)) - 1.0) / 2.0)))
+
+
+def test_the_nearest_clear_window_is_a_clear_candidate_nearer_the_atlas_that_the_criterion_accepts():
+    """Subject 24 (obese): the standard plane's window is 0.70 rad from the atlas's, and a window 0.08 rad from it
+    is clear too; ``nearest_clear_plane`` takes that one. Both image the kidney's transverse plane through the
+    hilum, so the task-5 criterion accepts it (plane error and the visible section at 5 N)."""
+    from twin.anatomy.planes import (CLEAR_SHARE, WINDOW_FORCE_N, nearest_clear_plane, pose_at_force,
+                                     window_shares)
+    from twin.breathing import Breathing
+    from twin.ultrasound import plane_quality
+    from twin.ultrasound.simulator import UltrasoundSimulator
+
+    s = make_subject(24)
+    atlas, truth = atlas_plane(5, s.body_type).T_torso_probe, standard_plane(s, 5)
+    near = nearest_clear_plane(s, 5, atlas)
+    assert nearest_clear_plane(s, 5, atlas) is near  # memoised
+    cands, seen, section = window_shares(s, 5)
+    share = seen / np.maximum(section, 1.0)
+    i = next(k for k, (T, _, _) in enumerate(cands) if np.array_equal(T, near.T_torso_probe))
+    assert share[i] >= CLEAR_SHARE
+    turn_near = _turn(atlas[:3, :3], near.T_torso_probe[:3, :3])
+    turn_std = _turn(atlas[:3, :3], truth.T_torso_probe[:3, :3])
+    assert turn_near < 0.15 < 0.6 < turn_std
+    clear = [k for k in range(len(cands)) if share[k] >= CLEAR_SHARE]
+    assert all(_turn(atlas[:3, :3], cands[k][0][:3, :3]) >= turn_near - 1e-12 for k in clear)
+    angle, offset = plane_error(s, 5, near.T_torso_probe)
+    assert angle < TOLERANCES[5].angle_rad and offset < TOLERANCES[5].offset_m
+    sim = UltrasoundSimulator(s, size=(128, 128), breathing=Breathing("none"))
+    T = pose_at_force(s, near.T_torso_probe, WINDOW_FORCE_N)
+    q = plane_quality(sim.render(T, WINDOW_FORCE_N).labels, s, 5, T, 0.0, None)
+    assert q.ok and q.visible_frac >= 0.6
+
+
+def test_the_nearest_clear_window_is_the_standard_plane_where_tasks_have_no_windows():
+    from twin.anatomy.planes import nearest_clear_plane
+
+    s = make_subject(3)
+    for task in (1, 2, 3, 4):
+        assert nearest_clear_plane(s, task, atlas_plane(task, s.body_type).T_torso_probe) is standard_plane(s, task)
+    with pytest.raises(UnknownNameError):
+        nearest_clear_plane(s, 9, np.eye(4))

@@ -126,3 +126,29 @@ def test_the_breath_hold_aims_at_the_plane_moved_by_the_mean_breathing_displacem
 def test_an_unknown_hold_rule_is_refused_with_the_valid_ones():
     with pytest.raises(ValueError, match="view, breath"):
         MarkovLabeller(hold="forever")
+
+
+def test_the_nearest_target_slides_towards_the_nearest_clear_window(truth):
+    """target="nearest" aims at the privileged nearest clear window instead of the standard plane; the default
+    ignores that key; an unknown target is refused with the valid ones."""
+    T_base_torso, T_plane = truth
+    obs = _obs((0.02, 0.01, 0.0), (0, 0, 0), 5.0, T_base_torso, T_plane)
+    window = T_plane.copy()
+    window[:3, 3] += (0.0, 0.01, -0.004)
+    obs[K.NEAREST_WINDOW] = window
+    np.testing.assert_array_equal(MarkovLabeller(target="nearest").goal(obs), T_base_torso @ window)
+    np.testing.assert_array_equal(MarkovLabeller().goal(obs), T_base_torso @ T_plane)
+    assert not np.allclose(MarkovLabeller(target="nearest").label(obs), MarkovLabeller().label(obs))
+    with pytest.raises(ValueError, match="standard, nearest"):
+        MarkovLabeller(target="best")
+
+
+def test_the_nearest_target_scans_a_subject_whose_best_window_is_far_from_the_atlas():
+    """Subject 24, task 5: the standard plane's window is 40 degrees from the atlas's, a clear one lies beside
+    it; the labeller with target="nearest" reaches an acceptable view there (the runner gives it the key)."""
+    from scenarios.policies.registry import make_policy
+    from scenarios.runner.episode import EpisodeSpec, run_episode
+
+    policy = make_policy("expert?target=nearest")
+    r = run_episode(policy, EpisodeSpec(task=5, subject=24, seed=5, max_duration_s=12.0), controller="position")
+    assert r.success, r.metrics

@@ -110,6 +110,40 @@ def test_the_labeller_hold_rule_reaches_both_sources_and_a_bad_one_is_refused(ti
         sources.resolve_source("expert?speed=2")
 
 
+def test_the_labeller_target_reaches_both_sources_and_a_bad_one_is_refused(tiny_checkpoint):
+    from scenarios.dataset import sources
+    from scenarios.dataset.errors import SourceError
+
+    assert sources._labeller_name("view", "nearest") == "expert?target=nearest"
+    assert sources._labeller_name("breath", "nearest") == "expert?hold=breath&target=nearest"
+    assert sources._labeller_name() == "expert"
+    assert sources.resolve_source("expert?target=nearest").keywords == {"target": "nearest"}
+    dagger = sources.resolve_source(f"dagger:{tiny_checkpoint}?round=2&target=nearest")
+    assert dagger.__name__ == "dagger_round_2"
+    for bad in ("expert?target=best", f"dagger:{tiny_checkpoint}?round=1&target=best"):
+        with pytest.raises(SourceError, match="standard, nearest"):
+            sources.resolve_source(bad)
+
+
+def test_forceu_collect_and_dagger_pass_the_labeller_options_on():
+    import argparse
+
+    from scenarios.commands import collect as collect_verb
+    from scenarios.commands import dagger as dagger_verb
+
+    for verb in (collect_verb, dagger_verb):
+        parser = argparse.ArgumentParser()
+        verb.configure(parser)
+        extra = [] if verb is collect_verb else ["--run", "r", "--data", "d", "--encoders", "e"]
+        args = parser.parse_args(["--out", "o", "--target", "nearest", *extra])
+        if verb is collect_verb:
+            assert collect_verb._source(args) == "expert?target=nearest"
+            args.hold = "breath"
+            assert collect_verb._source(args) == "expert?hold=breath&target=nearest"
+        else:
+            assert dagger_verb._round_source(args, "ck", 3) == "dagger:ck?round=3&target=nearest"
+
+
 def test_forceu_dagger_round_on_a_tiny_setup(tiny_checkpoint, tmp_path):
     """One round end to end: learner episodes labelled, aggregated, trained from the learner, recorded."""
     import json
