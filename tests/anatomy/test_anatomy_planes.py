@@ -84,8 +84,8 @@ def test_the_nearest_clear_window_is_a_clear_candidate_nearer_the_atlas_that_the
     """Subject 24 (obese): the standard plane's window is 0.70 rad from the atlas's, and a window 0.08 rad from it
     is clear too; ``nearest_clear_plane`` takes that one. Both image the kidney's transverse plane through the
     hilum, so the task-5 criterion accepts it (plane error and the visible section at 5 N)."""
-    from twin.anatomy.planes import (CLEAR_SHARE, WINDOW_FORCE_N, nearest_clear_plane, pose_at_force,
-                                     window_shares)
+    from twin.anatomy.planes import (CLEAR_SECTION, CLEAR_SHARE, WINDOW_FORCE_N, nearest_clear_plane,
+                                     pose_at_force, window_shares)
     from twin.breathing import Breathing
     from twin.ultrasound import plane_quality
     from twin.ultrasound.simulator import UltrasoundSimulator
@@ -101,7 +101,8 @@ def test_the_nearest_clear_window_is_a_clear_candidate_nearer_the_atlas_that_the
     turn_near = _turn(atlas[:3, :3], near.T_torso_probe[:3, :3])
     turn_std = _turn(atlas[:3, :3], truth.T_torso_probe[:3, :3])
     assert turn_near < 0.15 < 0.6 < turn_std
-    clear = [k for k in range(len(cands)) if share[k] >= CLEAR_SHARE]
+    best = max(section[k] for k, (T, _, _) in enumerate(cands) if np.array_equal(T, truth.T_torso_probe))
+    clear = [k for k in range(len(cands)) if share[k] >= CLEAR_SHARE and section[k] >= CLEAR_SECTION * best]
     assert all(_turn(atlas[:3, :3], cands[k][0][:3, :3]) >= turn_near - 1e-12 for k in clear)
     angle, offset = plane_error(s, 5, near.T_torso_probe)
     assert angle < TOLERANCES[5].angle_rad and offset < TOLERANCES[5].offset_m
@@ -111,11 +112,16 @@ def test_the_nearest_clear_window_is_a_clear_candidate_nearer_the_atlas_that_the
     assert q.ok and q.visible_frac >= 0.6
 
 
-def test_the_nearest_clear_window_is_the_standard_plane_where_tasks_have_no_windows():
+def test_the_nearest_clear_window_is_the_standard_plane_where_tasks_have_no_windows_or_it_gains_little():
+    """Tasks 1-4, and task 5 where no clear window is ``MIN_TURN_GAIN_RAD`` nearer the atlas than the standard
+    one (subject 28: its standard window is 0.68 rad from the atlas, the nearest clear one 0.62, and the
+    labeller could not hold an acceptable view there)."""
     from twin.anatomy.planes import nearest_clear_plane
 
     s = make_subject(3)
-    for task in (1, 2, 3, 4):
+    for task in (1, 2, 3, 4, 5):
         assert nearest_clear_plane(s, task, atlas_plane(task, s.body_type).T_torso_probe) is standard_plane(s, task)
+    s = make_subject(28)
+    assert nearest_clear_plane(s, 5, atlas_plane(5, s.body_type).T_torso_probe) is standard_plane(s, 5)
     with pytest.raises(UnknownNameError):
         nearest_clear_plane(s, 9, np.eye(4))
