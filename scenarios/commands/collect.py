@@ -57,9 +57,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def _source(args: argparse.Namespace) -> str:
     """The episode source: the labeller with the hold rule and target asked for (``--source`` swaps it in
     tests)."""
-    from scenarios.dataset.sources import _labeller_name
+    from scenarios.dataset.sources import labeller_name
 
-    name = _labeller_name(args.hold, args.target)
+    name = labeller_name(args.hold, args.target)
     if name == "expert":
         return args.source
     if args.source != "expert":

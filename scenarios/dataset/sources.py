@@ -73,7 +73,7 @@ def _cached_policy(name: str) -> Any:
 LABELLER_OPTIONS = ("hold", "target")  # MarkovLabeller's options a source name may carry
 
 
-def _labeller_name(hold: str = "view", target: str = "standard") -> str:
+def labeller_name(hold: str = "view", target: str = "standard") -> str:
     """The policy name of the Markov labeller with hold rule ``hold`` and slide target ``target``
     (``controllers.scanners.labeller``)."""
     from controllers.scanners.labeller import HOLD_RULES, TARGETS
@@ -90,14 +90,14 @@ def _labeller_name(hold: str = "view", target: str = "standard") -> str:
 def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S,
                   hold: str = "view", target: str = "standard") -> SourceEpisode:
     """Record one demonstration of the Markov labeller on the controller it names (position control)."""
-    policy = _cached_policy(_labeller_name(hold, target))
+    policy = _cached_policy(labeller_name(hold, target))
     return _record(policy, entry, seed, max_duration_s, labeller=None, source="expert")
 
 
 def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view",
                   target: str = "standard") -> EpisodeSource:
     """A DAgger source: the checkpoint's policy acts, the labeller labels each visited state; all attempts kept."""
-    name = _labeller_name(hold, target)
+    name = labeller_name(hold, target)
 
     def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
         learner = _cached_policy(f"vla:{checkpoint}")
@@ -167,7 +167,7 @@ def resolve_source(name: str) -> EpisodeSource:
         options = _parse_options(head[len("expert?"):].replace("&", ","))
         if set(options) - set(LABELLER_OPTIONS):
             raise SourceError(f"bad expert source {name!r}; write expert or expert?hold=RULE&target=TARGET")
-        _labeller_name(**options)  # an unknown rule or target is refused now, not at the first episode
+        labeller_name(**options)  # an unknown rule or target is refused now, not at the first episode
         return functools.partial(expert_source, **options)
     if head == "dagger":
         path, _, query = rest.partition("?")

@@ -114,9 +114,9 @@ def test_the_labeller_target_reaches_both_sources_and_a_bad_one_is_refused(tiny_
     from scenarios.dataset import sources
     from scenarios.dataset.errors import SourceError
 
-    assert sources._labeller_name("view", "nearest") == "expert?target=nearest"
-    assert sources._labeller_name("breath", "nearest") == "expert?hold=breath&target=nearest"
-    assert sources._labeller_name() == "expert"
+    assert sources.labeller_name("view", "nearest") == "expert?target=nearest"
+    assert sources.labeller_name("breath", "nearest") == "expert?hold=breath&target=nearest"
+    assert sources.labeller_name() == "expert"
     assert sources.resolve_source("expert?target=nearest").keywords == {"target": "nearest"}
     dagger = sources.resolve_source(f"dagger:{tiny_checkpoint}?round=2&target=nearest")
     assert dagger.__name__ == "dagger_round_2"
