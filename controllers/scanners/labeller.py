@@ -24,10 +24,12 @@ control), the probe-axis force regulation included:
   true plane moved by the target's mean breathing displacement (``BREATH_SHIFT``). Its demonstrations end in
   the middle of the tolerance rather than at its edge, but a learner fine-tuned on them scanned worse (validation
   86 % against 91 %), so the instantaneous hold stays the default.
-* ``target="nearest"`` (an experiment of 2026-12-22, not the default: docs/vla.md, "The nearest clear window")
-  slides towards the clear acoustic window nearest the atlas plane (``twin.anatomy.planes.nearest_clear_plane``)
-  instead of the best window: for task 5 both image the same plane, so the criterion accepts either, and the
-  label then turns away from the atlas window only where the image shows it shadowed. Other tasks: unchanged.
+* ``target="nearest"`` (an experiment of 2026-12-22, not the default: docs/vla.md, "The nearest clear window and
+  fifty new subjects") slides towards the clear acoustic window nearest the atlas plane
+  (``twin.anatomy.planes.nearest_clear_plane``) instead of the least-shadowed one, where that is clearly nearer:
+  for task 5 both image the same plane, so the criterion accepts either, and the label no longer turns far away
+  from an atlas window the image shows clear. It moves the target on 7 of the 103 subjects 0-99 and 101-103.
+  Other tasks: unchanged.
 * In both contact cases the probe-axis part is a force loop towards the set-point, spread over the chunk as the
   expected indentation change ``(F* − F) / k_tissue`` (a first-order plan, ``FORCE_SHARE`` of the rest per
   step), so that a chunk executed open loop on the position controller still regulates the force.
