@@ -18,7 +18,7 @@ from pathlib import Path
 
 from controllers.scanners.labeller import HOLD_RULES, TARGETS
 from scenarios.dataset.features import FORMATS
-from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S
+from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S, labeller_name
 from scenarios.protocol.collection import PAPER_REPETITIONS, parse_index_list
 from twin import spec
 
@@ -57,8 +57,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def _source(args: argparse.Namespace) -> str:
     """The episode source: the labeller with the hold rule and target asked for (``--source`` swaps it in
     tests)."""
-    from scenarios.dataset.sources import labeller_name
-
     name = labeller_name(args.hold, args.target)
     if name == "expert":
         return args.source

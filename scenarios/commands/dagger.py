@@ -63,10 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _round_source(args: argparse.Namespace, learner: Path, k: int) -> str:
     """The collection source of round ``k``: the learner acts, the labeller (its hold rule and target) labels."""
-    options = "".join(f"&{name}={value}" for name, value, default in (("hold", args.hold, "view"),
-                                                                       ("target", args.target, "standard"))
-                      if value != default)
-    return f"dagger:{learner}?round={k}{options}"
+    from scenarios.dataset.sources import labeller_options
+
+    options = labeller_options(args.hold, args.target)
+    return f"dagger:{learner}?round={k}" + ("&" + options if options else "")
 
 
 def _learner(run: Path) -> Path:

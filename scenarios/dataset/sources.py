@@ -73,18 +73,28 @@ def _cached_policy(name: str) -> Any:
 LABELLER_OPTIONS = ("hold", "target")  # MarkovLabeller's options a source name may carry
 
 
-def labeller_name(hold: str = "view", target: str = "standard") -> str:
-    """The policy name of the Markov labeller with hold rule ``hold`` and slide target ``target``
-    (``controllers.scanners.labeller``)."""
+def labeller_options(hold: str = "view", target: str = "standard") -> str:
+    """The Markov labeller's options other than the defaults as a query, e.g. ``hold=breath&target=nearest``
+    (empty for the default labeller); the form both ``expert?…`` and ``dagger:CKPT?round=K&…`` carry.
+
+    Raises:
+        SourceError: an unknown hold rule or target (the message lists the valid ones).
+    """
     from controllers.scanners.labeller import HOLD_RULES, TARGETS
 
     if hold not in HOLD_RULES:
         raise SourceError(f"unknown labeller hold rule {hold!r}; valid: {', '.join(HOLD_RULES)}")
     if target not in TARGETS:
         raise SourceError(f"unknown labeller target {target!r}; valid: {', '.join(TARGETS)}")
-    options = [f"{k}={v}" for k, v, default in (("hold", hold, "view"), ("target", target, "standard"))
-               if v != default]
-    return "expert" + ("?" + "&".join(options) if options else "")
+    return "&".join(f"{k}={v}" for k, v, default in (("hold", hold, "view"), ("target", target, "standard"))
+                    if v != default)
+
+
+def labeller_name(hold: str = "view", target: str = "standard") -> str:
+    """The policy name of the Markov labeller with hold rule ``hold`` and slide target ``target``
+    (``controllers.scanners.labeller``)."""
+    options = labeller_options(hold, target)
+    return "expert" + ("?" + options if options else "")
 
 
 def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S,

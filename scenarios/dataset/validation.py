@@ -18,7 +18,6 @@ VALIDATION_MAX_DURATION_S = 25.0
 
 
 LAYOUTS = ("crossed", "paired", "bodies")
-BODY_TYPES = ("slim", "normal", "obese")
 
 
 def validation_episodes(n: int, layout: str = "crossed") -> list[Any]:
@@ -43,7 +42,7 @@ def validation_episodes(n: int, layout: str = "crossed") -> list[Any]:
     out = []
     for i in range(n):
         k = (i * 3 + (i // 10 if layout != "paired" else 0)) % len(VALIDATION_SUBJECTS)
-        body = BODY_TYPES[(i // 15) % 3] if layout == "bodies" else None
+        body = spec.BODY_TYPES[(i // 15) % 3] if layout == "bodies" else None  # slim, normal, obese
         out.append(EpisodeSpec(task=1 + i % 5, subject=VALIDATION_SUBJECTS[k], body_type=body,
                                seed=1000 + i, start_direction=(i * 3) % 8, lying_position=LYING[(i // 5) % 3],
                                max_duration_s=VALIDATION_MAX_DURATION_S))

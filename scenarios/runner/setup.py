@@ -134,7 +134,8 @@ def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, 
 def privileged_keys(world, subject, task_id: int, atlas, truth, us_frame, quality: dict, t_s: float,
                     seed: int, breathing=None) -> dict:
     """The privileged keys of one step (see controllers.scanners.keys); ``breathing``: the subject's."""
-    from twin.anatomy.planes import breath_centre_shift, nearest_clear_plane, target_labels
+    from twin.anatomy.planes import breath_centre_shift, target_labels
+    from twin.anatomy.windows import nearest_clear_plane
 
     return {K.T_BASE_TORSO: world.T_base_torso.copy(), K.ATLAS_PLANE: atlas.T_torso_probe.copy(),
             K.STANDARD_PLANE: truth.T_torso_probe.copy(),

@@ -278,7 +278,8 @@ def window_shares(subject, task_id: int) -> tuple[list, np.ndarray, np.ndarray]:
     return subject.cache[key]
 
 
-def _plane(subject, task_id: int, candidate) -> StandardPlane:
+def candidate_plane(subject, task_id: int, candidate) -> StandardPlane:
+    """The StandardPlane of one ``(T_torso_probe, target_point, group)`` candidate of ``window_shares``."""
     T, target, group = candidate
     return StandardPlane(task_id, T, TASKS[task_id].organ, tuple(int(v) for v in target_labels(task_id)),
                          np.asarray(target), group, T[:3, 1].copy(), EXPECTED_LABELS[task_id], TOLERANCES[task_id],
@@ -292,63 +293,16 @@ def standard_plane(subject, task_id: int) -> StandardPlane:
     if key in subject.cache:
         return subject.cache[key]
     cands, seen, section = window_shares(subject, task_id)
-    plane = _plane(subject, task_id, cands[_best_window(seen, section)])
+    plane = candidate_plane(subject, task_id, cands[best_window_index(seen, section)])
     subject.cache[key] = plane
     return plane
 
 
-def _best_window(seen: np.ndarray, section: np.ndarray) -> int:
+def best_window_index(seen: np.ndarray, section: np.ndarray) -> int:
     """Index of the standard plane's candidate: the unobstructed share of the section first, its size second;
     earlier (more standard) candidates win ties."""
     score = seen / np.maximum(section, 1.0) + 0.25 * seen / max(float(seen.max()), 1.0)
     return int(np.argmax(score >= score.max() - 0.02))
-
-
-# nearest_clear_plane: the tasks whose candidates are different acoustic windows of one imaging plane (task 5: the
-# approach angle about the kidney's axis), and the unobstructed share of the section a window must show
-WINDOW_TASKS = (5,)
-CLEAR_SHARE = 0.85
-CLEAR_SECTION = 0.75  # and at least this share of the standard window's section (a small section sits at the edge)
-MIN_TURN_GAIN_RAD = 0.1  # the standard window unless a clear one is at least this much nearer the atlas
-
-
-def nearest_clear_plane(subject, task_id: int, T_torso_atlas: np.ndarray) -> StandardPlane:
-    """The clear acoustic window nearest the atlas plane ``T_torso_atlas`` (an experiment's labeller target,
-    ``MarkovLabeller(target="nearest")``; not the task's definition, which stays ``standard_plane``).
-
-    For the tasks of ``WINDOW_TASKS`` every candidate images the same plane from another window, so the success
-    criterion accepts any of them whose view is not shadowed. Of the candidates showing at least ``CLEAR_SHARE``
-    of their section unobstructed at 5 N (or the best share, if none does) and at least ``CLEAR_SECTION`` of the
-    standard window's section, it is the one whose orientation is nearest the atlas's (of equal ones, the earlier
-    candidate: the plane through the hilum's centre), where that is at least ``MIN_TURN_GAIN_RAD`` nearer than the
-    standard window; else the standard plane. The standard plane is the best window wherever it lies,
-    which makes a learner turn 40° away from an atlas window it sees clear (docs/vla.md, "Why task 5 stays the
-    weak one"); this target holds at such a window. Other tasks: the standard plane. Memoised on the subject.
-    """
-    task_id = check_task(task_id)
-    if task_id not in WINDOW_TASKS:
-        return standard_plane(subject, task_id)
-    T_atlas = np.asarray(T_torso_atlas, float)
-    key = ("nearest_clear_plane", task_id, T_atlas.tobytes())
-    if key in subject.cache:
-        return subject.cache[key]
-    cands, seen, section = window_shares(subject, task_id)
-    share = seen / np.maximum(section, 1.0)
-    best = _best_window(seen, section)
-    clear = (share >= min(CLEAR_SHARE, float(share.max()))) & (section >= CLEAR_SECTION * section[best])
-    R_atlas = T_atlas[:3, :3]
-
-    def turn(i: int) -> tuple[float, int]:  # the windows of one approach angle share their orientation exactly:
-        # of those, the earlier candidate (the plane through the hilum's centre before the ±6 mm ones), as
-        # standard_plane breaks its ties
-        cos = (float(np.trace(R_atlas.T @ cands[i][0][:3, :3])) - 1.0) / 2.0
-        return math.acos(min(1.0, max(-1.0, cos))), i
-
-    near = min([*np.flatnonzero(clear).tolist(), best], key=turn)
-    plane = standard_plane(subject, task_id) if turn(best)[0] - turn(near)[0] < MIN_TURN_GAIN_RAD \
-        else _plane(subject, task_id, cands[near])
-    subject.cache[key] = plane
-    return plane
 
 
 def target_section_mask(label_img, labels, geo, T, target, roi_m) -> np.ndarray:
