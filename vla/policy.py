@@ -124,7 +124,9 @@ class VLAPolicy:
         return {"policy": "vla", "preset": cfg.name, "size": cfg.size, "action_horizon": cfg.horizon,
                 "action_dim": cfg.action_dim, "policy_hz": spec.POLICY_HZ, "controller": cfg.controller,
                 "replan_steps": self.replan_steps, "force_targets": cfg.force_targets, "ensemble": self.ensemble,
-                "noise_scale": self.noise_scale}
+                "noise_scale": self.noise_scale,
+                # the image sizes it reads: forceu serve refuses other sizes before infer (scenarios.policies.frames)
+                "camera_size": list(cfg.camera_size), "us_size": list(cfg.us_size)}
 
     def reset(self) -> None:
         """Restart the noise generator (and forget the previous B-mode frame of a ``us_history`` model)."""

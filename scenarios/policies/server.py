@@ -17,12 +17,19 @@ Failures, and where this server differs from openpi's:
   with 1009 (MESSAGE_TOO_BIG); the limit is also sent in the metadata so clients can check before sending.
   (openpi's server has no limit.)
 
-Observations are validated before the policy sees them: every key the policy reads (its ``required_keys``, else
-the spec's public keys) must be present, and each spec key must have its dtype and shape (state float (12,),
-force float (6,), finite; images uint8 (H, W, 3), the ultrasound uint8 (H, W); the prompt a str). A frame that
-fails is answered with a text frame ``invalid observation: ...`` (the connection stays open), never with the
-policy's NaN actions. A connection that sends nothing for ``idle_timeout_s`` is closed (1000, "idle"), so idle
-clients do not hold a thread each; the twin's client reopens a closed connection on its next call.
+* the policy's reply is not a dict or holds a non-finite number (NaN, inf: finite but huge inputs can make a
+  network produce them): it is not sent; the client gets the text frame ``policy failure: policy NAME returned
+  non-finite values ...`` and the connection is closed with 1011, openpi's error path.
+
+Observations are validated before the policy sees them (``scenarios.policies.frames``): every key the policy
+reads (its ``required_keys``, else the spec's public keys) must be present, and each spec key must have its
+dtype and shape (state float (12,), force float (6,), finite, converted to float32; images uint8 (H, W, 3), the
+ultrasound uint8 (H, W), of the sizes the policy announces in its metadata, else 8-1024 px a side; the prompt a
+str). A frame that fails is answered with a text frame ``invalid observation: ...`` (the connection stays open),
+never with the policy's NaN actions. A frame with ``__forceu_ctrl__`` other than the reset control alone is
+answered ``invalid control frame: ...``. A connection that sends nothing for ``idle_timeout_s`` is closed
+(1000, "idle"), so idle clients do not hold a thread each; the twin's client reopens a closed connection on its
+next call.
 
 A policy that reads privileged keys (the classical scanners ``hybrid``, ``admittance``, ``expert``) is refused:
 remote clients only ever send the public observation, so it could not run (see docs/plugins.md).
@@ -46,9 +53,11 @@ import websockets.exceptions
 import websockets.sync.server
 
 from scenarios.policies import codec
+from scenarios.policies.frames import (OBSERVATION_LAYOUT, check_observation_frame, control_problem,  # noqa: F401
+                                      observation_problem, reply_problem, sizes_of)
 from scenarios.policies.remote import INTERNAL_ERROR, RESET_CONTROL
 from twin import spec
-from twin.errors import UsageError
+from twin.errors import ForceuError, UsageError
 from twin.spec import ACTION_DIM, POLICY_HZ, Policy, policy_attr
 
 logger = logging.getLogger(__name__)
@@ -56,41 +65,14 @@ DEFAULT_MAX_FRAME_BYTES = 16 * 2**20  # 16 MiB: two 224×224 RGB images are 0.3 
 PROTOCOL_VERSION = 1
 DEFAULT_IDLE_TIMEOUT_S = 60.0  # a connection silent this long is closed (0 or None: never)
 IDLE_CLOSE = 1000  # normal closure: the client may reconnect at will
-# spec key -> (dtype kinds accepted, the shape's rank, the last axis' size or None)
-OBSERVATION_LAYOUT = {
-    spec.STATE: ("f", 1, spec.STATE_DIM), spec.FORCE: ("f", 1, spec.FORCE_DIM),
-    spec.WRIST_IMAGE: ("u8", 3, 3), spec.SIDE_IMAGE: ("u8", 3, 3), spec.ULTRASOUND: ("u8", 2, None),
-}
+
+
+class PolicyReplyError(ForceuError, ValueError):
+    """A reply the server refuses to send (not a dict, or non-finite numbers); the client gets the message."""
 
 
 class PrivilegedPolicyError(UsageError):
     """A policy that reads privileged observation keys, which no remote client sends; it cannot be served."""
-
-
-def observation_problem(obs: dict[str, Any], required: tuple[str, ...] | None) -> str | None:
-    """What is wrong with an observation frame for a policy reading ``required`` keys (None: every public key),
-    or None when it is valid."""
-    wanted = [k for k in (spec.OBS_KEYS if required is None else required) if not k.startswith(spec.PRIVILEGED_PREFIX)]
-    missing = [k for k in wanted if k not in obs]
-    if missing:
-        return f"lacks keys {missing}; the policy reads {wanted}"
-    for key, (kind, rank, last) in OBSERVATION_LAYOUT.items():
-        if key not in obs:
-            continue
-        value = obs[key]
-        if not isinstance(value, np.ndarray):
-            return f"{key!r} is a {type(value).__name__}, expected an array"
-        dtype_ok = value.dtype == np.uint8 if kind == "u8" else value.dtype.kind == "f"
-        shape_ok = value.ndim == rank and (last is None or value.shape[-1] == last) and value.size > 0
-        if not dtype_ok or not shape_ok:
-            want = "uint8" if kind == "u8" else "float32"
-            dims = ", ".join(["N"] * (rank - 1) + [str(last) if last else "N"])
-            return f"{key!r} is {value.dtype}{list(value.shape)}, expected {want} of shape ({dims})"
-        if kind == "f" and not np.all(np.isfinite(value)):
-            return f"{key!r} has non-finite values (NaN or inf)"
-    if spec.PROMPT in obs and not isinstance(obs[spec.PROMPT], str):
-        return f"'prompt' is a {type(obs[spec.PROMPT]).__name__}, expected a str"
-    return None
 
 
 def _healthz(connection: websockets.sync.server.ServerConnection, request: Any) -> Any:
@@ -158,6 +140,7 @@ class PolicyServer:
         if isinstance(policy_attr(policy, "metadata"), dict):
             self.metadata.update(policy.metadata)
         self.metadata.update(metadata or {})
+        self.sizes = sizes_of(self.metadata)  # image sizes the policy reads, when it announces them
         self.calls = self.rejected = self.failures = 0
         self._lock = threading.Lock()
         self._server: websockets.sync.server.Server | None = None
@@ -211,7 +194,7 @@ class PolicyServer:
         ws.send(f"{what}: {reason}")
 
     def _answer(self, obs: dict[str, Any], prev_total_ms: float | None) -> bytes:
-        if obs.get(RESET_CONTROL) == "reset" and len(obs) == 1:
+        if RESET_CONTROL in obs:  # control_problem let only {"__forceu_ctrl__": "reset"} through
             with self._lock:
                 self.policy.reset()
             return codec.packb({"__ack__": "reset"})
@@ -220,8 +203,9 @@ class PolicyServer:
             action = self.policy.infer(obs)
             infer_ms = (time.monotonic() - start) * 1e3
             self.calls += 1
-        if not isinstance(action, dict):
-            raise TypeError(f"{self.name}.infer returned a {type(action).__name__}, expected a dict with 'actions'")
+        problem = reply_problem(action)
+        if problem is not None:
+            raise PolicyReplyError(f"policy {self.name} {problem}")
         reply = dict(action)
         reply["server_timing"] = {"infer_ms": infer_ms}
         if prev_total_ms is not None:
@@ -253,16 +237,21 @@ class PolicyServer:
                 if not isinstance(obs, dict):
                     self._reject(ws, peer, f"expected a map of observation keys, got {type(obs).__name__}")
                     continue
-                problem = None if obs.get(RESET_CONTROL) else observation_problem(obs, self.required_keys)
+                if RESET_CONTROL in obs:
+                    problem, what = control_problem(obs), "invalid control frame"
+                else:
+                    (obs, problem), what = check_observation_frame(obs, self.required_keys, self.sizes), \
+                        "invalid observation"
                 if problem is not None:
-                    self._reject(ws, peer, problem, "invalid observation")
+                    self._reject(ws, peer, problem, what)
                     continue
                 try:
                     data = self._answer(obs, prev_total_ms)
-                except Exception:
+                except Exception as exc:
                     self.failures += 1
                     logger.exception("policy %s failed", self.name)
-                    ws.send(traceback.format_exc())
+                    # the openpi error path (a text frame, then 1011); a refused reply needs no traceback
+                    ws.send(f"policy failure: {exc}" if isinstance(exc, PolicyReplyError) else traceback.format_exc())
                     ws.close(INTERNAL_ERROR, "Internal server error. Traceback included in previous frame.")
                     return
                 ws.send(data)
