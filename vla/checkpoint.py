@@ -7,6 +7,7 @@ A checkpoint is a folder::
     stats.json           normalisation statistics (vla.normalize)
     train_state.json     step, training config, last loss                      (training checkpoints only)
     trainer_state.pt     optimizer state and RNG states (torch.save, loaded weights_only)   (idem)
+    online.safetensors   the training weights, when model.safetensors holds their moving average (vla.ema)
 
 A training run writes ``OUT/checkpoints/<step:08d>/``; :func:`resolve_checkpoint` accepts either a checkpoint
 folder or such a run folder (then the latest step). Every problem reading one raises :class:`CheckpointError`
@@ -31,6 +32,7 @@ FORMAT = "forceu-vla"
 VERSION = 1
 WEIGHTS, CONFIG, STATS = "model.safetensors", "config.json", "stats.json"
 TRAIN_STATE, TRAINER_STATE = "train_state.json", "trainer_state.pt"
+ONLINE = "online.safetensors"  # the training weights of a run that averages them (model.safetensors: the average)
 RUN_SUBDIR = "checkpoints"
 
 
@@ -84,7 +86,8 @@ def _read_json(path: Path) -> Any:
 
 
 def save_checkpoint(directory: str | os.PathLike, model, optimizer: torch.optim.Optimizer | None = None,
-                    rng: dict[str, Any] | None = None, train_state: dict[str, Any] | None = None) -> Path:
+                    rng: dict[str, Any] | None = None, train_state: dict[str, Any] | None = None,
+                    averaged: dict[str, torch.Tensor] | None = None) -> Path:
     """Write a checkpoint folder (atomically: into a temporary sibling, then renamed).
 
     Args:
@@ -93,6 +96,8 @@ def save_checkpoint(directory: str | os.PathLike, model, optimizer: torch.optim.
         optimizer: its optimizer, to resume training.
         rng: RNG states to resume exactly (tensors), saved with the optimizer state.
         train_state: JSON-ready training bookkeeping (step, training config, loss).
+        averaged: the moving average of the weights (``vla.ema.WeightEMA.state_dict()``): stored as the
+            checkpoint's weights (what inference and validation load), the model's own weights as ``ONLINE``.
 
     Returns:
         The folder written.
@@ -103,8 +108,13 @@ def save_checkpoint(directory: str | os.PathLike, model, optimizer: torch.optim.
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    weights = {k: v.detach().float().contiguous().cpu() for k, v in model.state_dict().items()}
-    save_file(weights, str(tmp / WEIGHTS), metadata={"format": FORMAT})
+    def flat(state):
+        return {k: v.detach().float().contiguous().cpu() for k, v in state.items()}
+
+    save_file(flat(averaged if averaged is not None else model.state_dict()), str(tmp / WEIGHTS),
+              metadata={"format": FORMAT})
+    if averaged is not None:
+        save_file(flat(model.state_dict()), str(tmp / ONLINE), metadata={"format": FORMAT})
     cfg = model.config
     _write_json(tmp / CONFIG, {"format": FORMAT, "version": VERSION, "preset": cfg.name, "size": cfg.size,
                                "config": cfg.to_dict()})
@@ -208,3 +218,21 @@ def load_trainer_state(path: str | os.PathLike) -> tuple[dict[str, Any], dict[st
     except Exception as exc:  # torch raises several unrelated types for a corrupted pickle
         raise CheckpointError(f"cannot read {str(folder / TRAINER_STATE)!r}: {exc}") from exc
     return train_state, trainer_state
+
+
+def load_online_weights(path: str | os.PathLike) -> dict[str, torch.Tensor] | None:
+    """The training weights of a checkpoint whose ``model.safetensors`` is their moving average, else None.
+
+    Raises:
+        CheckpointError: the file is there but unreadable.
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    file = resolve_checkpoint(path) / ONLINE
+    if not file.is_file():
+        return None
+    try:
+        return load_file(str(file), device="cpu")
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise CheckpointError(f"cannot read training weights {str(file)!r}: {exc}") from exc

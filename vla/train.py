@@ -3,7 +3,8 @@
 Exact resume: the learning rate is a function of the step only (its horizon ``decay_steps`` does not depend on
 how many steps a run asks for), the batch order is a function of (seed, step) only, and the flow-matching
 noise comes from one ``torch.Generator`` whose state is saved with the optimizer state. A run of 2 steps
-resumed to 4 therefore ends with the same weights as a run of 4 steps.
+resumed to 4 therefore ends with the same weights as a run of 4 steps. With ``ema_decay`` the checkpoints hold the
+moving average of the weights (``vla.ema``; the training weights beside it), and so does a resumed run.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from typing import Any
 import torch
 
 from twin.errors import ForceuError
-from vla.checkpoint import CheckpointError, list_checkpoints, load_model, load_trainer_state, save_checkpoint, step_dir
+from vla.checkpoint import (CheckpointError, list_checkpoints, load_model, load_online_weights, load_trainer_state,
+                            save_checkpoint, step_dir)
 from vla.config import VLAConfig
 from vla.data import collate, resolve_device, to_device
+from vla.ema import WeightEMA, check_decay
 from vla.normalize import STAGE_KEYS, compute_stats
 
 LOG_FILE = "train_log.jsonl"
@@ -52,9 +55,14 @@ class TrainConfig:
     save_every: int = 1000
     keep_last: int = 3  # checkpoints kept in the run folder (older ones are deleted)
     workers: int = 0  # DataLoader worker processes
+    ema_decay: float | None = None  # moving average of the weights (vla.ema), saved as the checkpoints' weights
 
     def __post_init__(self):
         object.__setattr__(self, "betas", tuple(self.betas))
+        try:
+            object.__setattr__(self, "ema_decay", check_decay(self.ema_decay))
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
         if min(self.steps, self.batch_size, self.save_every, self.keep_last) < 1:
             raise TrainError("steps, batch_size, save_every and keep_last must be >= 1")
         if not self.lr > 0:
@@ -166,10 +174,11 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
 
     out = Path(out_dir)
     if resume:
-        train_config, start, model, device, trainer_state = _resumed(out, train_config, model_config, dataset)
+        train_config, start, model, device, trainer_state, ema = _resumed(out, train_config, model_config, dataset)
     else:
         start, trainer_state = 0, None
         model, device = _fresh(model_config, train_config, dataset, stats, prepare_model)
+        ema = WeightEMA(model, train_config.ema_decay) if train_config.ema_decay else None
     config = model.config
     model.train()
     optimizer = torch.optim.AdamW(_param_groups(model, train_config.weight_decay), lr=train_config.lr,
@@ -184,7 +193,7 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
     log = (out / LOG_FILE).open("a")
     bar = tqdm(total=train_config.steps, initial=start, desc=f"train {config.name}", disable=not progress,
                dynamic_ncols=True)
-    run = _Run(out, model, optimizer, generator, train_config, start)
+    run = _Run(out, model, optimizer, generator, train_config, start, ema)
     t0 = time.perf_counter()
     try:
         for batch in loader:
@@ -210,7 +219,8 @@ def _loader(dataset, train_config: "TrainConfig", start: int, device):
 
 
 def _resumed(out: Path, train_config: "TrainConfig", model_config: VLAConfig | None, dataset):
-    """(train config, start step, model, device, trainer state) of a run continued from its latest checkpoint."""
+    """(train config, start step, model, device, trainer state, weight average or None) of a run continued from
+    its latest checkpoint."""
     found = list_checkpoints(out)
     if not found:
         raise TrainError(f"nothing to resume: {str(out)!r} has no checkpoints (train without --resume first)")
@@ -225,7 +235,15 @@ def _resumed(out: Path, train_config: "TrainConfig", model_config: VLAConfig | N
                                        keep_last=train_config.keep_last, device=train_config.device,
                                        workers=train_config.workers)
     device = resolve_device(train_config.device)
-    model = load_model(found[-1], device=device)
+    model = load_model(found[-1], device=device)  # with averaging: the average, continued below
+    ema = None
+    if train_config.ema_decay:
+        online = load_online_weights(found[-1])
+        if online is None:
+            raise CheckpointError(f"{str(found[-1])!r} was trained with ema_decay but lacks its training weights "
+                                  "(online.safetensors): it cannot be resumed exactly")
+        ema = WeightEMA(model, train_config.ema_decay, shadow=model.state_dict())
+        model.load_state_dict(online, strict=True)
     if model_config is not None and model_config != model.config:
         raise CheckpointError(f"cannot resume {str(found[-1])!r} (preset {model.config.name!r}, "
                               f"{model.config.size}) as {model_config.name!r} ({model_config.size}): "
@@ -235,7 +253,7 @@ def _resumed(out: Path, train_config: "TrainConfig", model_config: VLAConfig | N
         for name in ("vision", "us_encoder"):
             if hasattr(model, name):
                 getattr(model, name).requires_grad_(False)
-    return train_config, start, model, device, trainer_state
+    return train_config, start, model, device, trainer_state, ema
 
 
 def _fresh(model_config: VLAConfig | None, train_config: "TrainConfig", dataset, stats, prepare_model):
@@ -270,16 +288,19 @@ def _step(model, optimizer, batch, generator, device, train_config: "TrainConfig
 class _Run:
     """The state of a training loop: its step, losses and last checkpoint, and what one batch does."""
 
-    def __init__(self, out: Path, model, optimizer, generator, train_config: "TrainConfig", start: int):
+    def __init__(self, out: Path, model, optimizer, generator, train_config: "TrainConfig", start: int,
+                 ema: WeightEMA | None = None):
         self.out, self.model, self.optimizer, self.generator = out, model, optimizer, generator
         self.config, self.step, self.losses, self.checkpoint = train_config, start, [], None
+        self.ema = ema
 
     def save(self) -> Path:
         """Write the checkpoint of this step (weights, optimiser, generators) and drop the oldest."""
         rng = {"generator": self.generator.get_state(), "torch": torch.get_rng_state()}
         state = {"step": self.step, "train_config": dataclasses.asdict(self.config),
                  "loss": self.losses[-1] if self.losses else None}
-        written = save_checkpoint(step_dir(self.out, self.step), self.model, self.optimizer, rng, state)
+        written = save_checkpoint(step_dir(self.out, self.step), self.model, self.optimizer, rng, state,
+                                  averaged=self.ema.state_dict() if self.ema is not None else None)
         for old in list_checkpoints(self.out)[:-self.config.keep_last]:
             shutil.rmtree(old)
         return written
@@ -291,6 +312,8 @@ class _Run:
             group["lr"] = lr
         value, parts = _step(self.model, self.optimizer, to_device(batch, device), self.generator, device,
                              self.config)
+        if self.ema is not None:
+            self.ema.update(self.model)
         self.step += 1
         if not math.isfinite(value):
             raise TrainError(f"loss became {value} at step {self.step}; lower --lr or disable --bf16")

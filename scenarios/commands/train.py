@@ -76,8 +76,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--synthetic-items", type=int, default=2048, help="items of the synthetic dataset")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-
-
+    parser.add_argument("--ema-decay", type=float, default=None, metavar="D",
+                        help="keep a moving average of the weights (openpi: 0.99-0.999); checkpoints, validation "
+                             "and inference use it (vla.ema)")
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -195,7 +196,8 @@ def main(args: argparse.Namespace) -> int:
         (out / RUN_FILE).write_text(json.dumps(run, indent=1) + "\n")
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, seed=args.seed, bf16=args.bf16,
-                               device=args.device, save_every=args.save_every, workers=args.workers)
+                               device=args.device, save_every=args.save_every, workers=args.workers,
+                               ema_decay=args.ema_decay)
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
                    progress=not args.no_progress)
     return _report(args, config, result, data=run["data"] or f"synthetic ({run['synthetic_items']} items)")
@@ -242,7 +244,7 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, decay_steps=args.steps, final_lr_ratio=0.02,
                                seed=args.seed, bf16=args.bf16, device=args.device, save_every=args.save_every,
-                               workers=args.workers)
+                               workers=args.workers, ema_decay=args.ema_decay)
     validator = _Validator(out, args.validate, args.validate_layout) if args.validate else None
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
                    stats=_learner_stats(args.init_from) or store_stats(store), progress=not args.no_progress,
@@ -395,4 +397,5 @@ class _Validator:
         if rate >= self.best:
             self.best = rate
             shutil.rmtree(self.out / "best", ignore_errors=True)
-            shutil.copytree(checkpoint, self.out / "best", ignore=shutil.ignore_patterns("trainer_state.pt"))
+            unneeded = shutil.ignore_patterns("trainer_state.pt", "online.safetensors")  # inference reads neither
+            shutil.copytree(checkpoint, self.out / "best", ignore=unneeded)
