@@ -125,14 +125,26 @@ def _make_remote(url: str, kwargs: dict[str, Any]) -> Policy:
     return _construct(lambda **kw: RemotePolicy(url, **kw), kwargs, f"remote policy {url!r}")
 
 
+RETRY_OPTIONS = {"retry": "stall_s", "retry_lift_m": "lift_m"}  # vla:PATH?retry=S: scenarios.policies.retry
+
+
 def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
     vla_policy = _import_target("vla.policy:VLAPolicy", f"policy 'vla:{path}'")
     from vla.checkpoint import CheckpointError
 
+    retry = {RETRY_OPTIONS[k]: kwargs[k] for k in RETRY_OPTIONS if k in kwargs}
+    kwargs = {k: v for k, v in kwargs.items() if k not in RETRY_OPTIONS}
+    if retry and "stall_s" not in retry:
+        raise PolicyArgumentError(f"policy 'vla:{path}': retry_lift_m needs retry=SECONDS (the stall time)")
     try:
-        return _construct(lambda **kw: vla_policy.from_checkpoint(path, **kw), kwargs, f"policy 'vla:{path}'")
+        policy = _construct(lambda **kw: vla_policy.from_checkpoint(path, **kw), kwargs, f"policy 'vla:{path}'")
     except CheckpointError as exc:
         raise PolicyLoadError(f"policy 'vla:{path}': {exc}") from exc
+    if not retry:
+        return policy
+    from scenarios.policies.retry import RetryOnStall
+
+    return _construct(lambda **kw: RetryOnStall(policy, **kw), retry, f"policy 'vla:{path}' (retry)")
 
 
 DEFAULT_CONTROLLER = "position"  # the paper's VLAs command motion on position control
