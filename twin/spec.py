@@ -1,4 +1,4 @@
-"""The contract every part of forceu-twin shares: observation keys, action convention, tasks, rates.
+"""The contract every part of forceu-twin shares: observation keys, action convention, rates (tasks: twin/tasks.py).
 
 Stated once here and imported everywhere (twin, controllers, vla, scenarios, plug-ins). No heavy imports.
 
@@ -22,12 +22,11 @@ Conventions
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from twin.errors import ForceuError
+from twin.errors import ForceuError, UnknownNameError  # noqa: F401 (re-exported: spec.UnknownNameError)
 
 SIM_HZ = 500  # UR e-Series control rate [Hz]
 POLICY_HZ = 15  # paper: data collection and inference at 15 Hz
@@ -70,60 +69,22 @@ CONTACT_FORCE_N = 0.8
 HARD_FORCE_LIMIT_N = 25.0
 SOFT_FORCE_LIMIT_N = 15.0
 
-
-@dataclass(frozen=True)
-class Task:
-    """One of the paper's five standard-plane tasks."""
-
-    id: int
-    name: str
-    instruction: str
-    organ: str
-
-
-TASKS: dict[int, Task] = {
-    1: Task(1, "aorta_sagittal", "acquire the abdominal aorta sagittal (long-axis) view", "aorta"),
-    2: Task(2, "subxiphoid_transverse", "acquire the subxiphoid transverse view", "liver"),
-    3: Task(3, "right_subcostal_oblique",
-            "acquire the right subcostal oblique view through the right hepatic dome", "liver"),
-    4: Task(4, "left_kidney_long_axis", "acquire the left kidney long-axis view", "left_kidney"),
-    5: Task(5, "left_kidney_transverse",
-            "acquire the left kidney transverse view through the renal hilum", "left_kidney"),
-}
-
 BODY_TYPES = ("slim", "normal", "obese")
 LYING_POSITIONS = {"nominal": 0.0, "higher": 0.06, "lower": -0.06}  # torso shift along the bed (x) [m]
 START_DIRECTIONS = tuple(range(8))  # paper Fig. 3(c): approaches from 8 directions, 45° apart
 
 
+def __getattr__(name: str) -> Any:
+    """``spec.Task``, ``spec.TASKS`` and ``spec.task_by_name``: the tasks' old home, now ``twin.tasks``."""
+    if name in ("Task", "TASKS", "task_by_name"):
+        from twin import tasks  # not at the top: twin.tasks imports this module
+
+        return getattr(tasks, name)
+    raise AttributeError(f"module 'twin.spec' has no attribute {name!r}")
+
+
 class SpecError(ForceuError, ValueError):
     """An observation or action that does not follow the spec; the message names the key and what was expected."""
-
-
-class UnknownNameError(ForceuError, KeyError):
-    """A name (task, policy, preset, scenario) that is not one of the valid ones; lists them and the closest."""
-
-    def __init__(self, kind: str, name: str, valid: list[str] | tuple[str, ...]):
-        import difflib
-
-        close = difflib.get_close_matches(str(name), [str(v) for v in valid], n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
-        super().__init__(f"unknown {kind} {name!r}.{hint} Valid: {', '.join(map(str, valid))}")
-        self.kind, self.name, self.valid = kind, name, list(valid)
-
-    def __str__(self) -> str:  # KeyError would quote the whole message
-        return self.args[0]
-
-
-def task_by_name(name_or_id: str | int) -> Task:
-    """Return a task from its id (1–5, as int or str) or its name."""
-    key = str(name_or_id).strip()
-    if key.isdigit() and int(key) in TASKS:
-        return TASKS[int(key)]
-    for task in TASKS.values():
-        if task.name == key:
-            return task
-    raise UnknownNameError("task", key, [str(i) for i in TASKS] + [t.name for t in TASKS.values()])
 
 
 @runtime_checkable

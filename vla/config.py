@@ -28,8 +28,9 @@ import re
 from dataclasses import dataclass, field
 from typing import Any
 
-from twin.spec import (ACTION_DIM, DEFAULT_CAMERA_SIZE, DEFAULT_US_SIZE, FORCE_DIM, STATE_DIM, TASKS,
-                       UnknownNameError)
+from twin.errors import UnknownNameError
+from twin.spec import ACTION_DIM, DEFAULT_CAMERA_SIZE, DEFAULT_US_SIZE, FORCE_DIM, STATE_DIM
+from twin.tasks import TASKS
 
 
 def _default_vocab_words() -> tuple[str, ...]:

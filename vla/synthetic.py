@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from twin.spec import DEFAULT_CAMERA_SIZE, DEFAULT_US_SIZE, TASKS
+from twin.spec import DEFAULT_CAMERA_SIZE, DEFAULT_US_SIZE
+from twin.tasks import TASKS
 
 APPROACH_STEP_M = 1.5e-3  # probe-z advance per 15 Hz step before contact [m]
 LATERAL_GAIN_M = 1.0e-3  # lateral step per unit of normalised target offset [m]

@@ -20,7 +20,7 @@ from controllers.scanners.labeller import HOLD_RULES, TARGETS
 from scenarios.dataset.features import FORMATS
 from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S, labeller_name
 from scenarios.protocol.collection import PAPER_REPETITIONS, parse_index_list
-from twin import spec
+from twin.tasks import TASKS
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -73,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
     check_output_dir("--out", args.out)
     config = CollectConfig(
         out=args.out, subjects=tuple(parse_index_list(args.subjects, what="subject")),
-        tasks=tuple(parse_index_list(args.tasks, tuple(spec.TASKS), what="task")),
+        tasks=tuple(parse_index_list(args.tasks, tuple(TASKS), what="task")),
         repetitions=args.repetitions, episodes=args.episodes, workers=max(1, args.workers), fmt=args.fmt,
         source=_source(args), base_seed=args.seed, max_attempts=args.max_attempts,
         max_duration_s=args.max_duration,

@@ -155,7 +155,8 @@ def montage(subject_id: int, body_type: str | None, force_n: float, size, width_
 def main(args: argparse.Namespace) -> int:
     """Run ``forceu preview``."""
     from twin.errors import UsageError
-    from twin.spec import UnknownNameError, task_by_name
+    from twin.errors import UnknownNameError
+    from twin.tasks import task_by_name
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():

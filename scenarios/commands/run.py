@@ -34,6 +34,7 @@ from scenarios.protocol.model import MAX_SHIFT_M
 from twin import spec
 from twin.errors import UsageError
 from twin.io import json_safe
+from twin.tasks import TASKS, task_by_name
 
 MIN_DURATION_S, MAX_DURATION_S = 1.0 / spec.POLICY_HZ, 3600.0  # at least one policy step; the protocols' limit
 SETPOINT_RANGE_N = (0.5, spec.SOFT_FORCE_LIMIT_N)  # as the scenario model's force_setpoint_n
@@ -142,7 +143,7 @@ def write_outputs(result, out_dir: Path) -> list[Path]:
     if ok.any():
         ax.plot(series["t"][ok], np.full(ok.sum(), -0.5), "|", color="tab:purple", ms=6, label="standard plane ok")
     m = result.metrics
-    ax.set_title(f"{spec.TASKS[m['task']].name} · subject {m['subject']} ({m['body_type']}) · {m['controller']} · "
+    ax.set_title(f"{TASKS[m['task']].name} · subject {m['subject']} ({m['body_type']}) · {m['controller']} · "
                  f"{'success' if result.success else m['stop_reason']}", fontsize=9)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force [N]")
@@ -214,7 +215,7 @@ def main(args: argparse.Namespace) -> int:
     from scenarios.runner.episode import run_episode
 
     subjects = [s for group in args.subject for s in group]
-    tasks = [spec.task_by_name(t) for t in args.task]
+    tasks = [task_by_name(t) for t in args.task]
     if args.video and len(tasks) * len(subjects) > 1:
         raise UsageError("--video records one episode; give one --task and one --subject (or use "
                          "forceu compare --videos N for several)")

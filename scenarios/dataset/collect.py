@@ -33,6 +33,7 @@ from scenarios.dataset.writer import consolidate
 from scenarios.protocol.collection import PAPER_REPETITIONS, PAPER_SUBJECTS, PAPER_TASKS, PlanEntry, make_plan
 from scenarios.sweep.pool import map_jobs, progress_bar
 from twin import spec
+from twin.tasks import TASKS
 from twin.io import json_safe
 
 STAGING_DIR = ".staging"
@@ -128,7 +129,7 @@ def run_entry(job: dict[str, Any]) -> dict[str, Any]:
             tail = traceback.format_exc(limit=-3).strip().splitlines()
             raise DatasetError(f"episode source {job['source']!r} failed on {entry.key} (seed {seed}): {exc!r}\n"
                                + "\n".join(tail[-6:])) from None
-        meta = {**entry.as_dict(), "task_id": entry.task, "task": spec.TASKS[entry.task].name,
+        meta = {**entry.as_dict(), "task_id": entry.task, "task": TASKS[entry.task].name,
                 "body_type": episode.body_type, "attempt": attempt, "seed": seed,
                 "success": bool(episode.success), "source": getattr(episode, "source", "expert"),
                 "metrics": _scalar_metrics(episode.metrics)}

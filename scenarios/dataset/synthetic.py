@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 from scenarios.dataset.sources import SourceEpisode
 from scenarios.protocol.collection import PlanEntry
 from twin import spec
+from twin.tasks import TASKS
 
 
 def _ultrasound(rng: np.random.Generator, contact: bool, phase: float, size: tuple[int, int]) -> np.ndarray:
@@ -132,7 +133,7 @@ class SyntheticSource:
                 spec.ULTRASOUND: _ultrasound(rng, in_contact, 0.3 * t[k], self.us_size),
                 spec.STATE: state,
                 spec.FORCE: force,
-                spec.PROMPT: spec.TASKS[entry.task].instruction,
+                spec.PROMPT: TASKS[entry.task].instruction,
                 spec.ACTION: actions[k],
                 spec.STAGE: int(in_contact),
                 "timestamp": float(t[k]),

@@ -25,10 +25,10 @@ from twin.spec import (
     PROMPT,
     SIDE_IMAGE,
     STATE,
-    TASKS,
     ULTRASOUND,
     WRIST_IMAGE,
 )
+from twin.tasks import TASKS
 
 
 def spec_observation(seed: int = 0) -> dict:

@@ -12,9 +12,10 @@ from dataclasses import asdict, dataclass
 
 from scenarios.dataset.errors import PlanError
 from twin import spec
+from twin.tasks import TASKS
 
 PAPER_SUBJECTS = tuple(range(10))
-PAPER_TASKS = tuple(spec.TASKS)
+PAPER_TASKS = tuple(TASKS)
 PAPER_REPETITIONS = 9
 LYING_ORDER = ("nominal", "higher", "lower")
 ATTEMPT_SEED_STRIDE = 1_000_003  # a retried entry's seed moves by a prime stride, away from all first seeds
@@ -26,7 +27,7 @@ class PlanEntry:
 
     Attributes:
         subject: subject index (its anatomy and body type come from the subject catalogue).
-        task: task id 1-5 (``twin.spec.TASKS``).
+        task: task id 1-5 (``twin.tasks.TASKS``).
         repetition: 0-based repetition of this (subject, task).
         start_direction: approach direction 0-7 (45 degrees apart).
         lying_position: a key of ``twin.spec.LYING_POSITIONS``.
@@ -90,9 +91,9 @@ def make_plan(subjects: list[int] | tuple[int, ...] = PAPER_SUBJECTS,
     Raises:
         PlanError: unknown task, no subjects, repetitions < 1, or episodes outside 1..len(plan).
     """
-    bad_tasks = [t for t in tasks if t not in spec.TASKS]
+    bad_tasks = [t for t in tasks if t not in TASKS]
     if bad_tasks:
-        raise PlanError(f"unknown task ids {bad_tasks}; valid: {sorted(spec.TASKS)}")
+        raise PlanError(f"unknown task ids {bad_tasks}; valid: {sorted(TASKS)}")
     if not subjects:
         raise PlanError("the plan needs at least one subject")
     if repetitions < 1:

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from twin import spec
+from twin.tasks import TASKS
 from twin.breathing import AMPLITUDES_M
 from twin.errors import ForceuError
 
@@ -186,7 +187,7 @@ class Scenario:
     Attributes:
         name: the scenario's name (``paper``, ``quick``, ``robustness`` or a user's own).
         description: one paragraph for the report.
-        tasks: task ids (``twin.spec.TASKS``).
+        tasks: task ids (``twin.tasks.TASKS``).
         subjects: BMI class (``twin.spec.BODY_TYPES``) -> subject ids; the trials of a class cycle over them.
         trials_per_body_type: trials per task and BMI class (the paper: 15).
         start_directions: approach directions cycled over the trials (``twin.spec.START_DIRECTIONS``).
@@ -223,9 +224,9 @@ class Scenario:
                 _fail("name", self.name, "a non-empty identifier-like name, e.g. 'quick' or 'my-protocol'")
             if not isinstance(self.description, str):
                 _fail("description", self.description, "a string")
-            bad = [t for t in self.tasks if t not in spec.TASKS]
+            bad = [t for t in self.tasks if t not in TASKS]
             if bad or not self.tasks:
-                _fail("tasks", list(self.tasks), f"a non-empty list of task ids from {list(spec.TASKS)}")
+                _fail("tasks", list(self.tasks), f"a non-empty list of task ids from {list(TASKS)}")
             if not isinstance(self.subjects, dict) or not self.subjects:
                 _fail("subjects", self.subjects, f"an object mapping body types {list(spec.BODY_TYPES)} to ids")
             for body, ids in self.subjects.items():
@@ -295,7 +296,7 @@ class Scenario:
             raise ScenarioError(missing[0], f"missing; required fields: {', '.join(required)}", source)
         kwargs = dict(data)
         try:
-            kwargs["tasks"] = _int_tuple(data["tasks"], "tasks", f"task ids {list(spec.TASKS)}")
+            kwargs["tasks"] = _int_tuple(data["tasks"], "tasks", f"task ids {list(TASKS)}")
             subjects = data["subjects"]
             if not isinstance(subjects, dict):
                 _fail("subjects", subjects, f"an object mapping body types {list(spec.BODY_TYPES)} to id lists")

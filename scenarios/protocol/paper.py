@@ -12,7 +12,7 @@ def paper(**overrides: Any) -> Scenario:
     """The paper's evaluation protocol (Experiments section, Evaluation Metrics; defaults in ``paper.json``).
 
     Task:
-        Each of the five standard-plane tasks (``twin.spec.TASKS``): approach the patient from the start pose,
+        Each of the five standard-plane tasks (``twin.tasks.TASKS``): approach the patient from the start pose,
         establish skin contact and bring the probe to the task's standard plane. 45 trials per task, 15 per BMI
         class (slim, normal, obese), on held-out subjects 101 (slim), 102 (normal), 103 (obese) — never the
         training subjects 0-9; the paper averages "over three subjects". 225 episodes per policy.

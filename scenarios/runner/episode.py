@@ -30,6 +30,7 @@ from scenarios.runner import setup as S
 from scenarios.runner.loop import Episode, run_loop
 from scenarios.runner.subscribers import FrameRecorder, MetricsLog, PatientShift, bind_hooks
 from twin import spec
+from twin.tasks import task_by_name
 
 SETTLE_TICKS = 10  # let the motors take the start pose: two FT samples before the episode's clock starts
 
@@ -161,7 +162,7 @@ def _validated_task(episode: EpisodeSpec):
     """
     from twin.breathing import Breathing
 
-    task = spec.task_by_name(episode.task)
+    task = task_by_name(episode.task)
     if episode.lying_position not in spec.LYING_POSITIONS:
         raise S.EpisodeSetupError(f"unknown lying position {episode.lying_position!r}; valid: "
                                   f"{', '.join(spec.LYING_POSITIONS)}")

@@ -3,17 +3,17 @@
 Task: bring the probe from its start pose onto the task's standard plane and hold it there with a contact force
 in the stable band (3–8 N). Randomizations: ``reset(seed=..., options={...})`` takes any EpisodeSpec field
 (task, subject, lying_position, start_direction, breathing, patient_shift_m, body_type) — the seed drives sensor
-noise and the breathing phase. Success: the plane held ≥ 1 s with the force in band (the same criterion as
-``forceu run``); the episode also ends on a protective stop, and is truncated at the time limit.
+noise and the breathing phase. Success: ``twin.tasks.Task.evaluate`` — the plane held ≥ 1 s with the force in
+band (the same rule as ``forceu run``); the episode also ends on a protective stop, and is truncated at the time limit.
 
 Spaces follow the plug-in Policy interface (twin/spec.py): the observation is the dict of the spec's keys
 (images uint8, state and force float32, the task instruction as text) and one action is one 15 Hz step of the
 action convention, a probe-frame increment (dx, dy, dz, drx, dry, drz) [m, rad], executed through the same
 ruckig smoothing, low-level controller and safety supervisor as every policy's chunks.
 
-Reward (dense, per step): visible fraction of the target section (0–1) − angle error / 30° − offset error /
-3 cm, each clipped to [0, 1], + 0.5 while the force is in band, − 1 per 10 N above the soft limit; + 10 on
-success and − 10 on a protective stop.
+Reward (dense, per step): the task's view score (``twin.tasks.Task.view_score``: visible fraction of the target
+section (0–1) − angle error / 30° − offset error / 3 cm, each clipped to [0, 1]), + 0.5 while the force is in band
+in contact (``Task.evaluate``), − 1 per 10 N above the soft limit; + 10 on success and − 10 on a protective stop.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from twin import spec
+from twin.tasks import task_by_name
 
 ENV_ID = "forceu/UltrasoundScan-v0"
 MAX_STEP_M = 0.005  # per 15 Hz step: 7.5 cm/s, above any scanning speed
@@ -49,7 +50,7 @@ class _Capture:
     def __init__(self):
         self.last: dict[str, Any] | None = None
 
-    def on_step(self, step: dict[str, Any]) -> None:
+    def on_step(self, step: Any) -> None:
         self.last = step
 
 
@@ -72,7 +73,7 @@ class UltrasoundScanEnv(gym.Env):
                  us_size: tuple[int, int] = spec.DEFAULT_US_SIZE, render_mode: str | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: rgb_array")
-        spec.task_by_name(task)
+        task_by_name(task)
         self.defaults = {"task": int(task), "subject": int(subject), "max_duration_s": float(max_duration_s)}
         self.controller, self.render_mode = controller, render_mode
         self.camera_size, self.us_size = tuple(camera_size), tuple(us_size)
@@ -96,6 +97,7 @@ class UltrasoundScanEnv(gym.Env):
         self._world = None
         self._capture = _Capture()
         self._result = None
+        self._task = task_by_name(task)
 
     def _observation(self) -> dict[str, Any]:
         obs = self._capture.last["obs"]
@@ -122,6 +124,7 @@ class UltrasoundScanEnv(gym.Env):
         self.close_episode()
         self._world = self._world or ScannerWorld(camera_size=self.camera_size)
         self._capture = _Capture()
+        self._task = task_by_name(episode.task)
         self._steps = episode_steps(_EnvPolicy(), episode, controller=self.controller, subscribers=[self._capture],
                                     world=self._world, camera_size=self.camera_size, us_size=self.us_size)
         next(self._steps)  # runs to the first policy call
@@ -139,11 +142,9 @@ class UltrasoundScanEnv(gym.Env):
             self._result = stop.value
             self._steps = None
         info = self._info()
-        quality, force = info["quality"], info["normal_force_n"]
-        reward = float(quality["visible_frac"]) - min(1.0, quality["angle_err_rad"] / np.radians(30)) \
-            - min(1.0, quality["offset_err_m"] / 0.03)
-        lo, hi = spec.FORCE_BAND_N
-        reward += 0.5 if (lo <= force <= hi and info["stage"]) else 0.0
+        verdict, force = self._capture.last.evaluation, info["normal_force_n"]
+        reward = self._task.view_score(info["quality"])
+        reward += 0.5 if (verdict.force_in_band and verdict.contact) else 0.0
         reward -= max(0.0, force - spec.SOFT_FORCE_LIMIT_N) / 10.0
         terminated = truncated = False
         if self._result is not None:

@@ -20,7 +20,6 @@ from scenarios.runner.latency import CallTimer
 from scenarios.runner.subscribers import Step
 from twin import spec
 
-SUCCESS_HOLD_S = 1.0
 STOP_RETRACT_S = 1.5  # simulated time given to a protective stop's retract before the episode ends
 
 
@@ -157,15 +156,14 @@ def run_loop(ep: Episode, hooks: dict[str, list]):
     last step index)."""
     privileged = bool(spec.policy_attr(ep.policy, "privileged"))
     max_steps = int(math.floor(ep.spec.max_duration_s * spec.POLICY_HZ + 1e-9))
-    hold_steps, lo, hi = round(SUCCESS_HOLD_S * spec.POLICY_HZ), *spec.FORCE_BAND_N
-    good_steps, success, timesteps, stop_reason = 0, False, None, "time_limit"
+    held_steps, success, timesteps, stop_reason = 0, False, None, "time_limit"
     schedule = ChunkSchedule(spec.policy_attr(ep.policy, "replan_steps"))
     timer = CallTimer()
     for k in range(max_steps + 1):
         step = observe(ep, k, privileged, policy_due=schedule.due)
-        in_band = lo <= step.normal_force_n <= hi
-        good_steps = good_steps + 1 if (step.quality["ok"] and in_band and step.stage) else 0
-        if good_steps >= hold_steps:
+        step.evaluation = ep.task.evaluate(step.quality, step.normal_force_n, step.stage, held_steps)
+        held_steps = step.evaluation.held_steps
+        if step.evaluation.success:
             success, timesteps, stop_reason = True, k, "success"
         elif ep.supervisor.stopped:
             stop_reason = "protective_stop"

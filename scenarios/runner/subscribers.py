@@ -25,6 +25,7 @@ import numpy as np
 
 from scenarios.runner.log import EpisodeLog
 from twin import spec
+from twin.tasks import Evaluation
 
 HOOKS = ("on_episode_start", "on_step", "on_chunk", "on_command", "on_tick", "after_tick", "on_episode_end")
 PATIENT_SHIFT_AFTER_CONTACT_S = 0.5  # inside the 1 s success hold: scanners reach the plane ~1 s after contact
@@ -42,7 +43,8 @@ class Step:
         done: the episode ends at this step; state: the RobotState; world: the ScannerWorld;
         T_torso_probe: the probe pose in the torso frame; force_target: the smoother's force reference [N];
         frame: the step's ``twin.ultrasound.UltrasoundFrame`` (``frame.bmode`` forms the image if the observation
-        does not carry it).
+        does not carry it); evaluation: the step judged by the task (``twin.tasks.Evaluation``: plane ok, force in
+        band, contact, the hold so far; the success rule).
     """
 
     step: int
@@ -58,6 +60,7 @@ class Step:
     T_torso_probe: np.ndarray
     force_target: float
     frame: Any = None
+    evaluation: Evaluation | None = None
 
     def __getitem__(self, key: str) -> Any:  # subscribers written for the earlier dict form keep working
         return getattr(self, key)
@@ -76,13 +79,12 @@ class MetricsLog:
         self.t0 = t0
 
     def on_step(self, step: Step) -> None:
-        q, T = step.quality, step.T_torso_probe
-        lo, hi = spec.FORCE_BAND_N
+        q, T, verdict = step.quality, step.T_torso_probe, step.evaluation
         self.log.step(t=step.t_s, normal_force=step.normal_force_n, contact_force=step.world.contact.normal_force_n,
                       force_target=step.force_target, visible_frac=q["visible_frac"],
                       angle_err_rad=q["angle_err_rad"], offset_err_m=q["offset_err_m"], probe_x_m=T[0, 3],
-                      probe_y_m=T[1, 3], probe_z_m=T[2, 3], stage=step.stage, plane_ok=int(q["ok"]),
-                      in_band=int(lo <= step.normal_force_n <= hi), step=step.step)
+                      probe_y_m=T[1, 3], probe_z_m=T[2, 3], stage=step.stage, plane_ok=int(verdict.plane_ok),
+                      in_band=int(verdict.force_in_band), step=step.step)
 
     def on_chunk(self, latency_s: float, accepted: bool) -> None:
         self.log.latencies_s.append(latency_s)

@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from twin.anatomy import TOLERANCES, atlas_plane, make_subject, plane_error, standard_plane
+from twin.anatomy import atlas_plane, make_subject, plane_error, standard_plane
 from twin.probe import DEFAULT_PROBE
-from twin.spec import UnknownNameError
+from twin.errors import UnknownNameError
+from twin.tasks import TASKS
 
 
 def _rot(axis, angle):
@@ -58,7 +59,7 @@ def test_long_axis_view_error_ignores_rotation_about_the_kidney_axis():
     assert angle < 1e-6 and offset < 1e-6  # still a plane through the long axis
     tilted = T.copy()
     tilted[:3, :3] = _rot(T[:3, 2], math.radians(12.0)) @ T[:3, :3]
-    assert plane_error(s, 4, tilted)[0] > TOLERANCES[4].angle_rad
+    assert plane_error(s, 4, tilted)[0] > TASKS[4].tolerance.angle_rad
 
 
 def test_atlas_plane_is_a_prior_not_the_subjects_plane():
@@ -105,7 +106,7 @@ def test_the_nearest_clear_window_is_a_clear_candidate_nearer_the_atlas_that_the
     clear = [k for k in range(len(cands)) if share[k] >= CLEAR_SHARE and section[k] >= CLEAR_SECTION * best]
     assert all(_turn(atlas[:3, :3], cands[k][0][:3, :3]) >= turn_near - 1e-12 for k in clear)
     angle, offset = plane_error(s, 5, near.T_torso_probe)
-    assert angle < TOLERANCES[5].angle_rad and offset < TOLERANCES[5].offset_m
+    assert angle < TASKS[5].tolerance.angle_rad and offset < TASKS[5].tolerance.offset_m
     sim = UltrasoundSimulator(s, size=(128, 128), breathing=Breathing("none"))
     T = pose_at_force(s, near.T_torso_probe, WINDOW_FORCE_N)
     q = plane_quality(sim.render(T, WINDOW_FORCE_N).labels, s, 5, T, 0.0, None)

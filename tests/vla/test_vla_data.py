@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from twin.spec import TASKS
+from twin.tasks import TASKS
 from vla.config import get_config
 from vla.data import OBS_TO_BATCH, collate, observation_to_batch
 from vla.normalize import Normalizer, compute_stats, validate_stats

@@ -14,11 +14,11 @@ from twin.anatomy.subjects import N_TRAINING_SUBJECTS, POOL_BODY_TYPES, Subject,
 
 __all__ = ["LABELS", "LABEL_NAMES", "ORGAN_LABELS", "Anatomy", "Capsule", "Ellipsoid", "Subject", "make_subject",
            "mean_subject", "N_TRAINING_SUBJECTS", "POOL_BODY_TYPES", "standard_plane", "plane_error",
-           "atlas_plane", "StandardPlane", "TOLERANCES"]
+           "atlas_plane", "StandardPlane"]
 
 
 def __getattr__(name):  # planes import lazily (they use the ultrasound simulator to pick acoustic windows)
-    if name in ("standard_plane", "plane_error", "atlas_plane", "StandardPlane", "TOLERANCES"):
+    if name in ("standard_plane", "plane_error", "atlas_plane", "StandardPlane"):
         from twin.anatomy import planes
 
         return getattr(planes, name)

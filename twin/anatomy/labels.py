@@ -53,7 +53,7 @@ LABEL_COLOURS: dict[str, tuple[int, int, int]] = {
     "heart": (200, 0, 60), "stomach": (180, 150, 80), "sternum": (255, 255, 210), "artery": (255, 120, 0),
 }
 
-# the structures each task's target organ stands for (spec.Task.organ -> label ids)
+# the structures each task's target organ stands for (twin.tasks.Task.organ -> label ids)
 ORGAN_LABELS: dict[str, tuple[int, ...]] = {
     "aorta": (LABELS["aorta"],),
     "liver": (LABELS["liver"],),

@@ -31,43 +31,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.anatomy.labels import LABELS, ORGAN_LABELS
+from twin.anatomy.labels import LABELS
 from twin.breathing import Breathing
 from twin.probe import DEFAULT_PROBE
-from twin.spec import TASKS, UnknownNameError
+from twin.errors import UnknownNameError
+from twin.tasks import TASKS, Tolerance
 
 WINDOW_FORCE_N = 5.0
 WINDOW_IMAGE_SIZE = (64, 64)  # label images of the acoustic-window search
 PROBE_BODY_M = 0.15  # probe housing, holder and sensor behind the face, along −z (the arm's wrist is further back)
 BED_CLEARANCE_M = 0.02  # the probe and its holder stay this far above the bed top
 MAX_UPWARD = 0.1  # largest upward (torso +z) component of the probe axis (about 6 degrees)
-
-
-@dataclass(frozen=True)
-class Tolerance:
-    """Acceptance of a plane: angle [rad], offset of the target from the plane [m], visible fraction, ROI [m]."""
-
-    angle_rad: float
-    offset_m: float
-    visible_frac: float = 0.6
-    roi_m: float = math.inf  # only target pixels within this distance of the target point count
-
-
-# justification: docs/anatomy_ultrasound.md §"Tolerances"
-TOLERANCES: dict[int, Tolerance] = {
-    1: Tolerance(math.radians(10.0), 0.005),
-    2: Tolerance(math.radians(15.0), 0.010, roi_m=0.04),
-    3: Tolerance(math.radians(15.0), 0.010, roi_m=0.04),
-    4: Tolerance(math.radians(10.0), 0.008),
-    5: Tolerance(math.radians(10.0), 0.008, roi_m=0.03),
-}
-EXPECTED_LABELS = {
-    1: ("aorta", "vertebra", "artery"),
-    2: ("liver", "hepatic_vein", "portal_vein", "aorta"),
-    3: ("liver", "hepatic_vein", "lung"),
-    4: ("left_kidney", "left_renal_sinus", "perirenal_fat"),
-    5: ("left_kidney", "left_renal_sinus", "renal_vessel"),
-}
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,7 +51,7 @@ class StandardPlane:
     Attributes:
         task_id: 1–5.
         T_torso_probe: 4x4 target probe_tip pose in the torso frame (contact onset, end-expiration).
-        target_structure: organ name (spec.Task.organ).
+        target_structure: organ name (twin.tasks.Task.organ).
         target_labels: label ids counted as the target's section.
         target_point: (3,) landmark the plane passes through (torso frame, end-expiration) [m].
         target_group: its breathing group.
@@ -236,10 +210,8 @@ def _beam_midpoint(subject, p, z, label, depth_m: float = 0.12) -> np.ndarray | 
 
 
 def target_labels(task_id: int) -> tuple:
-    """Label ids of the target structure of a task."""
-    organ = TASKS[task_id].organ
-    labels = ORGAN_LABELS[organ]
-    return labels + ((LABELS["renal_vessel"],) if task_id == 5 else ())
+    """Label ids of the target structure of a task (``twin.tasks.Task.target_labels``)."""
+    return tuple(LABELS[name] for name in TASKS[task_id].target_labels)
 
 
 def check_task(task_id) -> int:
@@ -264,7 +236,7 @@ def window_shares(subject, task_id: int) -> tuple[list, np.ndarray, np.ndarray]:
     from twin.ultrasound.simulator import UltrasoundSimulator  # the window choice renders label images
 
     sim = UltrasoundSimulator(subject, size=WINDOW_IMAGE_SIZE, breathing=Breathing("none"))
-    tol = TOLERANCES[task_id]
+    tol = TASKS[task_id].tolerance
     labels = np.array(target_labels(task_id))
     cands = _candidates(subject, task_id)
     if not cands:
@@ -281,9 +253,9 @@ def window_shares(subject, task_id: int) -> tuple[list, np.ndarray, np.ndarray]:
 def candidate_plane(subject, task_id: int, candidate) -> StandardPlane:
     """The StandardPlane of one ``(T_torso_probe, target_point, group)`` candidate of ``window_shares``."""
     T, target, group = candidate
-    return StandardPlane(task_id, T, TASKS[task_id].organ, tuple(int(v) for v in target_labels(task_id)),
-                         np.asarray(target), group, T[:3, 1].copy(), EXPECTED_LABELS[task_id], TOLERANCES[task_id],
-                         subject.name)
+    task = TASKS[task_id]
+    return StandardPlane(task_id, T, task.organ, tuple(int(v) for v in target_labels(task_id)), np.asarray(target),
+                         group, T[:3, 1].copy(), task.expected_labels, task.tolerance, subject.name)
 
 
 def standard_plane(subject, task_id: int) -> StandardPlane:

@@ -24,6 +24,7 @@ from twin.anatomy.planes import (
 )
 from twin.breathing import Breathing
 from twin.probe import DEFAULT_PROBE
+from twin.tasks import TASKS
 
 __all__ = ["PlaneQuality", "plane_quality", "expected_section_px", "pose_at_force"]
 
@@ -36,7 +37,7 @@ class PlaneQuality(NamedTuple):
             in [0, 1].
         angle_err_rad: angle between the imaging plane and the standard plane (plane_error).
         offset_err_m: distance of the target landmark from the imaging plane.
-        ok: visible_frac and both errors within the task's tolerances (the success criterion).
+        ok: visible_frac and both errors within the task's tolerances (``twin.tasks.Task.view_ok``).
         breath_offset_m: the largest offset over a whole breath at this pose (``planes.breath_offset``; the
             offset itself without breathing).
         ok_breath: ``ok`` with the offset tolerance met through the whole breath — a view that stays acceptable
@@ -94,8 +95,8 @@ def plane_quality(frame_labels: np.ndarray, subject, task_id: int, T_torso_probe
     seen = target_section_mask(labels, np.array(plane.target_labels), geometry, T, target, plane.tolerance.roi_m)
     visible = min(1.0, np.count_nonzero(seen) / expected_section_px(subject, task_id, labels.shape))
     angle, offset = plane_error(subject, task_id, T, t_s, breathing)
-    tol = plane.tolerance
-    ok = visible >= tol.visible_frac and angle <= tol.angle_rad and offset <= tol.offset_m
+    task = TASKS[task_id]
+    ok = task.view_ok(visible, angle, offset)
     worst = breath_offset(subject, task_id, T, breathing) if breathing is not None else offset
-    return PlaneQuality(float(visible), float(angle), float(offset), bool(ok), float(worst),
-                        bool(ok and worst <= tol.offset_m))
+    return PlaneQuality(float(visible), float(angle), float(offset), ok, float(worst),
+                        ok and task.view_ok(visible, angle, worst))

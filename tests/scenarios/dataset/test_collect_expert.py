@@ -20,6 +20,7 @@ pytest.importorskip("scenarios.policies.registry")
 from scenarios.cli import main as forceu  # noqa: E402
 from scenarios.dataset import check_dataset  # noqa: E402
 from twin import spec  # noqa: E402
+from twin.tasks import TASKS  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +56,7 @@ def test_three_expert_episodes_round_trip_with_info_json_dtypes_and_shapes(exper
     stage = data.column("stage").to_numpy()
     assert set(np.unique(stage)) <= {0, 1} and stage[-1] == 1  # an expert success ends in skin contact
     episodes = pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
-    prompts = {t.instruction for t in spec.TASKS.values()}
+    prompts = {t.instruction for t in TASKS.values()}
     for ep in episodes:
         assert ep["success"] is True and ep["body_type"] in spec.BODY_TYPES and ep["tasks"][0] in prompts
     assert check_dataset(root, decode="all").ok
@@ -68,4 +69,4 @@ def test_the_loader_reads_the_expert_dataset(expert_dataset):
     ds = LeRobotFrames(expert_dataset, horizon=10)
     item = ds[len(ds) // 2]
     assert item["wrist_image"].dtype == torch.uint8 and item["ultrasound"].ndim == 2
-    assert item["actions"].shape == (10, 6) and item["prompt"] in {t.instruction for t in spec.TASKS.values()}
+    assert item["actions"].shape == (10, 6) and item["prompt"] in {t.instruction for t in TASKS.values()}

@@ -18,6 +18,7 @@ from scenarios.dataset.features import frame_features
 from scenarios.dataset.sources import resolve_source
 from scenarios.protocol.collection import PlanEntry, make_plan, parse_index_list
 from twin import spec
+from twin.tasks import TASKS
 
 
 def _data_table(root):
@@ -135,7 +136,7 @@ def test_tasks_parquet_reads_back_with_pandas_as_lerobot_does(v3_dataset):
     pd = pytest.importorskip("pandas")
     tasks = pd.read_parquet(v3_dataset[0] / "meta/tasks.parquet")
     assert tasks.index.name == "task" and list(tasks["task_index"]) == list(range(len(tasks)))
-    assert tasks.iloc[0].name == spec.TASKS[1].instruction
+    assert tasks.iloc[0].name == TASKS[1].instruction
 
 
 def _frames(n=3):

@@ -7,6 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 from scenarios.runner.gym_env import ENV_ID, UltrasoundScanEnv
 from twin import spec
+from twin.tasks import TASKS
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +25,7 @@ def test_registered_and_makeable():
     e = gym.make(ENV_ID, task=2, subject=1, max_duration_s=1.0)
     obs, info = e.reset(seed=0)
     assert set(obs) == set(spec.OBS_KEYS)
-    assert obs[spec.PROMPT] == spec.TASKS[2].instruction
+    assert obs[spec.PROMPT] == TASKS[2].instruction
     e.close()
 
 
