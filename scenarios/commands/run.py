@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from scenarios.commands.checks import check_number, check_output_dir
+from scenarios.policies.failsafe import HoldOnFailure, PolicyFailedError
 from scenarios.policies.registry import default_controller, episode_setpoint
 from scenarios.protocol.model import MAX_SHIFT_M
 from twin import spec
@@ -233,8 +234,9 @@ def main(args: argparse.Namespace) -> int:
         from scenarios.runner.video import VideoRecorder
 
         subscribers.append(VideoRecorder(args.video))
+    guarded = HoldOnFailure(policy)  # a policy failing mid-episode: hold, finish, write, then report it
     try:
-        result = run_episode(policy, episode, controller=controller, subscribers=subscribers)
+        result = run_episode(guarded, episode, controller=controller, subscribers=subscribers)
     finally:
         for sub in subscribers:
             sub.close()
@@ -258,4 +260,10 @@ def main(args: argparse.Namespace) -> int:
             print(f"wrote {args.out}/series.npz, series.csv, metrics.json, force.png", file=sys.stderr)
         if args.video:
             print(f"wrote {args.video} ({subscribers[0].frames} frames at 15 fps)", file=sys.stderr)
+    if guarded.failure is not None:
+        written = [str(p) for p in (args.out, args.video) if p]
+        raise PolicyFailedError(
+            f"{args.policy} failed at policy call {guarded.failed_at_call}: {guarded.failure}\nthe robot held from "
+            f"then to the end of the episode ({m['stop_reason']}); the metrics above"
+            + (f" and {', '.join(written)}" if written else "") + " cover the whole episode")
     return 0

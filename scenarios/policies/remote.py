@@ -126,7 +126,9 @@ class RemotePolicy:
                 ws = websockets.sync.client.connect(
                     self.url, compression=None, max_size=self.max_reply_bytes, open_timeout=remaining,
                     additional_headers=self._headers, proxy=self.proxy, close_timeout=1.0, **CONNECT_COMPAT)
-            except (OSError, TimeoutError, websockets.exceptions.InvalidHandshake) as exc:
+            except (OSError, TimeoutError, EOFError, websockets.exceptions.WebSocketException) as exc:
+                # a refused or dropped connection, or a server dying mid-handshake (InvalidMessage, a
+                # ConnectionClosedError): try again until the deadline
                 last_error = f"{type(exc).__name__}: {exc}"
                 time.sleep(min(delay_s, max(deadline - time.monotonic(), 0)))
                 delay_s = min(delay_s * 2, 0.5)
@@ -193,6 +195,15 @@ class RemotePolicy:
             return reply
         raise RemotePolicyError(f"policy server at {self.url} keeps closing the connection")
 
+    def _guarded_exchange(self, payload: bytes) -> Any:
+        """``_exchange``, with any websocket failure it does not handle itself (a server killed mid-frame)
+        reported as a RemotePolicyError instead of the library's exception."""
+        try:
+            return self._exchange(payload)
+        except (EOFError, websockets.exceptions.WebSocketException) as exc:
+            self._ws = None
+            raise RemotePolicyError(f"policy server at {self.url} went away: {type(exc).__name__}: {exc}") from exc
+
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """Send the public observation, return the server's reply plus ``latency_s`` (round trip [s]).
 
@@ -207,7 +218,7 @@ class RemotePolicy:
         if isinstance(limit, int) and len(payload) > limit:
             raise RemotePolicyError(f"observation frame of {len(payload)} bytes exceeds the limit of {limit} bytes "
                                     f"of the policy server at {self.url} (forceu serve --max-frame-bytes)")
-        reply = self._exchange(payload)
+        reply = self._guarded_exchange(payload)
         if isinstance(reply, str):
             raise RemotePolicyError(f"policy server at {self.url} reported an error:\n{reply}")
         try:
@@ -228,6 +239,6 @@ class RemotePolicy:
         self.latencies_s, self.server_timings = [], []
         if "reset" not in (self.metadata.get("forceu") or {}).get("controls", ()):
             return
-        reply = self._exchange(codec.packb({RESET_CONTROL: "reset"}))
+        reply = self._guarded_exchange(codec.packb({RESET_CONTROL: "reset"}))
         if isinstance(reply, str):
             raise RemotePolicyError(f"policy server at {self.url} failed to reset:\n{reply}")

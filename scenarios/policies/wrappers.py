@@ -233,6 +233,20 @@ class PluginSpecError(SpecError):
     """An observation or action exchanged with a plug-in policy does not follow the spec."""
 
 
+class PluginFailedError(ForceuError, RuntimeError):
+    """A plug-in policy raised in ``infer`` or ``reset``; the message names it, the exception and where."""
+
+
+def _plugin_failure(name: str, call: str, exc: Exception) -> PluginFailedError:
+    """The plug-in's exception as a user-facing error: its type, message and the innermost frame (the plug-in's
+    own code, where the fix goes) instead of a traceback through the twin."""
+    import traceback
+
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" at {frames[-1].filename}:{frames[-1].lineno} in {frames[-1].name}" if frames else ""
+    return PluginFailedError(f"policy {name!r} raised {type(exc).__name__} in {call}{where}: {exc}")
+
+
 def _placeholder(key: str, camera_size: tuple[int, int], us_size: tuple[int, int]) -> Any:
     """A valid value for a key the plug-in does not need (so check_observation checks only the others)."""
     shapes = {WRIST_IMAGE: (*camera_size, 3), SIDE_IMAGE: (*camera_size, 3), ULTRASOUND: tuple(us_size)}
@@ -284,13 +298,32 @@ class SpecCheckedPolicy(PolicyWrapper):
         except SpecError as exc:
             raise PluginSpecError(f"observation for policy {self.name!r} does not follow the spec: {exc}") from exc
 
+    def reset(self) -> None:
+        """Reset the plug-in; its exception becomes a PluginFailedError."""
+        try:
+            self.inner.reset()
+        except ForceuError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - as in infer
+            raise _plugin_failure(self.name, "reset", exc) from exc
+
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
-        """Forward the public observation; check it and the reply the first time."""
+        """Forward the public observation; check it and the reply the first time.
+
+        Raises:
+            PluginSpecError: the first observation or reply does not follow the spec.
+            PluginFailedError: the plug-in raised (anything but a ForceuError, which passes as it is).
+        """
         obs = public_observation(obs)
         if not self.checked_observation:
             self._check_observation(obs)
             self.checked_observation = True
-        reply = self.inner.infer(obs)
+        try:
+            reply = self.inner.infer(obs)
+        except ForceuError:  # already names its problem (a remote policy's error, a spec error further in)
+            raise
+        except Exception as exc:  # noqa: BLE001 - the plug-in's own bug, reported as its, not the twin's
+            raise _plugin_failure(self.name, "infer", exc) from exc
         if not self.checked_action:
             try:
                 check_action(reply)

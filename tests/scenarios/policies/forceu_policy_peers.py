@@ -74,6 +74,25 @@ class Sleepy:
         return {"actions": np.full((1, ACTION_DIM), 1e-3), "force_targets": np.array([6.0])}
 
 
+class ExitsOnCall:
+    """Holds still, then ends its whole process on call ``n`` (os._exit: a server killed mid-episode, no close
+    frame sent)."""
+
+    required_keys = (STATE,)
+
+    def __init__(self, n: int = 3):
+        self.n, self.calls = int(n), 0
+
+    def reset(self) -> None:
+        pass
+
+    def infer(self, obs):
+        self.calls += 1
+        if self.calls >= self.n:
+            os._exit(1)
+        return {"actions": np.zeros((1, ACTION_DIM))}
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
