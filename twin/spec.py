@@ -63,6 +63,9 @@ DEFAULT_US_SIZE = (128, 128)  # (depth rows, scan-line columns) of the B-mode im
 
 FORCE_BAND_N = (3.0, 8.0)  # stable contact band (paper, SAMM section)
 DEFAULT_FORCE_SETPOINT_N = 5.0
+# an episode's force set-point (forceu run --force-setpoint, a protocol's force_setpoint_n) [N]; a policy may hold a
+# narrower range and says so (the classical scanners and the labeller: controllers.scanners.base.SETPOINT_RANGE_N)
+FORCE_SETPOINT_RANGE_N = (0.5, 15.0)
 # probe-axis push above which an observation counts as skin contact: the labeller's phase switch and the VLA's
 # per-stage action statistics must agree on it
 CONTACT_FORCE_N = 0.8

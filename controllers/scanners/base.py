@@ -15,9 +15,23 @@ from typing import Any
 import numpy as np
 
 from controllers.scanners import keys as K
-from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, POLICY_HZ, STATE, pose_exp, pose_log
+from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, FORCE_SETPOINT_RANGE_N, POLICY_HZ, STATE, pose_exp, pose_log
 
 DT_STEP = 1.0 / POLICY_HZ
+# the set-points the classical scanners and the Markov labeller hold [N]: narrower than an episode's
+# (twin.spec.FORCE_SETPOINT_RANGE_N); their approach, settle band (0.6-1.6 x the set-point) and 15 Hz force loop
+# are tuned and tested within it
+SETPOINT_RANGE_N = (2.0, 10.0)
+
+
+def check_setpoint(force_setpoint_n: float, who: str) -> float:
+    """``force_setpoint_n`` as float if within ``SETPOINT_RANGE_N``, else a ValueError naming both ranges."""
+    lo, hi = SETPOINT_RANGE_N
+    if not lo <= force_setpoint_n <= hi:
+        raise ValueError(f"{who} holds force set-points of {lo:g}-{hi:g} N (narrower than an episode's "
+                         f"{FORCE_SETPOINT_RANGE_N[0]:g}-{FORCE_SETPOINT_RANGE_N[1]:g} N), got "
+                         f"force_setpoint_n={force_setpoint_n}")
+    return float(force_setpoint_n)
 
 
 def probe_pose(obs: dict[str, Any]) -> np.ndarray:
@@ -115,8 +129,7 @@ class ScannerPhases:
 
     def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, approach_speed_m_s: float = 0.04,
                  approach_speed_rad_s: float = 0.4, pre_contact_m: float = 0.01, settle_steps: int = 5):
-        if not 2.0 <= force_setpoint_n <= 10.0:
-            raise ValueError(f"force_setpoint_n must lie in [2, 10] N, got {force_setpoint_n}")
+        check_setpoint(force_setpoint_n, f"the {type(self).__name__}")
         self.keeper = ForceKeeper(force_setpoint_n)
         self.approach_speed, self.approach_rad = float(approach_speed_m_s), float(approach_speed_rad_s)
         self.pre_contact_m, self.settle_steps = float(pre_contact_m), int(settle_steps)

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from controllers.scanners import keys as K
-from controllers.scanners.base import DT_STEP, local_pose, normal_force, probe_pose
+from controllers.scanners.base import DT_STEP, check_setpoint, local_pose, normal_force, probe_pose
 from twin.spec import CONTACT_FORCE_N, DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, pose_exp, pose_log
 
 TISSUE_STIFFNESS_N_PER_M = 1500.0  # planning stiffness: abdominal wall 1.0-2.6 N/mm (DESIGN §3)
@@ -60,7 +60,7 @@ class MarkovLabeller:
     (state, force, atlas, truth, registration, plane quality) only.
 
     Args:
-        force_setpoint_n: the contact force to hold [N].
+        force_setpoint_n: the contact force to hold, 2-10 N (``base.SETPOINT_RANGE_N``).
         approach_speed_m_s, approach_speed_rad_s: bounds of the speed in free space.
         search_speed_m_s, search_speed_rad_s: bounds of the speed on the skin.
         hover_max_m: highest hover above the plane's skin point.
@@ -89,8 +89,7 @@ class MarkovLabeller:
             raise ValueError(f"hold must be one of {', '.join(HOLD_RULES)}, got {hold!r}")
         if target not in TARGETS:
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
-        if not 2.0 <= force_setpoint_n <= 10.0:
-            raise ValueError(f"force_setpoint_n must lie in [2, 10] N, got {force_setpoint_n}")
+        check_setpoint(force_setpoint_n, "the Markov labeller")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         for name, value in (("approach_speed_m_s", approach_speed_m_s), ("search_speed_m_s", search_speed_m_s),

@@ -55,7 +55,7 @@ class PlaneSearchScanner(ScannerPhases):
     """Approach → contact → sweep → compass search of the plane quality → dwell (see the module docstring).
 
     Args:
-        force_setpoint_n: the contact force the chunks ask for [N].
+        force_setpoint_n: the contact force the chunks ask for, 2-10 N (``base.SETPOINT_RANGE_N``).
         search_speed_m_s, search_speed_rad_s: probe speeds while searching.
         settle_steps_search, measure_steps: frames waited and averaged per candidate.
         regress_frac: dwell → search again when the quality stays below this share of the best.

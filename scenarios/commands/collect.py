@@ -66,10 +66,18 @@ def _source(args: argparse.Namespace) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from scenarios.commands.checks import check_output_dir
+    from scenarios.commands.checks import check_duration, check_int, check_output_dir
     from scenarios.dataset.check import check_dataset
     from scenarios.dataset.collect import CollectConfig, collect
 
+    # every value before the folder or its staging plan is written (a bad one would leave a plan that refuses
+    # the corrected rerun)
+    check_duration("--max-duration", args.max_duration)
+    check_int("--max-attempts", args.max_attempts, 1, what="attempts per plan entry")
+    check_int("--episodes", args.episodes, 1)
+    check_int("--repetitions", args.repetitions, 1)
+    check_int("--workers", args.workers, 1)
+    check_int("--seed", args.seed, 0)
     check_output_dir("--out", args.out)
     config = CollectConfig(
         out=args.out, subjects=tuple(parse_index_list(args.subjects, what="subject")),

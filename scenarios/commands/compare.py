@@ -188,7 +188,7 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
     policy name that does not resolve (typos), a set-point in a policy name that contradicts the protocol's, an
     unreachable Ray --address."""
     from scenarios.commands.checks import check_output_dir
-    from scenarios.policies.registry import BUILTINS, check_policy_name, episode_setpoint, make_policy, split_name
+    from scenarios.policies.registry import check_policy_name, episode_setpoint, make_policy, resolve
     from twin.spec import close_policy
 
     for folder in args.checkpoints or ():
@@ -196,10 +196,11 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
             raise CompareError(f"--checkpoints {folder!r} is not a folder; give folders holding VLA checkpoints "
                                "(each with model.safetensors and config.json)")
     for name in args.policies or ():
-        check_policy_name(name)
-        kwargs, _ = episode_setpoint(name, scenario.force_setpoint_n)
-        if split_name(name)[0] in BUILTINS:  # cheap to build (milliseconds): their arguments' values are checked
-            close_policy(make_policy(name, **kwargs))
+        resolved = resolve(name)
+        check_policy_name(resolved)
+        kwargs, _ = episode_setpoint(resolved, scenario.force_setpoint_n)
+        if resolved.form == "builtin":  # cheap to build (milliseconds): their arguments' values are checked
+            close_policy(make_policy(resolved, **kwargs))
     if not args.dry_run:
         check_output_dir("--out", args.out)
     check_ray_address(args.address)

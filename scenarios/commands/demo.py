@@ -26,10 +26,14 @@ def main(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
     from PIL import Image
 
-    from scenarios.commands.checks import check_output_dir
+    from scenarios.commands.checks import check_int, check_number, check_output_dir, check_subject
     from twin.body import skin_pose
+    from twin.spec import HARD_FORCE_LIMIT_N
     from twin.world import ScannerWorld
 
+    check_subject("--subject", args.subject)
+    check_number("--force", args.force, 0.0, HARD_FORCE_LIMIT_N, "N (the twin's hard force limit)")
+    check_int("--seed", args.seed, 0)
     check_output_dir("--out", args.out)
     out = Path(args.out)
     world = ScannerWorld()

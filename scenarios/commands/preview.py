@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 FAN_WIDTH_PX = 512
+BMODE_SIDE_RANGE_PX = (8, 1024)  # rows and scan lines of --size (the B-mode geometry refuses fewer than 8)
+CAMERA_SIDE_RANGE_PX = (8, 2048)  # sides of --camera-size
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -158,9 +160,15 @@ def main(args: argparse.Namespace) -> int:
     from twin.errors import UnknownNameError
     from twin.tasks import task_by_name
 
+    from scenarios.commands.checks import check_number, check_output_dir, check_size, check_subject
+    from twin.spec import HARD_FORCE_LIMIT_N
+
+    check_subject("--subject", args.subject)
+    check_number("--force", args.force, 0.0, HARD_FORCE_LIMIT_N, "N (the twin's hard force limit)")
+    check_size("--size", args.size, *BMODE_SIDE_RANGE_PX)  # before memory is spent on it (100000² is 10 GB)
+    check_size("--camera-size", args.camera_size, *CAMERA_SIDE_RANGE_PX)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
+    check_output_dir("--out", out)  # an existing file, a path under a file, a read-only folder
     try:
         tasks = [1, 2, 3, 4, 5] if str(args.task).strip() == "all" else [task_by_name(args.task).id]
     except UnknownNameError as exc:

@@ -166,6 +166,8 @@ def main(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} is an existing file; --out names the reproduction's folder")
     budget = QUICK if args.quick else FULL
     stages = [s for s in _stages(out, budget, args.workers) if not args.only or s.name in args.only]
     total = sum(s.estimate_min for s in stages if not s.done())
@@ -177,7 +179,9 @@ def main(args: argparse.Namespace) -> int:
             for argv in s.argvs():
                 print("  forceu " + " ".join(argv))
         return 0
-    out.mkdir(parents=True, exist_ok=True)
+    from scenarios.commands.checks import check_output_dir
+
+    check_output_dir("--out", out)  # an existing file, a path under a file, a read-only folder: before stage 1
     state_path = out / STATE_FILE
     state = json.loads(state_path.read_text()) if state_path.is_file() else {"quick": args.quick, "stages": {}}
     for i, stage in enumerate(stages, 1):

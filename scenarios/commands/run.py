@@ -30,7 +30,8 @@ import numpy as np
 
 from scenarios.commands.checks import check_number, check_output_dir
 from scenarios.policies.failsafe import HoldOnFailure, PolicyFailedError
-from scenarios.policies.registry import default_controller, episode_setpoint
+from controllers.scanners.base import SETPOINT_RANGE_N as SCANNER_SETPOINT_RANGE_N
+from scenarios.policies.registry import default_controller, episode_setpoint, resolve
 from scenarios.protocol.model import MAX_SHIFT_M
 from twin import spec
 from twin.errors import UsageError
@@ -38,7 +39,7 @@ from twin.io import json_safe
 from twin.tasks import TASKS, task_by_name
 
 MIN_DURATION_S, MAX_DURATION_S = 1.0 / spec.POLICY_HZ, 3600.0  # at least one policy step; the protocols' limit
-SETPOINT_RANGE_N = (0.5, spec.SOFT_FORCE_LIMIT_N)  # as the scenario model's force_setpoint_n
+SETPOINT_RANGE_N = spec.FORCE_SETPOINT_RANGE_N  # an episode's; the scanners hold a narrower one (their message says)
 JSON_KEYS = ("success", "timesteps", "force_mean_n", "force_std_n", "force_rmse_n", "force_hold_rmse_n",
              "force_peak_n", "force_in_band_frac", "protective_stops")
 
@@ -67,8 +68,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"time limit, {MIN_DURATION_S:.3g}-{MAX_DURATION_S:g} [s] (default 40)")
     parser.add_argument("--force-setpoint", type=float, default=None, metavar="N",
                         help=f"contact-force set-point held by the scanners and scored by the metrics, "
-                             f"{SETPOINT_RANGE_N[0]:g}-{SETPOINT_RANGE_N[1]:g} N (default: the policy name's "
-                             f"force_setpoint_n, else {spec.DEFAULT_FORCE_SETPOINT_N:g})")
+                             f"{SETPOINT_RANGE_N[0]:g}-{SETPOINT_RANGE_N[1]:g} N; hybrid, admittance and expert "
+                             f"hold {SCANNER_SETPOINT_RANGE_N[0]:g}-{SCANNER_SETPOINT_RANGE_N[1]:g} N (default: the "
+                             f"policy name's force_setpoint_n, else {spec.DEFAULT_FORCE_SETPOINT_N:g})")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     parser.add_argument("--out", default=None, metavar="DIR", help="write the time series and force.png here")
     parser.add_argument("--video", default=None, metavar="FILE.mp4",
@@ -221,8 +223,9 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError("--video records one episode; give one --task and one --subject (or use "
                          "forceu compare --videos N for several)")
     _check_args(args, len(tasks) * len(subjects))
-    policy_kwargs, setpoint_n = episode_setpoint(args.policy, args.force_setpoint)
-    policy = _policy(args.policy, **policy_kwargs)
+    policy_name = resolve(args.policy)  # the name is read and its class imported once
+    policy_kwargs, setpoint_n = episode_setpoint(policy_name, args.force_setpoint)
+    policy = _policy(policy_name, **policy_kwargs)
     if len(tasks) * len(subjects) > 1:
         spec.close_policy(policy)
         return _run_many(args, tasks, subjects, policy_kwargs, setpoint_n)

@@ -168,7 +168,9 @@ def _check_plan_file(staging: Path, config: CollectConfig) -> None:
     if path.exists():
         have = json.loads(path.read_text())
         diff = {k: (have.get(k), v) for k, v in want.items() if have.get(k) != v}
-        if diff:
+        if diff and not any(p.name != "plan.json" for p in staging.iterdir()):
+            L.write_json(path, want)  # nothing was staged under the old settings: nothing to protect
+        elif diff:
             raise PlanError(f"{staging.parent} holds a collection with other settings {diff} (have, asked); "
                             "resume with the same settings or collect into another --out")
     else:
@@ -185,6 +187,11 @@ def collect(config: CollectConfig, on_result: Callable[[dict], None] | None = No
     """
     if config.fmt not in FORMATS:
         raise PlanError(f"unknown format {config.fmt!r}; valid: {', '.join(FORMATS)}")
+    if not 1.0 / spec.POLICY_HZ <= config.max_duration_s <= 3600.0:  # NaN fails too; checked before any file
+        raise PlanError(f"max_duration_s {config.max_duration_s}: the time limit of an attempt must be "
+                        f"{1.0 / spec.POLICY_HZ:.3g}-3600 s")
+    if config.max_attempts < 1:
+        raise PlanError(f"max_attempts {config.max_attempts}: must be >= 1 (attempts per plan entry)")
     t0 = time.perf_counter()
     plan = make_plan(config.subjects, config.tasks, config.repetitions, config.episodes)
     root = Path(config.out)

@@ -1,6 +1,8 @@
 """Policy selection by name: built-ins, ``vla:PATH``, ``module:Class``, entry points and ``ws://host:port``.
 
-Name forms, tried in this order:
+Name forms, tried in this order by :func:`resolve` (the one place that reads a name: make_policy,
+default_controller, takes_setpoint, episode_setpoint and check_policy_name take its :class:`PolicyName` or a
+name, so a command resolves its policy name once and every step after reuses it):
 
 * ``ws://host:port`` or ``wss://host:port`` — a remote openpi-protocol server (:class:`RemotePolicy`);
 * ``hybrid``, ``admittance``, ``expert`` — the classical scanners of ``controllers.scanners`` (imported lazily);
@@ -24,9 +26,13 @@ import importlib
 import importlib.metadata
 import inspect
 import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl
 
+from controllers import CONTROLLERS
 from scenarios.policies.wrappers import SpecCheckedPolicy
 from twin.errors import ForceuError
 from twin.io import load_attr
@@ -85,6 +91,81 @@ def _import_target(target: str, what: str) -> Any:
     return load_attr(target, what, PolicyImportError)
 
 
+FORMS = ("remote", "builtin", "vla", "plugin", "module")  # the name forms, in the order they are tried
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyName:
+    """A policy name resolved once (:func:`resolve`): its form and what it points to; nothing is built.
+
+    Attributes:
+        name: the name as given (with its query string); target: the name without the query string;
+        kwargs: the query string's constructor arguments (JSON-decoded); form: one of ``FORMS``;
+        what: how messages name it (``built-in policy 'hybrid'``).
+    """
+
+    name: str
+    target: str
+    kwargs: dict[str, Any]
+    form: str
+    what: str
+    entry_point: importlib.metadata.EntryPoint | None = None
+
+    @cached_property
+    def factory(self) -> Any:
+        """The class or factory the name points to, imported once (None for ``vla:`` and remote names)."""
+        if self.form == "builtin":
+            return _import_target(BUILTINS[self.target], self.what)
+        if self.form == "module":
+            return _import_target(self.target, self.what)
+        if self.form == "plugin":
+            try:
+                return self.entry_point.load()
+            except Exception as exc:
+                raise PolicyImportError(f"entry point {self.target!r} ({self.entry_point.value}) of group "
+                                        f"{ENTRY_POINT_GROUP!r} cannot be loaded: {type(exc).__name__}: {exc}") \
+                    from exc
+        return None
+
+    @property
+    def checkpoint(self) -> str:
+        """The path of a ``vla:PATH`` name."""
+        return self.target[len("vla:"):]
+
+    @cached_property
+    def checkpoint_config(self) -> dict[str, Any]:
+        """A ``vla:PATH`` name's config.json, read once (no torch import)."""
+        return checkpoint_config_json(self.checkpoint)
+
+
+def resolve(name: str | PolicyName) -> PolicyName:
+    """Resolve a policy name once: which of the forms it is (see the module docstring), its query arguments, and
+    (lazily, once) what it points to. A :class:`PolicyName` is returned as it is.
+
+    Raises:
+        UnknownNameError: the name is none of the valid forms; lists the valid names.
+        PolicyArgumentError: a malformed query string.
+    """
+    if isinstance(name, PolicyName):
+        return name
+    if not isinstance(name, str) or not name.strip():
+        raise UnknownNameError("policy", str(name), available_policies())
+    target, kwargs = split_name(name)
+    if target.startswith(("ws://", "wss://")):
+        return PolicyName(name, target, kwargs, "remote", f"remote policy {target!r}")
+    if target in BUILTINS:
+        return PolicyName(name, target, kwargs, "builtin", f"built-in policy {target!r}")
+    if target.startswith("vla:"):
+        return PolicyName(name, target, kwargs, "vla", f"policy {target!r}")
+    entry_points = _entry_points()
+    if target in entry_points:
+        return PolicyName(name, target, kwargs, "plugin", f"plug-in policy {target!r}", entry_points[target])
+    module_name, sep, attr = target.partition(":")
+    if sep and module_name and attr and all(p.isidentifier() for p in module_name.split(".") + attr.split(".")):
+        return PolicyName(name, target, kwargs, "module", f"policy {target!r}")
+    raise UnknownNameError("policy", target, available_policies())
+
+
 def _check_arguments(factory: Any, kwargs: dict[str, Any], what: str) -> None:
     """Raise PolicyArgumentError unless ``factory`` accepts ``kwargs`` (naming what it accepts); a factory whose
     signature cannot be read is let through."""
@@ -120,7 +201,7 @@ def _construct(factory: Any, kwargs: dict[str, Any], what: str) -> Policy:
 
 
 def _make_remote(url: str, kwargs: dict[str, Any]) -> Policy:
-    from scenarios.policies.remote import RemotePolicy
+    from scenarios.policies.remote import RemotePolicy  # websockets: only for a remote name
 
     return _construct(lambda **kw: RemotePolicy(url, **kw), kwargs, f"remote policy {url!r}")
 
@@ -157,8 +238,6 @@ def checkpoint_folder(path: str):
     Raises:
         PolicyLoadError: no checkpoint there (names where it looked).
     """
-    from pathlib import Path
-
     root = Path(path)
     steps = sorted((p for p in (root / "checkpoints").glob("*") if p.name.isdigit()), key=lambda p: int(p.name)) \
         if (root / "checkpoints").is_dir() else []
@@ -184,44 +263,36 @@ def default_controller(policy: Any) -> str:
 
     The policy's own ``controller`` attribute (a class attribute for the built-in scanners and plug-ins, the
     checkpoint's recorded controller for ``vla:PATH``), else ``position``. ``policy`` is a Policy instance or a
-    policy name; a name is resolved without building the policy (a checkpoint's ``config.json`` is read, a
-    plug-in's class imported, a remote server asked for what ``forceu serve`` announces), so reports can label
-    arms before any episode runs.
+    policy name (or :class:`PolicyName`); a name is resolved without building the policy (a checkpoint's
+    ``config.json`` is read, a plug-in's class imported, a remote server asked for what ``forceu serve``
+    announces), so reports can label arms before any episode runs.
 
     Raises:
         UnknownNameError: the policy declares a controller that does not exist.
     """
-    if isinstance(policy, str):
-        target, _ = split_name(policy)
-        if target.startswith(("ws://", "wss://")):  # ask the server: it announces its policy's controller
-            remote = make_policy(target)
+    if isinstance(policy, (str, PolicyName)):
+        resolved = resolve(policy)
+        if resolved.form == "remote":  # ask the server: it announces its policy's controller
+            remote = make_policy(resolved.target)
             try:
                 value = policy_attr(remote, "controller")
             finally:
                 close_policy(remote)
-        elif target.startswith("vla:"):
-            meta = checkpoint_config_json(target[len("vla:"):])
+        elif resolved.form == "vla":
+            meta = resolved.checkpoint_config
             fields = meta.get("config") if isinstance(meta.get("config"), dict) else {}
             value = fields.get("controller")
-        elif target in BUILTINS:
-            value = policy_attr(_import_target(BUILTINS[target], f"built-in policy {target!r}"), "controller")
-        elif target in (plugins := _entry_points()):
-            value = policy_attr(plugins[target].load(), "controller")
-        elif ":" in target:
-            value = policy_attr(_import_target(target, f"policy {target!r}"), "controller")
         else:
-            raise UnknownNameError("policy", target, available_policies())
+            value = policy_attr(resolved.factory, "controller")
     else:
         value = policy_attr(policy, "controller")
-    from controllers import CONTROLLERS
-
     value = value or DEFAULT_CONTROLLER
     if value not in CONTROLLERS:
         raise UnknownNameError("controller", str(value), list(CONTROLLERS))
     return str(value)
 
 
-def make_policy(name: str, **kwargs: Any) -> Policy:
+def make_policy(name: str | PolicyName, **kwargs: Any) -> Policy:
     """Build a policy from its name (see the module docstring for the name forms).
 
     Args:
@@ -236,54 +307,29 @@ def make_policy(name: str, **kwargs: Any) -> Policy:
         PolicyImportError: the module or attribute named cannot be imported (names the module).
         PolicyArgumentError: the constructor does not accept the arguments (lists those it accepts).
     """
-    if not isinstance(name, str) or not name.strip():
-        raise UnknownNameError("policy", str(name), available_policies())
-    target, query_kwargs = split_name(name)
-    kwargs = {**query_kwargs, **kwargs}
-    if target.startswith(("ws://", "wss://")):
-        return SpecCheckedPolicy(_make_remote(target, kwargs), name=target)
-    if target in BUILTINS:
-        factory = _import_target(BUILTINS[target], f"built-in policy {target!r}")
-        return _construct(factory, kwargs, f"built-in policy {target!r}")
-    if target.startswith("vla:"):
-        return _make_vla(target[len("vla:"):], kwargs)
-    entry_points = _entry_points()
-    if target in entry_points:
-        try:
-            factory = entry_points[target].load()
-        except Exception as exc:
-            raise PolicyImportError(f"entry point {target!r} ({entry_points[target].value}) of group "
-                                    f"{ENTRY_POINT_GROUP!r} cannot be loaded: {type(exc).__name__}: {exc}") from exc
-        return SpecCheckedPolicy(_construct(factory, kwargs, f"plug-in policy {target!r}"), name=target)
-    module_name, sep, attr = target.partition(":")
-    if sep and module_name and attr and all(p.isidentifier() for p in module_name.split(".") + attr.split(".")):
-        factory = _import_target(target, f"policy {target!r}")
-        return SpecCheckedPolicy(_construct(factory, kwargs, f"policy {target!r}"), name=target)
-    raise UnknownNameError("policy", target, available_policies())
+    resolved = resolve(name)
+    kwargs = {**resolved.kwargs, **kwargs}
+    if resolved.form == "remote":
+        return SpecCheckedPolicy(_make_remote(resolved.target, kwargs), name=resolved.target)
+    if resolved.form == "vla":
+        return _make_vla(resolved.checkpoint, kwargs)
+    policy = _construct(resolved.factory, kwargs, resolved.what)
+    return policy if resolved.form == "builtin" else SpecCheckedPolicy(policy, name=resolved.target)
 
 
-
-def takes_setpoint(name: str) -> bool:
+def takes_setpoint(name: str | PolicyName) -> bool:
     """Whether the policy ``name`` holds a force set-point given to its constructor (``force_setpoint_n``: the
     classical scanners, plug-ins that declare it); ``vla:PATH`` and remote policies do not. Builds nothing."""
-    target, _ = split_name(name)
-    if target.startswith(("ws://", "wss://", "vla:")):
+    resolved = resolve(name)
+    if resolved.form in ("remote", "vla"):
         return False
-    if target in BUILTINS:
-        factory = _import_target(BUILTINS[target], f"built-in policy {target!r}")
-    elif target in (plugins := _entry_points()):
-        factory = plugins[target].load()
-    elif ":" in target:
-        factory = _import_target(target, f"policy {target!r}")
-    else:
-        raise UnknownNameError("policy", target, available_policies())
     try:
-        return SETPOINT_KWARG in inspect.signature(factory).parameters
+        return SETPOINT_KWARG in inspect.signature(resolved.factory).parameters
     except (TypeError, ValueError):  # no signature (a builtin or a ready instance): it takes no set-point
         return False
 
 
-def episode_setpoint(name: str, setpoint_n: float | None) -> tuple[dict[str, Any], float]:
+def episode_setpoint(name: str | PolicyName, setpoint_n: float | None) -> tuple[dict[str, Any], float]:
     """The one force set-point of an episode of policy ``name``, and the constructor arguments that make the
     policy hold it.
 
@@ -295,8 +341,8 @@ def episode_setpoint(name: str, setpoint_n: float | None) -> tuple[dict[str, Any
     Raises:
         PolicyArgumentError: the name's set-point is not a number or differs from ``setpoint_n``.
     """
-    _, query = split_name(name)
-    named = query.get(SETPOINT_KWARG)
+    resolved = resolve(name)
+    name, named = resolved.name, resolved.kwargs.get(SETPOINT_KWARG)
     if named is not None and (isinstance(named, bool) or not isinstance(named, (int, float))):
         raise PolicyArgumentError(f"policy name {name!r}: {SETPOINT_KWARG}={named!r} is not a number of newtons")
     if named is not None and setpoint_n is not None and float(named) != float(setpoint_n):
@@ -304,11 +350,11 @@ def episode_setpoint(name: str, setpoint_n: float | None) -> tuple[dict[str, Any
                                   f"set-point is {setpoint_n:g} N (--force-setpoint or the protocol's "
                                   f"force_setpoint_n); give it in one place only")
     value = float(setpoint_n if setpoint_n is not None else named if named is not None else DEFAULT_FORCE_SETPOINT_N)
-    kwargs = {SETPOINT_KWARG: value} if named is None and takes_setpoint(name) else {}
+    kwargs = {SETPOINT_KWARG: value} if named is None and takes_setpoint(resolved) else {}
     return kwargs, value
 
 
-def check_policy_name(name: str, **kwargs: Any) -> None:
+def check_policy_name(name: str | PolicyName, **kwargs: Any) -> None:
     """Check a policy name before any episode runs, building nothing heavy: the name must be one of the valid
     forms and resolve (a built-in, an installed plug-in, an importable ``module:Class``, a ``vla:PATH`` folder
     holding a checkpoint, a well-formed ``ws://host:port``), and the constructor must accept the arguments of its
@@ -317,25 +363,12 @@ def check_policy_name(name: str, **kwargs: Any) -> None:
     Raises:
         UnknownNameError, PolicyImportError, PolicyLoadError, PolicyArgumentError: as :func:`make_policy` would.
     """
-    if not isinstance(name, str) or not name.strip():
-        raise UnknownNameError("policy", str(name), available_policies())
-    target, query_kwargs = split_name(name)
-    kwargs = {**query_kwargs, **kwargs}
-    if target.startswith(("ws://", "wss://")):
-        from scenarios.policies.remote import check_url
+    resolved = resolve(name)
+    if resolved.form == "remote":
+        from scenarios.policies.remote import check_url  # websockets: only for a remote name
 
-        check_url(target)
-        return
-    if target.startswith("vla:"):
-        checkpoint_config_json(target[len("vla:"):])
-        return
-    if target in BUILTINS:
-        factory, what = _import_target(BUILTINS[target], f"built-in policy {target!r}"), f"built-in policy {target!r}"
-    elif target in (plugins := _entry_points()):
-        factory, what = plugins[target].load(), f"plug-in policy {target!r}"
-    elif ":" in target:
-        factory, what = _import_target(target, f"policy {target!r}"), f"policy {target!r}"
-    else:
-        raise UnknownNameError("policy", target, available_policies())
-    if inspect.isclass(factory) or inspect.isfunction(factory):
-        _check_arguments(factory, kwargs, what)
+        check_url(resolved.target)
+    elif resolved.form == "vla":
+        _ = resolved.checkpoint_config
+    elif inspect.isclass(resolved.factory) or inspect.isfunction(resolved.factory):
+        _check_arguments(resolved.factory, {**resolved.kwargs, **kwargs}, resolved.what)

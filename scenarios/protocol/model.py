@@ -254,7 +254,7 @@ class Scenario:
                 _fail("held_out", self.held_out, "true or false")
             if isinstance(self.base_seed, bool) or not isinstance(self.base_seed, int) or self.base_seed < 0:
                 _fail("base_seed", self.base_seed, "a non-negative integer")
-            for name, lo, hi in (("max_duration_s", 1.0, 3600.0), ("force_setpoint_n", 0.5, spec.SOFT_FORCE_LIMIT_N)):
+            for name, lo, hi in (("max_duration_s", 1.0, 3600.0), ("force_setpoint_n", *spec.FORCE_SETPOINT_RANGE_N)):
                 value = getattr(self, name)
                 if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                           or not lo <= value <= hi):

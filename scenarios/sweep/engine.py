@@ -143,12 +143,13 @@ def run_twin_episode(job: EpisodeJob) -> dict[str, Any]:
     force set-point (``registry.episode_setpoint``: the protocol's, else the policy name's, else 5 N)."""
     import dataclasses
 
-    from scenarios.policies.registry import episode_setpoint, make_policy
+    from scenarios.policies.registry import episode_setpoint, make_policy, resolve
     from scenarios.runner.episode import run_episode
     from twin.world import process_world
 
-    kwargs, setpoint_n = episode_setpoint(job.policy, job.plan.force_setpoint_n)  # the episode's one set-point
-    policy = make_policy(job.policy, **kwargs)
+    name = resolve(job.policy)  # read once, for the set-point and the policy
+    kwargs, setpoint_n = episode_setpoint(name, job.plan.force_setpoint_n)  # the episode's one set-point
+    policy = make_policy(name, **kwargs)
     episode = dataclasses.replace(job.plan.to_episode_spec(), force_setpoint_n=setpoint_n)
     try:
         result = run_episode(policy, episode, controller=job.controller, record=False,

@@ -121,3 +121,17 @@ def test_estimated_registration_is_the_seeded_error_model():
     other = estimated.torso_frame({**obs, K.SEED: 42})
     np.testing.assert_array_equal(other, T_true @ registration_error(42, T_atlas[:3, 3]))
     assert np.linalg.norm(other[:3, 3] - T_true[:3, 3]) < 0.05 and not np.allclose(other, T_true)
+
+
+@pytest.mark.parametrize("name", ["hybrid", "admittance", "expert"])
+@pytest.mark.parametrize("setpoint_n", [1.9, 10.1])
+def test_scanners_refuse_a_setpoint_outside_their_range_naming_both_ranges(name, setpoint_n):
+    from scenarios.policies.registry import PolicyArgumentError
+    from twin.spec import FORCE_SETPOINT_RANGE_N
+
+    lo, hi = FORCE_SETPOINT_RANGE_N
+    assert lo < setpoint_n < hi  # a set-point an episode may have: the scanners' own range is narrower
+    with pytest.raises(PolicyArgumentError, match=f"holds force set-points of 2-10 N \\(narrower than an episode's "
+                                         f"{lo:g}-{hi:g} N\\), got force_setpoint_n={setpoint_n}"):
+        make_policy(name, force_setpoint_n=setpoint_n)
+    assert make_policy(name, force_setpoint_n=2.0) and make_policy(name, force_setpoint_n=10.0)

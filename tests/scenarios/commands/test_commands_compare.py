@@ -52,7 +52,7 @@ def test_arm_labels_keep_the_short_label_when_it_is_unique():
 @pytest.mark.parametrize("argv, message", [
     (["--policies", "hybrd", "--controller", "position"], "unknown policy 'hybrd'"),
     (["--policies", "hybrid?force_setpont_n=8"], "unexpected keyword argument 'force_setpont_n'"),
-    (["--policies", "hybrid?force_setpoint_n=30"], "force_setpoint_n must lie in [2, 10] N"),
+    (["--policies", "hybrid?force_setpoint_n=30"], "holds force set-points of 2-10 N"),
     (["--policies", "hybrid?force_setpoint_n=8", "--set", "force_setpoint_n=6"], "give it in one place only"),
     (["--policies", "vla:no/such/folder"], "no checkpoint there"),
     (["--policies", "ws://host:notaport"], "the port must be a number in 1-65535"),

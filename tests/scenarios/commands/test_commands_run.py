@@ -118,3 +118,10 @@ def test_a_scan_at_8_n_holds_8_n_and_is_scored_against_8_n(capsys):
     record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert record["force_setpoint_n"] == 8.0
     assert abs(record["force_mean_n"] - 8.0) < 1.0, record["force_mean_n"]  # held at 8 N, not at the default 5
+
+
+def test_help_states_the_episode_range_and_the_scanners_narrower_one(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "0.5-15 N; hybrid, admittance and expert hold 2-10 N" in text

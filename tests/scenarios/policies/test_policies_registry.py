@@ -199,3 +199,33 @@ def test_corrupted_vla_checkpoint_is_a_clear_load_error(tmp_path, capsys):
         make_policy(f"vla:{folder}")
     assert forceu(["run", "--policy", f"vla:{folder}", "--task", "1", "--subject", "0"]) == 2
     assert f"vla:{folder}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, form, target", [
+    ("ws://localhost:8000?timeout_s=2", "remote", "ws://localhost:8000"),
+    ("hybrid?force_setpoint_n=8", "builtin", "hybrid"),
+    ("vla:runs/x?device=cpu", "vla", "vla:runs/x"),
+    (f"{EXAMPLE}?step_m=0.001", "module", EXAMPLE),
+])
+def test_resolve_names_each_form_once_with_its_query(name, form, target):
+    resolved = registry.resolve(name)
+    assert (resolved.form, resolved.target, resolved.name) == (form, target, name)
+    assert len(resolved.kwargs) == 1 and registry.resolve(resolved) is resolved
+
+
+def test_resolve_refuses_what_is_no_form_and_lists_the_valid_names():
+    for bad in ("hybrd", "not a module:Class", "", "mod-ule:Class"):
+        with pytest.raises(UnknownNameError, match="Valid: hybrid, admittance, expert"):
+            registry.resolve(bad)
+
+
+def test_a_resolved_name_imports_its_class_once_for_every_step_of_a_run(monkeypatch):
+    imports = []
+    real = registry._import_target
+    monkeypatch.setattr(registry, "_import_target", lambda target, what: imports.append(target) or real(target, what))
+    name = registry.resolve(EXAMPLE)
+    registry.check_policy_name(name)
+    assert registry.default_controller(name) == "position"
+    kwargs, setpoint = registry.episode_setpoint(name, None)
+    policy = make_policy(name, **kwargs)
+    assert isinstance(policy, SpecCheckedPolicy) and setpoint == 5.0 and imports == [EXAMPLE]
