@@ -204,6 +204,12 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
     if not args.dry_run:
         check_output_dir("--out", args.out)
     check_ray_address(args.address)
+    from scenarios.commands.checks import check_int
+
+    check_int("--videos", args.videos, 0, what="episodes per policy to record")
+    if args.force_task is not None and args.force_task not in scenario.tasks:  # else only the report would fail
+        raise CompareError(f"--force-task {args.force_task} is not a task of protocol {scenario.name!r}; "
+                           f"valid: {list(scenario.tasks)}")
 
 
 def _check_reference(reference: str | None, arms) -> None:

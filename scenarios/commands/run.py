@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.commands.checks import check_number, check_output_dir
+from scenarios.commands.checks import check_number, check_output_dir, check_output_file
 from scenarios.policies.failsafe import HoldOnFailure, PolicyFailedError
 from controllers.scanners.base import SETPOINT_RANGE_N as SCANNER_SETPOINT_RANGE_N
 from scenarios.policies.registry import default_controller, episode_setpoint, resolve
@@ -78,12 +78,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _subjects(text: str) -> list[int]:
+    if text.strip().startswith("-"):
+        raise argparse.ArgumentTypeError(f"subject ids must be >= 0, got {text!r}")
     lo, sep, hi = text.partition("-")
     try:
         ids = list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
     except ValueError:
         raise argparse.ArgumentTypeError(f"subject must be an id or a range like 0-9, got {text!r}") from None
-    if not ids or min(ids) < 0:
+    if sep and int(hi) < int(lo):
+        raise argparse.ArgumentTypeError(f"subject range {text!r} is empty: write it low-high, like {hi}-{lo}")
+    if min(ids) < 0:
         raise argparse.ArgumentTypeError(f"subject ids must be >= 0, got {text!r}")
     return ids
 
@@ -112,6 +116,8 @@ def _check_args(args: argparse.Namespace, episodes: int) -> None:
     check_number("--patient-shift", args.patient_shift, -MAX_SHIFT_M, MAX_SHIFT_M,
                  "m (the scenario model's MAX_SHIFT_M)")
     check_number("--force-setpoint", args.force_setpoint, *SETPOINT_RANGE_N, "N")
+    if args.video is not None:  # a folder, a path under a file, a read-only folder: refused before the episode
+        check_output_file("--video", args.video)
     if args.out is not None:
         check_output_dir("--out", args.out)
         if episodes > 1:
