@@ -1,12 +1,18 @@
 """``forceu dagger``: DAgger rounds with the twin's privileged labeller (Ross et al., AISTATS 2011).
 
-Each round: the current learner (a VLA run's best, else latest, checkpoint) scans training subjects 0-9 on the
-controller its checkpoint names; the Markov labeller (``controllers.scanners.labeller``) labels every state it
-visits (privileged keys go to the labeller, never to the network); the frames are written as a LeRobot dataset
-``OUT/round-K`` whose episodes carry ``source = dagger-K``; the learner is then trained on the demonstrations plus
-every round so far, starting from its weights, with the same recipe (``forceu train --encoders``), and scored in
-closed loop on validation subjects 10-19. Everything is resumable after a kill at any point: collection resumes
-from its staging files, training from its checkpoints, and ``OUT/dagger.json`` records the finished rounds.
+Each round: the current learner (a VLA run's best, else latest, checkpoint) scans training subjects on the
+controller its checkpoint names, each episode as long as the evaluation's (``--max-duration``, 90 s) or until it
+succeeds; the Markov labeller (``controllers.scanners.labeller``) labels every state it visits, the drifted ones
+included (privileged keys go to the labeller, never to the network). The round's episodes are drawn with weights
+towards what fails on the validation pool (``--oversample``, ``scenarios.dataset.dagger_plan``), optionally with
+the labeller playing a share of the chunks (``--beta``) and with the labeller's own noisy episodes beside them
+(``--dart-episodes``). Each round's frames stay in their own LeRobot dataset (``OUT/round-K``, and
+``OUT/round-K-dart``) whose episodes record their source (``dagger-K``, ``mix-K``, ``dart-K``); the learner is then
+trained on the demonstrations plus every round so far (the aggregate), starting from its weights, with the same
+recipe (``forceu train --encoders``, ``--ema-decay``), and scored in closed loop on the validation subjects.
+``--final-fit STEPS`` trains a model from scratch on the final aggregate (``OUT/final``). Everything is
+resumable after a kill at any point: collection from its staging files, training from its checkpoints, and
+``OUT/dagger.json`` records the finished rounds.
 """
 
 from __future__ import annotations
@@ -17,9 +23,13 @@ import sys
 from pathlib import Path
 
 from controllers.scanners.labeller import HOLD_RULES, TARGETS
+from scenarios.dataset.dagger_plan import DEFAULT_OVERSAMPLE
+from scenarios.dataset.sources import EVALUATION_MAX_DURATION_S
+from scenarios.protocol.model import training_pool
 
 STATE_FILE = "dagger.json"
 ROUND_SEED_STRIDE = 7_000_001  # each round's episodes get their own seeds, away from the demonstrations'
+DART_SEED_OFFSET = 3_500_000  # a round's DART episodes: seeds away from its learner episodes'
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -32,19 +42,34 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--encoders", required=True, metavar="DIR", help="the recipe's frozen encoders")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder of the rounds' datasets and runs")
     parser.add_argument("--rounds", type=int, default=2, help="DAgger rounds")
-    parser.add_argument("--episodes", type=int, default=60, help="learner episodes per round (the first N of the "
-                        "plan over --subjects and --tasks)")
+    parser.add_argument("--episodes", type=int, default=60, help="learner episodes per round (drawn from the plan "
+                        "over --subjects and --tasks with the --oversample weights)")
     parser.add_argument("--subjects", default="0-9",
-                        help="training subjects of the learner episodes, e.g. 0-9 or 0-9,20-99; never the validation "
-                        "subjects 10-19 nor a held-out protocol's")
+                        help="training subjects of the learner episodes, e.g. 0-9,20-99,104-153 (the training pool); "
+                        "never a validation subject nor a held-out protocol's")
     parser.add_argument("--tasks", metavar="TASKS", default=None, type=_tasks,
                         help="task ids of the learner episodes, e.g. 1,5 for the weak ones (default all five)")
+    parser.add_argument("--oversample", default=DEFAULT_OVERSAMPLE, metavar="KEY=W,...",
+                        help="weights of the plan's entries by task (task1-task5), lying position (nominal, higher, "
+                             "lower) and body type (slim, normal, obese); none: the plan's first --episodes entries")
+    parser.add_argument("--beta", type=float, default=0.0, metavar="B",
+                        help="round K plays the labeller's chunk with probability B**K, else the learner's "
+                             "(Ross et al.'s mixture; 0: the learner alone)")
+    parser.add_argument("--dart-episodes", type=int, default=0, metavar="N",
+                        help="also N episodes per round of the labeller acting with noise, clean labels (DART)")
+    parser.add_argument("--dart-sigma-mm", type=float, default=1.0, help="DART noise per step on dx, dy [mm]")
+    parser.add_argument("--dart-sigma-deg", type=float, default=0.5, help="DART noise per step on rotations [deg]")
     parser.add_argument("--steps", type=int, default=3000, help="training steps per round")
+    parser.add_argument("--final-fit", type=int, default=0, metavar="STEPS",
+                        help="after the last round, train from scratch on the final aggregate for STEPS (OUT/final)")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--ema-decay", type=float, default=None, metavar="D",
+                        help="moving average of the weights in training (forceu train --ema-decay)")
     parser.add_argument("--validate", type=int, default=10, help="validation episodes per checkpoint")
     parser.add_argument("--workers", type=int, default=2, help="collection worker processes")
-    parser.add_argument("--max-duration", type=float, default=20.0, help="time limit of a learner episode [s]")
+    parser.add_argument("--max-duration", type=float, default=EVALUATION_MAX_DURATION_S,
+                        help="time limit of a learner episode [s] (the evaluation's)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
     parser.add_argument("--hold", choices=HOLD_RULES, default="view",
                         help="the labeller's hold rule (as forceu collect --hold): view or breath")
@@ -62,11 +87,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _round_source(args: argparse.Namespace, learner: Path, k: int) -> str:
-    """The collection source of round ``k``: the learner acts, the labeller (its hold rule and target) labels."""
+    """The collection source of round ``k``: the learner acts (β-mixed), the labeller (its options) labels."""
     from scenarios.dataset.sources import labeller_options
 
     options = labeller_options(args.hold, args.target)
-    return f"dagger:{learner}?round={k}" + ("&" + options if options else "")
+    beta = args.beta ** k if args.beta else 0.0
+    return f"dagger:{learner}?round={k}" + (f"&beta={beta:g}" if beta else "") + ("&" + options if options else "")
 
 
 def _learner(run: Path) -> Path:
@@ -77,12 +103,98 @@ def _learner(run: Path) -> Path:
     return resolve_checkpoint(run)
 
 
-def main(args: argparse.Namespace) -> int:
-    """Run the rounds; returns the exit status."""
-    from scenarios.commands import train as train_verb
-    from scenarios.dataset.collect import CollectConfig, collect
+def round_datasets(out: Path, k: int) -> list[Path]:
+    """The datasets round ``k`` collected: its learner episodes, and its DART episodes when it has them."""
+    dart = out / f"round-{k}-dart"
+    return [out / f"round-{k}"] + ([dart] if (dart / "meta" / "info.json").is_file() else [])
 
-    subjects = _subjects(args.subjects)
+
+def _collect_round(args: argparse.Namespace, learner: Path, k: int, subjects: tuple[int, ...], weights: dict):
+    """Collect round ``k``'s learner episodes (and DART episodes); returns the learner collection's summary and
+    the plan's shares."""
+    from scenarios.dataset.collect import CollectConfig, collect
+    from scenarios.dataset.dagger_plan import oversampled_plan, plan_shares
+    from scenarios.dataset.sources import labeller_options
+    from scenarios.protocol.collection import PAPER_TASKS, make_plan
+
+    tasks = args.tasks or PAPER_TASKS
+    plan = oversampled_plan(subjects, tasks, args.episodes, weights, seed=k) if weights \
+        else make_plan(subjects, tasks, episodes=args.episodes)
+    common = dict(subjects=subjects, tasks=tasks, workers=args.workers, max_attempts=1,
+                  max_duration_s=args.max_duration, progress=not args.no_progress)
+    summary = collect(CollectConfig(out=Path(args.out) / f"round-{k}", source=_round_source(args, learner, k),
+                                    plan=tuple(plan), base_seed=k * ROUND_SEED_STRIDE, **common))
+    if args.dart_episodes:
+        dart_plan = oversampled_plan(subjects, tasks, args.dart_episodes, weights or {}, seed=k + DART_SEED_OFFSET)
+        options = labeller_options(args.hold, args.target)
+        source = (f"dart?round={k}&sigma_mm={args.dart_sigma_mm:g}&sigma_deg={args.dart_sigma_deg:g}"
+                  + ("&" + options if options else ""))
+        collect(CollectConfig(out=Path(args.out) / f"round-{k}-dart", source=source, plan=tuple(dart_plan),
+                              base_seed=k * ROUND_SEED_STRIDE + DART_SEED_OFFSET, **common))
+    return summary, plan_shares(plan)
+
+
+def _train_argv(args: argparse.Namespace, out_run: Path, roots: list[str], steps: int, init_from: Path | None,
+                preset_from: Path) -> list[str]:
+    """``forceu train`` arguments of a round (from the learner's weights) or of the final fit (from scratch)."""
+    from vla.checkpoint import list_checkpoints, load_config
+
+    argv = ["--out", str(out_run), "--data", *roots, "--encoders", args.encoders, "--steps", str(steps),
+            "--batch-size", str(args.batch_size), "--lr", str(args.lr),
+            "--warmup-steps", "100" if init_from else "200", "--save-every", str(max(steps // 3, 1)),
+            "--validate", str(args.validate), "--validate-layout", args.validate_layout]
+    argv += ["--init-from", str(init_from)] if init_from else []
+    argv += ["--ema-decay", str(args.ema_decay)] if args.ema_decay else []
+    learned = load_config(preset_from)
+    if list_checkpoints(out_run):  # a resumed run keeps the config its checkpoints were trained with
+        argv.append("--resume")
+    else:
+        preset = f"{learned.name}-tiny" if learned.size == "tiny" else learned.name
+        argv += ["--config", preset] + (["--us-history"] if learned.us_history or args.us_history else [])
+        gap = args.us_history_gap if args.us_history_gap is not None else learned.us_history_gap or None
+        argv += ["--us-history-gap", str(gap)] if gap is not None else []
+    argv += ["--threads", str(args.threads)] if args.threads else []
+    return argv + (["--no-progress"] if args.no_progress else [])
+
+
+def _train(argv: list[str], out_run: Path) -> tuple[int, list[dict]]:
+    """Run ``forceu train``; returns (exit status, the run's validations)."""
+    from scenarios.commands import train as train_verb
+
+    parser = argparse.ArgumentParser()
+    train_verb.configure(parser)
+    code = train_verb.main(parser.parse_args(argv))
+    if code:
+        return code, []
+    validation = json.loads((out_run / "summary.json").read_text()).get("validation") or []
+    return 0, [{"step": v["step"], "success": v["success"]} for v in validation]
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    """Refuse bad numbers before anything runs (UsageError naming the flag)."""
+    from twin.errors import UsageError
+
+    for flag, value, least in (("--rounds", args.rounds, 1), ("--episodes", args.episodes, 1),
+                               ("--dart-episodes", args.dart_episodes, 0), ("--final-fit", args.final_fit, 0),
+                               ("--steps", args.steps, 1)):
+        if value < least:
+            raise UsageError(f"{flag} {value}: must be an integer >= {least}")
+    if not 0.0 <= args.beta <= 1.0:
+        raise UsageError(f"--beta {args.beta:g}: the labeller's share of the chunks must lie in [0, 1]")
+    from scenarios.commands.checks import check_duration, check_int, check_number
+
+    check_duration("--max-duration", args.max_duration)  # NaN and inf too, as forceu run and collect
+    check_int("--workers", args.workers, 1)
+    check_int("--batch-size", args.batch_size, 1)
+    check_number("--lr", args.lr, 0.0, 1.0)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the rounds (and the final fit); returns the exit status."""
+    from scenarios.dataset.dagger_plan import parse_oversample
+
+    _check_args(args)
+    subjects, weights = _subjects(args.subjects), parse_oversample(args.oversample)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / STATE_FILE
@@ -91,51 +203,58 @@ def main(args: argparse.Namespace) -> int:
     for k in range(len(state["rounds"]) + 1, args.rounds + 1):
         learner = _learner(run)
         print(f"dagger round {k}/{args.rounds}: learner {learner}", file=sys.stderr)
-        round_data = out / f"round-{k}"
-        summary = collect(CollectConfig(out=round_data, source=_round_source(args, learner, k),
-                                        episodes=args.episodes, workers=args.workers, max_attempts=1,
-                                        subjects=subjects,
-                                        **({"tasks": args.tasks} if args.tasks else {}),
-                                        base_seed=k * ROUND_SEED_STRIDE, max_duration_s=args.max_duration,
-                                        progress=not args.no_progress))
-        rounds = [str(out / f"round-{j}") for j in range(1, k + 1)]
+        summary, shares = _collect_round(args, learner, k, subjects, weights)
+        roots = [*args.data, *(str(p) for j in range(1, k + 1) for p in round_datasets(out, j))]
         next_run = out / f"train-{k}"
-        parser = argparse.ArgumentParser()
-        train_verb.configure(parser)
-        from vla.checkpoint import list_checkpoints, load_config
-
-        argv = ["--out", str(next_run), "--data", *args.data, *rounds, "--encoders", args.encoders,
-                "--steps", str(args.steps), "--batch-size", str(args.batch_size), "--lr", str(args.lr),
-                "--warmup-steps", "100", "--save-every", str(max(args.steps // 3, 1)),
-                "--validate", str(args.validate), "--validate-layout", args.validate_layout,
-                "--init-from", str(learner)]
-        learned = load_config(learner)
-        preset = f"{learned.name}-tiny" if learned.size == "tiny" else learned.name
-        if list_checkpoints(next_run):  # a resumed run keeps the config its checkpoints were trained with
-            argv.append("--resume")
-        else:
-            argv += ["--config", preset] + (["--us-history"] if learned.us_history or args.us_history else [])
-            gap = args.us_history_gap if args.us_history_gap is not None else learned.us_history_gap or None
-            argv += ["--us-history-gap", str(gap)] if gap is not None else []
-        if args.threads:
-            argv += ["--threads", str(args.threads)]
-        if args.no_progress:
-            argv.append("--no-progress")
-        code = train_verb.main(parser.parse_args(argv))
+        code, validation = _train(_train_argv(args, next_run, roots, args.steps, learner, learner), next_run)
         if code:
             return code
-        validation = json.loads((next_run / "summary.json").read_text()).get("validation") or []
-        state["rounds"].append({"round": k, "learner": str(learner), "data": str(round_data),
+        state["rounds"].append({"round": k, "learner": str(learner), "data": [str(p) for p in round_datasets(out, k)],
                                 "episodes": summary.kept, "frames": summary.frames, "run": str(next_run),
-                                "learner_success_on_training_subjects": _success_share(round_data),
-                                "validation": [{"step": v["step"], "success": v["success"]} for v in validation]})
+                                "trained_on": roots, "sources": aggregate_sources(roots), "plan_shares": shares,
+                                "beta": args.beta ** k if args.beta else 0.0,
+                                "learner_success_on_training_subjects": _success_share(out / f"round-{k}"),
+                                "validation": validation})
         state_path.write_text(json.dumps(state, indent=1) + "\n")
         print(f"dagger round {k}: {summary.kept} learner episodes ({summary.frames} frames), learner success on "
               f"them {state['rounds'][-1]['learner_success_on_training_subjects']:.0%}; validation "
               f"{[v['success'] for v in validation]}", file=sys.stderr)
         run = next_run
+    if args.final_fit and state["rounds"] and "final" not in state:
+        code = _final_fit(args, out, state)
+        if code:
+            return code
+        state_path.write_text(json.dumps(state, indent=1) + "\n")
     print(json.dumps(state))
     return 0
+
+
+def _final_fit(args: argparse.Namespace, out: Path, state: dict) -> int:
+    """Train the preset from scratch on the demonstrations plus every round (``OUT/final``); records it in state."""
+    roots = [*args.data, *(str(p) for r in state["rounds"] for p in round_datasets(out, r["round"]))]
+    final = out / "final"
+    print(f"dagger final fit: from scratch on {len(roots)} datasets, {args.final_fit} steps", file=sys.stderr)
+    code, validation = _train(_train_argv(args, final, roots, args.final_fit, None, Path(state["rounds"][-1]["run"])),
+                              final)
+    if not code:
+        state["final"] = {"run": str(final), "steps": args.final_fit, "trained_on": roots,
+                          "sources": aggregate_sources(roots), "validation": validation}
+    return code
+
+
+def aggregate_sources(roots: list[str]) -> dict[str, dict[str, int]]:
+    """Per dataset root, the frames of each per-episode source (``expert``, ``dagger-K``, ``mix-K``, ``dart-K``)."""
+    import pyarrow.parquet as pq
+
+    out = {}
+    for root in roots:
+        counts: dict[str, int] = {}
+        for path in sorted((Path(root) / "meta/episodes").glob("*/*.parquet")):
+            table = pq.read_table(path, columns=["source", "length"]).to_pydict()
+            for source, length in zip(table["source"], table["length"]):
+                counts[source] = counts.get(source, 0) + int(length)
+        out[str(root)] = counts
+    return out
 
 
 def _tasks(text: str) -> tuple[int, ...]:
@@ -150,7 +269,7 @@ def _tasks(text: str) -> tuple[int, ...]:
 
 
 def _subjects(text: str) -> tuple[int, ...]:
-    """The learner's subjects; refuses the validation subjects and every held-out protocol's (UsageError)."""
+    """The learner's subjects; refuses the validation pool's and every held-out protocol's (UsageError)."""
     from scenarios.dataset.validation import VALIDATION_SUBJECTS
     from scenarios.protocol import held_out_subject_ids
     from scenarios.protocol.collection import parse_index_list
@@ -160,10 +279,19 @@ def _subjects(text: str) -> tuple[int, ...]:
     evaluated = held_out_subject_ids()
     reserved = sorted(set(subjects) & (set(VALIDATION_SUBJECTS) | evaluated))
     if reserved:
-        raise UsageError(f"--subjects {text!r} holds {reserved}: validation subjects {min(VALIDATION_SUBJECTS)}-"
-                         f"{max(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
-                         f"{sorted(evaluated)} never train a policy; choose others, e.g. 0-9,20-99")
+        raise UsageError(f"--subjects {text!r} holds {_ranges(reserved)}: the validation subjects "
+                         f"{_ranges(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
+                         f"{_ranges(evaluated)} never train a policy; choose others from the training pool "
+                         f"{training_pool()}")
     return subjects
+
+
+def _ranges(ids) -> str:
+    """Ids as ranges, e.g. ``10-19, 160-199``."""
+    ids = sorted(set(ids))
+    starts = [i for i in ids if i - 1 not in ids]
+    ends = [i for i in ids if i + 1 not in ids]
+    return ", ".join(f"{a}-{b}" if b > a else str(a) for a, b in zip(starts, ends))
 
 
 def _success_share(root: Path) -> float:

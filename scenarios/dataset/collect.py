@@ -47,6 +47,8 @@ class CollectConfig:
     Attributes:
         out: the dataset directory.
         subjects, tasks, repetitions, episodes: the plan (``episodes`` keeps its first N entries).
+        plan: an explicit plan instead (e.g. a DAgger round's, ``scenarios.dataset.dagger_plan``); the four
+            fields above are then only recorded.
         workers: parallel worker processes (1 runs in this process).
         fmt: ``v3`` (LeRobot >= 0.4) or ``v2.1`` (openpi's pinned LeRobot).
         source: episode source name (see ``scenarios.dataset.sources``).
@@ -76,6 +78,7 @@ class CollectConfig:
     progress: bool = True
     camera_size: tuple[int, int] = spec.DEFAULT_CAMERA_SIZE
     us_size: tuple[int, int] = spec.DEFAULT_US_SIZE
+    plan: tuple[PlanEntry, ...] | None = None
 
 
 @dataclass
@@ -193,7 +196,8 @@ def collect(config: CollectConfig, on_result: Callable[[dict], None] | None = No
     if config.max_attempts < 1:
         raise PlanError(f"max_attempts {config.max_attempts}: must be >= 1 (attempts per plan entry)")
     t0 = time.perf_counter()
-    plan = make_plan(config.subjects, config.tasks, config.repetitions, config.episodes)
+    plan = list(config.plan) if config.plan is not None else \
+        make_plan(config.subjects, config.tasks, config.repetitions, config.episodes)
     root = Path(config.out)
     root.mkdir(parents=True, exist_ok=True)
     lock = open(root / LOCK_FILE, "w")

@@ -8,6 +8,11 @@ succeeded within ``max_duration_s`` fails. Names:
   it commanded.
 * ``dagger:CHECKPOINT`` (also ``dagger:CHECKPOINT?round=K``): the learner of a VLA checkpoint acts on its own
   controller, the labeller labels every state it visits (DAgger); every attempt is kept, successful or not.
+  ``&beta=B``: each chunk is the labeller's with probability B, else the learner's (the β-mixture of Ross et al.
+  2011); the labels stay the labeller's.
+* ``dart`` (``dart?round=K&sigma_mm=S&sigma_deg=A``): the labeller acts with Gaussian noise added to each executed
+  step (S mm and A degrees per step, the probe axis left to its force loop), its clean labels recorded (DART,
+  Laskey et al., CoRL 2017); every attempt kept.
 * ``synthetic[:frames=LO-HI,fail_rate=P,delay_s=S]``: plausible generated frames, no physics (tests, speed
   of the writer alone).
 * ``module:function``: any importable callable with the same signature.
@@ -26,7 +31,7 @@ from scenarios.protocol.collection import PlanEntry
 from twin import spec
 from twin.io import load_attr
 
-BUILTIN_SOURCES = ("expert", "dagger:CHECKPOINT", "synthetic")
+BUILTIN_SOURCES = ("expert", "dagger:CHECKPOINT", "dart", "synthetic")
 
 
 @dataclass
@@ -57,6 +62,10 @@ class SourceEpisode:
 
 EpisodeSource = Callable[..., SourceEpisode]  # (entry: PlanEntry, seed: int, max_duration_s: float)
 DEFAULT_MAX_DURATION_S = 20.0  # expert successes take 4-11 s; failures run to the limit, so it sets their cost
+# the evaluation's time limit (the paper protocol's, scenarios/protocol/paper.json): DAgger's learner episodes and the
+# closed-loop validation run as long, so the states a learner drifts into before the limit are labelled and scored
+EVALUATION_MAX_DURATION_S = 90.0
+EPISODE_SOURCES = {"expert": "labeller", "dagger": "learner", "mix": "learner+labeller", "dart": "labeller+noise"}
 
 _POLICY_CACHE: dict[str, Any] = {}
 
@@ -104,19 +113,58 @@ def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_M
     return _record(policy, entry, seed, max_duration_s, labeller=None, source="expert")
 
 
+def episode_source(name: str) -> tuple[int, str]:
+    """(round, who acted) of a per-episode source: ``expert`` -> (0, "labeller"), ``dagger-3`` -> (3, "learner"),
+    ``mix-1`` -> (1, "learner+labeller"), ``dart-2`` -> (2, "labeller+noise").
+
+    Raises:
+        SourceError: a name of no known form.
+    """
+    head, _, index = str(name).partition("-")
+    if head in EPISODE_SOURCES and (index.isdigit() or (head == "expert" and not index)):
+        return int(index or 0), EPISODE_SOURCES[head]
+    raise SourceError(f"episode source {name!r} is none of expert, dagger-K, mix-K, dart-K")
+
+
 def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view",
-                  target: str = "standard") -> EpisodeSource:
-    """A DAgger source: the checkpoint's policy acts, the labeller labels each visited state; all attempts kept."""
+                  target: str = "standard", beta: float = 0.0) -> EpisodeSource:
+    """A DAgger source: the checkpoint's policy acts (each chunk the labeller's with probability ``beta``), the
+    labeller labels each visited state; all attempts kept."""
+    from scenarios.dataset.mixing import LabellerMixture, check_share
+
     name = labeller_name(hold, target)
+    beta = check_share(beta, "beta")
 
     def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
         learner = _cached_policy(f"vla:{checkpoint}")
         labeller = _cached_policy(name)
-        episode = _record(learner, entry, seed, max_duration_s, labeller=labeller, source=f"dagger-{round_index}")
+        actor = LabellerMixture(learner, labeller, beta, seed) if beta > 0 else learner
+        kind = "mix" if beta > 0 else "dagger"
+        episode = _record(actor, entry, seed, max_duration_s, labeller=labeller, source=f"{kind}-{round_index}")
         episode.keep = bool(episode.frames)
         return episode
 
     source.__name__ = f"dagger_round_{round_index}"
+    return source
+
+
+def dart_source(round_index: int = 1, sigma_mm: float = 1.0, sigma_deg: float = 0.5, hold: str = "view",
+                target: str = "standard") -> EpisodeSource:
+    """A DART source: the labeller acts with noise injected into its executed steps, its clean labels are
+    recorded; all attempts kept."""
+    from scenarios.dataset.mixing import NoisyActions
+
+    name = labeller_name(hold, target)
+    NoisyActions.check(sigma_mm, sigma_deg)
+
+    def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
+        labeller = _cached_policy(name)
+        actor = NoisyActions(labeller, sigma_mm, sigma_deg, seed)
+        episode = _record(actor, entry, seed, max_duration_s, labeller=labeller, source=f"dart-{round_index}")
+        episode.keep = bool(episode.frames)
+        return episode
+
+    source.__name__ = f"dart_round_{round_index}"
     return source
 
 
@@ -128,6 +176,9 @@ def _record(policy: Any, entry: PlanEntry, seed: int, max_duration_s: float, lab
     from twin.anatomy import make_subject
     from twin.world import process_world
 
+    refused = refuse_defect(entry)
+    if refused is not None:
+        return refused
     episode_spec = EpisodeSpec(task=entry.task, subject=entry.subject, seed=seed,
                                lying_position=entry.lying_position, start_direction=entry.start_direction,
                                body_type=None, max_duration_s=max_duration_s)
@@ -142,6 +193,23 @@ def _record(policy: Any, entry: PlanEntry, seed: int, max_duration_s: float, lab
     metrics = dict(getattr(result, "metrics", {}) or {})
     return SourceEpisode(frames=list(result.frames), success=bool(result.success),
                          body_type=_body_type(result, metrics), metrics=metrics, source=source)
+
+
+def refuse_defect(entry: PlanEntry) -> SourceEpisode | None:
+    """An empty, final attempt where the labeller's target view does not pass the task's criterion (no acceptable
+    pose found: a twin defect, ``forceu atlas``), so that no demonstration or DAgger label teaches it; None where it
+    passes (everywhere the atlas found an acceptable pose)."""
+    from twin.anatomy import make_subject
+    from twin.success_set import teacher_view
+
+    subject = make_subject(entry.subject)
+    view = teacher_view(subject, entry.task)
+    if view.ok:
+        return None
+    return SourceEpisode(frames=[], success=False, body_type=subject.body_type, retry=False,
+                         metrics={"stop_reason": "teacher_target_not_acceptable",
+                                  "error": f"subject {entry.subject} task {entry.task}: the labeller's target view "
+                                           f"fails the criterion (visible {view.visible_frac:.2f}); a twin defect"})
 
 
 def _body_type(result: Any, metrics: dict[str, Any]) -> str:
@@ -164,6 +232,14 @@ def _parse_options(text: str) -> dict[str, str]:
     return options
 
 
+def _number(options: dict[str, str], key: str, default, kind, what: str):
+    try:
+        return kind(options.get(key, default))
+    except ValueError:
+        raise SourceError(f"{what} option {key} must be {'an integer' if kind is int else 'a number'}, got "
+                          f"{options[key]!r}") from None
+
+
 def resolve_source(name: str) -> EpisodeSource:
     """Return the source callable a name denotes.
 
@@ -182,15 +258,19 @@ def resolve_source(name: str) -> EpisodeSource:
     if head == "dagger":
         path, _, query = rest.partition("?")
         options = _parse_options(query.replace("&", ","))
-        if not path or set(options) - {"round", *LABELLER_OPTIONS}:
+        if not path or set(options) - {"round", "beta", *LABELLER_OPTIONS}:
             raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or "
-                              "dagger:CHECKPOINT?round=K (&hold=RULE&target=TARGET)")
-        try:
-            round_index = int(options.get("round", 1))
-        except ValueError:
-            raise SourceError(f"DAgger round must be an integer, got {options['round']!r}") from None
-        return dagger_source(path, round_index, options.get("hold", "view"),
-                             options.get("target", "standard"))  # it refuses an unknown rule or target
+                              "dagger:CHECKPOINT?round=K (&beta=B&hold=RULE&target=TARGET)")
+        return dagger_source(path, _number(options, "round", 1, int, "DAgger source"), options.get("hold", "view"),
+                             options.get("target", "standard"),  # it refuses an unknown rule or target
+                             _number(options, "beta", 0.0, float, "DAgger source"))
+    if head.startswith("dart") and head[4:5] in ("", "?") and not rest:  # dart?round=K&sigma_mm=S&sigma_deg=A
+        options = _parse_options(head[5:].replace("&", ","))
+        if set(options) - {"round", "sigma_mm", "sigma_deg", *LABELLER_OPTIONS}:
+            raise SourceError(f"bad DART source {name!r}; write dart?round=K&sigma_mm=S&sigma_deg=A")
+        numbers = [_number(options, key, default, kind, "DART source")
+                   for key, default, kind in (("round", 1, int), ("sigma_mm", 1.0, float), ("sigma_deg", 0.5, float))]
+        return dart_source(*numbers, options.get("hold", "view"), options.get("target", "standard"))
     if head == "synthetic":
         from scenarios.dataset.synthetic import SyntheticSource
 

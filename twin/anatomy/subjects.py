@@ -129,6 +129,15 @@ def _build(subject_id: int, body_type: str, rng: np.random.Generator | None) -> 
     return Subject(subject_id, body_type, shape, tissue, fat, muscle, skin, modulus, params, anatomy)
 
 
+def subject_body_type(subject_id: int) -> str:
+    """The body type :func:`make_subject` gives subject ``subject_id`` (no override), without building it: the
+    pool's for ids 0-9, else drawn from the id (the first draw of the subject's generator)."""
+    subject_id = int(subject_id)
+    if subject_id < N_TRAINING_SUBJECTS:
+        return POOL_BODY_TYPES[subject_id]
+    return BODY_TYPES[int(np.random.default_rng([subject_id, 0xF0CE]).integers(len(BODY_TYPES)))]
+
+
 @lru_cache(maxsize=64)
 def make_subject(subject_id: int, body_type: str | None = None) -> Subject:
     """The subject with this id (deterministic; cached, treat it as read-only).

@@ -86,8 +86,13 @@ def test_bad_dagger_source_names_are_refused():
     from scenarios.dataset.errors import SourceError
     from scenarios.dataset.sources import resolve_source
 
-    for bad in ("dagger:", "dagger:x?round=two", "dagger:x?beta=1"):
+    for bad in ("dagger:", "dagger:x?round=two", "dagger:x?gamma=1", "dagger:x?beta=half"):
         with pytest.raises(SourceError, match="DAgger"):
+            resolve_source(bad)
+    with pytest.raises(SourceError, match=r"beta=1.5: .*\[0, 1\]"):
+        resolve_source("dagger:x?beta=1.5")
+    for bad in ("dart?sigma=1", "dart?round=x", "dart?sigma_mm=-1"):
+        with pytest.raises(SourceError, match="DART"):
             resolve_source(bad)
 
 
