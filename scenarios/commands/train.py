@@ -81,6 +81,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "and inference use it (vla.ema)")
 
 
+def _check_meta(folder: str) -> None:
+    """Refuse a --data folder whose meta files are damaged (DatasetError naming the first problem), before any
+    loader walks them."""
+    from scenarios.dataset.check import check_dataset_meta
+    from scenarios.dataset.errors import DatasetError
+
+    problems = check_dataset_meta(folder).problems
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise DatasetError(f"--data {folder!r}: {problems[0]}{more}; run forceu dataset check {folder}")
+
+
 def _check_args(args: argparse.Namespace) -> None:
     """Refuse bad values before any data is read or any step is trained."""
     from scenarios.commands.checks import check_output_dir
@@ -96,6 +108,7 @@ def _check_args(args: argparse.Namespace) -> None:
     for folder in args.data or ():
         if not Path(folder).is_dir():
             raise UsageError(f"--data {folder!r} is not a folder; give a LeRobot dataset written by forceu collect")
+        _check_meta(folder)
     if args.out is None and (not args.prepare_only or args.resume):
         raise UsageError("--out DIR is required: the run folder for checkpoints and the loss log (only "
                          "--prepare-only, which writes nothing but --encoders, runs without it)")

@@ -7,7 +7,6 @@ skipped for it (the unreadable file is the problem reported).
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -17,6 +16,8 @@ import pyarrow.parquet as pq
 from PIL import Image
 
 from scenarios.dataset import layout as L
+from scenarios.dataset import meta
+from scenarios.dataset.errors import DatasetError
 from scenarios.dataset.features import CODEBASE_V3, CODEBASE_V21, INDEX_FEATURES, arrow_type, frame_features
 from scenarios.dataset.stats import STAT_KEYS, numeric_stats
 
@@ -56,16 +57,27 @@ class _Checker:
     def problem(self, where: str, what: str) -> None:
         self.report.problems.append(f"{where}: {what}")
 
-    def run(self) -> CheckReport:
+    def _read(self, rel: str, reader):
+        """``reader(path)`` of a meta file, or None with its DatasetError reported as the file's problem."""
+        path = self.root / rel
+        try:
+            return reader(path)
+        except DatasetError as exc:
+            self.problem(rel, str(exc).removeprefix(f"{path}: "))
+            return None
+
+    def run(self, meta_only: bool = False) -> CheckReport:
         info = self.check_info()
-        self.check_manifest()
+        if not meta_only:
+            self.check_manifest()
         if info is None:
             return self.report
         v3 = info["codebase_version"] == CODEBASE_V3
         tasks = self.check_tasks_v3(info) if v3 else self.check_tasks_v21(info)
         episodes = self.check_episodes_v3(info, tasks) if v3 else self.check_episodes_v21(info, tasks)
-        if episodes is not None:
+        if episodes is not None and not meta_only:
             self.check_data(info, episodes, tasks)
+        self.numeric_complete = self.numeric_complete and not meta_only  # no data read: stats unmatched
         self.check_stats(info)
         return self.report
 
@@ -76,14 +88,16 @@ class _Checker:
             self.problem(L.INFO_PATH, f"missing; {self.root} is not a LeRobot dataset (or its collection was "
                          "interrupted: run the same forceu collect again)")
             return None
-        try:
-            info = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            self.problem(L.INFO_PATH, f"not valid JSON ({exc})")
+        info = self._read(L.INFO_PATH, meta.read_json_object)
+        if info is None:
             return None
         missing = [k for k in INFO_KEYS if k not in info]
         if missing:
             self.problem(L.INFO_PATH, f"lacks keys {missing}")
+            return None
+        problem = meta.features_problem(info["features"])
+        if problem is not None:  # every later check walks the features
+            self.problem(L.INFO_PATH, problem)
             return None
         if info["codebase_version"] not in (CODEBASE_V3, CODEBASE_V21):
             self.problem(L.INFO_PATH, f"codebase_version {info['codebase_version']!r}; valid: {CODEBASE_V3}, "
@@ -124,7 +138,17 @@ class _Checker:
         if not path.exists():
             self.problem(L.MANIFEST_PATH, "missing: no checksums to verify (not written by forceu collect?)")
             return
-        files = json.loads(path.read_text()).get("files", {})
+        manifest = self._read(L.MANIFEST_PATH, meta.read_json_object)
+        if manifest is None:  # every file would show as "not listed": the unreadable manifest is the problem
+            return
+        files = manifest.get("files", {})
+        bad = not isinstance(files, dict) or any(
+            not isinstance(w, dict) or not isinstance(w.get("bytes"), int) or not isinstance(w.get("sha256"), str)
+            for w in files.values())
+        if bad:
+            self.problem(L.MANIFEST_PATH, "'files' must map each path to {bytes, sha256}; rewrite it with "
+                         "forceu collect (the same command again)")
+            return
         for rel, want in files.items():
             p = self.root / rel
             if not p.exists():
@@ -168,7 +192,9 @@ class _Checker:
         if not (self.root / L.V21_TASKS_PATH).exists():
             self.problem(L.V21_TASKS_PATH, "missing")
             return None
-        rows = L.read_jsonl(self.root / L.V21_TASKS_PATH)
+        rows = self._read(L.V21_TASKS_PATH, meta.read_jsonl)
+        if rows is None:
+            return None
         return self._tasks(L.V21_TASKS_PATH, [r.get("task_index") for r in rows], [r.get("task") for r in rows],
                            info)
 
@@ -234,12 +260,17 @@ class _Checker:
         if not path.exists():
             self.problem(L.V21_EPISODES_PATH, "missing")
             return None
-        rows = L.read_jsonl(path)
-        if not self._episodes_common(L.V21_EPISODES_PATH, rows, info, tasks):
+        rows = self._read(L.V21_EPISODES_PATH, meta.read_jsonl)
+        if rows is None or not self._episodes_common(L.V21_EPISODES_PATH, rows, info, tasks):
             return None
         stats_path = self.root / L.V21_EPISODES_STATS_PATH
-        if not stats_path.exists() or len(L.read_jsonl(stats_path)) != len(rows):
-            self.problem(L.V21_EPISODES_STATS_PATH, f"missing or not one line per episode ({len(rows)})")
+        if not stats_path.exists():
+            self.problem(L.V21_EPISODES_STATS_PATH, f"missing; needs one line per episode ({len(rows)})")
+        else:
+            episode_stats = self._read(L.V21_EPISODES_STATS_PATH, meta.read_jsonl)
+            if episode_stats is not None and len(episode_stats) != len(rows):
+                self.problem(L.V21_EPISODES_STATS_PATH, f"{len(episode_stats)} lines, not one per episode "
+                             f"({len(rows)})")
         start = 0
         for r in rows:
             r["dataset_from_index"], r["dataset_to_index"] = start, start + r["length"]
@@ -345,7 +376,7 @@ class _Checker:
                 except Exception as exc:  # noqa: BLE001 - any decoder failure is the finding
                     self.problem(rel, f"row {row}: {name!r} is not a decodable image ({exc})")
                     continue
-                mode = {3: "RGB", 1: "L"}[c]
+                mode = meta.IMAGE_CHANNELS[c]
                 if img.size != (w, h) or img.mode != mode:
                     self.problem(rel, f"row {row}: {name!r} is {img.mode} {img.size[1]}x{img.size[0]}, info.json "
                                  f"says {mode} {h}x{w}")
@@ -356,18 +387,16 @@ class _Checker:
         if not path.exists():
             self.problem(L.STATS_PATH, "missing")
             return
-        try:
-            stats = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            self.problem(L.STATS_PATH, f"not valid JSON ({exc})")
+        stats = self._read(L.STATS_PATH, meta.read_json_object)
+        if stats is None:
             return
         for name, ft in info["features"].items():
             if name not in stats:
                 self.problem(L.STATS_PATH, f"no statistics of {name!r}")
                 continue
-            missing = [k for k in STAT_KEYS if k not in stats[name]]
-            if missing:
-                self.problem(L.STATS_PATH, f"{name!r} lacks {missing}")
+            problem = meta.stats_entry_problem(name, stats[name], STAT_KEYS)
+            if problem is not None:
+                self.problem(L.STATS_PATH, problem)
                 continue
             want = ft["shape"][-1] if ft["dtype"] == "image" else int(np.prod(ft["shape"]))
             if len(stats[name]["mean"]) != want:
@@ -435,3 +464,9 @@ def check_dataset(root: str | Path, decode: str = "ends") -> CheckReport:
     if decode not in DECODE_MODES:
         raise ValueError(f"unknown decode mode {decode!r}; valid: {', '.join(DECODE_MODES)}")
     return _Checker(Path(root), decode).run()
+
+
+def check_dataset_meta(root: str | Path) -> CheckReport:
+    """The meta-file checks of ``check_dataset`` alone (info, tasks, episodes, stats; no checksums, no data
+    files): what ``forceu train`` runs on each ``--data`` before reading it, in well under a second."""
+    return _Checker(Path(root), "none").run(meta_only=True)

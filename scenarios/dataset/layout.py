@@ -52,7 +52,10 @@ def write_jsonl(path: Path, rows: list[dict]) -> None:
 
 
 def read_jsonl(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """The objects of a JSON-lines file (DatasetError naming the line when one is not an object)."""
+    from scenarios.dataset.meta import read_jsonl as read_objects
+
+    return read_objects(path)
 
 
 def sha256_file(path) -> str:
