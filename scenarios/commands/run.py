@@ -9,8 +9,10 @@ direction (subject + task) mod 8 per pair).
 
 The controller defaults to the policy's own (``controller`` attribute of the classical scanners) or
 ``position``. ``--out DIR`` writes ``series.npz`` (every series), ``series.csv`` (the 15 Hz series),
-``metrics.json`` and ``force.png`` (the probe-axis force over time with the 3–8 N band and the set-point);
-with several episodes each goes to its own sub-folder ``DIR/task<T>-subject<S>/``.
+``metrics.json``, ``episode.json`` (the record a sweep stores per episode, ``scenarios.sweep.engine.episode_record``:
+policy, controller, seed, start direction, condition, code version, metrics, series) and ``force.png`` (the
+probe-axis force over time with the 3–8 N band and the set-point); with several episodes each goes to its own
+sub-folder ``DIR/task<T>-subject<S>/``.
 
 ``--force-setpoint`` is the episode's one set-point: the classical scanners (any policy whose constructor takes
 ``force_setpoint_n``) hold it and the metrics score against it. A set-point given in the policy name
@@ -35,7 +37,7 @@ from scenarios.policies.registry import default_controller, episode_setpoint, re
 from scenarios.protocol.model import MAX_SHIFT_M
 from twin import spec
 from twin.errors import UsageError
-from twin.io import json_safe
+from twin.io import atomic_write_json, json_safe
 from twin.tasks import TASKS, task_by_name
 
 MIN_DURATION_S, MAX_DURATION_S = 1.0 / spec.POLICY_HZ, 3600.0  # at least one policy step; the protocols' limit
@@ -125,8 +127,39 @@ def _check_args(args: argparse.Namespace, episodes: int) -> None:
                   file=sys.stderr)
 
 
-def write_outputs(result, out_dir: Path) -> list[Path]:
-    """Write series.npz, series.csv, metrics.json and force.png of an EpisodeResult; return the paths."""
+RUN_EPISODE_FN = "scenarios.commands.run:main"  # the episode function a forceu run record names
+
+
+def condition_name(episode) -> str:
+    """A condition name for an EpisodeSpec's patient conditions, as the protocols name theirs (``nominal``,
+    ``lying_higher``, ``deep_breathing``, ...; several joined by ``+``)."""
+    parts = [f"lying_{episode.lying_position}"] if episode.lying_position != "nominal" else []
+    parts += [f"{episode.breathing}_breathing"] if episode.breathing != "normal" else []
+    parts += [f"patient_shift_{episode.patient_shift_m:+g}m"] if episode.patient_shift_m else []
+    parts += [episode.fault] if episode.fault else []
+    return "+".join(parts) or "nominal"
+
+
+def episode_record(result, policy: str) -> dict[str, Any]:
+    """The record of a run's episode in a sweep's format: its plan (scenario ``forceu-run``), arm and metrics."""
+    from scenarios.protocol import EpisodePlan
+    from scenarios.sweep.engine import Arm, EpisodeJob
+    from scenarios.sweep.engine import episode_record as sweep_record
+
+    e, m = result.spec, result.metrics
+    plan = EpisodePlan(episode_id=f"t{e.task}-s{e.subject}-d{e.start_direction}-seed{e.seed}", scenario="forceu-run",
+                       task=e.task, subject=e.subject, body_type=m["body_type"], trial=0, seed=e.seed,
+                       start_direction=e.start_direction, condition=condition_name(e),
+                       lying_position=e.lying_position, breathing=e.breathing, patient_shift_m=e.patient_shift_m,
+                       max_duration_s=e.max_duration_s, force_setpoint_n=e.force_setpoint_n, fault=e.fault)
+    job = EpisodeJob(Arm(str(policy), m["controller"]), plan)
+    out = {"success": result.success, "metrics": m, "series": result.series}
+    return sweep_record(job, RUN_EPISODE_FN, out, m["wall_s"])
+
+
+def write_outputs(result, out_dir: Path, policy: str) -> list[Path]:
+    """Write series.npz, series.csv, metrics.json, episode.json (:func:`episode_record` of ``policy``, the name
+    the episode ran) and force.png of an EpisodeResult; return the paths."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -139,6 +172,7 @@ def write_outputs(result, out_dir: Path) -> list[Path]:
     table = np.column_stack([np.asarray(series[k], float) for k in cols])
     np.savetxt(out_dir / "series.csv", table, delimiter=",", header=",".join(cols), comments="", fmt="%.6g")
     (out_dir / "metrics.json").write_text(json.dumps(json_safe(result.metrics), indent=2))
+    atomic_write_json(out_dir / "episode.json", episode_record(result, policy), compact=True)  # as a sweep stores it
     fig, ax = plt.subplots(figsize=(9, 3.6), dpi=110)
     lo, hi = spec.FORCE_BAND_N
     ax.axhspan(lo, hi, color="tab:green", alpha=0.12, label=f"stable band {lo:g}-{hi:g} N")
@@ -163,7 +197,7 @@ def write_outputs(result, out_dir: Path) -> list[Path]:
     fig.tight_layout()
     fig.savefig(out_dir / "force.png")
     plt.close(fig)
-    return [out_dir / n for n in ("series.npz", "series.csv", "metrics.json", "force.png")]
+    return [out_dir / n for n in ("series.npz", "series.csv", "metrics.json", "episode.json", "force.png")]
 
 
 def _episode(args: argparse.Namespace, task_id: int, subject: int, setpoint_n: float):
@@ -190,7 +224,7 @@ def _run_one(job: tuple) -> dict[str, Any]:
     finally:
         spec.close_policy(policy)
     if out is not None:
-        write_outputs(result, Path(out))
+        write_outputs(result, Path(out), policy_name)
     return json_safe({"policy": policy_name, "start_direction": episode.start_direction, "seed": episode.seed,
                        **{k: result.metrics.get(k) for k in JSON_KEYS}, **result.metrics})
 
@@ -264,9 +298,9 @@ def main(args: argparse.Namespace) -> int:
                   f"{100 * m['force_in_band_frac']:.0f} %")
         print(f"protective stops {m['protective_stops']}, interventions {m['interventions'] or 'none'}", flush=True)
     if args.out:
-        write_outputs(result, Path(args.out))
+        write_outputs(result, Path(args.out), args.policy)
         if not args.json:
-            print(f"wrote {args.out}/series.npz, series.csv, metrics.json, force.png", file=sys.stderr)
+            print(f"wrote {args.out}/series.npz, series.csv, metrics.json, episode.json, force.png", file=sys.stderr)
         if args.video:
             print(f"wrote {args.video} ({subscribers[0].frames} frames at 15 fps)", file=sys.stderr)
     if guarded.failure is not None:

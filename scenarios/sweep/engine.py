@@ -204,20 +204,36 @@ def _round_series(series: dict[str, Any]) -> dict[str, list]:
     return out
 
 
+def _record_base(job: EpisodeJob, episode_fn: str) -> dict[str, Any]:
+    """What every record of ``job`` holds: format, key, arm, policy, controller, the plan, episode function, code."""
+    return {"format": RECORD_FORMAT, "key": job.key, "arm": job.arm.label, "policy": job.policy,
+            "controller": job.controller, "episode_id": job.plan.episode_id, "plan": job.plan.to_dict(),
+            "episode_fn": episode_fn, "code_version": code_version()}
+
+
+def episode_record(job: EpisodeJob, episode_fn: str, out: dict[str, Any], wall_s: float) -> dict[str, Any]:
+    """The record (``RECORD_FORMAT``) of one finished episode: what a sweep stores per (arm, episode) and
+    ``forceu run --out`` writes as episode.json.
+
+    Args:
+        job: the arm and the plan (policy, controller, seed, start direction, condition, ...).
+        episode_fn: ``module:function`` that ran it. out: its ``success``, ``metrics`` and ``series``.
+        wall_s: its wall time [s].
+    """
+    metrics = json_safe(dict(out.get("metrics") or {}))
+    series = _round_series({k: v for k, v in (out.get("series") or {}).items() if k in SERIES_KEYS})
+    return {**_record_base(job, episode_fn), "success": bool(out["success"]), "metrics": metrics,
+            "force": episode_force_stats(series, metrics), "series": series, "wall_s": float(wall_s)}
+
+
 def execute(job: EpisodeJob, fn: str | EpisodeFn) -> dict[str, Any]:
     """Run one episode and return its record (or an error record); never raises for an episode's exception."""
     t0 = time.perf_counter()
-    base = {"format": RECORD_FORMAT, "key": job.key, "arm": job.arm.label, "policy": job.policy,
-            "controller": job.controller, "episode_id": job.plan.episode_id, "plan": job.plan.to_dict(),
-            "episode_fn": episode_fn_name(fn), "code_version": code_version()}
+    base = _record_base(job, episode_fn_name(fn))
     try:
         _seed_globals(job.plan.seed)
         out = resolve_episode_fn(fn)(job)
-        metrics = json_safe(dict(out.get("metrics") or {}))
-        series = _round_series({k: v for k, v in (out.get("series") or {}).items() if k in SERIES_KEYS})
-        return {**base, "success": bool(out["success"]), "metrics": metrics,
-                "force": episode_force_stats(series, metrics), "series": series,
-                "wall_s": time.perf_counter() - t0}
+        return episode_record(job, base["episode_fn"], out, time.perf_counter() - t0)
     except Exception as exc:  # an episode's failure is data for the report, not the end of the sweep
         return {**base, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
                 "wall_s": time.perf_counter() - t0}

@@ -26,6 +26,33 @@ def test_run_json_and_out(tmp_path, capsys):
     png = Image.open(out / "force.png")
     assert png.size[0] > 600 and np.asarray(png).std() > 10  # a drawn figure, not a blank canvas
     assert json.loads((out / "metrics.json").read_text())["timesteps"] == record["timesteps"]
+    _assert_a_sweep_record(json.loads((out / "episode.json").read_text()), record)
+
+
+def _assert_a_sweep_record(episode, record):
+    """episode.json is what a sweep stores per episode: its keys, and this run's policy, seed, start, condition."""
+    from scenarios.protocol import EpisodePlan
+    from scenarios.sweep.engine import RECORD_FORMAT, Arm, EpisodeJob, execute
+
+    plan = EpisodePlan.from_dict(episode["plan"])
+    fake = execute(EpisodeJob(Arm("hybrid", "hybrid"), plan),
+                   lambda job: {"success": True, "metrics": {}, "series": {"t": [0.0]}})
+    assert episode.keys() == fake.keys() and episode["plan"].keys() == fake["plan"].keys()
+    assert episode["format"] == RECORD_FORMAT and episode["policy"] == "hybrid" and episode["controller"] == "hybrid"
+    assert (plan.task, plan.subject, plan.seed, plan.start_direction, plan.condition) == (1, 0, 0, 0, "nominal")
+    assert episode["code_version"] and episode["success"] is record["success"]
+    assert episode["metrics"]["timesteps"] == record["timesteps"] and len(episode["series"]["t"]) == len(
+        episode["series"]["normal_force"]) == record["timesteps"] + 1
+
+
+def test_a_run_names_its_condition_as_the_protocols_do():
+    from scenarios.commands.run import condition_name
+    from scenarios.runner.episode import EpisodeSpec
+
+    assert condition_name(EpisodeSpec(task=1, subject=0)) == "nominal"
+    assert condition_name(EpisodeSpec(task=1, subject=0, lying_position="higher")) == "lying_higher"
+    assert condition_name(EpisodeSpec(task=1, subject=0, breathing="deep", patient_shift_m=0.03)) == \
+        "deep_breathing+patient_shift_+0.03m"
 
 
 def test_run_several_episodes_and_controller_override(capsys):
