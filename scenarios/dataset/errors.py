@@ -1,7 +1,8 @@
-"""Errors raised at the dataset's boundaries (files, plans, episode sources)."""
+"""Errors raised at the dataset's boundaries: files, episode sources (and, from scenarios.protocol.collection, plans)."""
 
 from __future__ import annotations
 
+from scenarios.protocol.collection import PlanError  # noqa: F401 (the plan's error, raised there)
 from twin.errors import ForceuError
 
 
@@ -11,10 +12,6 @@ class DatasetError(ForceuError, RuntimeError):
 
 class FrameError(DatasetError):
     """A recorded frame that does not have the keys, shapes or dtypes of the dataset's features."""
-
-
-class PlanError(DatasetError):
-    """A collection plan that cannot be made or resumed (bad range, different plan in the same directory)."""
 
 
 class SourceError(DatasetError):

@@ -10,9 +10,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from scenarios.dataset.errors import PlanError
 from twin import spec
+from twin.errors import ForceuError
 from twin.tasks import TASKS
+
+
+class PlanError(ForceuError, RuntimeError):
+    """A collection plan that cannot be made or resumed (bad range, different plan in the same directory)."""
+
 
 PAPER_SUBJECTS = tuple(range(10))
 PAPER_TASKS = tuple(TASKS)

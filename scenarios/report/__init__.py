@@ -4,7 +4,7 @@
 * :mod:`~scenarios.report.plots` — the paper's figures (Fig. 4, Fig. 6 …) as PNGs.
 * :mod:`~scenarios.report.render` — the document model (sections, tables, images) → Markdown and HTML.
 * :mod:`~scenarios.report.document` — :func:`write_report`: report.md, report.html, metrics.json.
-* :mod:`~scenarios.report.provenance` — code version, machine, package versions.
+* provenance (code version, machine, package versions): :mod:`scenarios.provenance`, shared with the sweep's records.
 """
 
 from __future__ import annotations

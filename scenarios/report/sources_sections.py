@@ -17,7 +17,7 @@ import numpy as np
 from scenarios.protocol import Scenario
 from scenarios.protocol.model import training_pool
 from scenarios.report import plots
-from scenarios.report.provenance import code_version, machine, package_versions
+from scenarios.provenance import code_version, machine, package_versions
 from scenarios.report.render import Code, Image, Section, Video
 from scenarios.report.stats import body_type_of
 

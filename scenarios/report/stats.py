@@ -24,8 +24,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from scenarios.runner.log import force_statistics
-from twin.spec import POLICY_HZ, SOFT_FORCE_LIMIT_N
+from scenarios.runner.log import episode_force_stats  # noqa: F401 (the report's per-episode figures)
 
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 
@@ -51,44 +50,6 @@ def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, flo
 
 def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def episode_force_stats(series: dict[str, Any] | None, runner_metrics: dict[str, Any] | None = None,
-                        dt_s: float = 1.0 / POLICY_HZ) -> dict[str, Any]:
-    """Force statistics of one episode in contact, with the time-weighted sums that pool them exactly.
-
-    The runner's own metrics (``contact_s``, ``force_mean_n``, ``force_std_n``, ``force_in_band_frac``,
-    computed over its 500 Hz ticks in contact) are used when present (``source`` = ``runner``); otherwise the
-    15 Hz ``series`` (``normal_force`` [N], ``stage``) is summarised (``source`` = ``series``).
-
-    Args:
-        series: the episode's 15 Hz series.
-        runner_metrics: the runner's per-episode metrics.
-        dt_s: sample period of the series [s].
-
-    Returns:
-        ``contact_s``, ``mean_n``, ``std_n``, ``in_band_frac``, ``peak_n``, ``time_above_15n_s``, ``source`` and
-        the sums ``sum_ns`` = ∫F dt [N·s], ``sum_sq_n2s`` = ∫F² dt [N²·s], ``in_band_s`` over contact.
-    """
-    m = runner_metrics or {}
-    force = np.asarray((series or {}).get("normal_force", []), dtype=float)
-    if all(_number(m.get(k)) for k in ("contact_s", "force_mean_n", "force_std_n", "force_in_band_frac")):
-        source, w = "runner", float(m["contact_s"])
-        mean, std, frac = float(m["force_mean_n"]), float(m["force_std_n"]), float(m["force_in_band_frac"])
-    else:
-        stage = np.asarray((series or {}).get("stage", np.ones_like(force)), dtype=float)[: force.size]
-        summary = force_statistics(force[: stage.size], stage >= 0.5, dt_s)
-        source, w = "series", summary["contact_s"]
-        mean, std, frac = (summary[k] or 0.0 for k in ("mean_n", "std_n", "in_band_frac"))
-    peak = float(m["force_peak_n"]) if _number(m.get("force_peak_n")) else (float(force.max()) if force.size
-                                                                             else None)
-    above = float(m["time_above_15n_s"]) if _number(m.get("time_above_15n_s")) else \
-        float(np.count_nonzero(force > SOFT_FORCE_LIMIT_N) * dt_s)
-    return {
-        "source": source, "contact_s": w, "mean_n": mean if w > 0 else None, "std_n": std if w > 0 else None,
-        "in_band_frac": frac if w > 0 else None, "peak_n": peak, "time_above_15n_s": above,
-        "sum_ns": w * mean, "sum_sq_n2s": w * (std * std + mean * mean), "in_band_s": w * frac,
-    }
 
 
 def _mean(values: list[float]) -> float | None:

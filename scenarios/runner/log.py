@@ -17,6 +17,9 @@ Metric definitions (``EpisodeLog.metrics``):
   ``true_force_peak_after_stop_n``.
 * Policy: ``policy_calls``, ``policy_latency_ms`` (mean, median, p95, max of each ``infer``'s wall time less the
   time the host's other processes held the CPU, which is ``queued_total``: ``scenarios.runner.latency``).
+
+:func:`episode_force_stats` turns one episode's metrics (or, for older records, its 15 Hz series) into the force
+figures and sums that a sweep's record keeps and the report pools.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import abs_max_ratio
-from twin.spec import FORCE_BAND_N, HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
+from twin.spec import FORCE_BAND_N, HARD_FORCE_LIMIT_N, POLICY_HZ, SIM_DT, SOFT_FORCE_LIMIT_N
 
 SERIES_FLOAT_KEYS = ("t", "normal_force", "contact_force", "force_target", "visible_frac", "angle_err_rad",
                      "offset_err_m", "probe_x_m", "probe_y_m", "probe_z_m")
@@ -50,6 +53,48 @@ def force_statistics(force: np.ndarray, contact: np.ndarray, dt_s: float) -> dic
             "in_band_frac": float(np.mean((touching >= lo) & (touching <= hi))) if n else None,
             "peak_n": float(force.max()) if force.size else None,
             "time_above_15n_s": float(np.count_nonzero(force > SOFT_FORCE_LIMIT_N) * dt_s)}
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def episode_force_stats(series: dict[str, Any] | None, runner_metrics: dict[str, Any] | None = None,
+                        dt_s: float = 1.0 / POLICY_HZ) -> dict[str, Any]:
+    """Force statistics of one episode in contact, with the time-weighted sums that pool them exactly.
+
+    The runner's own metrics (``contact_s``, ``force_mean_n``, ``force_std_n``, ``force_in_band_frac``,
+    computed over its 500 Hz ticks in contact) are used when present (``source`` = ``runner``); otherwise the
+    15 Hz ``series`` (``normal_force`` [N], ``stage``) is summarised (``source`` = ``series``).
+
+    Args:
+        series: the episode's 15 Hz series.
+        runner_metrics: the runner's per-episode metrics.
+        dt_s: sample period of the series [s].
+
+    Returns:
+        ``contact_s``, ``mean_n``, ``std_n``, ``in_band_frac``, ``peak_n``, ``time_above_15n_s``, ``source`` and
+        the sums ``sum_ns`` = ∫F dt [N·s], ``sum_sq_n2s`` = ∫F² dt [N²·s], ``in_band_s`` over contact.
+    """
+    m = runner_metrics or {}
+    force = np.asarray((series or {}).get("normal_force", []), dtype=float)
+    if all(_finite(m.get(k)) for k in ("contact_s", "force_mean_n", "force_std_n", "force_in_band_frac")):
+        source, w = "runner", float(m["contact_s"])
+        mean, std, frac = float(m["force_mean_n"]), float(m["force_std_n"]), float(m["force_in_band_frac"])
+    else:
+        stage = np.asarray((series or {}).get("stage", np.ones_like(force)), dtype=float)[: force.size]
+        summary = force_statistics(force[: stage.size], stage >= 0.5, dt_s)
+        source, w = "series", summary["contact_s"]
+        mean, std, frac = (summary[k] or 0.0 for k in ("mean_n", "std_n", "in_band_frac"))
+    peak = float(m["force_peak_n"]) if _finite(m.get("force_peak_n")) else (float(force.max()) if force.size
+                                                                             else None)
+    above = float(m["time_above_15n_s"]) if _finite(m.get("time_above_15n_s")) else \
+        float(np.count_nonzero(force > SOFT_FORCE_LIMIT_N) * dt_s)
+    return {
+        "source": source, "contact_s": w, "mean_n": mean if w > 0 else None, "std_n": std if w > 0 else None,
+        "in_band_frac": frac if w > 0 else None, "peak_n": peak, "time_above_15n_s": above,
+        "sum_ns": w * mean, "sum_sq_n2s": w * (std * std + mean * mean), "in_band_s": w * frac,
+    }
 
 
 class EpisodeLog:

@@ -27,8 +27,8 @@ from typing import Any, Callable, Iterator
 
 from controllers import CONTROLLERS as _CONTROLLER_TABLE
 from scenarios.protocol import EpisodePlan, Scenario
-from scenarios.report.provenance import code_version
-from scenarios.report.stats import episode_force_stats
+from scenarios.provenance import code_version
+from scenarios.runner.log import episode_force_stats
 from scenarios.sweep.pool import map_jobs, progress_bar
 from scenarios.sweep.store import SweepError, SweepStore, canonical_episode_fn
 from twin.errors import ForceuError
