@@ -2,7 +2,7 @@
 
 import subprocess
 
-from scenarios.report.provenance import code_version, source_root
+from scenarios.provenance import code_version, source_root
 
 
 def _git(repo, *args):
@@ -12,7 +12,7 @@ def _git(repo, *args):
 
 def test_code_version_is_the_commit_of_the_checkout_holding_a_nested_module(tmp_path):
     repo = tmp_path / "checkout"
-    module = repo / "scenarios" / "report" / "provenance.py"  # two folders below the root, as in the project
+    module = repo / "scenarios" / "report" / "document.py"  # two folders below the root, as a report module
     module.parent.mkdir(parents=True)
     module.write_text("# a module\n")
     _git(tmp_path, "init", "-q", str(repo))
@@ -26,7 +26,7 @@ def test_code_version_is_the_commit_of_the_checkout_holding_a_nested_module(tmp_
 
 
 def test_code_version_without_a_checkout_names_the_package(tmp_path):
-    loose = tmp_path / "site-packages" / "scenarios" / "report" / "provenance.py"
+    loose = tmp_path / "site-packages" / "scenarios" / "provenance.py"
     loose.parent.mkdir(parents=True)
     loose.write_text("")
     assert source_root(loose) is None  # a temporary folder is in no checkout
