@@ -37,6 +37,22 @@ def check_gain(name: str, value: float, low: float, high: float = math.inf) -> f
     return value
 
 
+def local_pose(dx: float = 0.0, dy: float = 0.0, yaw: float = 0.0, fan: float = 0.0, rock: float = 0.0,
+               dz: float = 0.0) -> np.ndarray:
+    """Probe-frame offset: translate (dx, dy, dz), then rotate about z (yaw), x (fan) and y (rock) [m, rad]."""
+    def rot(axis: int, a: float) -> np.ndarray:
+        c, s = math.cos(a), math.sin(a)
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        R = np.eye(3)
+        R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+        return R
+
+    T = np.eye(4)
+    T[:3, 3] = (dx, dy, dz)
+    T[:3, :3] = rot(2, yaw) @ rot(0, fan) @ rot(1, rock)
+    return T
+
+
 class Reference(NamedTuple):
     """One tick of the smoothed trajectory.
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from controllers.base import local_pose
 from controllers.perception.classes import to_classes
 
 NEAR = np.array([0.012, math.radians(8.0), math.radians(10.0), 0.02, math.radians(8.0)])  # (sy, fan, yaw, sx, rock)
@@ -23,7 +24,6 @@ FAR = np.array([0.03, math.radians(25.0), math.radians(30.0), 0.04, math.radians
 def sample_poses(subject, task_id: int, n: int, rng: np.random.Generator, off_plane: float = 0.2,
                  light: float = 0.1) -> list[tuple[np.ndarray, float]]:
     """``n`` (T_torso_probe pressed, force [N]) pairs around the subject's and the atlas plane of a task."""
-    from controllers.scanners.base import local_pose
     from twin.anatomy import atlas_plane, standard_plane
     from twin.anatomy.planes import contact_onset, pose_at_force
 

@@ -9,11 +9,11 @@ admittance controllers, which regulate the force themselves, ignore that compone
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from controllers.base import local_pose  # noqa: F401 (the scanners' motion primitives use it)
 from controllers.scanners import keys as K
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, FORCE_SETPOINT_RANGE_N, POLICY_HZ, STATE, pose_exp, pose_log
 
@@ -48,22 +48,6 @@ def probe_pose(obs: dict[str, Any]) -> np.ndarray:
 def normal_force(obs: dict[str, Any]) -> float:
     """Probe-axis contact force from ``observation/force`` [N], positive when pressing."""
     return -float(np.asarray(obs[FORCE])[2])
-
-
-def local_pose(dx: float = 0.0, dy: float = 0.0, yaw: float = 0.0, fan: float = 0.0, rock: float = 0.0,
-               dz: float = 0.0) -> np.ndarray:
-    """Probe-frame offset: translate (dx, dy, dz), then rotate about z (yaw), x (fan) and y (rock) [m, rad]."""
-    def rot(axis: int, a: float) -> np.ndarray:
-        c, s = math.cos(a), math.sin(a)
-        i, j = [(1, 2), (2, 0), (0, 1)][axis]
-        R = np.eye(3)
-        R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-        return R
-
-    T = np.eye(4)
-    T[:3, 3] = (dx, dy, dz)
-    T[:3, :3] = rot(2, yaw) @ rot(0, fan) @ rot(1, rock)
-    return T
 
 
 def increments_towards(T_now: np.ndarray, T_goal: np.ndarray, horizon: int, speed_m_s: float,
