@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from controllers.scanners.labeller import HOLD_RULES, TARGETS
@@ -203,18 +204,23 @@ def main(args: argparse.Namespace) -> int:
     for k in range(len(state["rounds"]) + 1, args.rounds + 1):
         learner = _learner(run)
         print(f"dagger round {k}/{args.rounds}: learner {learner}", file=sys.stderr)
+        t0, c0 = time.perf_counter(), time.process_time()
         summary, shares = _collect_round(args, learner, k, subjects, weights)
         roots = [*args.data, *(str(p) for j in range(1, k + 1) for p in round_datasets(out, j))]
         next_run = out / f"train-{k}"
+        t1, c1 = time.perf_counter(), time.process_time()
         code, validation = _train(_train_argv(args, next_run, roots, args.steps, learner, learner), next_run)
         if code:
             return code
+        # this invocation's wall and CPU seconds (the CPU of this process only: collection workers > 1 not counted)
+        walls = {"collect": round(t1 - t0, 1), "train": round(time.perf_counter() - t1, 1),
+                 "collect_cpu": round(c1 - c0, 1), "train_cpu": round(time.process_time() - c1, 1)}
         state["rounds"].append({"round": k, "learner": str(learner), "data": [str(p) for p in round_datasets(out, k)],
                                 "episodes": summary.kept, "frames": summary.frames, "run": str(next_run),
                                 "trained_on": roots, "sources": aggregate_sources(roots), "plan_shares": shares,
                                 "beta": args.beta ** k if args.beta else 0.0,
                                 "learner_success_on_training_subjects": _success_share(out / f"round-{k}"),
-                                "validation": validation})
+                                "validation": validation, "wall_s": walls})
         state_path.write_text(json.dumps(state, indent=1) + "\n")
         print(f"dagger round {k}: {summary.kept} learner episodes ({summary.frames} frames), learner success on "
               f"them {state['rounds'][-1]['learner_success_on_training_subjects']:.0%}; validation "
