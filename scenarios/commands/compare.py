@@ -50,7 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
     parser.epilog = "Writes DIR/report.md, report.html, metrics.json, the PNGs and one record per episode."
     parser.add_argument("--protocol", default="quick", metavar="NAME|FILE",
-                        help="scenario: quick (default), paper, robustness, or a scenario JSON file")
+                        help="scenario: quick (default), paper, robustness, faults, population (45 held-out subjects), "
+                             "or a scenario JSON file")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
                         help="replace a protocol field (JSON value), e.g. --set trials_per_body_type=1 "
                              "--set 'tasks=[2,3]'; repeatable")

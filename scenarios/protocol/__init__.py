@@ -2,7 +2,8 @@
 
 Built-ins (each a function whose docstring has the sections Task, Randomizations, Success; defaults in the
 JSON file of the same name): ``paper`` (the paper's protocol), ``quick`` (the default main job), ``robustness``
-(lying positions, deep breathing, a patient shift), ``faults`` (sensor, policy and patient faults).
+(lying positions, deep breathing, a patient shift), ``faults`` (sensor, policy and patient faults), ``population``
+(45 held-out subjects, one trial per task each).
 ``get_scenario("quick", trials_per_body_type=1)`` rebuilds a
 scenario from its name and arguments; ``resolve_scenario`` also accepts the path of a JSON file.
 """
@@ -22,12 +23,13 @@ from scenarios.protocol.model import (
     load_scenario_file,
 )
 from scenarios.protocol.paper import paper
+from scenarios.protocol.population import population
 from scenarios.protocol.quick import quick
 from scenarios.protocol.robustness import robustness
 from twin.spec import UnknownNameError
 
 SCENARIOS: dict[str, Callable[..., Scenario]] = {"quick": quick, "paper": paper, "robustness": robustness,
-                                                 "faults": faults}
+                                                 "faults": faults, "population": population}
 
 
 def available_scenarios() -> list[str]:
@@ -54,7 +56,7 @@ def held_out_subject_ids() -> set[int]:
 
 def resolve_scenario(name_or_path: str, **overrides: Any) -> Scenario:
     """A built-in scenario name or the path of a scenario JSON file (``*.json``), with fields replaced."""
-    if name_or_path.endswith(".json") or Path(name_or_path).is_file():
+    if name_or_path.endswith(".json") or Path(name_or_path).exists():  # a folder: load_scenario_file says so
         scenario = load_scenario_file(name_or_path)
         return scenario.replace(**overrides) if overrides else scenario
     return get_scenario(name_or_path, **overrides)
@@ -62,4 +64,4 @@ def resolve_scenario(name_or_path: str, **overrides: Any) -> Scenario:
 
 __all__ = ["BREATHING_MODES", "Condition", "EpisodePlan", "SCENARIOS", "Scenario", "ScenarioError",
            "available_scenarios", "faults", "get_scenario", "held_out_subject_ids", "load_scenario_file", "paper",
-           "quick", "resolve_scenario", "robustness"]
+           "population", "quick", "resolve_scenario", "robustness"]

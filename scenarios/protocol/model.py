@@ -31,10 +31,10 @@ from twin.breathing import AMPLITUDES_M
 from twin.errors import ForceuError
 
 BREATHING_MODES = tuple(AMPLITUDES_M)  # none, normal, deep
-# subjects that train the shipped policies (0-9, the paper's ten; 20-49, the wider pool of
-# checkpoints/lines/forceu-vla+dagger-wide; 50-99, that of the pool-encoder line's later rounds); held-out protocols
-# never use them
-TRAINING_SUBJECTS = frozenset((*range(10), *range(20, 100)))
+# subjects that train policies (0-9, the paper's ten; 20-49, the wider pool of checkpoints/lines/forceu-vla+dagger-wide;
+# 50-99, that of the pool-encoder line's later rounds; 104-153, the new-subject rounds of docs/vla.md); held-out
+# protocols never use them (the pools: scenarios.protocol.pools)
+TRAINING_SUBJECTS = frozenset((*range(10), *range(20, 100), *range(104, 154)))
 
 
 def training_pool(dash: str = "-") -> str:
@@ -192,7 +192,7 @@ class Scenario:
         trials_per_body_type: trials per task and BMI class (the paper: 15).
         start_directions: approach directions cycled over the trials (``twin.spec.START_DIRECTIONS``).
         conditions: patient conditions cycled over the trials.
-        held_out: when true, the training subjects (``TRAINING_SUBJECTS``: 0-9, 20-99) are refused.
+        held_out: when true, the training subjects (``TRAINING_SUBJECTS``: 0-9, 20-99, 104-153) are refused.
         base_seed: first seed of the seed formula.
         max_duration_s: episode time limit [s]; None keeps the runner's default.
         force_setpoint_n: contact-force set-point [N]; None keeps the runner's default.
