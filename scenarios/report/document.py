@@ -16,6 +16,7 @@ import numpy as np
 
 from scenarios.protocol import Scenario
 from scenarios.report import plots
+from scenarios.report.failures import classify_failure, failures_section, view_summary
 from scenarios.report.faults_section import faults_section
 from scenarios.report.paper_sections import paper_sections
 from scenarios.report.render import Image, Section, Table, to_html, to_markdown
@@ -196,13 +197,14 @@ def write_report(out_dir: str | Path, arms: list[Arm] | None = None, force_task:
     fault_section, comparison_data["faults"] = faults_section(d.records, d.labels, d.conds, d.scenario.name)
     if fault_section is not None:
         comparisons.insert(0, fault_section)
-    sections = [_protocol_section(d), *_result_sections(d, tables, force_png), *comparisons, *videos_section(d),
-                provenance_section(d)]
+    failure_section, failures = failures_section(d.records, d.errors, d.labels)
+    sections = [_protocol_section(d), *_result_sections(d, tables, force_png), failure_section, *comparisons,
+                *videos_section(d), provenance_section(d)]
     title = f"forceu-twin comparison — protocol {d.scenario.name}"
     (d.root / "report.md").write_text(to_markdown(title, sections))
     (d.root / "report.html").write_text(to_html(title, sections, d.root))
     (d.root / "scenario.json").write_text(json.dumps(d.scenario.to_dict(), indent=2) + "\n")
-    data = _write_metrics_json(d, example_id, comparison_data)
+    data = _write_metrics_json(d, example_id, comparison_data, failures)
     return ReportFiles(d.root / "report.md", d.root / "report.html", d.root / "metrics.json", images, data)
 
 
@@ -296,13 +298,30 @@ def _protocol_section(d: SweepData) -> Section:
     return Section("Protocol", intro)
 
 
+def _ci_note(d: SweepData, grouping: str | None = None) -> str:
+    """Which interval each grouping's success figures use (``success_ci95_method`` of ``scenarios.report.stats``:
+    Wilson, or the cluster bootstrap over subjects where a subject has several episodes in the group)."""
+    m = d.metrics
+
+    def methods(groups: list[dict]) -> str:
+        return ", ".join(sorted({g.get("success_ci95_method", "wilson") for g in groups if g["n"]})) or "—"
+
+    where = {"per_task": ("per task", [m["per_task"][a][str(t)] for a in d.labels for t in d.tasks]),
+             "overall": ("overall", [m["overall"][a] for a in d.labels]),
+             "per_body_type": ("per BMI class", [s for a in d.labels for s in m["per_body_type"][a].values()]),
+             "per_condition": ("per condition", [s for a in d.labels for s in m["per_condition"][a].values()])}
+    keys = [grouping] if grouping else ["per_task", "overall"]
+    return "Intervals: " + "; ".join(f"{where[k][0]}: {methods(where[k][1])}" for k in keys) + \
+        " (`scenarios.report.clustered`: the cluster bootstrap resamples subjects, never narrower than Wilson)."
+
+
 def _result_sections(d: SweepData, t: Tables, force_png: str) -> list[Section]:
     task, labels, conds = d.task, d.labels, d.conds
     sections = [
         Section("Success rate per task (paper Fig. 4)", [
-            Image(FILES["success"], "Success rate per task and policy, Wilson 95% error bars"),
-            "Success rate [%] with its Wilson 95% interval; Average is the mean of the task rates (as the paper). "
-            "Best point estimate per column in bold.", t.success]),
+            Image(FILES["success"], "Success rate per task and policy, 95% error bars"),
+            "Success rate [%] with its 95% interval; Average is the mean of the task rates (as the paper). "
+            "Best point estimate per column in bold. " + _ci_note(d), t.success]),
         Section("Timesteps to success (paper Table 1)", [
             "Mean 15 Hz policy steps from the start to success, over successful episodes; Average is the mean "
             "of the task means (— where a task had no success). Lowest in bold. The same table drawn in the "
@@ -312,11 +331,13 @@ def _result_sections(d: SweepData, t: Tables, force_png: str) -> list[Section]:
             "Normal force while the probe touches the skin (stage 1), pooled over all episodes of each policy; "
             "per-episode values come from the runner's 500 Hz metrics (the 15 Hz series where a record lacks "
             "them). Peak: the largest and the median episode peak.", t.force]),
-        Section("Per BMI class", [Image(FILES["bmi"], "Success and timesteps per BMI class"), t.bmi]),
+        Section("Per BMI class", [Image(FILES["bmi"], "Success and timesteps per BMI class"), t.bmi,
+                                  _ci_note(d, "per_body_type")]),
     ]
     if len(conds) > 1:
         per_condition = d.metrics["per_condition"]
-        blocks = ["Success [%] and Wilson 95% interval under each patient condition of the protocol.",
+        blocks = ["Success [%] and 95% interval under each patient condition of the protocol. "
+                  + _ci_note(d, "per_condition"),
                   Table(["Policy", *conds], [[a, *(_rate_cell(per_condition[a][c]) for c in conds)]
                                             for a in labels])]
         shifted = _shift_note(d.scenario, d.records, labels)
@@ -332,19 +353,27 @@ def _result_sections(d: SweepData, t: Tables, force_png: str) -> list[Section]:
     return sections
 
 
-def _write_metrics_json(d: SweepData, example_id: str | None, comparisons: dict) -> dict:
+def _episode_entry(r: dict) -> dict:
+    """One episode in metrics.json; a failure with its class and what its view did (``scenarios.report.failures``)."""
+    entry = {"key": r["key"], "arm": r["arm"], "episode_id": r["episode_id"], "task": r["plan"]["task"],
+             "subject": r["plan"]["subject"], "body_type": body_type_of(r), "condition": r["plan"]["condition"],
+             "seed": r["plan"]["seed"], "success": r["success"], "timesteps": r["metrics"].get("timesteps")}
+    if not r["success"]:
+        entry.update(failure=classify_failure(r), view=view_summary(r.get("series") or {}))
+    return entry
+
+
+def _write_metrics_json(d: SweepData, example_id: str | None, comparisons: dict, failures: list[dict]) -> dict:
     records, privileges = d.records, arm_privileges(d)
-    episodes = [{"key": r["key"], "arm": r["arm"], "episode_id": r["episode_id"], "task": r["plan"]["task"],
-                 "subject": r["plan"]["subject"], "body_type": body_type_of(r), "condition": r["plan"]["condition"],
-                 "seed": r["plan"]["seed"], "success": r["success"], "timesteps": r["metrics"].get("timesteps")}
-                for r in records]
+    episodes = [_episode_entry(r) for r in records]
     data = {
         "format": REPORT_FORMAT, "scenario": d.scenario.to_dict(), "synthetic": _synthetic(d),
         "arms": [{**a.to_dict(), "label": label, "records": sum(r["arm"] == label for r in records),
                   "privileges": privileges[label]} for a, label in zip(d.arms, d.labels)],
         "expected_episodes": d.expected, "recorded_episodes": len(records), "complete": len(records) == d.expected,
         "errors": [{"key": e["key"], "error": e["error"]} for e in d.errors], "force_task": d.task,
-        "force_example_episode": example_id, "metrics": d.metrics, "comparisons": comparisons, "episodes": episodes,
+        "force_example_episode": example_id, "metrics": d.metrics, "comparisons": comparisons, "failures": failures,
+        "episodes": episodes,
         "provenance": d.prov}
     atomic_write_json(d.root / "metrics.json", data, compact=True)
     return json_safe(data)

@@ -13,6 +13,13 @@ episode rather than by overlapping intervals:
 * **force** — the mean difference of the per-episode peak force and of the per-episode fraction of contact time in
   3–8 N, with paired bootstrap intervals.
 
+Where the common episodes hold several of some subject (the paper protocol: 75 per subject; the population
+protocol: five), the episodes are not independent, and every figure resamples **subjects** instead
+(``scenarios.report.clustered``): the success difference's interval by the cluster bootstrap, its p by the
+subject-level sign-flip test (the exact McNemar test when each subject has one episode), the timesteps and force
+intervals by the cluster bootstrap. ``method`` says which (``episodes`` or ``subjects (k)``); the McNemar counts
+and p are kept either way.
+
 The bootstrap generator is seeded, so a report is reproducible bit for bit.
 """
 
@@ -23,8 +30,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-BOOTSTRAP_RESAMPLES = 2000
-BOOTSTRAP_SEED = 20261217
+from scenarios.report.clustered import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_ratio, cluster_sums,
+                                        is_clustered, percentile_interval, sign_flip_p, subject_of)
 
 # The paper (Wu et al., ACM MM 2026; ../shared/seed): Table 2 (ablation on π0.5, success per task 1–5 and average
 # [%]) and Table 1 (timesteps per task 1–5 and average), by the twin's preset names.
@@ -80,6 +87,9 @@ class PairedComparison(NamedTuple):
     timesteps_rel: Interval  # mean timesteps of a / of b − 1, over episodes both solved
     peak_force_n: Interval  # mean per-episode peak force difference [N]
     in_band_pts: Interval  # mean per-episode in-band fraction difference [points]
+    success_ci: Interval = Interval(None, None, None, 0)  # success_pts with its 95 % bootstrap interval
+    p_value: float | None = None  # the method's test: mcnemar_p (episodes) or the sign-flip test (subjects)
+    method: str = "episodes"  # "episodes", or "subjects (k)" when the episodes cluster on k subjects
 
 
 def mcnemar_exact(a_only: int, b_only: int) -> float | None:
@@ -116,8 +126,46 @@ def _in_band(record: dict) -> float | None:
     return None if value is None else float(value)
 
 
+def _pairs(ra: list[dict], rb: list[dict], value) -> tuple[np.ndarray, np.ndarray, list]:
+    """(a's values, b's values, subjects) over the common episodes where both have ``value(record)``."""
+    rows = [(value(x), value(y), subject_of(x)) for x, y in zip(ra, rb)]
+    rows = [r for r in rows if r[0] is not None and r[1] is not None]
+    return (np.array([r[0] for r in rows], float), np.array([r[1] for r in rows], float), [r[2] for r in rows])
+
+
+def _steps(record: dict) -> float | None:
+    value = record["metrics"].get("timesteps") if record["success"] else None
+    return float(value) if value else None
+
+
+def _cluster_interval(num: np.ndarray, den: np.ndarray, clusters: list, rng: np.random.Generator,
+                      offset: float = 0.0) -> Interval:
+    """Σ num / Σ den (+ offset) with its cluster-bootstrap percentile interval."""
+    if not num.size:
+        return Interval(None, None, None, 0)
+    low, high = percentile_interval(bootstrap_ratio(num, den, clusters, rng))
+    return Interval(float(num.sum() / den.sum()) + offset, None if low is None else low + offset,
+                    None if high is None else high + offset, int(num.size))
+
+
+def _by_subjects(ra: list[dict], rb: list[dict], sa: np.ndarray, sb: np.ndarray, clusters: list,
+                 rng: np.random.Generator) -> tuple[Interval, Interval, Interval, Interval, float | None]:
+    """The paired figures resampling subjects: timesteps, peak, in-band, success (with the sign-flip p)."""
+    ta, tb, ct = _pairs(ra, rb, _steps)
+    pa, pb, cp = _pairs(ra, rb, _peak)
+    ba, bb, cb = _pairs(ra, rb, _in_band)
+    steps = _cluster_interval(ta, tb, ct, rng, offset=-1.0)
+    peak = _cluster_interval(pa - pb, np.ones_like(pa), cp, rng)
+    band = _cluster_interval(100.0 * (ba - bb), np.ones_like(ba), cb, rng)
+    diff = 100.0 * (sa.astype(float) - sb.astype(float))
+    success = _cluster_interval(diff, np.ones_like(diff), clusters, rng)
+    p = sign_flip_p(cluster_sums(sa.astype(float) - sb.astype(float), clusters).tolist())
+    return steps, peak, band, success, p
+
+
 def compare_pair(records: list[dict], a: str, b: str) -> PairedComparison:
-    """Arm ``a`` against arm ``b`` over the episodes (``episode_id``) both recorded."""
+    """Arm ``a`` against arm ``b`` over the episodes (``episode_id``) both recorded; by subjects where the episodes
+    cluster on two or more subjects with several episodes (see the module docstring), else by episodes."""
     by_arm: dict[str, dict[str, dict]] = {a: {}, b: {}}
     for r in records:
         if r["arm"] in by_arm:
@@ -126,25 +174,28 @@ def compare_pair(records: list[dict], a: str, b: str) -> PairedComparison:
     ra, rb = [by_arm[a][e] for e in common], [by_arm[b][e] for e in common]
     sa = np.array([bool(r["success"]) for r in ra])
     sb = np.array([bool(r["success"]) for r in rb])
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    both = [(x["metrics"]["timesteps"], y["metrics"]["timesteps"]) for x, y in zip(ra, rb)
-            if x["success"] and y["success"] and x["metrics"].get("timesteps") and y["metrics"].get("timesteps")]
-    ta, tb = (np.array([p[i] for p in both], float) for i in (0, 1))
-    steps = _bootstrap(lambda x, y: x.mean() / y.mean() - 1.0, (ta, tb), rng)
-    peaks = [(_peak(x), _peak(y)) for x, y in zip(ra, rb) if _peak(x) is not None and _peak(y) is not None]
-    pa, pb = (np.array([p[i] for p in peaks], float) for i in (0, 1))
-    peak = _bootstrap(lambda x, y: float(np.mean(x - y)), (pa, pb), rng)
-    bands = [(_in_band(x), _in_band(y)) for x, y in zip(ra, rb) if _in_band(x) is not None and _in_band(y) is not None]
-    ba, bb = (100.0 * np.array([p[i] for p in bands], float) for i in (0, 1))
-    band = _bootstrap(lambda x, y: float(np.mean(x - y)), (ba, bb), rng)
     a_only, b_only = int(np.sum(sa & ~sb)), int(np.sum(~sa & sb))
-    return PairedComparison(a, b, len(common), 100.0 * float(sa.mean() - sb.mean()) if common else None, a_only,
-                            b_only, mcnemar_exact(a_only, b_only), steps, peak, band)
+    pts = 100.0 * float(sa.mean() - sb.mean()) if common else None
+    mcnemar = mcnemar_exact(a_only, b_only)
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    clusters = [subject_of(r) for r in ra]
+    if is_clustered(clusters) and len(set(clusters)) >= 2:
+        steps, peak, band, success, p = _by_subjects(ra, rb, sa, sb, clusters, rng)
+        return PairedComparison(a, b, len(common), pts, a_only, b_only, mcnemar, steps, peak, band, success, p,
+                                f"subjects ({len(set(clusters))})")
+    ta, tb, _ = _pairs(ra, rb, _steps)
+    steps = _bootstrap(lambda x, y: x.mean() / y.mean() - 1.0, (ta, tb), rng)
+    pa, pb, _ = _pairs(ra, rb, _peak)
+    peak = _bootstrap(lambda x, y: float(np.mean(x - y)), (pa, pb), rng)
+    ba, bb, _ = _pairs(ra, rb, _in_band)
+    band = _bootstrap(lambda x, y: float(np.mean(x - y)), (100.0 * ba, 100.0 * bb), rng)
+    success = _bootstrap(lambda x, y: float(np.mean(x - y)), (100.0 * sa, 100.0 * sb), rng)
+    return PairedComparison(a, b, len(common), pts, a_only, b_only, mcnemar, steps, peak, band, success, mcnemar)
 
 
 def as_dict(c: PairedComparison) -> dict[str, Any]:
     """A comparison as JSON-ready nested dicts."""
     out = c._asdict()
-    for key in ("timesteps_rel", "peak_force_n", "in_band_pts"):
+    for key in ("timesteps_rel", "peak_force_n", "in_band_pts", "success_ci"):
         out[key] = getattr(c, key)._asdict()
     return out

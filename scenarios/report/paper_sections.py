@@ -66,16 +66,21 @@ def reference_arm(labels: list[str], presets: dict[str, str | None], reference: 
 def paired_section(records: list[dict], labels: list[str], ref: str) -> tuple[Section, list]:
     """Every arm against the reference arm ``ref`` (a report label, ``reference_arm``), episode by episode."""
     comparisons = [compare_pair(records, a, ref) for a in labels if a != ref]
-    rows = [[c.a, str(c.episodes), _fmt(c.success_pts, "+.1f"), f"{c.a_only} / {c.b_only}",
-             _fmt(c.mcnemar_p, ".3g"), _interval(c.timesteps_rel, "+.1f", 100.0), _interval(c.peak_force_n, "+.1f"),
+    rows = [[c.a, str(c.episodes), _interval(c.success_ci, "+.1f"), f"{c.a_only} / {c.b_only}",
+             _fmt(c.p_value, ".3g"), _fmt(c.mcnemar_p, ".3g") if c.method != "episodes" else "(same)", c.method,
+             _interval(c.timesteps_rel, "+.1f", 100.0), _interval(c.peak_force_n, "+.1f"),
              _interval(c.in_band_pts, "+.1f")] for c in comparisons]
-    table = Table(["Arm", "common episodes", "success − ref [pts]", "only arm / only ref solved",
-                   "McNemar p (exact)", "timesteps vs ref [%, 95% CI]", "peak force − ref [N, 95% CI]",
-                   "in 3–8 N − ref [pts, 95% CI]"], rows)
+    table = Table(["Arm", "common episodes", "success − ref [pts, 95% CI]", "only arm / only ref solved", "p",
+                   "McNemar p (episodes)", "resampled", "timesteps vs ref [%, 95% CI]",
+                   "peak force − ref [N, 95% CI]", "in 3–8 N − ref [pts, 95% CI]"], rows)
     return Section(f"Paired comparisons (against {ref})", [
-        "Every arm ran the same episodes, so each is compared with the reference episode by episode: success by "
-        "the exact McNemar test on the discordant episodes, timesteps over the episodes both solved and force "
-        "per episode with paired bootstrap 95% intervals (2000 resamples, seeded).", table]), comparisons
+        "Every arm ran the same episodes, so each is compared with the reference episode by episode. Column "
+        "*resampled* says how: `episodes` (each subject has one episode) — success by the exact McNemar test on "
+        "the discordant episodes, intervals by the paired bootstrap over episodes; `subjects (k)` (the episodes "
+        "cluster on k subjects) — success by the subject-level sign-flip test (whose smallest p is 2^(1−k)), "
+        "every interval by the cluster bootstrap over subjects, the episode-level McNemar p beside it for "
+        "reference (it treats a subject's episodes as independent). Timesteps over the episodes both solved, "
+        "force per episode; 2000 resamples, seeded (`scenarios.report.clustered`).", table]), comparisons
 
 
 def ablation_section(d, presets: dict[str, str | None]) -> Section | None:
@@ -138,8 +143,9 @@ def claims_section(records: list[dict], labels: list[str], presets: dict[str, st
         for arm in by_preset[arm_p]:
             c: PairedComparison = compare_pair(records, arm, by_preset[base_p][0])
             if what == "success_pts":
-                est, shown, verdict = c.success_pts, f"{_fmt(c.success_pts, '+.1f')} pts (McNemar p "\
-                    f"{_fmt(c.mcnemar_p, '.3g')})", _verdict(c.success_pts, paper, c.mcnemar_p)
+                test = "McNemar" if c.method == "episodes" else f"sign-flip over {c.method}"
+                est, shown, verdict = c.success_pts, f"{_fmt(c.success_pts, '+.1f')} pts ({test} p "\
+                    f"{_fmt(c.p_value, '.3g')})", _verdict(c.success_pts, paper, c.p_value)
             else:
                 est, shown = c.timesteps_rel.value, _interval(c.timesteps_rel, "+.1f", 100.0) + " %"
                 verdict = _verdict(est, paper, None, c.timesteps_rel)
@@ -152,7 +158,8 @@ def claims_section(records: list[dict], labels: list[str], presets: dict[str, st
         return None, out
     return Section("The paper's claims in the twin", [
         "Each claim of the paper that this sweep's arms can test, with the twin's paired estimate (95% interval or "
-        "exact McNemar p) and whether it is reproduced (same sign and significant at 5%). A claim has a row for "
+        "the p of the paired test, resampling subjects where the episodes cluster on them: see the paired "
+        "comparisons) and whether it is reproduced (same sign and significant at 5%). A claim has a row for "
         "every arm of its preset; the paper's claims compare models trained alike, so read the rows whose arms "
         "share a recipe.",
         Table(["Claim", "arms", "twin", "verdict"], rows)]), out

@@ -55,7 +55,8 @@ def _grouped_bars(ax, groups: list[str], arms: list[str], values, lows, highs, c
 
 
 def plot_success_per_task(path: Path, metrics: dict, arms: list[str], tasks: list[int]) -> Path:
-    """Grouped bars of the success rate per task (+ average) with Wilson 95% error bars (paper Fig. 4)."""
+    """Grouped bars of the success rate per task (+ average) with 95% error bars (paper Fig. 4; each group's
+    ``success_ci95``: Wilson, or resampling subjects where they have several episodes)."""
     plt = _plt()
     groups = [f"Task{t}" for t in tasks] + ["Average"]
     values, lows, highs = [], [], []
@@ -72,7 +73,7 @@ def plot_success_per_task(path: Path, metrics: dict, arms: list[str], tasks: lis
     _grouped_bars(ax, groups, arms, values, lows, highs, arm_colors(arms), percent=True)
     ax.set_ylim(0, 112)
     ax.set_ylabel("success rate [%]")
-    ax.set_title("Success rate per task (error bars: Wilson 95% interval)", fontsize=10)
+    ax.set_title("Success rate per task (error bars: 95% interval; Average: the overall one)", fontsize=10)
     ax.legend(fontsize=7.5, ncol=min(len(arms), 5), loc="upper center", bbox_to_anchor=(0.5, -0.1), frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
@@ -192,7 +193,7 @@ def plot_force_profiles(path: Path, task: int, example: dict[str, dict], aligned
 
 
 def plot_per_bmi(path: Path, metrics: dict, arms: list[str], body_types: list[str]) -> Path:
-    """Success rate (Wilson 95%) and timesteps (mean +- std) per BMI class and policy."""
+    """Success rate (its ``success_ci95``) and timesteps (mean +- std) per BMI class and policy."""
     plt = _plt()
     colors = arm_colors(arms)
     legend_rows = -(-len(arms) // 5)
@@ -213,7 +214,7 @@ def plot_per_bmi(path: Path, metrics: dict, arms: list[str], body_types: list[st
     _grouped_bars(ax_s, list(body_types), arms, rates, lows, highs, colors, percent=True)
     ax_s.set_ylim(0, 112)
     ax_s.set_ylabel("success rate [%]")
-    ax_s.set_title("Success per BMI class (Wilson 95%)", fontsize=9)
+    ax_s.set_title("Success per BMI class (95% interval)", fontsize=9)
     _grouped_bars(ax_t, list(body_types), arms, steps, steps_lo, steps_hi, colors, percent=False)
     ax_t.set_ylabel(f"timesteps to success ({POLICY_HZ} Hz)")
     ax_t.set_title("Timesteps per BMI class (mean +- std, successes)", fontsize=9)

@@ -3,7 +3,10 @@
 Definitions (the same for every policy):
 
 * **success rate** — successes / episodes, with the Wilson score 95% interval (z = 1.96), which stays inside
-  [0, 1] and keeps its coverage at the small counts and the 0% / 100% rates a 45-trial protocol produces.
+  [0, 1] and keeps its coverage at the small counts and the 0% / 100% rates a 45-trial protocol produces —
+  where no subject has two episodes in the group. Where some subject has several (the paper protocol's three
+  subjects, the population protocol's five tasks per subject), the interval resamples subjects (cluster bootstrap,
+  ``scenarios.report.clustered``), never narrower than Wilson; ``success_ci95_method`` says which.
 * **timesteps** — 15 Hz policy steps to success (the paper's Table 1), over the successful episodes only.
 * **force profile in contact** — the normal force (FT reading along the probe axis) while the probe touches
   the skin (stage 1): mean and standard deviation pooled exactly over all the group's contact time, fraction
@@ -24,6 +27,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from scenarios.report.clustered import subject_of, success_interval
 from scenarios.runner.log import episode_force_stats  # noqa: F401 (the report's per-episode figures)
 
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
@@ -60,7 +64,8 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Success, timesteps, force and safety of a group of episode records (see the module docstring)."""
     n = len(records)
     successes = sum(1 for r in records if r["success"])
-    lo, hi = wilson_interval(successes, n)
+    (lo, hi), ci_method = success_interval([bool(r["success"]) for r in records], [subject_of(r) for r in records],
+                                           wilson_interval(successes, n))
     steps = [float(r["metrics"]["timesteps"]) for r in records
              if r["success"] and isinstance(r["metrics"].get("timesteps"), (int, float))]
     forces = [r["force"] for r in records]
@@ -83,7 +88,7 @@ def group_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
             interventions[str(kind)] += int(count)
     return {
         "n": n, "successes": successes, "success_rate": successes / n if n else None,
-        "success_ci95": [lo, hi],
+        "success_ci95": [lo, hi], "success_ci95_method": ci_method,
         "timesteps": {"n": len(steps), "mean": _mean(steps), "std": float(np.std(steps)) if steps else None,
                       "median": float(np.median(steps)) if steps else None},
         "force": {"contact_s": contact_s, "mean_n": mean, "std_n": std,

@@ -36,7 +36,13 @@ from twin.io import json_safe, load_attr
 from twin.spec import UnknownNameError, close_policy
 
 CONTROLLERS = tuple(_CONTROLLER_TABLE)  # the names of controllers.CONTROLLERS, in its order
-SERIES_KEYS = ("t", "normal_force", "stage")
+# the 15 Hz series a record keeps: time, force and contact, and the terms of the success rule (the view's plane
+# distance, angle and visible fraction, whether it is acceptable, whether the force is in 3-8 N), rounded to
+# well under their tolerances (0.1 mm, 1 mrad, 0.1 %) so that a record stays small; flags as integers
+SERIES_KEYS = ("t", "normal_force", "stage", "plane_ok", "in_band", "visible_frac", "angle_err_rad",
+               "offset_err_m")
+SERIES_DECIMALS = {"visible_frac": 3, "angle_err_rad": 3}  # others: 4 decimals
+SERIES_INT_KEYS = ("stage", "plane_ok", "in_band")
 RECORD_FORMAT = "forceu-episode/1"
 DEFAULT_EPISODE_FN = "scenarios.sweep:run_twin_episode"
 
@@ -200,7 +206,8 @@ def _round_series(series: dict[str, Any]) -> dict[str, list]:
     out = {}
     for key, values in series.items():
         arr = np.asarray(values)
-        out[key] = arr.astype(int).tolist() if key == "stage" else np.round(arr.astype(float), 4).tolist()
+        out[key] = arr.astype(int).tolist() if key in SERIES_INT_KEYS else \
+            np.round(arr.astype(float), SERIES_DECIMALS.get(key, 4)).tolist()
     return out
 
 
@@ -360,12 +367,17 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
         _check_fingerprints(out_dir, manifest, arms)
         run_entry = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version(),
                      "backend": backend, "address": address, "workers": workers, "argv": argv, "ran": 0,
-                     "errors": 0, "interrupted": False, "finished": None}
+                     "errors": 0, "interrupted": True, "finished": None}  # interrupted until it finishes: a kill
         manifest["runs"].append(run_entry)
         store.write_manifest(manifest)
         jobs = make_jobs(scenario, arms, options)
+
+        def count(progress_so_far: SweepSummary) -> None:  # the manifest keeps the true count through a kill -9
+            run_entry.update(ran=len(progress_so_far.ran), errors=len(progress_so_far.errors))
+            store.write_manifest(manifest)
+
         summary = _run_jobs(store, jobs, {a.slug for a in arms}, episode_fn,
-                            dict(workers=workers, backend=backend, address=address), progress)
+                            dict(workers=workers, backend=backend, address=address), progress, on_record=count)
         summary.wall_s = time.perf_counter() - t0
         run_entry.update(ran=len(summary.ran), errors=len(summary.errors), interrupted=summary.interrupted,
                          finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"), wall_s=round(summary.wall_s, 3))
@@ -376,8 +388,10 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
 
 
 def _run_jobs(store: SweepStore, jobs: list[EpisodeJob], slugs: set[str], episode_fn: str | EpisodeFn,
-              pool: dict[str, Any], progress: bool) -> SweepSummary:
-    """Run the jobs not yet recorded, writing each record (or error) as it arrives; Ctrl-C stops early."""
+              pool: dict[str, Any], progress: bool, on_record: Callable[[SweepSummary], None] | None = None
+              ) -> SweepSummary:
+    """Run the jobs not yet recorded, writing each record (or error) as it arrives, then calling
+    ``on_record(summary)``; Ctrl-C stops early."""
     done = {k for k in store.done_keys() if k.split("/", 1)[0] in slugs}
     todo = [j for j in jobs if j.key not in done]
     summary = SweepSummary(total=len(jobs), already_done=len(jobs) - len(todo))
@@ -392,6 +406,8 @@ def _run_jobs(store: SweepStore, jobs: list[EpisodeJob], slugs: set[str], episod
                 store.write_record(record)
                 summary.ran.append(record["key"])
                 summary.successes += bool(record["success"])
+            if on_record is not None:
+                on_record(summary)
             if bar is not None:
                 bar.set_postfix_str(f"successes {summary.successes}/{summary.already_done + len(summary.ran)}"
                                     + (f", errors {len(summary.errors)}" if summary.errors else ""), refresh=False)
