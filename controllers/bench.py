@@ -145,7 +145,7 @@ def _summary(us: np.ndarray) -> dict:
 def qp_tick_setup(seed: int = 0):
     """(tick, kinematics, states, controller, generator) of the QP admittance tick benchmark: 64 random
     configurations near HOME with random force readings, ``tick()`` computing the next one's command. Shared by
-    :func:`qp_tick_us` and the instruction counts of ``twin.bench`` (phase ``qp``)."""
+    :func:`qp_tick_us` and the instruction counts of ``controllers.callgrind`` (phase ``qp``)."""
     from controllers.admittance import AdmittanceController
     from twin.kinematics import HOME_Q, RobotKinematics
 
