@@ -1,6 +1,6 @@
 """The safety supervisor's force barrier, as geometry: how hard the probe presses, in which direction, and the
 smallest change of a joint command that meets the barrier's and the workspace's bounds on the probe's linear
-velocity (``controllers.safety`` steps 3 and 4).
+velocity, and the directions in which the probe would leave its workspace (``controllers.safety`` steps 3 and 4).
 """
 
 from __future__ import annotations
@@ -23,6 +23,22 @@ def push_direction(state, T_base_probe: np.ndarray) -> np.ndarray:
     f = -(T_base_probe[:3, :3] @ np.asarray(state.wrench[:3], dtype=float))
     n = float(np.linalg.norm(f))
     return f / n if n > 1e-9 else T_base_probe[:3, 2].copy()
+
+
+def outward_directions(p_next: np.ndarray, workspace, shoulder_height_m: float, reach_m: float) -> list[np.ndarray]:
+    """Unit directions (base_link) in which ``p_next`` leaves the ``workspace`` box (lower, upper; or None) or the
+    sphere of radius ``reach_m`` about the shoulder (``shoulder_height_m`` above the base)."""
+    out = []
+    if workspace is not None:
+        for i in range(3):
+            if p_next[i] > workspace.upper[i]:
+                out.append(np.eye(3)[i])
+            elif p_next[i] < workspace.lower[i]:
+                out.append(-np.eye(3)[i])
+    r = p_next - np.array([0.0, 0.0, shoulder_height_m])
+    if float(np.linalg.norm(r)) > reach_m:
+        out.append(r / np.linalg.norm(r))
+    return out
 
 
 def half_space_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float]) -> np.ndarray:

@@ -9,8 +9,9 @@ held between samples. So, with a probability too small to matter:
   clipped axis (``ft_saturated``).
 
 It also gives the probe-axis force's rate of rise between the last two samples (10 ms; the sensor's noise makes
-that about 14 N/s rms), with which the supervisor stops early when the
-body pushes back faster than any scan does (a cough). The supervisor answers a fault like a breach of the hard
+that about 14 N/s rms) and that rate's noise, and says when a reading is a new sample (``fresh``): the supervisor
+stops early at a new sample when the force rises faster than that noise and the probe's own motion explain (the
+body pushing back, a cough). The supervisor answers a fault like a breach of the hard
 force limit: a protective stop and a retract along the
 probe axis, which needs no force reading. A noise-free simulated sensor would trip the stale check: the monitor is
 made for the twin's noisy FT 300-S model; the checks arm only once the reading has changed ten times (a live sensor:
@@ -49,6 +50,7 @@ class FTMonitor:
         self._tick = 0
         self._changes = 0  # new readings seen; ``LIVE_AFTER_CHANGES`` of them make a live, noisy sensor
         self._abs_diff = NOMINAL_ABS_DIFF_N  # running mean of |ΔF| between samples [N]
+        self.fresh = False  # this tick's reading is a new 100 Hz sample (read by the supervisor's force_rate check)
 
     def force_rate_n_per_s(self) -> float:
         """How fast the probe-axis force (−Fz) rose over the last samples [N/s] (0 until there are enough)."""
@@ -70,12 +72,14 @@ class FTMonitor:
         On Python floats: the checks are comparisons and counts, so they decide exactly as numpy's element-wise
         forms would, at a tenth of the per-call cost of six-element arrays (the check runs every 500 Hz tick)."""
         w = np.asarray(wrench, dtype=float).tolist()
+        self.fresh = False
         if self._changes >= LIVE_AFTER_CHANGES and not any(x != 0.0 for x in w):
             return "ft_zero"
         self._tick += 1
         last = self._last
         fz = w[2]
-        if last is None or fz != last[2]:  # a new 100 Hz sample (the reading is held in between)
+        self.fresh = last is None or fz != last[2]
+        if self.fresh:  # a new 100 Hz sample (the reading is held in between)
             if self._samples:
                 step = min(abs(-fz - self._samples[-1][1]), 3.0 * self._abs_diff)
                 self._abs_diff += (step - self._abs_diff) / NOISE_SAMPLES

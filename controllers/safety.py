@@ -5,21 +5,28 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 1. **Protective stop** (``protective_stop``): the FT force's magnitude (all three axes: on a tilted contact the
    probe axis sees only part of it) reaches the hard limit (25 N), or the reading is one a
    real sensor cannot produce (``controllers.ft_monitor``: zeroed, stale or a saturated axis; counted as
-   ``ft_zero``, ``ft_stale``, ``ft_saturated``), or the force rises faster than 150 N/s (or 8 standard deviations
-   of the rate's measured noise, if more) above 6 N, plus what the probe's own advance into the tissue over the
-   last 20 ms explains (12 N/s per mm/s) (``force_rate``: the body pushing back, a cough) → latched at this very
-   tick: the command becomes a retract along the probe axis (−z of probe_tip) at ``retract_speed`` — faster while
-   the force is above the soft limit
-   (``retract_gain_m_s_per_n`` per newton, up to ``probe_speed``: a rising body, a cough, must not outrun it),
-   at ``probe_speed`` from the start for a ``force_rate`` stop, and never slower than earlier in the same retract —
-   until the probe is ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.
+   ``ft_zero``, ``ft_stale``, ``ft_saturated``), or, at a new 100 Hz sample above 6 N, the magnitude rose since the
+   last sample faster than 150 N/s (or 8 standard deviations of the rate's measured noise, if more) beyond what the
+   probe's own motion into the tissue explains for the stiffest tissue (``controllers.tissue_bound``;
+   ``force_rate``: the body pushing back, a cough) → latched at this very tick: the command becomes a retract
+   along the probe axis (−z of probe_tip), at ``probe_speed`` from the start for a force stop (a rising body, a
+   cough at up to 16 cm/s, must not outrun it) and at ``retract_speed`` after an F/T fault, until the probe is
+   ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.
 2. **Non-finite command** (``non_finite_command``) → hold.
-3. **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on (the force's magnitude),
-   neither the probe-axis speed nor the speed in the direction the probe presses the tissue (minus the F/T force,
-   which on a tilted contact leans away from the probe axis) may exceed ``k_b · (F_soft − |F|)``
-   (``soft_barrier_m_s_per_n``; 1.5 cm/s at 7.5 N, zero at the limit, a retreat of at most 1 cm/s above it). A
-   continuous bound rather than a switch: a position-controlled reference that keeps pushing would otherwise make
-   the force oscillate about the limit (measured: 13–28 N) each time it let go.
+3. **Entry into the tissue**, along the probe axis and, from ``touch_force_n`` on, along the direction the probe
+   presses the tissue (minus the F/T force, which on a tilted contact leans away from the probe axis): at most
+   the lower of two bounds of |F|.
+
+   * **Stoppable speed** (``stoppable_speed``; ``controllers.tissue_bound``): the fastest entry whose stop, one
+     reaction time later (a sample, a tick, the arm's reversal: 20 ms), leaves the stiffest, most damped tissue
+     below 20 N — 175 mm/s in free space, 67 mm/s at 5 N, 45 mm/s at 7.5 N. It falls at once with the force and
+     recovers at ``entry_recovery_m_s2``: a reading taken while the probe brakes misses the damping's share of
+     the force, and an immediate release re-entered at 72 mm/s (24 N true) every 20 ms.
+   * **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on,
+     ``k_b · (F_soft − |F|)`` (``soft_barrier_m_s_per_n``; 1.5 cm/s at 7.5 N, zero at the limit, a retreat of at
+     most 1 cm/s above it), always the lower of the two there. A continuous bound rather than a switch: a
+     position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
+     (measured: 13–28 N) each time it let go.
 4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
    outward components of the commanded velocity are removed.
 
@@ -39,31 +46,25 @@ wrapped controller to that target (``sync``), so the controller does not jump wh
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from controllers.barrier import contact_force_magnitude, corrected_joint_velocity, half_space_change, push_direction
+from controllers.barrier import (contact_force_magnitude, corrected_joint_velocity, half_space_change,
+                                 outward_directions, push_direction)
 from controllers.base import (ControlStatus, JointCommand, Reference, all_finite, check_gain, damped_joint_velocity,
                               hold_command)
 from controllers.ft_monitor import FTMonitor
+from controllers.tissue_bound import TissueBound
 from twin.kinematics import RobotKinematics
 from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
 
 _NONE: frozenset = frozenset()  # no intervention this tick
 UR7E_REACH_M = 0.85
 SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (DESIGN §3)
-# A force_rate stop asks for more rate than the probe's own advance over the last 20 ms can explain: a probe that
-# slammed into the skin and was just braked by the soft barrier raises the force itself, the tissue's damping
-# turning each change of speed into force (measured: a policy pressing at 54 mm/s, the advance chattering
-# 12 -> 65 -> 2 mm/s while the force rose at 700 N/s, i.e. about 11 N/s per mm/s); a cough rises at 700-1200 N/s
-# under a probe held still or advancing at a few mm/s.
-FORCE_RATE_WINDOW_TICKS = 10
-FORCE_RATE_OWN_N_PER_M = 12_000.0  # [N/s per m/s]
-# ... and never less than 8 standard deviations of the rate's noise (controllers.ft_monitor): 150 N/s is 11 of the
-# FT 300-S's, but 2 under five times its noise, where it stopped 4 of 6 VLA episodes for nothing
+# a force_rate stop also needs more than 8 standard deviations of the rate's noise (controllers.ft_monitor): a fixed
+# threshold is 2 under five times the FT 300-S's noise, where 150 N/s stopped 4 of 6 VLA episodes for nothing
 FORCE_RATE_NOISE_SIGMAS = 8.0
 
 
@@ -74,8 +75,7 @@ class SafetyLimits:
     hard_force_n: float = HARD_FORCE_LIMIT_N
     soft_force_n: float = SOFT_FORCE_LIMIT_N
     retract_distance_m: float = 0.02
-    retract_speed_m_s: float = 0.03
-    retract_gain_m_s_per_n: float = 0.01  # extra retract speed per newton above the soft limit (force stops only)
+    retract_speed_m_s: float = 0.03  # after an F/T fault; a force stop retracts at ``probe_speed_m_s``
     # a stop when the force rises this fast above ``force_rate_from_n``: ten times the sensor's noise on the 10 ms
     # rate and five times the fastest rise a scan makes (a probe sliding up a slope, deep breathing: <= 30 N/s);
     # a cough's first 10 ms already exceed it, and each 10 ms of waiting let the true force climb 5-10 N
@@ -91,6 +91,12 @@ class SafetyLimits:
     deadline_s: float = 1.0
     reach_margin_m: float = 0.03
     soft_barrier_m_s_per_n: float = 0.002
+    tissue: TissueBound = TissueBound()  # the stiffest tissue: the stoppable speed, the own force change
+    touch_force_n: float = 1.0  # from this |F| on the push direction is bounded too (10 times the sensor's noise)
+    # the stoppable speed falls at once with a rising force but comes back at most this fast: a reading taken while
+    # the probe brakes or backs off misses the damping's share and understates the elastic force (measured: a
+    # 7 N reading over 9 N elastic; releasing at once re-entered at 72 mm/s, 24 N true, every 20 ms)
+    entry_recovery_m_s2: float = 1.0
 
     def __post_init__(self):
         check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)
@@ -168,7 +174,9 @@ class SafetySupervisor:
         self.stopped = self.retracted = False
         self.stop_cause = None
         self._retract_speed = 0.0
-        self._advances = deque([0.0], maxlen=FORCE_RATE_WINDOW_TICKS)  # the probe's recent speeds into the tissue
+        self._tick = 0
+        self._entry_cap = math.inf  # the stoppable speed as the supervisor lets it recover [m/s]
+        self._last_sample = None  # (tick, |F|, probe position, velocity) at the last F/T sample
         self.ft_monitor.reset()
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
@@ -212,49 +220,40 @@ class SafetySupervisor:
         return True
 
     # ------------------------------------------------------------------ the tick
-    def _retract(self, state, T: np.ndarray, J: np.ndarray, force: float) -> JointCommand:
-        """The stop's retract (``force``: the F/T force's magnitude)."""
+    def _retract(self, state, T: np.ndarray, J: np.ndarray) -> JointCommand:
+        """The stop's retract along the probe axis, at the speed the stop chose, until ``retract_distance_m``."""
         if not self.retracted:
             moved = float(self._stop_axis @ (self._stop_point - T[:3, 3]))
             if moved >= self.limits.retract_distance_m:
                 self.retracted, self._hold_q = True, state.q.copy()
         if self.retracted:
             return JointCommand(self._hold_q.copy(), np.zeros(6))
-        lim = self.limits
-        speed = lim.retract_speed_m_s
-        if self.stop_cause == "force" and force > lim.soft_force_n:
-            speed = min(speed + lim.retract_gain_m_s_per_n * (force - lim.soft_force_n),
-                        lim.probe_speed_m_s)
-        # never slower than before in this retract: a speed that fell with the force let a rising body catch up
-        # and press again (measured: 25 -> 12 -> 29 N under a cough on position control)
-        speed = self._retract_speed = max(speed, self._retract_speed)
         twist = np.zeros(6)
-        twist[:3] = -speed * T[:3, 2]
+        twist[:3] = -self._retract_speed * T[:3, 2]
         return JointCommand(None, damped_joint_velocity(J, twist))
 
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """The wrapped controller's command for this tick, made safe."""
         lim = self.limits
         T, J = self.kin.forward_and_jacobian(state.q)
-        force = state.normal_force_n
         magnitude = contact_force_magnitude(state)
+        self._tick += 1
         fault = self.ft_monitor.check(state.wrench) if lim.ft_monitor else None
-        self._advances.append(float(T[:3, 2] @ (J[:3] @ np.asarray(state.qd, float))))
-        if fault is None and force >= lim.force_rate_from_n and self.ft_monitor.force_rate_n_per_s() >= \
-                max(lim.force_rate_stop_n_per_s, FORCE_RATE_NOISE_SIGMAS * self.ft_monitor.force_rate_noise_n_per_s()) \
-                + FORCE_RATE_OWN_N_PER_M * max(0.0, max(self._advances)):
-            fault = "force_rate"  # the force climbs faster than the probe's own advance explains: the body pushes
+        if fault is None and lim.ft_monitor and self.ft_monitor.fresh and self._body_pushes(state, T, J, magnitude):
+            fault = "force_rate"  # the force climbs faster than the probe's own motion explains: the body pushes
         if not self.stopped and (magnitude >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1
             self._stop_point, self._stop_axis = T[:3, 3].copy(), T[:3, 2].copy()
             self.stop_cause = "force" if fault in (None, "force_rate") else fault
-            # the body pushes the probe (a cough rises at about 0.1 m/s): get out of its way at once
-            self._retract_speed = lim.probe_speed_m_s if fault == "force_rate" else 0.0
+            # a force stop gets out of the way at once and at full speed: a body that rises into the probe (a cough,
+            # up to 0.16 m/s) outran the 13 cm/s of a retract that scaled with the force above the soft limit, and a
+            # retract that slowed with the force let it catch up and press again (25 -> 12 -> 29 N)
+            self._retract_speed = lim.probe_speed_m_s if self.stop_cause == "force" else lim.retract_speed_m_s
             if fault is not None:
                 self.count_event(fault)
         if self.stopped:
             self._count({"protective_stop"})
-            return (self._retract(state, T, J, magnitude),
+            return (self._retract(state, T, J),
                     ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N"))
         cmd, status = self.controller.compute(state, ref)
         qd = np.asarray(cmd.qd, dtype=float)
@@ -265,12 +264,43 @@ class SafetySupervisor:
         # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
-        push = push_direction(state, T) if magnitude >= 0.5 * lim.soft_force_n else None
+        push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
+        self._entry_cap = min(lim.tissue.stoppable_speed_m_s(magnitude),
+                              self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
         if self._no_intervention(state, T, v, qd, magnitude, push):
             self._count(_NONE)
             self._q_target = None
             return cmd, status
         return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
+
+    def _entry_bound(self, force: float) -> tuple[float, str]:
+        """(the fastest the probe may enter the tissue at |F| = ``force`` [m/s], the kind that sets it): the
+        stoppable speed (step 3, ``stoppable_speed``), or from half the soft limit on the barrier, always the lower
+        there (``soft_force``; a retreat of at most 1 cm/s above the limit)."""
+        lim = self.limits
+        allowed = self._entry_cap
+        if force >= 0.5 * lim.soft_force_n:
+            barrier = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
+            if barrier <= allowed:
+                return barrier, "soft_force"
+        return allowed, "stoppable_speed"
+
+    def _body_pushes(self, state, T: np.ndarray, J: np.ndarray, force: float) -> bool:
+        """Step 1's ``force_rate`` test at a new F/T sample: |F| rose since the last sample faster than the
+        threshold, beyond what the probe's own motion into the tissue explains (``TissueBound.own_force_change_n``,
+        along the push direction: a probe sliding up a slope deepens its contact without advancing on its axis)."""
+        lim = self.limits
+        into = push_direction(state, T) if force >= lim.touch_force_n else T[:3, 2]
+        p, v = T[:3, 3].copy(), J[:3] @ np.asarray(state.qd, dtype=float)
+        last, self._last_sample = self._last_sample, (self._tick, force, p, v)
+        if last is None or force < lim.force_rate_from_n:
+            return False
+        tick0, force0, p0, v0 = last
+        speed0, speed = float(into @ v0), float(into @ v)
+        own = lim.tissue.own_force_change_n(force, float(into @ (p - p0)), max(speed0, speed), speed - speed0)
+        rate = (force - force0 - own) / ((self._tick - tick0) * self.dt)
+        noise = FORCE_RATE_NOISE_SIGMAS * self.ft_monitor.force_rate_noise_n_per_s()
+        return rate >= max(lim.force_rate_stop_n_per_s, noise)
 
     def _no_intervention(self, state, T: np.ndarray, v: np.ndarray, qd: np.ndarray, force: float,
                          push: np.ndarray | None) -> bool:
@@ -280,10 +310,12 @@ class SafetySupervisor:
         lim, dt = self.limits, self.dt
         (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = T.tolist()
         v0, v1, v2, *_ = v.tolist()
+        allowed = self._entry_bound(force)[0]
+        if z0 * v0 + z1 * v1 + z2 * v2 > allowed:
+            return False
         if push is not None:
             d0, d1, d2 = push.tolist()
-            allowed = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
-            if z0 * v0 + z1 * v1 + z2 * v2 > allowed or d0 * v0 + d1 * v1 + d2 * v2 > allowed:
+            if d0 * v0 + d1 * v1 + d2 * v2 > allowed:
                 return False
         n0, n1, n2 = p0 + v0 * dt, p1 + v1 * dt, p2 + v2 * dt
         if self.workspace is not None:
@@ -304,22 +336,22 @@ class SafetySupervisor:
                 qd: np.ndarray, v: np.ndarray, force: float,
                 push: np.ndarray | None) -> tuple[JointCommand, ControlStatus]:
         """Steps 3–6 of the module docstring on a finite command (``force``: the contact force's magnitude,
-        ``push``: the unit direction the probe presses the tissue in, from half the soft limit on)."""
+        ``push``: the unit direction the probe presses the tissue in, from ``touch_force_n`` on)."""
         lim = self.limits
         kinds: set[str] = set()
         qd_eff = qd
-        normals: list[np.ndarray] = []  # half-spaces n · v ≤ bound for the probe's linear velocity v
-        bounds: list[float] = []
-        if push is not None:
-            v_allowed = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
-            # along the probe axis and along the direction the probe presses the tissue: on a tilted contact
-            # the two differ, and a bound on either alone leaks a fast command's component along the other
-            normals, bounds = [T[:3, 2], push], [v_allowed, v_allowed]
-            if float(T[:3, 2] @ v[:3]) > v_allowed or float(push @ v[:3]) > v_allowed:
-                kinds.add("soft_force")
+        # half-spaces n · v ≤ bound for the probe's linear velocity v: the entry into the tissue along the probe
+        # axis and, in contact, along the direction the probe presses the tissue: on a tilted contact the two
+        # differ, and a bound on either alone leaks a fast command's component along the other
+        allowed, entry_kind = self._entry_bound(force)
+        normals: list[np.ndarray] = [T[:3, 2]] if push is None else [T[:3, 2], push]
+        bounds: list[float] = [allowed] * len(normals)
+        if any(float(n @ v[:3]) > allowed for n in normals):
+            kinds.add(entry_kind)
         change = half_space_change(v[:3], normals, bounds) if kinds else np.zeros(3)
         p_next = T[:3, 3] + (v[:3] + change) * self.dt
-        for axis in self._outward(T[:3, 3], p_next):
+        for axis in outward_directions(p_next, self.workspace, SHOULDER_HEIGHT_M,
+                                       UR7E_REACH_M - lim.reach_margin_m):
             normals.append(axis)
             bounds.append(0.0)
             if float(axis @ (v[:3] + change)) > 0.0:
@@ -352,20 +384,6 @@ class SafetySupervisor:
         self._sync(state.q if q_target is None else q_target)
         return JointCommand(q_target, qd_eff), ControlStatus(status.ok, status.code if not status.ok else
                                                              "safety_" + "+".join(sorted(kinds)), status.detail)
-
-    def _outward(self, p: np.ndarray, p_next: np.ndarray) -> list[np.ndarray]:
-        """Unit directions (base axes) in which p_next leaves the workspace box or the reach sphere."""
-        out = []
-        if self.workspace is not None:
-            for i in range(3):
-                if p_next[i] > self.workspace.upper[i]:
-                    out.append(np.eye(3)[i])
-                elif p_next[i] < self.workspace.lower[i]:
-                    out.append(-np.eye(3)[i])
-        r = p_next - np.array([0.0, 0.0, SHOULDER_HEIGHT_M])
-        if float(np.linalg.norm(r)) > UR7E_REACH_M - self.limits.reach_margin_m:
-            out.append(r / np.linalg.norm(r))
-        return out
 
     def _sync(self, q: np.ndarray) -> None:
         sync = getattr(self.controller, "sync", None)

@@ -10,6 +10,7 @@ from controllers_testlib import robot_state
 from controllers.base import OK, JointCommand, Reference, damped_joint_velocity
 from controllers.position import PositionController
 from controllers.safety import SafetyLimits, SafetySupervisor, Workspace
+from controllers.tissue_bound import TissueBound
 from twin.body import skin_pose
 from twin.contact import bare_subject
 from twin.kinematics import HOME_Q
@@ -53,17 +54,18 @@ def _press(world, limits: SafetyLimits, speed_m_s: float, ticks: int):
 
 
 def test_protective_stop_within_one_tick_of_a_breach_and_retract(world):
-    # soft limit at the hard limit, so nothing but the hard limit intervenes while the probe is pushed in
-    sup, log = _press(world, SafetyLimits(soft_force_n=25.0), 0.03, 1500)
+    # soft limit at the hard limit and a stoppable speed far above 3 cm/s, so nothing but the hard limit intervenes
+    # while the probe is pushed in
+    sup, log = _press(world, SafetyLimits(soft_force_n=25.0, tissue=TissueBound(force_limit_n=300.0)), 0.03, 1500)
     breach = next(e for e in log if e["reading"] >= 25.0)
     assert breach["stopped"] and not breach["was_stopped"]  # latched at the very tick the reading breaches
     assert all(not e["stopped"] for e in log[:breach["i"]])
-    assert breach["v_axis"] < -0.02  # that tick's command already backs out along the probe axis
+    assert breach["v_axis"] < -0.2  # that tick's command already backs out along the probe axis, at full speed
     assert breach["status"].code == "protective_stop"
     assert breach["true"] < 30.0  # the 100 Hz reading lags the tissue by at most a sample
     done = next(e for e in log if e["retracted"])
     assert np.linalg.norm(done["p"] - breach["p"]) >= 0.02 - 1e-3
-    assert (done["i"] - breach["i"]) * SIM_DT < 1.2  # 2 cm at 3 cm/s
+    assert (done["i"] - breach["i"]) * SIM_DT < 0.15  # 2 cm at 25 cm/s
     assert log[-1]["true"] < 0.5  # off the skin
     assert np.linalg.norm(log[-1]["p"] - done["p"]) < 1e-3  # then it holds
     assert sup.protective_stops == 1 and sup.interventions["protective_stop"] == 1
