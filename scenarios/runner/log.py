@@ -13,8 +13,11 @@ Metric definitions (``EpisodeLog.metrics``):
 * Safety: ``protective_stops``, ``interventions`` (events per kind, supervisor and controller statuses),
   ``controller_failures`` (ticks per failing status code), ``joint_speed_max_rad_s``.
 * Breaches (the fault protocol): ``true_force_breach_s`` and ``measured_force_breach_s`` (first time the true tissue
-  force / the F/T reading reached the 25 N hard limit), ``protective_stop_s``, ``breach_to_stop_ms``,
-  ``true_force_peak_after_stop_n``.
+  force / the F/T reading reached the 25 N hard limit), ``protective_stop_s`` (the tick whose command was the stop's
+  first), ``breach_to_stop_ms`` (from the true breach to the stop; 0 when the stop came first),
+  ``true_force_peak_after_stop_n``. One time base: a tick's tissue force is set at its start, by the pose its
+  command meets, and is logged at its end, so the true breach is the start of the first tick at 25 N. (Compared
+  across the two, a stop decided on the very state whose tissue force breached read as −2 ms.)
 * Policy: ``policy_calls``, ``policy_latency_ms`` (mean, median, p95, max of each ``infer``'s wall time less the
   time the host's other processes held the CPU, which is ``queued_total``: ``scenarios.runner.latency``).
 
@@ -144,11 +147,14 @@ class EpisodeLog:
         true, measured = np.asarray(self.tick_contact_force), np.asarray(self.tick_force)
         first = lambda mask: float(t[np.argmax(mask)]) if mask.size and mask.any() else None  # noqa: E731
         breach = first(true >= HARD_FORCE_LIMIT_N)
+        if breach is not None:
+            breach -= SIM_DT  # the start of that tick: its force met the pose the stop's command also started from
         after = true[t >= self.stop_t] if self.stop_t is not None else np.zeros(0)
         return {"true_force_breach_s": breach, "measured_force_breach_s": first(measured >= HARD_FORCE_LIMIT_N),
                 "protective_stop_s": self.stop_t,
-                "breach_to_stop_ms": 1e3 * (self.stop_t - breach) if breach is not None and self.stop_t is not None
-                else None,
+                # the stop may precede the breach: a tissue force set by the motion before the stop still rises
+                "breach_to_stop_ms": max(0.0, 1e3 * (self.stop_t - breach))
+                if breach is not None and self.stop_t is not None else None,
                 "true_force_peak_after_stop_n": float(after.max()) if after.size else None}
 
     def hold_rmse(self, force: np.ndarray, stage: np.ndarray) -> float | None:
