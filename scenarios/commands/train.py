@@ -54,11 +54,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --us-history: the history frame is this many policy steps old instead of "
                              "replan_steps (a multiple of it; e.g. 8 = 0.53 s, where the breath shows more)")
     parser.add_argument("--validate", type=int, default=0, metavar="N",
-                        help="at each checkpoint run N closed-loop episodes on validation subjects 10-19 and keep "
-                             "the best checkpoint by success in OUT/best (0: off)")
+                        help="at each checkpoint run N closed-loop episodes on validation subjects (10-19; the "
+                             "stratified layout 10-19 and 160-199) and keep the best checkpoint by success in "
+                             "OUT/best (0: off)")
     parser.add_argument("--validate-layout", default="crossed", choices=LAYOUTS,
                         help="the validation episodes (scenarios.dataset.validation): crossed, paired (before "
-                             "2026-12-21) or bodies (crossed, body types weighted as in the evaluation protocols)")
+                             "2026-12-21), bodies (crossed, body types weighted as in the evaluation protocols) or "
+                             "stratified (the whole pool; task 5, lying higher/lower and obese oversampled)")
     parser.add_argument("--out", metavar="DIR", help="run folder for checkpoints and the loss log (required, except "
                         "with --prepare-only, which writes only --encoders)")
     parser.add_argument("--steps", type=int, default=30_000, help="total optimiser steps (the paper: 30k)")
@@ -390,7 +392,8 @@ def pretraining_frames(stores):
 
 
 class _Validator:
-    """Closed-loop success of each checkpoint on validation subjects 10-19; the best is copied to OUT/best."""
+    """Closed-loop success of each checkpoint on the validation subjects (never a protocol's: ``validation_success``
+    refuses them); the best is copied to OUT/best."""
 
     def __init__(self, out: Path, episodes: int, layout: str = "crossed"):
         self.out, self.episodes, self.layout, self.history, self.best = out, episodes, layout, [], -1.0
@@ -399,13 +402,15 @@ class _Validator:
         import shutil
 
         from scenarios.dataset.validation import validation_success
+        from scenarios.protocol.pools import id_ranges
 
         rate, details = validation_success(str(checkpoint), self.episodes, self.layout)
         self.history.append({"step": step, "success": rate, **details})
         with (self.out / "validation.jsonl").open("a") as fh:
             fh.write(json.dumps(self.history[-1]) + "\n")
-        print(f"validation at step {step}: {rate:.0%} of {self.episodes} episodes on subjects 10-19 "
-              f"({self.layout})",
+        subjects = details.get("subjects")
+        print(f"validation at step {step}: {rate:.0%} of {self.episodes} episodes "
+              f"{'on subjects ' + id_ranges(subjects) + ' ' if subjects else ''}({self.layout})",
               file=sys.stderr)
         if rate >= self.best:
             self.best = rate
