@@ -372,9 +372,14 @@ def load_scenario_file(path: str | Path) -> Scenario:
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise ScenarioError("<file>", "no such file", str(path)) from None
+    except IsADirectoryError:
+        raise ScenarioError("<file>", "is a folder; give a scenario JSON file or a protocol name", str(path)) \
+            from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("<file>", f"not UTF-8 text ({exc.reason} at byte {exc.start})", str(path)) from None
     except json.JSONDecodeError as exc:
         raise ScenarioError("<file>", f"not valid JSON ({exc})", str(path)) from None
     return Scenario.from_dict(data, source=str(path))

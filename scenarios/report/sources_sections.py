@@ -79,7 +79,8 @@ def search_path_figure(d: SweepData) -> Path | None:
     plan = next(r["plan"] for r in d.records if r["episode_id"] == episode)
     target = None
     try:
-        from twin.anatomy import make_subject, standard_plane
+        from twin.anatomy import make_subject
+        from twin.views import standard_plane
 
         subject = make_subject(int(plan["subject"]), plan.get("body_type"))
         target = tuple(standard_plane(subject, int(plan["task"])).T_torso_probe[:2, 3])
@@ -93,8 +94,8 @@ def provenance_section(d: SweepData) -> Section:
     last_argv = next((r.get("argv") for r in reversed(prov["runs"]) if r.get("argv")), None)
     subjects = ", ".join(f"{k} ({v})" for k, v in prov["subjects"].items())
     seeds = prov["seeds"]
-    runs = "; ".join(f"{r['started']} {r['backend']} ×{r['workers']}: {r['ran']} episodes in {r.get('wall_s', 0):.0f} s"
-                     for r in prov["runs"])
+    runs = "; ".join(f"{r['started']} {r['backend']} ×{r['workers']}: {r['ran']} episodes "
+                     + (f"in {r['wall_s']:.0f} s" if r.get("finished") else "(interrupted)") for r in prov["runs"])
     return Section("Provenance", [
         "- " + "\n- ".join([
             f"Subjects: {subjects} (held-out: {'yes' if scenario.held_out else 'no'}; {training_pool('–')} train "

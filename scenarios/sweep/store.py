@@ -25,6 +25,9 @@ MANIFEST = "sweep.json"
 EPISODES_DIR = "episodes"
 LOCK_FILE = ".sweep.lock"
 ERROR_SUFFIX = ".error.json"
+# what every record (and error record) holds, checked on reading: a hand-edited {"key": ...} is named, not a KeyError
+RECORD_FIELDS = {"key": str, "arm": str, "episode_id": str, "plan": dict, "success": bool, "metrics": dict}
+ERROR_FIELDS = {"key": str, "error": str}
 MANIFEST_FORMAT = "forceu-sweep/1"
 # episode functions of sweeps recorded before scenarios/ was regrouped, by their current names
 LEGACY_EPISODE_FNS = {"scenarios.sweep_synthetic:synthetic_episode": "scenarios.sweep.synthetic:synthetic_episode"}
@@ -105,13 +108,16 @@ class SweepStore:
         """
         try:
             record = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError, IsADirectoryError) as exc:
             raise SweepError(f"{path} is not a valid record ({exc}); this program writes records atomically, so "
                              "it was truncated or edited outside it: delete it and run forceu compare --resume "
                              "to run that episode again") from None
-        if not isinstance(record, dict) or "key" not in record:
-            raise SweepError(f"{path} is not a record (a JSON object with a 'key'); delete it and run forceu "
-                             "compare --resume to run that episode again")
+        fields = ERROR_FIELDS if path.name.endswith(ERROR_SUFFIX) else RECORD_FIELDS
+        wrong = [k for k, kind in fields.items() if not isinstance(record, dict) or not isinstance(record.get(k), kind)]
+        if wrong:
+            raise SweepError(f"{path} is not a record (a JSON object with {', '.join(fields)}; "
+                             f"{'it lacks' if isinstance(record, dict) else 'wrong'} {wrong}); delete it and run "
+                             "forceu compare --resume to run that episode again")
         return record
 
     def load_records(self, arm_slugs: list[str] | None = None) -> list[dict[str, Any]]:
@@ -138,10 +144,16 @@ class SweepStore:
         if not path.exists():
             return None
         try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
+            manifest = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError, IsADirectoryError) as exc:
             raise SweepError(f"{path} is not valid JSON ({exc}); it is not a sweep directory this version wrote") \
                 from None
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("runs", []), list):
+            what = "an object whose 'runs' is not a list" if isinstance(manifest, dict) else \
+                f"a JSON {type(manifest).__name__}"
+            raise SweepError(f"{path} holds {what}, not a sweep manifest (an object with 'scenario' and 'runs'); "
+                             "it is not a sweep directory this version wrote")
+        return manifest
 
     def write_manifest(self, manifest: dict[str, Any]) -> None:
         atomic_write_json(self.root / MANIFEST, manifest, compact=True)
