@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from scenarios.protocol.pools import refuse_protocol_subjects
 from twin import spec
 from twin.errors import ForceuError
 from twin.tasks import TASKS
@@ -95,7 +96,10 @@ def make_plan(subjects: list[int] | tuple[int, ...] = PAPER_SUBJECTS,
 
     Raises:
         PlanError: unknown task, no subjects, repetitions < 1, or episodes outside 1..len(plan).
+        scenarios.protocol.pools.SubjectPoolError: an evaluation protocol's subject among ``subjects`` (a
+            demonstration or a DAgger episode trains on it).
     """
+    refuse_protocol_subjects(subjects, "the collection plan (demonstrations and DAgger episodes train a policy)")
     bad_tasks = [t for t in tasks if t not in TASKS]
     if bad_tasks:
         raise PlanError(f"unknown task ids {bad_tasks}; valid: {sorted(TASKS)}")

@@ -51,6 +51,7 @@ def refuse_protocol_subjects(subjects: Iterable[int], what: str) -> None:
     reserved = sorted(set(int(s) for s in subjects) & protocol_subject_ids())
     if reserved:
         raise SubjectPoolError(
-            f"{what}: subjects {id_ranges(reserved)} belong to an evaluation protocol (its subjects: "
+            f"{what}: {'subjects' if len(reserved) > 1 else 'subject'} {id_ranges(reserved)} "
+            f"{'belong' if len(reserved) > 1 else 'belongs'} to an evaluation protocol (its subjects: "
             f"{id_ranges(protocol_subject_ids())}) and never choose or train a policy; validate on "
             f"{id_ranges(VALIDATION_SUBJECTS)}, train on {training_pool()}")

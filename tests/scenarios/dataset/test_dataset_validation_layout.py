@@ -72,5 +72,5 @@ def test_validation_success_refuses_protocol_subjects_before_building_the_policy
     from scenarios.policies import registry
 
     monkeypatch.setattr(registry, "make_policy", lambda *a, **k: pytest.fail("a policy was built"))
-    with pytest.raises(SubjectPoolError, match="subjects 244"):
+    with pytest.raises(SubjectPoolError, match="subject 244 belongs"):
         validation.validation_success("hybrid", 4, "stratified", subjects=[160, 244])

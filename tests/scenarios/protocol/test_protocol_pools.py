@@ -47,3 +47,11 @@ def test_selection_on_protocol_subjects_is_refused_with_the_pools_named():
     with pytest.raises(SubjectPoolError, match=r"validation: subjects 102, 230 belong to an evaluation protocol"
                                                r".*validate on 10-19, 160-199"):
         refuse_protocol_subjects([11, 102, 230], "validation")
+
+
+def test_the_collection_plan_refuses_protocol_subjects():
+    from scenarios.protocol.collection import make_plan
+
+    assert len(make_plan([0, 20, 104], [1])) == 3 * 9
+    with pytest.raises(SubjectPoolError, match="collection plan.*subject 215 belongs to an evaluation protocol"):
+        make_plan([0, 215], [1])
