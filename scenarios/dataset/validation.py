@@ -11,12 +11,15 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+from scenarios.dataset.sources import EVALUATION_MAX_DURATION_S
 from scenarios.protocol.pools import VALIDATION_SUBJECTS, refuse_protocol_subjects
 from twin import spec
 
 FIRST_TEN = VALIDATION_SUBJECTS[:10]  # 10-19: the crossed, paired and bodies layouts (those of earlier sessions)
 LYING = ("nominal", "higher", "lower")
-VALIDATION_MAX_DURATION_S = 25.0
+# as long as the evaluation's episodes (90 s; 25 s until 2026-12-23): a learner that drifts after landing
+# fails here as it would there, instead of being cut before it could fail or recover
+VALIDATION_MAX_DURATION_S = EVALUATION_MAX_DURATION_S
 # the stratified layout oversamples what fails on the protocols (docs/results.md): task 5 (a third of the episodes),
 # lying higher or lower (four in five), obese bodies (three in seven); cycle lengths 6, 5 and 7 are coprime, so the
 # three cross evenly (every combination in 210 episodes) and any run of episodes mixes them

@@ -51,6 +51,10 @@ def test_the_time_limits_follow_the_evaluation():
     dagger.configure(parser)
     args = parser.parse_args(["--run", "r", "--data", "d", "--encoders", "e", "--out", "o"])
     assert args.max_duration == EVALUATION_MAX_DURATION_S  # not the old 20 s
+    from scenarios.dataset.validation import validation_episodes
+
+    for layout in ("crossed", "stratified"):  # validation runs as long too (not the old 25 s)
+        assert {e.max_duration_s for e in validation_episodes(12, layout)} == {EVALUATION_MAX_DURATION_S}
 
 
 def test_a_dagger_episode_is_labelled_past_the_old_20_s_cut(tiny_checkpoint):
