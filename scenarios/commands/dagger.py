@@ -276,28 +276,20 @@ def _tasks(text: str) -> tuple[int, ...]:
 
 def _subjects(text: str) -> tuple[int, ...]:
     """The learner's subjects; refuses the validation pool's and every held-out protocol's (UsageError)."""
-    from scenarios.dataset.validation import VALIDATION_SUBJECTS
-    from scenarios.protocol import held_out_subject_ids
     from scenarios.protocol.collection import parse_index_list
+    from scenarios.protocol.pools import VALIDATION_SUBJECTS, id_ranges, protocol_subject_ids
     from twin.errors import UsageError
 
     subjects = tuple(parse_index_list(text, what="subject"))
-    evaluated = held_out_subject_ids()
+    evaluated = protocol_subject_ids()
     reserved = sorted(set(subjects) & (set(VALIDATION_SUBJECTS) | evaluated))
     if reserved:
-        raise UsageError(f"--subjects {text!r} holds {_ranges(reserved)}: the validation subjects "
-                         f"{_ranges(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
-                         f"{_ranges(evaluated)} never train a policy; choose others from the training pool "
+        raise UsageError(f"--subjects {text!r} holds {id_ranges(reserved)}: the validation subjects "
+                         f"{id_ranges(VALIDATION_SUBJECTS)} and the evaluation protocols' subjects "
+                         f"{id_ranges(evaluated)} never train a policy; choose others from the training pool "
                          f"{training_pool()}")
     return subjects
 
-
-def _ranges(ids) -> str:
-    """Ids as ranges, e.g. ``10-19, 160-199``."""
-    ids = sorted(set(ids))
-    starts = [i for i in ids if i - 1 not in ids]
-    ends = [i for i in ids if i + 1 not in ids]
-    return ", ".join(f"{a}-{b}" if b > a else str(a) for a, b in zip(starts, ends))
 
 
 def _success_share(root: Path) -> float:

@@ -1,0 +1,13 @@
+"""Choose a checkpoint to ship: the candidate against the shipped one on the same >= 200 validation-pool episodes,
+exact McNemar test (scenarios/dataset/selection.py; protocol subjects are refused before anything runs).
+
+    python scripts/select_checkpoint.py vla:runs/r/final/best vla:checkpoints/forceu-vla+pool-dagger \
+        --episodes 200 --layout stratified --out out/select
+"""
+
+import sys
+
+from scenarios.dataset.selection import main
+
+if __name__ == "__main__":
+    sys.exit(main())
