@@ -78,7 +78,7 @@ class Task:
     """One of the paper's five standard-plane tasks.
 
     **Task description.** Bring the convex probe from its start pose onto the subject's own standard plane of
-    ``organ`` (``twin.anatomy.planes.standard_plane``) and hold the view with a stable contact force.
+    ``organ`` (``twin.views.planes.standard_plane``) and hold the view with a stable contact force.
 
     **Randomizations** (set by the scenario, not the task): subject and body type, lying position, start
     direction, breathing, a patient shift, sensor noise (the seed).
@@ -87,7 +87,7 @@ class Task:
 
     1. *plane ok*: the view's terms within ``tolerance`` — the visible share of the target's expected section
        ≥ ``tolerance.visible_frac``, the angle to the standard plane ≤ ``tolerance.angle_rad``, the target
-       landmark's distance from the imaging plane ≤ ``tolerance.offset_m`` (``twin.ultrasound.quality``);
+       landmark's distance from the imaging plane ≤ ``tolerance.offset_m`` (``twin.views.quality``);
     2. *force in band*: ``force_band_n[0]`` ≤ the F/T probe-axis force ≤ ``force_band_n[1]`` [N];
     3. *contact*: the probe touches the skin (stage 1);
     4. *held*: 1–3 true at ``hold_steps`` consecutive steps (``hold_s`` at 15 Hz). The episode succeeds at the
@@ -137,7 +137,7 @@ class Task:
 
         Args:
             quality: the step's plane quality (``visible_frac``, ``angle_err_rad``, ``offset_err_m``; the
-                runner's dict or a ``twin.ultrasound.PlaneQuality`` as ``_asdict()``).
+                runner's dict or a ``twin.views.PlaneQuality`` as ``_asdict()``).
             normal_force_n: the F/T probe-axis force [N].
             contact: the step's stage (truthy in skin contact).
             held_steps: the previous step's ``Evaluation.held_steps`` (0 at the first step).

@@ -96,7 +96,8 @@ def goal_frame_poses(state: np.ndarray, subject: int, task: int, lying_position:
     """(n, 6) ``log(T_base_goal⁻¹ T_base_probe)`` of the frames of one episode (the pretraining target)."""
     import pinocchio as pin
 
-    from twin.anatomy import make_subject, standard_plane
+    from twin.anatomy import make_subject
+    from twin.views import standard_plane
     from twin.spec import LYING_POSITIONS, pose_log
     from twin.world import BED_TOP_M, T_WORLD_BASE
 

@@ -19,7 +19,8 @@ def time_segmentation(n: int = 100, warmup: int = 5, task_id: int = 2, subject_i
 
     from controllers.perception.dataset import render_frames
     from controllers.perception.segmenter import ImageQuality, Segmenter
-    from twin.anatomy import atlas_plane, make_subject
+    from twin.anatomy import make_subject
+    from twin.views import atlas_plane
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -1,6 +1,6 @@
 """The structures the segmentation outputs, the mapping from the simulator's label image, and Dice.
 
-The classes are the tasks' target structures (``twin.anatomy.planes.target_labels``): the aorta (task 1), the
+The classes are the tasks' target structures (``twin.views.planes.target_labels``): the aorta (task 1), the
 liver (tasks 2, 3), the left kidney with its sinus (tasks 4, 5) and the renal vessels (task 5); everything else,
 shadow and uncoupled columns included, is background. The training target is the simulator's *visible* label
 image (``UltrasoundFrame.labels``), the same image the oracle plane quality counts pixels in.

@@ -24,8 +24,8 @@ FAR = np.array([0.03, math.radians(25.0), math.radians(30.0), 0.04, math.radians
 def sample_poses(subject, task_id: int, n: int, rng: np.random.Generator, off_plane: float = 0.2,
                  light: float = 0.1) -> list[tuple[np.ndarray, float]]:
     """``n`` (T_torso_probe pressed, force [N]) pairs around the subject's and the atlas plane of a task."""
-    from twin.anatomy import atlas_plane, standard_plane
-    from twin.anatomy.planes import contact_onset, pose_at_force
+    from twin.views import atlas_plane, standard_plane
+    from twin.views.planes import contact_onset, pose_at_force
 
     planes = (standard_plane(subject, task_id).T_torso_probe, atlas_plane(task_id, subject.body_type).T_torso_probe)
     out = []

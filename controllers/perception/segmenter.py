@@ -1,7 +1,7 @@
 """Run-time perception of the realistic scanners: the learned segmentation and the plane quality from it alone.
 
 ``Segmenter`` runs the shipped tiny U-Net (``checkpoints/segmentation``) on one B-mode frame. ``ImageQuality``
-turns its output into the scanner's ``visible_frac`` the way the oracle does (``twin.ultrasound.quality``), but
+turns its output into the scanner's ``visible_frac`` the way the oracle does (``twin.views.quality``), but
 with what a real system has instead of the truth:
 
 * the target's pixels are the *segmented* pixels of the task's structure (not the simulator's label image);
@@ -81,7 +81,7 @@ _ATLASES: dict = {}
 def atlas_for(task_id: int, T_atlas: np.ndarray):
     """The atlas StandardPlane (population-mean subject of some body type) whose pose is ``T_atlas``, and its
     subject. Raises ValueError if the pose is none of the atlas planes of the task."""
-    from twin.anatomy import atlas_plane
+    from twin.views import atlas_plane
     from twin.anatomy.subjects import mean_subject
     from twin.spec import BODY_TYPES
 
@@ -118,10 +118,10 @@ class ImageQuality:
             T_atlas: the atlas plane's T_torso_probe (identifies the atlas subject).
             T_torso_probe_est: the probe pose in the *estimated* torso frame.
         """
-        from twin.anatomy.planes import target_labels, target_section_mask
+        from twin.views.planes import target_labels, target_section_mask
         from twin.probe import DEFAULT_PROBE
         from twin.ultrasound.geometry import ImageGeometry
-        from twin.ultrasound.quality import expected_section_px
+        from twin.views.quality import expected_section_px
 
         classes = self.segmenter.segment(bmode)
         plane, atlas_subject = atlas_for(task_id, T_atlas)

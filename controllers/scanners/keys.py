@@ -19,7 +19,7 @@ PLANE_QUALITY = PRIVILEGED_PREFIX + "plane_quality"  # dict: visible_frac, angle
 BREATH_SHIFT = PRIVILEGED_PREFIX + "breath_shift"  # (3,) the target landmark's mean breathing displacement [m]
 # (torso frame): the standard plane moved by it keeps the landmark's offset smallest through the breath
 NEAREST_WINDOW = PRIVILEGED_PREFIX + "nearest_window"  # (4, 4) T_torso_probe of the clear acoustic window nearest
-# the atlas plane (twin.anatomy.windows.nearest_clear_plane; the standard plane for tasks without windows)
+# the atlas plane (twin.views.windows.nearest_clear_plane; the standard plane for tasks without windows)
 TIME_S = PRIVILEGED_PREFIX + "t_s"  # float simulation time [s]
 TASK_ID = PRIVILEGED_PREFIX + "task_id"  # int 1-5
 SEED = PRIVILEGED_PREFIX + "seed"  # int episode seed (the expert's own variations are part of the episode)

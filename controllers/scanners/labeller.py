@@ -26,7 +26,7 @@ control), the probe-axis force regulation included:
   86 % against 91 %), so the instantaneous hold stays the default.
 * ``target="nearest"`` (an experiment of 2026-12-22, not the default: docs/vla.md, "The nearest clear window and
   fifty new subjects") slides towards the clear acoustic window nearest the atlas plane
-  (``twin.anatomy.windows.nearest_clear_plane``) instead of the least-shadowed one, where that is clearly nearer:
+  (``twin.views.windows.nearest_clear_plane``) instead of the least-shadowed one, where that is clearly nearer:
   for task 5 both image the same plane, so the criterion accepts either, and the label no longer turns far away
   from an atlas window the image shows clear. It moves the target on 7 of the 103 subjects 0-99 and 101-103.
   Other tasks: unchanged.

@@ -17,7 +17,7 @@ SECTIONS = {
     "setup": ("twin.bench", "bench_setup"),
     "cameras": ("twin.bench", "bench_cameras"),
     "kinematics": ("twin.bench", "bench_kinematics"),
-    "ultrasound": ("twin.ultrasound.bench", "time_render"),
+    "ultrasound": ("twin.views.bench", "time_render"),
     "control": ("controllers.bench", "run_all"),
     "vla": ("vla.bench", "time_inference"),
     "segmentation": ("controllers.perception.bench", "time_segmentation"),

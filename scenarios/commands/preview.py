@@ -82,10 +82,12 @@ def label_picture(labels: np.ndarray, geometry, width_px: int = FAN_WIDTH_PX) ->
 def make_preview(task_id: int, subject_id: int, out: Path, force_n: float = 5.0, size=(128, 128),
                  body_type: str | None = None, cameras: bool = True, camera_size=(240, 320)) -> dict:
     """Write the preview PNGs and return a summary (see the module docstring)."""
-    from twin.anatomy import make_subject, standard_plane
-    from twin.anatomy.planes import contact_onset, pose_at_force
+    from twin.anatomy import make_subject
+    from twin.views import standard_plane
+    from twin.views.planes import contact_onset, pose_at_force
     from twin.breathing import Breathing
-    from twin.ultrasound import UltrasoundSimulator, plane_quality, scan_convert
+    from twin.ultrasound import UltrasoundSimulator, scan_convert
+    from twin.views import plane_quality
 
     subject = make_subject(subject_id, body_type)
     plane = standard_plane(subject, task_id)
@@ -137,9 +139,10 @@ def _cameras(subject, T_torso_probe, force_n, out: Path, camera_size, files) -> 
 
 def montage(subject_id: int, body_type: str | None, force_n: float, size, width_px: int = 300) -> np.ndarray:
     """The five standard planes side by side: B-mode fans above, visible-label fans below (RGB uint8)."""
-    from twin.anatomy import make_subject, standard_plane
+    from twin.anatomy import make_subject
+    from twin.views import standard_plane
     from twin.anatomy.labels import colour_table
-    from twin.anatomy.planes import pose_at_force
+    from twin.views.planes import pose_at_force
     from twin.breathing import Breathing
     from twin.ultrasound import UltrasoundSimulator, scan_convert
 

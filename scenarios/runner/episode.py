@@ -128,7 +128,8 @@ def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position
         twin.spec.UnknownNameError: unknown task or controller name.
         twin.spec.SpecError: a policy reply that is not a valid chunk.
     """
-    from twin.anatomy import atlas_plane, make_subject, standard_plane
+    from twin.anatomy import make_subject
+    from twin.views import atlas_plane, standard_plane
     from twin.breathing import Breathing
     from twin.ultrasound import UltrasoundSimulator
     from twin.world import ScannerWorld

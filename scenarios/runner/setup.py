@@ -97,11 +97,11 @@ def needs(policy: Any, key: str) -> bool:
 
 def plane_quality(frame, subject, task_id: int, T_torso_probe: np.ndarray, t_s: float, breathing=None) -> dict:
     """The plane quality of a frame as a plain dict (visible_frac, angle_err_rad, offset_err_m, ok, and the
-    breath-long breath_offset_m and ok_breath of ``twin.ultrasound.PlaneQuality``).
+    breath-long breath_offset_m and ok_breath of ``twin.views.PlaneQuality``).
 
     With ``breathing`` the target landmark moves with the subject's breathing (the episode's criterion).
     """
-    from twin.ultrasound import plane_quality as quality
+    from twin.views import plane_quality as quality
 
     q = quality(frame.labels, subject, task_id, T_torso_probe, t_s, breathing)
     return {"visible_frac": float(q.visible_frac), "angle_err_rad": float(q.angle_err_rad),
@@ -134,8 +134,8 @@ def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, 
 def privileged_keys(world, subject, task_id: int, atlas, truth, us_frame, quality: dict, t_s: float,
                     seed: int, breathing=None) -> dict:
     """The privileged keys of one step (see controllers.scanners.keys); ``breathing``: the subject's."""
-    from twin.anatomy.planes import breath_centre_shift, target_labels
-    from twin.anatomy.windows import nearest_clear_plane
+    from twin.views.planes import breath_centre_shift, target_labels
+    from twin.views.windows import nearest_clear_plane
 
     return {K.T_BASE_TORSO: world.T_base_torso.copy(), K.ATLAS_PLANE: atlas.T_torso_probe.copy(),
             K.STANDARD_PLANE: truth.T_torso_probe.copy(),

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from twin.anatomy import atlas_plane, make_subject, plane_error, standard_plane
+from twin.anatomy import make_subject
+from twin.views import atlas_plane, plane_error, standard_plane
 from twin.probe import DEFAULT_PROBE
 from twin.errors import UnknownNameError
 from twin.tasks import TASKS
@@ -85,10 +86,10 @@ def test_the_nearest_clear_window_is_a_clear_candidate_nearer_the_atlas_that_the
     """Subject 24 (obese): the standard plane's window is 0.70 rad from the atlas's, and a window 0.08 rad from it
     is clear too; ``nearest_clear_plane`` takes that one. Both image the kidney's transverse plane through the
     hilum, so the task-5 criterion accepts it (plane error and the visible section at 5 N)."""
-    from twin.anatomy.planes import WINDOW_FORCE_N, pose_at_force, window_shares
-    from twin.anatomy.windows import CLEAR_SECTION, CLEAR_SHARE, nearest_clear_plane
+    from twin.views.planes import WINDOW_FORCE_N, pose_at_force, window_shares
+    from twin.views.windows import CLEAR_SECTION, CLEAR_SHARE, nearest_clear_plane
     from twin.breathing import Breathing
-    from twin.ultrasound import plane_quality
+    from twin.views import plane_quality
     from twin.ultrasound.simulator import UltrasoundSimulator
 
     s = make_subject(24)
@@ -117,7 +118,7 @@ def test_the_nearest_clear_window_is_the_standard_plane_where_tasks_have_no_wind
     """Tasks 1-4, and task 5 where no clear window is ``MIN_TURN_GAIN_RAD`` nearer the atlas than the standard
     one (subject 28: its standard window is 0.68 rad from the atlas, the nearest clear one 0.62, and the
     labeller could not hold an acceptable view there)."""
-    from twin.anatomy.windows import nearest_clear_plane
+    from twin.views.windows import nearest_clear_plane
 
     s = make_subject(3)
     for task in (1, 2, 3, 4, 5):

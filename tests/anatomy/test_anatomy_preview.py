@@ -6,7 +6,7 @@ import numpy as np
 from PIL import Image
 
 from scenarios.commands import preview
-from twin.ultrasound.bench import time_render
+from twin.views.bench import time_render
 
 
 def test_preview_writes_the_images(tmp_path):

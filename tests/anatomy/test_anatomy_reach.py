@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from twin.anatomy import make_subject, standard_plane
-from twin.anatomy.planes import pose_at_force
+from twin.anatomy import make_subject
+from twin.views import standard_plane
+from twin.views.planes import pose_at_force
 from twin.kinematics import HOME_Q
 
 world_module = pytest.importorskip("twin.world")

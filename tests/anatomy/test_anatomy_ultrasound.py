@@ -5,11 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from twin.anatomy import LABELS, make_subject, standard_plane
-from twin.anatomy.planes import contact_onset, frame_from, pose_at_force
+from twin.anatomy import LABELS, make_subject
+from twin.views import standard_plane
+from twin.views.planes import contact_onset, frame_from, pose_at_force
 from twin.breathing import AMPLITUDES_M, Breathing
 from twin.probe import DEFAULT_PROBE
-from twin.ultrasound import UltrasoundSimulator, plane_quality, scan_convert
+from twin.ultrasound import UltrasoundSimulator, scan_convert
+from twin.views import plane_quality
 
 NORMAL = 1  # a normal-body subject of the training pool
 FIRST_5_CM = int(round(0.05 / DEFAULT_PROBE.depth_m * 128))
@@ -183,7 +185,7 @@ def test_image_size_is_configurable():
 
 
 def test_the_breath_offset_is_the_largest_offset_over_a_breath_and_the_centre_halves_it():
-    from twin.anatomy.planes import breath_centre_shift, breath_offset, plane_error, standard_plane
+    from twin.views.planes import breath_centre_shift, breath_offset, plane_error, standard_plane
     from twin.anatomy.subjects import make_subject
     from twin.breathing import Breathing
 

@@ -31,7 +31,7 @@ def test_label_image_maps_to_the_task_structures():
     labels = np.array([LABELS["aorta"], LABELS["liver"], LABELS["left_renal_sinus"], LABELS["left_kidney"],
                        LABELS["renal_vessel"], LABELS["right_kidney"], LABELS["rib"], 0], np.uint8)
     assert C.to_classes(labels).tolist() == [1, 2, 3, 3, 4, 0, 0, 0]
-    from twin.anatomy.planes import target_labels
+    from twin.views.planes import target_labels
 
     assert [C.task_classes(target_labels(t)) for t in (1, 2, 3, 4, 5)] == [(1,), (2,), (2,), (3,), (3, 4)]
     with pytest.raises(ValueError, match="no segmented class"):

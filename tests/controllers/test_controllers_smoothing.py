@@ -123,7 +123,7 @@ def test_a_chunk_without_force_targets_has_none():
 
 def test_limits_are_checked_and_default_motion_stays_inside_ur7e_joint_speeds():
     from scenarios.runner.setup import start_configuration
-    from twin.anatomy import atlas_plane
+    from twin.views import atlas_plane
     from twin.world import BED_TOP_M, T_WORLD_BASE
 
     with pytest.raises(InvalidGain, match="linear_velocity_m_s"):

@@ -6,7 +6,10 @@ import time
 
 import numpy as np
 
+from twin.anatomy import make_subject
 from twin.breathing import Breathing
+from twin.ultrasound.simulator import UltrasoundSimulator
+from twin.views.planes import pose_at_force, standard_plane
 
 
 def time_render(n: int = 200, subject_id: int = 0, size: tuple[int, int] = (128, 128), force_n: float = 5.0,
@@ -20,10 +23,6 @@ def time_render(n: int = 200, subject_id: int = 0, size: tuple[int, int] = (128,
         shadows that the plane quality needs, what a frame costs an episode whose policy does not look at it),
         ``black_median_ms`` (probe lifted, no coupling), ``n``, ``size``, ``subject``.
     """
-    from twin.anatomy import make_subject, standard_plane
-    from twin.anatomy.planes import pose_at_force
-    from twin.ultrasound.simulator import UltrasoundSimulator
-
     subject = make_subject(subject_id)
     sim = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal"))
     poses = [pose_at_force(subject, standard_plane(subject, t).T_torso_probe, force_n) for t in range(1, 6)]

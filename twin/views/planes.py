@@ -32,10 +32,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.anatomy.labels import LABELS
+from twin.anatomy.organs import group_offsets
+from twin.anatomy.subjects import mean_subject
 from twin.breathing import Breathing
-from twin.probe import DEFAULT_PROBE
 from twin.errors import UnknownNameError
+from twin.probe import DEFAULT_PROBE
 from twin.tasks import TASKS, Tolerance
+from twin.ultrasound.simulator import UltrasoundSimulator  # the window choice renders label images
 
 WINDOW_FORCE_N = 5.0
 WINDOW_IMAGE_SIZE = (64, 64)  # label images of the acoustic-window search
@@ -233,8 +236,6 @@ def window_shares(subject, task_id: int) -> tuple[list, np.ndarray, np.ndarray]:
     key = ("window_shares", task_id)
     if key in subject.cache:
         return subject.cache[key]
-    from twin.ultrasound.simulator import UltrasoundSimulator  # the window choice renders label images
-
     sim = UltrasoundSimulator(subject, size=WINDOW_IMAGE_SIZE, breathing=Breathing("none"))
     tol = TASKS[task_id].tolerance
     labels = np.array(target_labels(task_id))
@@ -313,8 +314,6 @@ def plane_error(subject, task_id: int, T_torso_probe: np.ndarray, t_s: float = 0
         angle = math.acos(min(1.0, abs(float(n @ plane.normal))))
     target = plane.target_point.copy()
     if breathing is not None:
-        from twin.anatomy.organs import group_offsets
-
         target = target + group_offsets(breathing, t_s)[plane.target_group]
     return angle, abs(float(n @ (target - T[:3, 3])))
 
@@ -322,8 +321,6 @@ def plane_error(subject, task_id: int, T_torso_probe: np.ndarray, t_s: float = 0
 def breath_extremes(breathing: Breathing | None, group: str) -> tuple[np.ndarray, np.ndarray]:
     """The displacement of breathing group ``group`` at end-expiration and at end-inspiration [m] (torso frame):
     every displacement of the breath lies on the segment between the two (the excursion is a scaled direction)."""
-    from twin.anatomy.organs import group_offsets
-
     if breathing is None:
         return np.zeros(3), np.zeros(3)
     # the breathing signal is 1 at t = 0 with the phase at pi: the full excursion, whatever the rate
@@ -355,6 +352,4 @@ def breath_centre_shift(subject, task_id: int, breathing: Breathing | None = Non
 def atlas_plane(task_id: int, body_type: str) -> StandardPlane:
     """The population prior of a classical scanner: the standard plane of the population-mean subject of
     ``body_type`` (not any real subject's plane)."""
-    from twin.anatomy.subjects import mean_subject
-
     return standard_plane(mean_subject(body_type), task_id)

@@ -13,7 +13,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from twin.anatomy.planes import (
+from twin.anatomy.organs import group_offsets
+from twin.breathing import Breathing
+from twin.probe import DEFAULT_PROBE
+from twin.tasks import TASKS
+from twin.ultrasound.geometry import ImageGeometry
+from twin.ultrasound.simulator import UltrasoundSimulator
+from twin.views.planes import (
     WINDOW_FORCE_N,
     breath_offset,
     check_task,
@@ -22,9 +28,6 @@ from twin.anatomy.planes import (
     standard_plane,
     target_section_mask,
 )
-from twin.breathing import Breathing
-from twin.probe import DEFAULT_PROBE
-from twin.tasks import TASKS
 
 __all__ = ["PlaneQuality", "plane_quality", "expected_section_px", "pose_at_force"]
 
@@ -56,8 +59,6 @@ def expected_section_px(subject, task_id: int, size: tuple[int, int]) -> int:
     """Pixels of the target's anatomical section (ROI applied) at the standard plane, pressed with 5 N."""
     key = ("expected_section_px", int(task_id), tuple(size))
     if key not in subject.cache:
-        from twin.ultrasound.simulator import UltrasoundSimulator
-
         plane = standard_plane(subject, task_id)
         sim = UltrasoundSimulator(subject, DEFAULT_PROBE, size, Breathing("none"))
         T = pose_at_force(subject, plane.T_torso_probe, WINDOW_FORCE_N)
@@ -81,15 +82,11 @@ def plane_quality(frame_labels: np.ndarray, subject, task_id: int, T_torso_probe
         breathing: the subject's breathing (None: the end-expiration landmark).
     """
     task_id = check_task(task_id)
-    from twin.ultrasound.geometry import ImageGeometry
-
     plane = standard_plane(subject, task_id)
     labels = np.asarray(frame_labels)
     T = np.asarray(T_torso_probe, float)
     target = plane.target_point
     if breathing is not None:
-        from twin.anatomy.organs import group_offsets
-
         target = target + group_offsets(breathing, t_s)[plane.target_group]
     geometry = ImageGeometry(DEFAULT_PROBE, labels.shape)
     seen = target_section_mask(labels, np.array(plane.target_labels), geometry, T, target, plane.tolerance.roi_m)

@@ -1,7 +1,7 @@
 """The labeller's alternative task-5 target: the clear acoustic window nearest the atlas plane.
 
 An experiment of 2026-12-22 (``MarkovLabeller(target="nearest")``, docs/vla.md, "The nearest clear window and fifty
-new subjects"), kept apart from ``twin.anatomy.planes``, whose ``standard_plane`` stays the task's definition; it
+new subjects"), kept apart from ``twin.views.planes``, whose ``standard_plane`` stays the task's definition; it
 reads the same memoised window scores (``planes.window_shares``).
 """
 
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from twin.anatomy.planes import (StandardPlane, best_window_index, candidate_plane, check_task, standard_plane,
+from twin.views.planes import (StandardPlane, best_window_index, candidate_plane, check_task, standard_plane,
                                  window_shares)
 
 # nearest_clear_plane: the tasks whose candidates are different acoustic windows of one imaging plane (task 5: the
