@@ -77,15 +77,6 @@ LYING_POSITIONS = {"nominal": 0.0, "higher": 0.06, "lower": -0.06}  # torso shif
 START_DIRECTIONS = tuple(range(8))  # paper Fig. 3(c): approaches from 8 directions, 45° apart
 
 
-def __getattr__(name: str) -> Any:
-    """``spec.Task``, ``spec.TASKS`` and ``spec.task_by_name``: the tasks' old home, now ``twin.tasks``."""
-    if name in ("Task", "TASKS", "task_by_name"):
-        from twin import tasks  # not at the top: twin.tasks imports this module
-
-        return getattr(tasks, name)
-    raise AttributeError(f"module 'twin.spec' has no attribute {name!r}")
-
-
 class SpecError(ForceuError, ValueError):
     """An observation or action that does not follow the spec; the message names the key and what was expected."""
 
