@@ -19,7 +19,7 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 
    * **Stoppable speed** (``stoppable_speed``; ``controllers.tissue_bound``): the fastest entry whose stop, one
      reaction time later (a sample, a tick, the arm's reversal: 20 ms), leaves the stiffest, most damped tissue
-     below 20 N — 175 mm/s in free space, 67 mm/s at 5 N, 45 mm/s at 7.5 N. It falls at once with the force and
+     below 20 N — 139 mm/s in free space, 62 mm/s at 5 N, 43 mm/s at 7.5 N. It falls at once with the force and
      recovers at ``entry_recovery_m_s2``: a reading taken while the probe brakes misses the damping's share of
      the force, and an immediate release re-entered at 72 mm/s (24 N true) every 20 ms.
    * **Soft force limit** (``soft_force``, 15 N), a barrier: from half the soft limit on,
@@ -176,6 +176,7 @@ class SafetySupervisor:
         self._retract_speed = 0.0
         self._tick = 0
         self._entry_cap = math.inf  # the stoppable speed as the supervisor lets it recover [m/s]
+        self._stoppable = (math.nan, 0.0)  # (|F|, its stoppable speed) of the last solve
         self._last_sample = None  # (tick, |F|, probe position, velocity) at the last F/T sample
         self.ft_monitor.reset()
         self._hold_q = None
@@ -265,8 +266,9 @@ class SafetySupervisor:
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
         push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
-        self._entry_cap = min(lim.tissue.stoppable_speed_m_s(magnitude),
-                              self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
+        if magnitude != self._stoppable[0]:  # the reading is held between 100 Hz samples: solve once per sample
+            self._stoppable = (magnitude, lim.tissue.stoppable_speed_m_s(magnitude))
+        self._entry_cap = min(self._stoppable[1], self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
         if self._no_intervention(state, T, v, qd, magnitude, push):
             self._count(_NONE)
             self._q_target = None

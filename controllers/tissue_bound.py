@@ -9,13 +9,15 @@ stiffening with depth; twin/contact.py's law with the largest parameters of its 
     F_true = F_el (1 + c δ̇)     Hunt–Crossley damping, c ≤ c̄ [s/m]: a probe entering at δ̇ presses harder
 
 **Stoppable speed.** A probe entering the tissue at v while the F/T reads F: the reading is up to one 100 Hz sample
-and one tick old, and a stop needs a few ticks to reverse the arm; over that reaction time τ the elastic force grows
-by at most k̄(F)·v·τ, and while the probe still enters, the damping multiplies it by (1 + c̄ v). The stoppable
-speed v̄(F) is the v at which that reaches ``force_limit_n``:
+and one tick old, and a stop needs a few ticks to reverse the arm; over that reaction time τ the probe goes v τ
+deeper, where the stiffest law's elastic force is (Ā + F) exp(B̄ v τ) − Ā, and while the probe still enters, the
+damping multiplies it by (1 + c̄ v). The stoppable speed v̄(F) is the v at which that reaches ``force_limit_n``:
 
-    (F + k̄(F) v τ)(1 + c̄ v) = F_lim       (the positive root; 0 from F_lim on)
+    ((Ā + F) exp(B̄ v τ) − Ā)(1 + c̄ v) = F_lim       (the root; 0 from F_lim on)
 
-With the defaults (τ 20 ms, F_lim 20 N): 175 mm/s at 0 N, 139 at 1 N, 67 at 5 N, 45 at 7.5 N.
+With the defaults (τ 20 ms, F_lim 20 N): 139 mm/s at 0 N, 117 at 1 N, 62 at 5 N, 43 at 7.5 N. (Growing the force
+by the stiffness k̄(F) v τ alone, linearly, let a 175 mm/s touch reach 25.7 N on the slim law: over 3.5 mm the
+stiffening is no detail.)
 
 **Own force change.** Between two F/T samples the probe's own motion changes the force by at most
 k̄(F)·(1 + c̄ v)·Δδ + c̄·F·Δv (its advance Δδ and its change of speed Δv into the tissue); a rise beyond that is the
@@ -61,17 +63,32 @@ class TissueBound:
         """k̄(F) [N/m]: the stiffest tissue's stiffness where it pushes back with ``force_n``."""
         return self.rate_per_m * (self.scale_n + max(force_n, 0.0))
 
+    def force_after_n(self, force_n: float, speed_m_s: float) -> float:
+        """The most the tissue can press [N] once a probe entering at ``speed_m_s`` while the F/T read ``force_n``
+        has gone on for the reaction time: ((Ā + F) exp(B̄ v τ) − Ā)(1 + c̄ v)."""
+        f, v = max(force_n, 0.0), max(speed_m_s, 0.0)
+        return ((self.scale_n + f) * math.exp(self.rate_per_m * v * self.reaction_s) - self.scale_n) \
+            * (1.0 + self.damping_s_per_m * v)
+
     def stoppable_speed_m_s(self, force_n: float) -> float:
         """v̄(F) [m/s]: the fastest entry into the tissue that a stop absorbs below ``force_limit_n`` (see the
-        module docstring; 0 from the limit on)."""
+        module docstring; 0 from the limit on). Newton's method on the convex, rising ``force_after_n`` from the
+        linearised root, which lies above the root: every step stays above it and a fixed six steps reach it to
+        rounding (a fixed count keeps the 500 Hz tick's cost and result the same every time)."""
         f = max(force_n, 0.0)
         room = self.force_limit_n - f
         if room <= 0.0:
             return 0.0
         a, c = self.stiffness_n_per_m(f) * self.reaction_s, self.damping_s_per_m
         b = a + f * c
-        # the positive root of a c v² + b v − room = 0, in the form without cancellation
-        return 2.0 * room / (b + math.sqrt(b * b + 4.0 * a * c * room))
+        # the positive root of the linearised a c v² + b v − room = 0, in the form without cancellation
+        v = 2.0 * room / (b + math.sqrt(b * b + 4.0 * a * c * room))
+        k = self.rate_per_m * self.reaction_s
+        for _ in range(6):
+            grown = (self.scale_n + f) * math.exp(k * v)
+            excess = (grown - self.scale_n) * (1.0 + c * v) - self.force_limit_n
+            v -= excess / (k * grown * (1.0 + c * v) + (grown - self.scale_n) * c)
+        return max(v, 0.0)
 
     def own_force_change_n(self, force_n: float, advance_m: float, speed_m_s: float, speed_change_m_s: float) -> float:
         """The most the force can rise through the probe's own motion [N]: ``advance_m`` into the tissue since the
