@@ -24,6 +24,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "dagger": ("scenarios.commands.dagger", "DAgger rounds: the learner scans, the privileged labeller labels"),
     "serve": ("scenarios.commands.serve", "serve a policy over the openpi websocket protocol"),
     "reproduce": ("scenarios.commands.reproduce", "from nothing to the paper's experiments in the twin, resumable"),
+    "view": ("scenarios.commands.view", "open rerun recordings (.rrd) in the native viewer or the web viewer"),
 }
 
 

@@ -80,6 +80,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--videos", type=int, default=0, metavar="N",
                         help="record MP4s (side camera, B-mode, force) of N episodes per policy, starting with the "
                         "force figure's; the report embeds them (default 0)")
+    parser.add_argument("--rerun", type=int, default=0, metavar="N",
+                        help="record rerun recordings (.rrd) of the N episodes where the arms disagree most, for "
+                             "every arm, in DIR/rerun/<arm>/ (forceu view opens them; default 0)")
     parser.add_argument("--checkpoints", action="append", metavar="DIR",
                         help="folder searched for VLA checkpoints for the default policies (repeatable)")
     parser.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN, metavar="MODULE:FUNCTION",
@@ -276,6 +279,8 @@ def main(args: argparse.Namespace) -> int:
         return _report_only(args)
     if args.workers < 1:
         raise CompareError(f"--workers must be at least 1, got {args.workers}")
+    if args.rerun < 0:
+        raise CompareError(f"--rerun must be a number of episodes >= 0, got {args.rerun}")
     if args.address and args.backend != "ray":
         raise CompareError("--address needs --backend ray")
     scenario = resolve_scenario(args.protocol, **_parse_pairs(args.overrides, "--set"))
@@ -300,6 +305,12 @@ def main(args: argparse.Namespace) -> int:
     files = write_report(args.out, arms, args.force_task, args.reference)
     if args.videos > 0 and not summary.interrupted:
         files = _with_videos(args, scenario, arms, files)
+    if args.rerun > 0 and not summary.interrupted:
+        from scenarios.recording.sweep import RERUN_DIR, record_sweep_episodes
+
+        done = record_sweep_episodes(args.out, scenario, arms, args.rerun, workers=args.workers)
+        print(f"wrote {len(done)} recordings in {Path(args.out) / RERUN_DIR}/<arm>/<episode>.rrd; open one episode's "
+              f"arms with forceu view {Path(args.out) / RERUN_DIR}/*/<episode>.rrd", file=sys.stderr)
     metrics = files.data
     if args.json:
         print(json.dumps({"out": str(args.out), "complete": metrics["complete"],

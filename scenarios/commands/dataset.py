@@ -1,10 +1,11 @@
-"""``forceu dataset``: verify (``check``) or summarise (``info``) a collected dataset.
+"""``forceu dataset``: verify (``check``), summarise (``info``) or view in rerun (``view``) a collected dataset.
 
 Examples::
 
     forceu dataset check data/forceu-vla-data            # layout, counts, SHA-256, first/last images
     forceu dataset check data/forceu-vla-data --decode all
     forceu dataset info data/forceu-vla-data --json
+    forceu dataset view data/forceu-vla-data --episode 3 [--web]   # episode 3 as a rerun recording
 """
 
 from __future__ import annotations
@@ -24,9 +25,35 @@ def configure(parser: argparse.ArgumentParser) -> None:
     info = sub.add_parser("info", help="counts by task, subject, body type, lying position, direction; size")
     info.add_argument("root", type=Path, help="dataset directory")
     info.add_argument("--json", action="store_true", help="print as JSON")
+    view = sub.add_parser("view", help="one episode as a rerun recording (.rrd), opened in the viewer")
+    view.add_argument("root", type=Path, help="dataset directory")
+    view.add_argument("--episode", type=int, required=True, metavar="K", help="episode index")
+    view.add_argument("--out", type=Path, default=None, metavar="FILE.rrd",
+                      help="the recording (default: <dataset>-episode<K>.rrd in the current folder)")
+    view.add_argument("--web", action="store_true", help="serve rerun's web viewer on localhost")
+    view.add_argument("--no-open", action="store_true", help="only write the recording")
+
+
+def _view(args: argparse.Namespace) -> int:
+    """``forceu dataset view``: write the episode's recording, then open it (native viewer, or the web one)."""
+    from scenarios.recording.dataset_view import record_dataset_episode
+    from scenarios.recording.viewer import has_display, open_viewer
+
+    out = args.out or Path(f"{args.root.resolve().name}-episode{args.episode}.rrd")
+    done = record_dataset_episode(args.root, args.episode, out)
+    print(f"wrote {out} ({done['frames']} frames of episode {args.episode}: subject {done['subject']}, "
+          f"{done['task']})", flush=True)
+    if args.no_open:
+        return 0
+    if not args.web and not has_display():
+        print(f"no display for the native viewer: forceu view {out} --web serves it to a browser")
+        return 0
+    return open_viewer([out], web=args.web)
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.action == "view":
+        return _view(args)
     if args.action == "check":
         from scenarios.dataset.check import check_dataset
 

@@ -77,6 +77,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, metavar="DIR", help="write the time series and force.png here")
     parser.add_argument("--video", default=None, metavar="FILE.mp4",
                         help="record an MP4 of the episode: side camera, B-mode fan, force trace (15 fps)")
+    parser.add_argument("--rerun", default=None, metavar="FILE.rrd",
+                        help="record the episode for rerun: the scene in 3D, B-mode, cameras, forces, chunks "
+                             "(open it with forceu view FILE.rrd)")
 
 
 def _subjects(text: str) -> list[int]:
@@ -262,6 +265,11 @@ def main(args: argparse.Namespace) -> int:
     if args.video and len(tasks) * len(subjects) > 1:
         raise UsageError("--video records one episode; give one --task and one --subject (or use "
                          "forceu compare --videos N for several)")
+    if args.rerun and len(tasks) * len(subjects) > 1:
+        raise UsageError("--rerun records one episode; give one --task and one --subject (or use "
+                         "forceu compare --rerun N for several)")
+    if args.rerun and (Path(args.rerun).suffix != ".rrd" or Path(args.rerun).is_dir()):
+        raise UsageError(f"--rerun {args.rerun}: give a file name ending in .rrd")
     _check_args(args, len(tasks) * len(subjects))
     policy_name = resolve(args.policy)  # the name is read and its class imported once
     policy_kwargs, setpoint_n = episode_setpoint(policy_name, args.force_setpoint)
@@ -277,6 +285,12 @@ def main(args: argparse.Namespace) -> int:
         from scenarios.runner.video import VideoRecorder
 
         subscribers.append(VideoRecorder(args.video))
+    if args.rerun:
+        from scenarios.recording.recorder import RerunRecorder
+
+        recorder = RerunRecorder(args.rerun)
+        policy = recorder.wrap(policy)  # a pass-through that shows the recorder each chunk
+        subscribers.append(recorder)
     guarded = HoldOnFailure(policy)  # a policy failing mid-episode: hold, finish, write, then report it
     try:
         result = run_episode(guarded, episode, controller=controller, subscribers=subscribers)
@@ -303,6 +317,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"wrote {args.out}/series.npz, series.csv, metrics.json, episode.json, force.png", file=sys.stderr)
         if args.video:
             print(f"wrote {args.video} ({subscribers[0].frames} frames at 15 fps)", file=sys.stderr)
+    if args.rerun:
+        print(f"wrote {args.rerun} ({recorder.steps} steps; open it with forceu view {args.rerun})", file=sys.stderr)
     if guarded.failure is not None:
         written = [str(p) for p in (args.out, args.video) if p]
         raise PolicyFailedError(
