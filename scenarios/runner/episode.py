@@ -26,11 +26,17 @@ from controllers import make_controller
 from controllers.safety import SafetyLimits, SafetySupervisor
 from controllers.scanners.privileges import privileges_of
 from controllers.smoothing import ChunkSmoother, SmoothingLimits
+from scenarios.runner import faults
 from scenarios.runner import setup as S
 from scenarios.runner.loop import Episode, run_loop
 from scenarios.runner.subscribers import FrameRecorder, MetricsLog, PatientShift, bind_hooks
 from twin import spec
+from twin.anatomy import make_subject
+from twin.breathing import Breathing
 from twin.tasks import task_by_name
+from twin.ultrasound import UltrasoundSimulator
+from twin.views import atlas_plane, standard_plane
+from twin.world import ScannerWorld
 
 SETTLE_TICKS = 10  # let the motors take the start pose: two FT samples before the episode's clock starts
 
@@ -83,8 +89,6 @@ def run_episode(policy: Any, episode: EpisodeSpec, controller: Any = "position",
 
     Args and Raises: as ``episode_steps``.
     """
-    from scenarios.runner import faults
-
     policy, fault_subscribers = faults.apply(policy, episode)
     hold_on_error = episode.fault is not None  # under a fault the runner outlives the policy, as a robot would
     steps = episode_steps(policy, episode, controller, record, [*fault_subscribers, *subscribers], **kwargs)
@@ -128,12 +132,6 @@ def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position
         twin.spec.UnknownNameError: unknown task or controller name.
         twin.spec.SpecError: a policy reply that is not a valid chunk.
     """
-    from twin.anatomy import make_subject
-    from twin.views import atlas_plane, standard_plane
-    from twin.breathing import Breathing
-    from twin.ultrasound import UltrasoundSimulator
-    from twin.world import ScannerWorld
-
     wall0 = time.perf_counter()
     task = _validated_task(episode)
     subject = make_subject(int(episode.subject), episode.body_type)
@@ -161,8 +159,6 @@ def _validated_task(episode: EpisodeSpec):
     Raises:
         EpisodeSetupError: unknown lying position or breathing mode. twin.spec.UnknownNameError: unknown task.
     """
-    from twin.breathing import Breathing
-
     task = task_by_name(episode.task)
     if episode.lying_position not in spec.LYING_POSITIONS:
         raise S.EpisodeSetupError(f"unknown lying position {episode.lying_position!r}; valid: "

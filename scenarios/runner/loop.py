@@ -11,14 +11,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from controllers.safety import SafetySupervisor
+from controllers.smoothing import ChunkSmoother
 from scenarios.runner import setup as S
 from scenarios.runner.latency import CallTimer
 from scenarios.runner.subscribers import Step
 from twin import spec
+from twin.anatomy.subjects import Subject
+from twin.spec import Policy
+from twin.tasks import Task
+from twin.ultrasound import UltrasoundSimulator
+from twin.views import StandardPlane
+from twin.world import RobotState, ScannerWorld
+
+if TYPE_CHECKING:  # episode.py imports this module
+    from scenarios.runner.episode import EpisodeSpec
 
 STOP_RETRACT_S = 1.5  # simulated time given to a protective stop's retract before the episode ends
 
@@ -27,19 +38,19 @@ STOP_RETRACT_S = 1.5  # simulated time given to a protective stop's retract befo
 class Episode:
     """Everything one running episode is made of (built by ``scenarios.runner.episode.episode_steps``)."""
 
-    spec: Any  # the EpisodeSpec
-    task: Any
-    subject: Any
-    truth: Any  # the subject's own standard plane (privileged)
-    atlas: Any  # the population atlas plane (privileged)
-    world: Any
-    sim: Any  # the UltrasoundSimulator
-    supervisor: Any
-    smoother: Any
-    policy: Any
+    spec: EpisodeSpec
+    task: Task  # its evaluate() is the success rule
+    subject: Subject
+    truth: StandardPlane  # the subject's own standard plane (privileged)
+    atlas: StandardPlane  # the population atlas plane (privileged)
+    world: ScannerWorld
+    sim: UltrasoundSimulator
+    supervisor: SafetySupervisor  # around the low-level controller
+    smoother: ChunkSmoother
+    policy: Policy
     camera_size: tuple[int, int]
     record: bool  # render the cameras every step (a recorded episode keeps them)
-    labeller: Any = None
+    labeller: Policy | None = None
     t0: float = 0.0
     policy_queued_s: float = 0.0  # run-queue wait removed from the policy's latencies (scenarios.runner.latency)
 
@@ -49,7 +60,7 @@ def ticks_between(k: int) -> int:
     return round((k + 1) * spec.SIM_HZ / spec.POLICY_HZ) - round(k * spec.SIM_HZ / spec.POLICY_HZ)
 
 
-def chunk_of(reply: Any) -> tuple[np.ndarray, np.ndarray | None]:
+def chunk_of(reply: dict[str, Any]) -> tuple[np.ndarray, np.ndarray | None]:
     """(actions (H, 6), force targets (H,) or None) of a reply; values are vetted by the supervisor, not here.
 
     Raises:
@@ -75,7 +86,7 @@ class ChunkSchedule:
         """A new chunk is needed at this step."""
         return self.step >= (min(self.replan_steps, self.length) if self.replan_steps else self.length)
 
-    def accept(self, ep: Episode, state: Any, reply: Any, latency_s: float) -> bool:
+    def accept(self, ep: Episode, state: RobotState, reply: dict[str, Any], latency_s: float) -> bool:
         """Vet a reply with the supervisor and hand it to the smoother (or hold); returns whether it was taken."""
         actions, forces = chunk_of(reply)
         if reply.get("hold"):

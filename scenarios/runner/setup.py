@@ -15,9 +15,14 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from controllers.safety import Workspace
 from controllers.scanners import keys as K
 from twin import spec
 from twin.errors import ForceuError
+from twin.probe import DEFAULT_PROBE
+from twin.views import plane_quality as view_quality
+from twin.views.planes import breath_centre_shift, target_labels
+from twin.views.windows import nearest_clear_plane
 
 START_RADIUS_M = 0.05
 START_LIFT_M = 0.04
@@ -33,8 +38,6 @@ def start_pose(shape, T_torso_plane: np.ndarray, direction: int, probe=None) -> 
     """T_torso_probe of the start for approach ``direction`` (0–7) around a plane pose."""
     if direction not in spec.START_DIRECTIONS:
         raise EpisodeSetupError(f"start_direction must be one of {list(spec.START_DIRECTIONS)}, got {direction!r}")
-    from twin.probe import DEFAULT_PROBE
-
     probe = probe or DEFAULT_PROBE
     R = T_torso_plane[:3, :3]
     phi = math.radians(45.0 * direction)
@@ -75,8 +78,6 @@ def start_configuration(kin, T_base_probe: np.ndarray, q_seed: np.ndarray, tries
 
 def workspace(shape, T_base_torso: np.ndarray):
     """The supervisor's box for the probe: the torso ± 10–15 cm, from 2 cm above the bed to 35 cm over the skin."""
-    from controllers.safety import Workspace
-
     top = shape.sagittal_diameter_m + 0.35
     lower = np.array([shape.x_min_m - 0.10, -shape.half_width_m - 0.15, 0.02])
     upper = np.array([shape.x_max_m + 0.10, shape.half_width_m + 0.15, top])
@@ -101,9 +102,7 @@ def plane_quality(frame, subject, task_id: int, T_torso_probe: np.ndarray, t_s: 
 
     With ``breathing`` the target landmark moves with the subject's breathing (the episode's criterion).
     """
-    from twin.views import plane_quality as quality
-
-    q = quality(frame.labels, subject, task_id, T_torso_probe, t_s, breathing)
+    q = view_quality(frame.labels, subject, task_id, T_torso_probe, t_s, breathing)
     return {"visible_frac": float(q.visible_frac), "angle_err_rad": float(q.angle_err_rad),
             "offset_err_m": float(q.offset_err_m), "ok": bool(q.ok), "breath_offset_m": float(q.breath_offset_m),
             "ok_breath": bool(q.ok_breath)}
@@ -134,8 +133,6 @@ def observation(world, us_frame, state, prompt: str, policy: Any, record: bool, 
 def privileged_keys(world, subject, task_id: int, atlas, truth, us_frame, quality: dict, t_s: float,
                     seed: int, breathing=None) -> dict:
     """The privileged keys of one step (see controllers.scanners.keys); ``breathing``: the subject's."""
-    from twin.views.planes import breath_centre_shift, target_labels
-    from twin.views.windows import nearest_clear_plane
 
     return {K.T_BASE_TORSO: world.T_base_torso.copy(), K.ATLAS_PLANE: atlas.T_torso_probe.copy(),
             K.STANDARD_PLANE: truth.T_torso_probe.copy(),
