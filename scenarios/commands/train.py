@@ -54,13 +54,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --us-history: the history frame is this many policy steps old instead of "
                              "replan_steps (a multiple of it; e.g. 8 = 0.53 s, where the breath shows more)")
     parser.add_argument("--validate", type=int, default=0, metavar="N",
-                        help="at each checkpoint run N closed-loop episodes on validation subjects (10-19; the "
-                             "stratified layout 10-19 and 160-199) and keep the best checkpoint by success in "
-                             "OUT/best (0: off)")
+                        help="at each checkpoint run N closed-loop episodes on validation subjects and keep "
+                             "the best checkpoint by success in OUT/best (0: off)")
     parser.add_argument("--validate-layout", default="crossed", choices=LAYOUTS,
-                        help="the validation episodes (scenarios.dataset.validation): crossed, paired (before "
-                             "2026-12-21), bodies (crossed, body types weighted as in the evaluation protocols) or "
-                             "stratified (the whole pool; task 5, lying higher/lower and obese oversampled)")
+                        help="the validation episodes (scenarios.dataset.validation): crossed, paired, bodies "
+                             "(on 10-19) or stratified (10-19, 160-199; task 5, lying off nominal, obese oversampled)")
     parser.add_argument("--out", metavar="DIR", help="run folder for checkpoints and the loss log (required, except "
                         "with --prepare-only, which writes only --encoders)")
     parser.add_argument("--steps", type=int, default=30_000, help="total optimiser steps (the paper: 30k)")
