@@ -26,6 +26,8 @@ import numpy as np
 from scenarios.runner.log import EpisodeLog
 from twin import spec
 from twin.tasks import Evaluation
+from twin.ultrasound import UltrasoundFrame
+from twin.world import RobotState, ScannerWorld
 
 HOOKS = ("on_episode_start", "on_step", "on_chunk", "on_command", "on_tick", "after_tick", "on_episode_end")
 PATIENT_SHIFT_AFTER_CONTACT_S = 0.5  # inside the 1 s success hold: scanners reach the plane ~1 s after contact
@@ -55,11 +57,11 @@ class Step:
     normal_force_n: float
     stage: int
     done: bool
-    state: Any
-    world: Any
+    state: RobotState
+    world: ScannerWorld
     T_torso_probe: np.ndarray
     force_target: float
-    frame: Any = None
+    frame: UltrasoundFrame | None = None
     evaluation: Evaluation | None = None
 
     def __getitem__(self, key: str) -> Any:  # subscribers written for the earlier dict form keep working
@@ -89,12 +91,12 @@ class MetricsLog:
     def on_chunk(self, latency_s: float, accepted: bool) -> None:
         self.log.latencies_s.append(latency_s)
 
-    def on_tick(self, world: Any, state: Any, status: Any) -> None:
+    def on_tick(self, world: ScannerWorld, state: RobotState, status: Any) -> None:
         self.log.status(status.ok, status.code)
         if self.log.stop_t is None and status.code == "protective_stop":
             self.log.stop_t = state.t_s - self.t0
 
-    def after_tick(self, world: Any) -> None:
+    def after_tick(self, world: ScannerWorld) -> None:
         self.log.tick(world.t_s - self.t0, -float(world.ft.reading[2]), world.contact.normal_force_n, world.stage,
                       world.qd)
 
