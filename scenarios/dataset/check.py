@@ -95,8 +95,8 @@ class _Checker:
         if missing:
             self.problem(L.INFO_PATH, f"lacks keys {missing}")
             return None
-        problem = meta.features_problem(info["features"])
-        if problem is not None:  # every later check walks the features
+        problem = meta.info_problem(info) or meta.features_problem(info["features"])
+        if problem is not None:  # every later check reads these
             self.problem(L.INFO_PATH, problem)
             return None
         if info["codebase_version"] not in (CODEBASE_V3, CODEBASE_V21):
@@ -207,6 +207,10 @@ class _Checker:
         return prompts
 
     def _episodes_common(self, rel: str, rows: list[dict], info: dict, tasks: list[str] | None) -> bool:
+        problem = meta.episode_rows_problem(rows)
+        if problem is not None:
+            self.problem(rel, problem)
+            return False
         indices = [r.get("episode_index") for r in rows]
         if indices != list(range(len(rows))):
             self.problem(rel, "episode_index must be 0..N-1 in order")
@@ -335,7 +339,7 @@ class _Checker:
                 "frame_index": np.arange(n),
                 "index": np.arange(e["dataset_from_index"], e["dataset_to_index"]),
             }
-            if tasks is not None and e.get("tasks"):
+            if tasks is not None and e.get("tasks") and e["tasks"][0] in tasks:  # else reported with the episodes
                 checks["task_index"] = np.full(n, tasks.index(e["tasks"][0]))
             for name, want in checks.items():
                 if name in sl and not np.array_equal(sl[name].to_numpy(), want):

@@ -61,6 +61,39 @@ def read_jsonl(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def info_problem(info: dict[str, Any]) -> str | None:
+    """What is wrong with info.json's scalar fields (types, ranges, the data path template), or None."""
+    for key in ("codebase_version", "data_path"):
+        if not isinstance(info.get(key), str):
+            return f"{key} is {info.get(key)!r}, expected a string"
+    for key in ("total_episodes", "total_frames", "total_tasks"):
+        value = info.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            return f"{key} is {value!r}, expected an integer >= 0"
+    fps, chunks = info.get("fps"), info.get("chunks_size", 1000)
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps < 1e6:
+        return f"fps is {fps!r}, expected a positive number (15 for the twin)"
+    if isinstance(chunks, bool) or not isinstance(chunks, int) or chunks < 1:
+        return f"chunks_size is {chunks!r}, expected an integer >= 1"
+    try:
+        info["data_path"].format(chunk_index=0, file_index=0, episode_chunk=0, episode_index=0)
+    except (KeyError, IndexError, ValueError, AttributeError):
+        return (f"data_path {info['data_path']!r} is not a path template like "
+                "'data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet'")
+    return None
+
+
+def episode_rows_problem(rows: list[dict[str, Any]]) -> str | None:
+    """What is wrong with the episode rows' types (episode_index and length integers, tasks a list of strings)."""
+    for r in rows:
+        index, length, tasks = r.get("episode_index"), r.get("length", 0), r.get("tasks", [])
+        if not isinstance(index, int) or not isinstance(length, int) or length < 0 or \
+                not isinstance(tasks, list) or not all(isinstance(t, str) for t in tasks):
+            return (f"episode {index!r}: episode_index and length must be integers (length >= 0) and tasks a list "
+                    f"of strings; got {index!r}, {length!r}, {tasks!r}")
+    return None
+
+
 def features_problem(features: Any) -> str | None:
     """What is wrong with info.json's ``features`` (an object of {dtype, shape, names} objects), or None."""
     if not isinstance(features, dict):

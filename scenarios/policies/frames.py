@@ -116,12 +116,15 @@ def control_problem(obs: dict[str, Any]) -> str | None:
     """What is wrong with a control frame (one holding ``__forceu_ctrl__``), or None for ``{"__forceu_ctrl__":
     "reset"}``, the only control there is: a frame that names another, or mixes a control with observation
     keys, is refused rather than passed to the policy unchecked."""
-    if obs.get(RESET_CONTROL) == "reset" and len(obs) == 1:
-        return None
     value = obs.get(RESET_CONTROL)
-    if value != "reset":
-        return f"unknown control {value!r}; the controls are ['reset'], sent alone as {{{RESET_CONTROL!r}: 'reset'}}"
-    return f"a control frame holds only {RESET_CONTROL!r}; this one also has {sorted(k for k in obs if k != RESET_CONTROL)}"
+    is_reset = isinstance(value, str) and value == "reset"  # an array value must not compare elementwise
+    if is_reset and len(obs) == 1:
+        return None
+    if not is_reset:
+        shown = repr(value) if len(repr(value)) <= 40 else f"a {type(value).__name__}"
+        return f"unknown control {shown}; the controls are ['reset'], sent alone as {{{RESET_CONTROL!r}: 'reset'}}"
+    others = sorted(str(k) for k in obs if k != RESET_CONTROL)
+    return f"a control frame holds only {RESET_CONTROL!r}; this one also has {others}"
 
 
 def reply_problem(reply: Any) -> str | None:

@@ -37,7 +37,7 @@ def available_scenarios() -> list[str]:
     return list(SCENARIOS)
 
 
-def get_scenario(name: str, **overrides: Any) -> Scenario:
+def get_scenario(name: str, /, **overrides: Any) -> Scenario:
     """A built-in scenario by name, with some fields replaced.
 
     Raises:
@@ -54,7 +54,7 @@ def held_out_subject_ids() -> set[int]:
     return {i for make in SCENARIOS.values() for ids in make().subjects.values() for i in ids}
 
 
-def resolve_scenario(name_or_path: str, **overrides: Any) -> Scenario:
+def resolve_scenario(name_or_path: str, /, **overrides: Any) -> Scenario:
     """A built-in scenario name or the path of a scenario JSON file (``*.json``), with fields replaced."""
     if name_or_path.endswith(".json") or Path(name_or_path).exists():  # a folder: load_scenario_file says so
         scenario = load_scenario_file(name_or_path)

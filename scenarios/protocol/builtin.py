@@ -10,7 +10,7 @@ from scenarios.protocol.model import Scenario, load_scenario_file
 HERE = Path(__file__).resolve().parent
 
 
-def builtin(name: str, **overrides: Any) -> Scenario:
+def builtin(name: str, /, **overrides: Any) -> Scenario:
     """The built-in scenario ``name`` (its ``<name>.json``) with some fields replaced.
 
     Raises:

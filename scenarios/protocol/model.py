@@ -97,9 +97,9 @@ class Condition:
         """Raise ScenarioError naming the first invalid field."""
         if not isinstance(self.name, str) or not self.name.strip() or "/" in self.name:
             _fail(f"{where}.name", self.name, "a non-empty label without '/'")
-        if self.lying_position not in spec.LYING_POSITIONS:
+        if not isinstance(self.lying_position, str) or self.lying_position not in spec.LYING_POSITIONS:
             _fail(f"{where}.lying_position", self.lying_position, ", ".join(spec.LYING_POSITIONS))
-        if self.breathing not in BREATHING_MODES:
+        if not isinstance(self.breathing, str) or self.breathing not in BREATHING_MODES:
             _fail(f"{where}.breathing", self.breathing, ", ".join(BREATHING_MODES))
         shift = self.patient_shift_m
         if shift is not None and (isinstance(shift, bool) or not isinstance(shift, (int, float))
@@ -107,7 +107,7 @@ class Condition:
             _fail(f"{where}.patient_shift_m", shift, f"null or a number in [-{MAX_SHIFT_M}, {MAX_SHIFT_M}] m")
         from scenarios.runner.faults import FAULTS  # a table of names only: no PyBullet
 
-        if self.fault is not None and self.fault not in FAULTS:
+        if self.fault is not None and (not isinstance(self.fault, str) or self.fault not in FAULTS):
             _fail(f"{where}.fault", self.fault, "null or one of " + ", ".join(FAULTS))
 
 
