@@ -1,7 +1,7 @@
 """A health monitor of the F/T reading, for the safety supervisor: a reading a real sensor cannot produce is a fault.
 
-The FT 300-S's reading is noisy (about 0.1 N per force axis, resolved to 0.01 N; DESIGN §2) and sampled at 100 Hz,
-held between samples. So, with a probability too small to matter:
+The FT 300-S's reading is noisy (about 0.1 N per force axis, resolved to 0.01 N; docs/design.md, "The F/T sensor") and
+sampled at 100 Hz, held between samples. So, with a probability too small to matter:
 
 * all six components exactly zero is a dropped connection read as zeros (``ft_zero``), at the first such tick;
 * all six components unchanged for longer than ``STALE_S`` (five samples) is a stalled driver (``ft_stale``);

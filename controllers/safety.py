@@ -62,7 +62,7 @@ from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
 
 _NONE: frozenset = frozenset()  # no intervention this tick
 UR7E_REACH_M = 0.85
-SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (DESIGN §3)
+SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (docs/design.md, "The UR7e arm")
 # a force_rate stop also needs more than 8 standard deviations of the rate's noise (controllers.ft_monitor): a fixed
 # threshold is 2 under five times the FT 300-S's noise, where 150 N/s stopped 4 of 6 VLA episodes for nothing
 FORCE_RATE_NOISE_SIGMAS = 8.0

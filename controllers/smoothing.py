@@ -8,12 +8,12 @@ inside their 180°/s: at the five tasks' planes, 8 cm/s and 0.5 rad/s at once in
 1.7 rad/s of any joint (tests/controllers/test_controllers_smoothing.py); the supervisor bounds joint speed
 regardless (2 rad/s).
 
-How a chunk is followed: ruckig's community version has no intermediate waypoints offline (DESIGN §7), so the
-trajectory is state-to-state: while waypoint ``j`` is due at ``t0 + (j+1)/15 s``, the target is that waypoint
-with the chunk's central-difference velocity there (zero at the last waypoint, so an unrenewed chunk ends at
-rest; limited to what the gap allows without a run-up) and a minimum duration equal to the time left. A new
-chunk replans from the current position, velocity and acceleration of the trajectory, so neither velocity nor
-acceleration jumps at a chunk boundary.
+How a chunk is followed: ruckig's community version has no intermediate waypoints offline (docs/design.md,
+"Installing"), so the trajectory is state-to-state: while waypoint ``j`` is due at ``t0 + (j+1)/15 s``, the target is
+that waypoint with the chunk's central-difference velocity there (zero at the last waypoint, so an unrenewed chunk ends
+at rest; limited to what the gap allows without a run-up) and a minimum duration equal to the time left. A new chunk
+replans from the current position, velocity and acceleration of the trajectory, so neither velocity nor acceleration
+jumps at a chunk boundary.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 the fastest approach a protective stop can still absorb, and the force change the probe's own motion can explain.
 
 The supervisor never sees the skin: only the F/T reading, the joint states and its own command. It bounds the
-tissue instead — the stiffest and most damped contact any subject presents (DESIGN §3: 1.0–2.6 N/mm near 5 N,
-stiffening with depth; twin/contact.py's law with the largest parameters of its body types):
+tissue instead — the stiffest and most damped contact any subject presents (docs/design.md, "Tissue and contact":
+1.0–2.6 N/mm near 5 N, stiffening with depth; twin/contact.py's law with the largest parameters of its body types):
 
     k̄(F) = B̄ (Ā + F)            stiffness at the elastic force F [N/m] (the exponential law F = A (exp(B δ) − 1))
     F_true = F_el (1 + c δ̇)     Hunt–Crossley damping, c ≤ c̄ [s/m]: a probe entering at δ̇ presses harder
@@ -38,7 +38,7 @@ class TissueBound:
 
     Attributes:
         scale_n: Ā of the stiffness bound k̄(F) = B̄ (Ā + F) [N] (twin/contact.py: 4.5–4.7 N for slim and normal).
-        rate_per_m: B̄ [1/m] (twin/contact.py: 195–270 /m; 270 gives DESIGN's upper 2.6 N/mm at 5 N).
+        rate_per_m: B̄ [1/m] (twin/contact.py: 195–270 /m; 270 gives the upper 2.6 N/mm at 5 N of docs/design.md).
         damping_s_per_m: c̄, the Hunt–Crossley damping [s/m] (twin/contact.py: 15–20 s/m).
         reaction_s: τ, from the tissue's force to the arm's reversal: a 100 Hz sample (10 ms) and a tick of
             reading lag (2 ms), the arm's reversal (4–6 ms measured on position control), rounded up.

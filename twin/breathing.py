@@ -1,8 +1,8 @@
 """Respiratory motion shared by the skin (contact, cameras) and the anatomy (ultrasound).
 
 Free breathing at 0.29 Hz (range 0.15–0.46 Hz); liver cranio-caudal excursion 12.4 ± 1.8 mm, kidney 7.5 mm free
-breathing (39–43 mm in deep breathing); the abdominal wall rises a few millimetres (DESIGN §3). The signal is a
-raised cosine, s = 0 at end-expiration and 1 at end-inspiration; inspiration moves organs caudally (−x).
+breathing (39–43 mm in deep breathing); the abdominal wall rises a few millimetres (docs/design.md, "Breathing"). The
+signal is a raised cosine, s = 0 at end-expiration and 1 at end-inspiration; inspiration moves organs caudally (−x).
 """
 
 from __future__ import annotations

@@ -18,9 +18,9 @@ The friction of gel-coated skin is regularised Coulomb, F_t = −μ F_n tanh(|v_
 (ultrasound-gel lubricated skin, μ ≈ 0.05–0.1: Gerhardt et al., "Friction of human skin against a probe",
 and Sivamani et al., Skin Res Technol 2003, skin friction falls several-fold when lubricated).
 
-Parameters per body type come from DESIGN §3: an abdominal-wall modulus of 20–50 kPa gives, for the probe's
-flat-punch footprint, 1.0–2.6 N/mm near 5 N (5 N ≈ 2–5 mm, 10 N ≈ 4–10 mm), stiffening with depth; fat is softer
-and thicker in obese subjects. With the defaults below 5 N is reached at 2.8 / 2.9 / 6.4 mm (slim / normal /
+Parameters per body type come from docs/design.md, "Tissue and contact": an abdominal-wall modulus of 20–50 kPa gives,
+for the probe's flat-punch footprint, 1.0–2.6 N/mm near 5 N (5 N ≈ 2–5 mm, 10 N ≈ 4–10 mm), stiffening with depth; fat
+is softer and thicker in obese subjects. With the defaults below 5 N is reached at 2.8 / 2.9 / 6.4 mm (slim / normal /
 obese) with stiffness 2.6 / 2.4 / 1.4 N/mm there.
 
 Simplifications (say so when you cite the twin): the force depends on the deepest indentation only — the growth

@@ -1,8 +1,8 @@
 """Geometry of the convex abdominal probe (frame ``probe_tip``: centre of the face, z into the tissue, x along the array).
 
-Values from DESIGN §3: 2.5–5 MHz convex probes with about 256 elements, a 60–73° sector and a 45–50 mm radius of
-curvature, imaging 160–200 mm deep (NVIDIA i4h ``ultrasound_raytracing.py`` uses 73°, 45 mm, 2.5 MHz, 180 mm).
-With a 50 mm radius a 73° sector gives a 59.5 mm footprint, the "about 60 × 20 mm" of the hardware.
+Values from docs/design.md, "The convex probe": 2.5–5 MHz convex probes with about 256 elements, a 60–73° sector and a
+45–50 mm radius of curvature, imaging 160–200 mm deep (NVIDIA i4h ``ultrasound_raytracing.py`` uses 73°, 45 mm, 2.5 MHz,
+180 mm). With a 50 mm radius a 73° sector gives a 59.5 mm footprint, the "about 60 × 20 mm" of the hardware.
 """
 
 from __future__ import annotations

@@ -1,11 +1,10 @@
 """The Robotiq FT 300-S force/torque sensor as the controller sees it.
 
-Datasheet (DESIGN §3): ±300 N / ±30 N·m, 100 Hz stream, resolution 0.01 N / 0.001 N·m, noise about 0.1 N and
-0.005 N·m (datasheet figure, unconfirmed). The physical wrench comes from PyBullet's reaction at the sensor's
-joint (everything beyond the sensor's tool face: holder, probe, the tissue force); the reading is sampled at
-100 Hz and held, with Gaussian noise, quantisation, an optional slow bias drift, saturation and the tool-mass
-gravity compensation that real systems apply (a calibrated tool mass and centre of mass, subtracted in the
-sensor frame).
+Datasheet (docs/design.md, "The F/T sensor"): ±300 N / ±30 N·m, 100 Hz stream, resolution 0.01 N / 0.001 N·m, noise
+about 0.1 N and 0.005 N·m (datasheet figure, unconfirmed). The physical wrench comes from PyBullet's reaction at the
+sensor's joint (everything beyond the sensor's tool face: holder, probe, the tissue force); the reading is sampled at
+100 Hz and held, with Gaussian noise, quantisation, an optional slow bias drift, saturation and the tool-mass gravity
+compensation that real systems apply (a calibrated tool mass and centre of mass, subtracted in the sensor frame).
 """
 
 from __future__ import annotations

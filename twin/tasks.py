@@ -1,4 +1,4 @@
-"""The five standard-plane tasks of the paper (docs/design.md §"The five tasks"), each with its success rule.
+"""The five standard-plane tasks of the paper (docs/design.md, "The five tasks"), each with its success rule.
 
 One :class:`Task` per standard plane holds everything a task is: the instruction a policy is prompted with, the
 target organ, the tissues the view shows, the plane's tolerances, the force band, the hold time and the terms of
@@ -16,7 +16,7 @@ Usage::
         if verdict.success:
             break
 
-Why the tolerances are what they are: docs/anatomy_ultrasound.md §"Tolerances".
+Why the tolerances are what they are: docs/anatomy_ultrasound.md, "Tolerances".
 """
 
 from __future__ import annotations

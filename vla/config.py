@@ -61,7 +61,7 @@ class VLAConfig:
     samm: bool = True  # stage-adaptive alpha(F); without it alpha == 1 (FUSFM added at full strength)
     force_moe: bool = False  # ForceVLA: force token + top-1 MoE over [prefix; force token]
 
-    # how the checkpoint is run (DESIGN §8: the controller is part of the policy)
+    # how the checkpoint is run (docs/design.md, "Learning in the twin": the controller is part of the policy)
     controller: str = "position"  # the paper's VLAs command motion on position control
     force_targets: bool = False  # no per-step force targets are predicted (the force loop is in the increments)
     replan_steps: int = 2  # ask for a new chunk after this many executed steps (closed-loop force regulation)

@@ -47,7 +47,8 @@ from controllers.scanners import keys as K
 from controllers.scanners.base import DT_STEP, check_setpoint, local_pose, normal_force, probe_pose
 from twin.spec import CONTACT_FORCE_N, DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, pose_exp, pose_log
 
-TISSUE_STIFFNESS_N_PER_M = 1500.0  # planning stiffness: abdominal wall 1.0-2.6 N/mm (DESIGN §3)
+# planning stiffness: abdominal wall 1.0-2.6 N/mm (docs/design.md, "Tissue and contact")
+TISSUE_STIFFNESS_N_PER_M = 1500.0
 FORCE_SHARE = 0.35  # share of the remaining indentation change planned per step
 MAX_INDENT_STEP_M = 0.0012  # bound of one step's probe-axis advance [m]
 DESCENT_M_S = 0.01  # advance along the probe axis over the landing point until contact [m/s]

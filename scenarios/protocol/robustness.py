@@ -18,9 +18,9 @@ def robustness(**overrides: Any) -> Scenario:
 
     Randomizations:
         Disturbances cycled over the trials, 3 per task each: lying higher (+6 cm along the bed), lying lower
-        (-6 cm), deep breathing (liver and kidney excursion about 40 mm, DESIGN section 3), and a patient shift
-        of 3 cm cranially in the middle of the scan; approach directions cycled over the 8 of the paper;
-        seeded breathing phase and sensor noise, the same for every policy.
+        (-6 cm), deep breathing (liver and kidney excursion about 40 mm, docs/design.md, "Breathing"), and a patient
+        shift of 3 cm cranially in the middle of the scan; approach directions cycled over the 8 of the paper; seeded
+        breathing phase and sensor noise, the same for every policy.
 
     Success:
         As ``paper``: the standard plane held for at least 1 s with the force in 3-8 N, before the 90 s time

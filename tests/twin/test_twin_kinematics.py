@@ -35,7 +35,7 @@ def test_masses_and_limits_from_datasheet(kin):
     assert kin.effort_limit.tolist() == [150, 150, 150, 28, 28, 28]
     assert np.allclose(kin.v_limit, np.pi)
     assert kin.q_upper[2] == pytest.approx(np.pi)
-    # upper-arm inertia in its DH frame (DESIGN §3): ixx/iyy/izz = 0.01506/0.33388/0.33247
+    # upper-arm inertia in its DH frame (docs/design.md, "The UR7e arm"): ixx/iyy/izz = 0.01506/0.33388/0.33247
     I = kin.model.inertias[2].inertia
     R = pin.rpy.rpyToMatrix(np.pi * 0, 0, 0)  # DH α2 = 0: link axes equal DH axes
     assert np.diag(R.T @ I @ R) == pytest.approx([0.01505885, 0.33388086, 0.33247207], rel=1e-6)

@@ -80,7 +80,7 @@ def test_names_sizes_and_overrides():
 
 def test_default_size_is_cpu_sized():
     params = sum(p.numel() for p in VLAModel(get_config("forceu-vla")).parameters())
-    assert 0.5e6 < params < 2.5e6  # DESIGN: a ~1.9 M-parameter flow policy trains at ~0.4 s/step on 2 cores
+    assert 0.5e6 < params < 2.5e6  # small enough to train on CPU cores (docs/vla.md times its steps)
 
 
 @pytest.mark.parametrize("name", ["forceu-vla", "pi0", "forcevla"])

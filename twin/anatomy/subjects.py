@@ -8,7 +8,8 @@ the id unless given. Every random quantity is a truncated normal (±2 σ) around
 * subcutaneous fat at the umbilicus 10 ± 2 / 20 ± 3 / 40 ± 6 mm (slim / normal / obese; Armellini et al. 1990),
   wall muscle 10 / 12 / 13 ± 1.5 mm (rectus abdominis thickness by ultrasound, ~10–13 mm in adults);
 * tissue contact law (twin/contact.py TISSUE_BY_BODY): scale ±8 %, exponential rate ±6 %; the wall's Young's
-  modulus for the probe's contact patch 30 / 20 / 12 kPa ±10 % (DESIGN §3: 20–50 kPa, fat softer);
+  modulus for the probe's contact patch 30 / 20 / 12 kPa ±10 % (docs/design.md, "Tissue and contact": 20–50 kPa, fat
+  softer);
 * organs (twin/anatomy/params.py): trunk length ±4 %, liver size ±6 % and position ±8 mm, kidney positions
   ±10 / 5 / 4 mm (x / y / z), lengths 11.0 / 10.8 ± 0.7 cm, tilts 12 ± 4° and 15 ± 4°, hilum rotation 30 ± 6°,
   aortic radius 10.5 ± 1 mm, IVC 11 ± 1.2 mm, spleen ±8 %, rib cage ±6 mm, and the bowel-gas pockets.

@@ -1,4 +1,4 @@
-"""Acoustic properties of each tissue label (DESIGN §3 and the sources cited there).
+"""Acoustic properties of each tissue label (docs/design.md, "Acoustics", and the sources cited there).
 
 * ``echo_db``: mean diffuse backscatter relative to liver parenchyma. Ordering as seen clinically: renal sinus
   fat and perirenal fat brighter than liver, spleen and pancreas about equal or slightly brighter, renal cortex

@@ -1,4 +1,4 @@
-"""The five standard planes of the paper (DESIGN §4), computed from each subject's own anatomy.
+"""The five standard planes of the paper (docs/design.md, "The five tasks"), computed from each subject's own anatomy.
 
 A standard plane is a target probe pose ``T_torso_probe`` (probe_tip on the skin at contact onset: the deepest
 face point touches the undeformed skin, so pressing along the probe axis z by the tissue law's indentation
