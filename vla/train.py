@@ -176,9 +176,8 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
     if resume:
         train_config, start, model, device, trainer_state, ema = _resumed(out, train_config, model_config, dataset)
     else:
-        start, trainer_state = 0, None
-        model, device = _fresh(model_config, train_config, dataset, stats, prepare_model)
-        ema = WeightEMA(model, train_config.ema_decay) if train_config.ema_decay else None
+        (model, device, ema), start, trainer_state = _fresh(model_config, train_config, dataset, stats,
+                                                            prepare_model), 0, None
     config = model.config
     model.train()
     optimizer = torch.optim.AdamW(_param_groups(model, train_config.weight_decay), lr=train_config.lr,
@@ -257,7 +256,8 @@ def _resumed(out: Path, train_config: "TrainConfig", model_config: VLAConfig | N
 
 
 def _fresh(model_config: VLAConfig | None, train_config: "TrainConfig", dataset, stats, prepare_model):
-    """(model, device) of a new run: statistics, the seeded initialisation, ``prepare_model``."""
+    """(model, device, weight average or None) of a new run: statistics, the seeded initialisation,
+    ``prepare_model``, then the average (``train_config.ema_decay``) starting from the prepared weights."""
     if model_config is None:
         raise TrainError("a model config is needed to start a run")
     device = resolve_device(train_config.device)
@@ -271,7 +271,7 @@ def _fresh(model_config: VLAConfig | None, train_config: "TrainConfig", dataset,
     model = VLAModel(model_config, stats).to(device)
     if prepare_model is not None:
         prepare_model(model)
-    return model, device
+    return model, device, WeightEMA(model, train_config.ema_decay) if train_config.ema_decay else None
 
 
 def _step(model, optimizer, batch, generator, device, train_config: "TrainConfig") -> tuple[float, dict]:
