@@ -319,10 +319,16 @@ def main(args: argparse.Namespace) -> int:
             print(f"wrote {args.video} ({subscribers[0].frames} frames at 15 fps)", file=sys.stderr)
     if args.rerun:
         print(f"wrote {args.rerun} ({recorder.steps} steps; open it with forceu view {args.rerun})", file=sys.stderr)
-    if guarded.failure is not None:
-        written = [str(p) for p in (args.out, args.video) if p]
-        raise PolicyFailedError(
-            f"{args.policy} failed at policy call {guarded.failed_at_call}: {guarded.failure}\nthe robot held from "
-            f"then to the end of the episode ({m['stop_reason']}); the metrics above"
-            + (f" and {', '.join(written)}" if written else "") + " cover the whole episode")
+    _report_failure(guarded, args, m["stop_reason"])
     return 0
+
+
+def _report_failure(guarded: HoldOnFailure, args: argparse.Namespace, stop_reason: str) -> None:
+    """Once the episode's outputs are out: raise PolicyFailedError if the policy failed mid-episode."""
+    if guarded.failure is None:
+        return
+    written = [str(p) for p in (args.out, args.video) if p]
+    raise PolicyFailedError(
+        f"{args.policy} failed at policy call {guarded.failed_at_call}: {guarded.failure}\nthe robot held from "
+        f"then to the end of the episode ({stop_reason}); the metrics above"
+        + (f" and {', '.join(written)}" if written else "") + " cover the whole episode")
