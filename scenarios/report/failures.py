@@ -125,9 +125,13 @@ def failures_section(records: list[dict], errors: list[dict], labels: list[str])
     """The failure table (one row per arm; columns the classes that occur) and what metrics.json keeps of it."""
     rows = failure_rows(records, errors, labels)
     shown = [c for c in FAILURE_CLASSES if any(r["counts"][c] for r in rows)] or list(FAILURE_CLASSES[:-1])
-    table = Table(["Policy", "failed / episodes", *(FAILURE_TITLES[c] for c in shown), "task 5 failures"],
-                  [[r["arm"], f"{r['failures']}/{r['episodes']}", *(str(r["counts"][c]) for c in shown),
-                    str(sum(len(v) for v in r["episodes_by_task"].get("5", {}).values()))] for r in rows])
+    tasks = sorted({t for r in rows for t in r["episodes_by_task"]})
+    per_task = [" / ".join(str(sum(len(v) for v in r["episodes_by_task"].get(t, {}).values())) for t in tasks)
+                for r in rows]
+    table = Table(["Policy", "failed / episodes", *(FAILURE_TITLES[c] for c in shown),
+                   f"failures on tasks {' / '.join(tasks)}" if tasks else "failures per task"],
+                  [[r["arm"], f"{r['failures']}/{r['episodes']}", *(str(r["counts"][c]) for c in shown), cell]
+                   for r, cell in zip(rows, per_task)])
     return Section("Why episodes failed", [
         "Each failed episode in the first class that applies, from its 15 Hz record of the success rule's terms "
         "(`scenarios.report.failures`): policy error (raised or reported), protective stop, lost contact (never "

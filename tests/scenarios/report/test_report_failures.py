@@ -79,4 +79,5 @@ def test_the_view_summary_and_the_table_per_arm():
                                        "1": {"policy_error": ["t1-w"]}}
     section, rows = failures_section([rec, never, solved], [error], ["a"])
     table = section.blocks[-1]
-    assert table.rows == [["a", "3/4", "1", "1", "1", "1"]]
+    assert table.header[-1] == "failures on tasks 1 / 4 / 5"
+    assert table.rows == [["a", "3/4", "1", "1", "1", "1 / 1 / 1"]]
