@@ -1,0 +1,69 @@
+"""How the cough's true peak depends on the force held and on the onset's phase against the F/T's 100 Hz samples.
+
+The probe is held still on position control under the safety supervisor against each body type's bare tissue (no
+anatomy, no breathing), then the body rises as ``scenarios.runner.faults.COUGH`` (5 mm in 50 ms). For each held
+force and each of the five onset phases (2 ms apart) it prints the true force's peak and the stop's delay after
+the onset. docs/control.md quotes the table.
+
+Usage: python scripts/safety_cough_phases.py [--forces 3,5,7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+
+def cough_peak(world, body_type: str, preload_n: float, onset_tick: int, ticks: int = 300) -> tuple[float, float]:
+    """(true force peak [N], stop delay after the onset [ms], NaN without a stop) of one held cough."""
+    from controllers.base import Reference
+    from controllers.position import PositionController
+    from controllers.safety import SafetySupervisor
+    from scenarios.runner.faults import PatientCough
+    from twin.body import skin_pose
+    from twin.contact import bare_subject
+    from twin.spec import SIM_DT
+
+    subject = bare_subject(body_type)
+    world.reset(seed=0, subject=subject, breathing="none")
+    world.place_probe(skin_pose(subject.shape, 0.0, 0.1), preload_n)
+    sup = SafetySupervisor(PositionController(world.kin), world.kin)
+    state = world.robot_state()
+    sup.reset(state)
+    T = state.T_base_probe.copy()
+    cough, lift, peak, delay = PatientCough(), 0.0, 0.0, math.nan
+    for i in range(ticks):
+        target = cough._profile((i - onset_tick) * SIM_DT) if i >= onset_tick else 0.0
+        if target != lift:
+            world.shift_patient(0.0, 0.0, target - lift)
+            lift = target
+        cmd, _ = sup.compute(world.robot_state(), Reference(T, np.zeros(6), math.nan))
+        if sup.stopped and math.isnan(delay):
+            delay = (i - onset_tick) * SIM_DT * 1e3
+        world.command(q=cmd.q, qd=cmd.qd)
+        world.step(1)
+        peak = max(peak, world.contact.normal_force_n)
+    return peak, delay
+
+
+def main() -> None:
+    from twin.world import ScannerWorld
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--forces", default="3,5,7", help="held forces [N]")
+    args = parser.parse_args()
+    world = ScannerWorld()
+    print("| body | held [N] | true peak per onset phase [N] | stop after the onset [ms] |")
+    print("|---|---|---|---|")
+    for body in ("slim", "normal", "obese"):
+        for preload in (float(f) for f in args.forces.split(",")):
+            runs = [cough_peak(world, body, preload, 100 + phase) for phase in range(5)]
+            print(f"| {body} | {preload:g} | {' / '.join(f'{p:.1f}' for p, _ in runs)} | "
+                  f"{' / '.join(f'{d:.0f}' for _, d in runs)} |", flush=True)
+    world.close()
+
+
+if __name__ == "__main__":
+    main()
