@@ -32,8 +32,9 @@ def nearest_clear_plane(subject, task_id: int, T_torso_atlas: np.ndarray) -> Sta
     standard window's section, it is the one whose orientation is nearest the atlas's (of equal ones, the earlier
     candidate: the plane through the hilum's centre), where that is at least ``MIN_TURN_GAIN_RAD`` nearer than the
     standard window; else the standard plane. The standard plane is the best window wherever it lies,
-    which makes a learner turn 40° away from an atlas window it sees clear (docs/vla.md, "Why task 5 stays the
-    weak one"); this target holds at such a window. Other tasks: the standard plane. Memoised on the subject.
+    which makes a learner turn 40° away from an atlas window it sees clear (docs/vla.md, "Why task 5 (the left renal
+    hilum) stays the weak one"); this target holds at such a window. Other tasks: the standard plane. Memoised on the
+    subject.
     """
     task_id = check_task(task_id)
     if task_id not in WINDOW_TASKS:
