@@ -27,6 +27,7 @@ from controllers.scanners.labeller import HOLD_RULES, TARGETS
 from scenarios.dataset.dagger_plan import DEFAULT_OVERSAMPLE
 from scenarios.dataset.sources import EVALUATION_MAX_DURATION_S
 from scenarios.protocol.model import training_pool
+from twin.io import atomic_write_json
 
 STATE_FILE = "dagger.json"
 ROUND_SEED_STRIDE = 7_000_001  # each round's episodes get their own seeds, away from the demonstrations'
@@ -221,7 +222,7 @@ def main(args: argparse.Namespace) -> int:
                                 "beta": args.beta ** k if args.beta else 0.0,
                                 "learner_success_on_training_subjects": _success_share(out / f"round-{k}"),
                                 "validation": validation, "wall_s": walls})
-        state_path.write_text(json.dumps(state, indent=1) + "\n")
+        atomic_write_json(state_path, state, indent=1)
         print(f"dagger round {k}: {summary.kept} learner episodes ({summary.frames} frames), learner success on "
               f"them {state['rounds'][-1]['learner_success_on_training_subjects']:.0%}; validation "
               f"{[v['success'] for v in validation]}", file=sys.stderr)
@@ -230,7 +231,7 @@ def main(args: argparse.Namespace) -> int:
         code = _final_fit(args, out, state)
         if code:
             return code
-        state_path.write_text(json.dumps(state, indent=1) + "\n")
+        atomic_write_json(state_path, state, indent=1)
     print(json.dumps(state))
     return 0
 

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Callable
 
 from twin.errors import UsageError
+from twin.io import atomic_write_json
 
 STATE_FILE = "reproduce.json"
 PRESETS = ("forceu-vla", "pi0.5", "pi0.5+us", "pi0.5+us+f", "pi0", "pi0+us", "pi0+us+f", "pi0+us+f+s", "forcevla")
@@ -158,7 +159,7 @@ def _run_stage(stage: Stage, state: dict, state_path: Path) -> None:
                              "the same forceu reproduce command: finished work is kept")
     state["stages"][stage.name] = {"wall_min": round((time.perf_counter() - t0) / 60, 2),
                                    "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    state_path.write_text(json.dumps(state, indent=1) + "\n")
+    atomic_write_json(state_path, state, indent=1)  # a kill mid-write leaves the last state, not half a file
 
 
 def main(args: argparse.Namespace) -> int:

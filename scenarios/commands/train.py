@@ -12,6 +12,7 @@ from pathlib import Path
 
 from scenarios.dataset.validation import LAYOUTS
 from twin.errors import UsageError
+from twin.io import atomic_write_json
 
 RUN_FILE = "run.json"  # how the run's data was chosen, so that --resume rebuilds the same dataset
 
@@ -206,7 +207,7 @@ def main(args: argparse.Namespace) -> int:
         if sizes != {"camera_size": config.camera_size, "us_size": config.us_size}:
             config = get_config(args.config, horizon=config.horizon, **sizes)
         out.mkdir(parents=True, exist_ok=True)
-        (out / RUN_FILE).write_text(json.dumps(run, indent=1) + "\n")
+        atomic_write_json(out / RUN_FILE, run, indent=1)
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, seed=args.seed, bf16=args.bf16,
                                device=args.device, save_every=args.save_every, workers=args.workers,
@@ -253,7 +254,7 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
         tokens = {"camera_tokens": tokens["camera_tokens"]}
     dataset = CachedFrames(store, tokens, history_offset=config.history_steps)
     out.mkdir(parents=True, exist_ok=True)
-    (out / RUN_FILE).write_text(json.dumps({**run, "encoders": str(encoders)}, indent=1) + "\n")
+    atomic_write_json(out / RUN_FILE, {**run, "encoders": str(encoders)}, indent=1)
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, decay_steps=args.steps, final_lr_ratio=0.02,
                                seed=args.seed, bf16=args.bf16, device=args.device, save_every=args.save_every,
@@ -305,7 +306,7 @@ def _recipe_summary(args: argparse.Namespace, out: Path, config, result, frames:
              "best": str(out / "best") if validator and (out / "best").exists() else None}
     summary = {"preset": config.name, "size": config.size, "step": result.step, "loss": result.loss,
                "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint), **extra}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    atomic_write_json(out / "summary.json", summary, indent=1)
     return _report(args, config, result, **extra)
 
 

@@ -311,3 +311,13 @@ def test_every_doc_reference_in_the_code_names_a_heading_that_exists():
     problems = [p for path in files for p in doc_reference_problems(path)]
     assert not problems, problems
     assert not [p for p in files if "DESIGN §" in p.read_text()], "cite docs/design.md, not DESIGN §N"
+
+
+@pytest.mark.parametrize("command", ["reproduce", "dagger", "train"])
+def test_resumable_state_is_written_atomically(command):
+    """A kill mid-write must leave the last state (twin.io's atomic writer), not half a JSON file."""
+    tree = ast.parse((ROOT / "scenarios" / "commands" / f"{command}.py").read_text())
+    plain = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+             and n.func.attr in ("write_text", "write_bytes")]
+    writes = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "atomic_write_json"]
+    assert not plain and writes, f"scenarios/commands/{command}.py writes with write_text at lines {plain}"
