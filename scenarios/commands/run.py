@@ -36,7 +36,7 @@ from controllers.scanners.base import SETPOINT_RANGE_N as SCANNER_SETPOINT_RANGE
 from scenarios.policies.registry import default_controller, episode_setpoint, resolve
 from scenarios.protocol.model import MAX_SHIFT_M
 from twin import spec
-from twin.errors import UsageError
+from twin.errors import ForceuError, UsageError
 from twin.io import atomic_write_json, json_safe
 from twin.tasks import TASKS, task_by_name
 
@@ -175,7 +175,12 @@ def write_outputs(result, out_dir: Path, policy: str) -> list[Path]:
     table = np.column_stack([np.asarray(series[k], float) for k in cols])
     np.savetxt(out_dir / "series.csv", table, delimiter=",", header=",".join(cols), comments="", fmt="%.6g")
     (out_dir / "metrics.json").write_text(json.dumps(json_safe(result.metrics), indent=2))
-    atomic_write_json(out_dir / "episode.json", episode_record(result, policy), compact=True)  # as a sweep stores it
+    try:
+        record = episode_record(result, policy)  # as a sweep stores it
+    except ForceuError as exc:  # a ws:// name's label asks its server, which may be the very thing that died
+        print(f"forceu run: warning: episode.json not written: {exc}", file=sys.stderr)
+    else:
+        atomic_write_json(out_dir / "episode.json", record, compact=True)
     fig, ax = plt.subplots(figsize=(9, 3.6), dpi=110)
     lo, hi = spec.FORCE_BAND_N
     ax.axhspan(lo, hi, color="tab:green", alpha=0.12, label=f"stable band {lo:g}-{hi:g} N")
