@@ -25,6 +25,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "serve": ("scenarios.commands.serve", "serve a policy over the openpi websocket protocol"),
     "reproduce": ("scenarios.commands.reproduce", "from nothing to the paper's experiments in the twin, resumable"),
     "view": ("scenarios.commands.view", "open rerun recordings (.rrd) in the native viewer or the web viewer"),
+    "atlas": ("scenarios.commands.atlas", "tabulate the success set: where each (subject, task) has an acceptable view"),
 }
 
 

@@ -20,8 +20,10 @@ BREATH_SHIFT = PRIVILEGED_PREFIX + "breath_shift"  # (3,) the target landmark's 
 # (torso frame): the standard plane moved by it keeps the landmark's offset smallest through the breath
 NEAREST_WINDOW = PRIVILEGED_PREFIX + "nearest_window"  # (4, 4) T_torso_probe of the clear acoustic window nearest
 # the atlas plane (twin.views.windows.nearest_clear_plane; the standard plane for tasks without windows)
+TEACHER_TARGET = PRIVILEGED_PREFIX + "teacher_target"  # (4, 4) T_torso_probe of an acceptable pose: the standard
+# plane where its view passes, else the success set's acceptable pose nearest it (twin.views.success_set.teacher_target)
 TIME_S = PRIVILEGED_PREFIX + "t_s"  # float simulation time [s]
 TASK_ID = PRIVILEGED_PREFIX + "task_id"  # int 1-5
 SEED = PRIVILEGED_PREFIX + "seed"  # int episode seed (the expert's own variations are part of the episode)
-ALL = (T_BASE_TORSO, ATLAS_PLANE, STANDARD_PLANE, NEAREST_WINDOW, BREATH_SHIFT, US_LABELS, TARGET_LABELS,
-       PLANE_QUALITY, TIME_S, TASK_ID, SEED)
+ALL = (T_BASE_TORSO, ATLAS_PLANE, STANDARD_PLANE, NEAREST_WINDOW, TEACHER_TARGET, BREATH_SHIFT, US_LABELS,
+       TARGET_LABELS, PLANE_QUALITY, TIME_S, TASK_ID, SEED)

@@ -76,8 +76,8 @@ class MarkovLabeller:
     controller = "position"
     privileged = True
     replan_steps = 1
-    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.NEAREST_WINDOW, K.BREATH_SHIFT,
-                     K.PLANE_QUALITY)
+    required_keys = (STATE, FORCE, K.T_BASE_TORSO, K.ATLAS_PLANE, K.STANDARD_PLANE, K.NEAREST_WINDOW, K.TEACHER_TARGET,
+                     K.BREATH_SHIFT, K.PLANE_QUALITY)
     privileges = ("true_plane", "plane_quality", "registration", "atlas")  # controllers.scanners.privileges
     ROT_WEIGHT_M_PER_RAD = 0.03  # 1 rad of orientation error counts as 30 mm in the hover height
     HOVER_GAIN = 1.5
@@ -113,7 +113,10 @@ class MarkovLabeller:
         """T_base_probe of the true plane (contact onset on the undeformed skin), moved by the target's mean
         breathing displacement with ``hold="breath"`` (none when the observation has no ``BREATH_SHIFT``); the
         nearest clear window instead with ``target="nearest"``."""
-        T_torso_goal = np.array(obs[K.NEAREST_WINDOW if self.target == "nearest" else K.STANDARD_PLANE], float)
+        if self.target == "nearest":
+            T_torso_goal = np.array(obs[K.NEAREST_WINDOW], float)
+        else:  # an acceptable pose: the standard plane where its view passes (observations without the key: it)
+            T_torso_goal = np.array(obs[K.TEACHER_TARGET] if K.TEACHER_TARGET in obs else obs[K.STANDARD_PLANE], float)
         shift = obs.get(K.BREATH_SHIFT) if self.hold == "breath" else None
         if shift is not None:
             T_torso_goal[:3, 3] += np.asarray(shift, float)

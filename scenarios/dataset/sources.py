@@ -200,7 +200,7 @@ def refuse_defect(entry: PlanEntry) -> SourceEpisode | None:
     pose found: a twin defect, ``forceu atlas``), so that no demonstration or DAgger label teaches it; None where it
     passes (everywhere the atlas found an acceptable pose)."""
     from twin.anatomy import make_subject
-    from twin.success_set import teacher_view
+    from twin.views.success_set import teacher_view
 
     subject = make_subject(entry.subject)
     view = teacher_view(subject, entry.task)
