@@ -77,9 +77,9 @@ def test_no_module_level_import_cycle():
     assert not cycles, f"module-level import cycles: {cycles}"
 
 
-def test_no_function_in_scenarios_is_longer_than_60_lines():
+def test_no_function_is_longer_than_60_lines():
     long = []
-    for name, path in _modules(("scenarios",)):
+    for name, path in _modules(PACKAGES):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 60:
                 long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} "

@@ -124,70 +124,94 @@ def _pose(R, p) -> np.ndarray:
 
 def _candidates(subject, task_id: int) -> list[tuple[np.ndarray, np.ndarray, str]]:
     """Candidate (T_torso_probe, target_point, group) of a task, before the acoustic-window choice."""
+    if task_id in (4, 5):
+        return _kidney_candidates(subject, task_id)
+    return {1: _aorta_candidates, 2: _subxiphoid_candidates, 3: _subcostal_candidates}[task_id](subject)
+
+
+def _aorta_candidates(subject) -> list:
+    """Task 1: the sagittal plane through the aorta's axis, the probe slid along it by up to ±2 cm."""
     anat, shape = subject.anatomy, subject.shape
     down = np.array([0.0, 0.0, -1.0])
+    a = anat.landmarks["aorta_axis"]
+    target = anat.landmarks["aorta_target"]
+    z = down - float(down @ a) * a
+    R = frame_from(z, -a)
     out = []
-    if task_id == 1:
-        a = anat.landmarks["aorta_axis"]
-        target = anat.landmarks["aorta_target"]
-        z = down - float(down @ a) * a
-        R = frame_from(z, -a)
-        for shift in (0.0, -0.01, 0.01, -0.02, 0.02):
-            c = skin_crossing(shape, target + shift * a, -R[:, 2])
-            out.append((_pose(R, contact_onset(shape, R, c)), target, "static"))
-    elif task_id == 2:
-        tip = anat.landmarks["xiphoid_tip_skin"]
-        for below in (0.015, 0.025, 0.035):
-            for tilt_deg in (15.0, 10.0, 20.0, 25.0):
-                t = math.radians(tilt_deg)
-                R = frame_from((math.sin(t), 0.0, -math.cos(t)), (0.0, 1.0, 0.0))
-                c, _ = shape.surface_point(tip[0] - below, 0.0)
-                p = contact_onset(shape, R, c)
-                target = _beam_midpoint(subject, p, R[:, 2], LABELS["liver"])
-                if target is not None:
-                    out.append((_pose(R, p), target, "liver"))
-    elif task_id == 3:
-        dome = anat.landmarks["liver_dome"]
-        for phi in (-0.55, -0.45, -0.65, -0.75, -0.35, -0.85):
-            for below in (0.012, 0.022, 0.035):
-                c, n = shape.surface_point(anat.costal_margin_x(phi) - below, phi)
-                z = (dome - c) / np.linalg.norm(dome - c)
-                if math.degrees(math.acos(float(np.clip(-(n @ z), -1, 1)))) > 60.0:
-                    continue  # a probe cannot be tilted further against the skin
-                m0, _ = shape.surface_point(anat.costal_margin_x(phi - 0.1) - below, phi - 0.1)
-                m1, _ = shape.surface_point(anat.costal_margin_x(phi + 0.1) - below, phi + 0.1)
-                along = np.cross(z, n)  # the array flat on the skin, the beam tilted cranially in elevation
-                along *= np.sign(float(along @ (m1 - m0)))  # pointing medially along the margin
-                R = frame_from(z, along)  # the patient's right on the screen's left
-                out.append((_pose(R, contact_onset(shape, R, c)), dome, "liver"))
-    elif task_id in (4, 5):
-        e = anat.landmarks["left_kidney_axis"]
-        centre = anat.landmarks["left_kidney_centre"]
-        hilum = anat.landmarks["left_hilum"]
-        lateral = np.array([0.0, 1.0, 0.0]) - e[1] * e
-        lateral /= np.linalg.norm(lateral)
-        back = np.cross(e, lateral)  # rotates the approach towards posterior for positive angles
-        if back[2] > 0:
-            back = -back
-        # task 4: rotate the plane about the long axis (psi), slide the probe along it and rock the beam
-        # cranially within the plane (under the ribs); task 5: the approach angle within the transverse plane
-        # (intercostal windows), the plane within ±6 mm of the hilum's centre along the axis (the hilum is 2-3 cm)
-        if task_id == 4:
-            grid = [(slide, psi, rock) for slide in (0.0, -0.015, -0.03) for psi in (0, 10, -10, 20, -20, 30)
-                    for rock in (0.0, 15.0, 30.0)]
-        else:
-            grid = [(slide, psi, 0.0) for slide in (0.0, -0.006, 0.006) for psi in range(-40, 60, 4)]
-        for slide, psi_deg, rock_deg in grid:
-            through = centre + slide * e if task_id == 4 else centre + e * float(e @ (hilum - centre) + slide)
-            target = centre if task_id == 4 else hilum + slide * e
-            psi, rock = math.radians(psi_deg), math.radians(rock_deg)
-            v = math.cos(psi) * lateral + math.sin(psi) * back
-            z = -math.cos(rock) * v + math.sin(rock) * e  # rocking towards the upper pole keeps the plane
-            c = skin_crossing(shape, through, -z)
-            R = frame_from(z, -e) if task_id == 4 else frame_from(z, np.cross(e, z))
-            T = _pose(R, contact_onset(shape, R, c))
-            if clear_of_bed(T):
-                out.append((T, target, "kidney"))
+    for shift in (0.0, -0.01, 0.01, -0.02, 0.02):
+        c = skin_crossing(shape, target + shift * a, -R[:, 2])
+        out.append((_pose(R, contact_onset(shape, R, c)), target, "static"))
+    return out
+
+
+def _subxiphoid_candidates(subject) -> list:
+    """Task 2: transverse, 1.5-3.5 cm below the xiphoid tip, tilted 10-25° cranially, aimed at the liver."""
+    anat, shape = subject.anatomy, subject.shape
+    tip = anat.landmarks["xiphoid_tip_skin"]
+    out = []
+    for below in (0.015, 0.025, 0.035):
+        for tilt_deg in (15.0, 10.0, 20.0, 25.0):
+            t = math.radians(tilt_deg)
+            R = frame_from((math.sin(t), 0.0, -math.cos(t)), (0.0, 1.0, 0.0))
+            c, _ = shape.surface_point(tip[0] - below, 0.0)
+            p = contact_onset(shape, R, c)
+            target = _beam_midpoint(subject, p, R[:, 2], LABELS["liver"])
+            if target is not None:
+                out.append((_pose(R, p), target, "liver"))
+    return out
+
+
+def _subcostal_candidates(subject) -> list:
+    """Task 3: just below the right costal margin, the array along it, the beam aimed at the hepatic dome."""
+    anat, shape = subject.anatomy, subject.shape
+    dome = anat.landmarks["liver_dome"]
+    out = []
+    for phi in (-0.55, -0.45, -0.65, -0.75, -0.35, -0.85):
+        for below in (0.012, 0.022, 0.035):
+            c, n = shape.surface_point(anat.costal_margin_x(phi) - below, phi)
+            z = (dome - c) / np.linalg.norm(dome - c)
+            if math.degrees(math.acos(float(np.clip(-(n @ z), -1, 1)))) > 60.0:
+                continue  # a probe cannot be tilted further against the skin
+            m0, _ = shape.surface_point(anat.costal_margin_x(phi - 0.1) - below, phi - 0.1)
+            m1, _ = shape.surface_point(anat.costal_margin_x(phi + 0.1) - below, phi + 0.1)
+            along = np.cross(z, n)  # the array flat on the skin, the beam tilted cranially in elevation
+            along *= np.sign(float(along @ (m1 - m0)))  # pointing medially along the margin
+            R = frame_from(z, along)  # the patient's right on the screen's left
+            out.append((_pose(R, contact_onset(shape, R, c)), dome, "liver"))
+    return out
+
+
+def _kidney_candidates(subject, task_id: int) -> list:
+    """Tasks 4 and 5: the left kidney from the flank, long axis (4) or transverse through the hilum (5)."""
+    anat, shape = subject.anatomy, subject.shape
+    e = anat.landmarks["left_kidney_axis"]
+    centre = anat.landmarks["left_kidney_centre"]
+    hilum = anat.landmarks["left_hilum"]
+    lateral = np.array([0.0, 1.0, 0.0]) - e[1] * e
+    lateral /= np.linalg.norm(lateral)
+    back = np.cross(e, lateral)  # rotates the approach towards posterior for positive angles
+    if back[2] > 0:
+        back = -back
+    # task 4: rotate the plane about the long axis (psi), slide the probe along it and rock the beam
+    # cranially within the plane (under the ribs); task 5: the approach angle within the transverse plane
+    # (intercostal windows), the plane within ±6 mm of the hilum's centre along the axis (the hilum is 2-3 cm)
+    if task_id == 4:
+        grid = [(slide, psi, rock) for slide in (0.0, -0.015, -0.03) for psi in (0, 10, -10, 20, -20, 30)
+                for rock in (0.0, 15.0, 30.0)]
+    else:
+        grid = [(slide, psi, 0.0) for slide in (0.0, -0.006, 0.006) for psi in range(-40, 60, 4)]
+    out = []
+    for slide, psi_deg, rock_deg in grid:
+        through = centre + slide * e if task_id == 4 else centre + e * float(e @ (hilum - centre) + slide)
+        target = centre if task_id == 4 else hilum + slide * e
+        psi, rock = math.radians(psi_deg), math.radians(rock_deg)
+        v = math.cos(psi) * lateral + math.sin(psi) * back
+        z = -math.cos(rock) * v + math.sin(rock) * e  # rocking towards the upper pole keeps the plane
+        c = skin_crossing(shape, through, -z)
+        R = frame_from(z, -e) if task_id == 4 else frame_from(z, np.cross(e, z))
+        T = _pose(R, contact_onset(shape, R, c))
+        if clear_of_bed(T):
+            out.append((T, target, "kidney"))
     return out
 
 
