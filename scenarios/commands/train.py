@@ -36,8 +36,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--encoders", metavar="DIR",
                         help="the recipe (docs/vla.md): frozen pretrained encoders from DIR, their tokens cached "
                              "per frame; with --pretrain-encoders they are made there first if missing")
-    parser.add_argument("--pretrain-encoders", action="store_true",
-                        help="pretrain the encoders into --encoders DIR when it has none")
+    parser.add_argument("--pretrain-encoders", action="store_true", help="pretrain --encoders DIR when it has none")
     parser.add_argument("--pretrain-steps", type=int, default=1500, help="encoder pretraining steps")
     parser.add_argument("--encoders-from", metavar="CHECKPOINT",
                         help="make --encoders DIR from this trained checkpoint's frozen encoders when DIR has none "
@@ -77,9 +76,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--synthetic-items", type=int, default=2048, help="items of the synthetic dataset")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--ema-decay", type=float, default=None, metavar="D",
-                        help="keep a moving average of the weights (openpi: 0.99-0.999); checkpoints, validation "
-                             "and inference use it (vla.ema)")
+    parser.add_argument("--ema-decay", type=float, metavar="D", help="average the weights (vla/ema.py), e.g. 0.999")
 
 
 def _check_meta(folder: str) -> None:
