@@ -3,9 +3,10 @@
 The rule of issue 32 (docs/vla.md, "The recipe for held-out subjects (issue 32)"): a candidate replaces the
 shipped checkpoint only if, on the same ``episodes`` (at least ``MIN_EPISODES``) episodes of the validation pool
 (``scenarios.dataset.validation``; the ``stratified`` layout covers 10-19 and 160-199), it solves more of them and
-the exact McNemar test on the discordant episodes (``scenarios.report.paired.mcnemar_exact``) gives p < ``alpha``. Nothing here ever runs on a
-protocol's subjects, nor on training subjects: both are refused before any episode runs. Each model's outcomes
-are written to ``OUT/<name>.json`` as soon as they are known, so a killed selection resumes where it stopped.
+the exact McNemar test on the discordant episodes (``scenarios.report.paired.mcnemar_exact``) gives p < ``alpha``.
+Nothing here ever runs on a protocol's subjects, nor on training subjects: both are refused before any episode
+runs. Each model's outcomes are written to ``OUT/<name>.json`` as soon as they are known, so a killed selection
+resumes where it stopped.
 
     python scripts/select_checkpoint.py CANDIDATE SHIPPED --episodes 200 --layout stratified --out out/select
 """
