@@ -16,6 +16,11 @@ import numpy as np
 
 from controllers.base import local_pose
 from controllers.perception.classes import to_classes
+from twin.anatomy import make_subject
+from twin.breathing import Breathing
+from twin.ultrasound import UltrasoundSimulator
+from twin.views import atlas_plane, standard_plane
+from twin.views.planes import contact_onset, pose_at_force
 
 NEAR = np.array([0.012, math.radians(8.0), math.radians(10.0), 0.02, math.radians(8.0)])  # (sy, fan, yaw, sx, rock)
 FAR = np.array([0.03, math.radians(25.0), math.radians(30.0), 0.04, math.radians(25.0)])  # the search's MAX_OFFSET
@@ -24,9 +29,6 @@ FAR = np.array([0.03, math.radians(25.0), math.radians(30.0), 0.04, math.radians
 def sample_poses(subject, task_id: int, n: int, rng: np.random.Generator, off_plane: float = 0.2,
                  light: float = 0.1) -> list[tuple[np.ndarray, float]]:
     """``n`` (T_torso_probe pressed, force [N]) pairs around the subject's and the atlas plane of a task."""
-    from twin.views import atlas_plane, standard_plane
-    from twin.views.planes import contact_onset, pose_at_force
-
     planes = (standard_plane(subject, task_id).T_torso_probe, atlas_plane(task_id, subject.body_type).T_torso_probe)
     out = []
     for _ in range(n):
@@ -43,10 +45,6 @@ def sample_poses(subject, task_id: int, n: int, rng: np.random.Generator, off_pl
 def render_frames(subject_id: int, task_id: int, n: int, seed: int = 0, size: tuple[int, int] = (128, 128),
                   body_type: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(B-mode (n, H, W) uint8, classes (n, H, W) uint8) of ``n`` frames of one subject and task."""
-    from twin.anatomy import make_subject
-    from twin.breathing import Breathing
-    from twin.ultrasound import UltrasoundSimulator
-
     subject = make_subject(int(subject_id), body_type)
     rng = np.random.default_rng([int(seed), int(subject_id), int(task_id), 0x5E6])
     sim = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal", phase_rad=float(rng.uniform(0, 6.28))))

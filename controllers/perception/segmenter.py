@@ -22,7 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from controllers.perception.classes import CLASSES, task_classes
+from twin.anatomy.subjects import mean_subject
 from twin.errors import ForceuError
+from twin.probe import DEFAULT_PROBE
+from twin.spec import BODY_TYPES
+from twin.ultrasound.geometry import ImageGeometry
+from twin.views import atlas_plane
+from twin.views.planes import target_labels, target_section_mask
+from twin.views.quality import expected_section_px
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "segmentation"
 
@@ -81,10 +88,6 @@ _ATLASES: dict = {}
 def atlas_for(task_id: int, T_atlas: np.ndarray):
     """The atlas StandardPlane (population-mean subject of some body type) whose pose is ``T_atlas``, and its
     subject. Raises ValueError if the pose is none of the atlas planes of the task."""
-    from twin.views import atlas_plane
-    from twin.anatomy.subjects import mean_subject
-    from twin.spec import BODY_TYPES
-
     key = (int(task_id), np.round(np.asarray(T_atlas, float), 6).tobytes())
     if key not in _ATLASES:
         for body_type in BODY_TYPES:
@@ -118,10 +121,6 @@ class ImageQuality:
             T_atlas: the atlas plane's T_torso_probe (identifies the atlas subject).
             T_torso_probe_est: the probe pose in the *estimated* torso frame.
         """
-        from twin.views.planes import target_labels, target_section_mask
-        from twin.probe import DEFAULT_PROBE
-        from twin.ultrasound.geometry import ImageGeometry
-        from twin.views.quality import expected_section_px
 
         classes = self.segmenter.segment(bmode)
         plane, atlas_subject = atlas_for(task_id, T_atlas)
