@@ -31,8 +31,11 @@ PLATEAU_S = 0.08
 PLATEAU_MIN_N = 1.0
 LIVE_AFTER_CHANGES = 10  # 0.1 s of a real sensor's samples
 RATE_WINDOW_SAMPLES = 1  # the probe-axis force rate between the last two 100 Hz samples (10 ms)
-NOISE_SAMPLES = 50  # the noise of that rate: a running mean of |ΔF| over about 50 samples (0.5 s)
-NOMINAL_ABS_DIFF_N = 0.113  # its start: E|ΔF| of the FT 300-S's 0.1 N noise, 0.1 · √2 · √(2/π)
+# the noise of that rate: a running mean of the second difference |Δ²F| over about 50 samples (0.5 s), which a
+# steady rise leaves alone (a mean of |ΔF| took a probe pressing in at 28 mm/s, 0.7 N per sample, for noise and
+# raised the force_rate threshold to 187 N/s, past a cough's first telling sample: 29 N true)
+NOISE_SAMPLES = 50
+NOMINAL_ABS_SECOND_DIFF_N = 0.195  # its start: E|Δ²F| of the FT 300-S's 0.1 N noise, 0.1 · √6 · √(2/π)
 
 
 class FTMonitor:
@@ -49,7 +52,8 @@ class FTMonitor:
         self._samples: list[tuple[int, float]] = []  # (tick, probe-axis force) of the latest samples
         self._tick = 0
         self._changes = 0  # new readings seen; ``LIVE_AFTER_CHANGES`` of them make a live, noisy sensor
-        self._abs_diff = NOMINAL_ABS_DIFF_N  # running mean of |ΔF| between samples [N]
+        self._abs_d2 = NOMINAL_ABS_SECOND_DIFF_N  # running mean of |Δ²F| over samples [N]
+        self._last_step: float | None = None  # ΔF between the last two samples [N]
         self.fresh = False  # this tick's reading is a new 100 Hz sample (read by the supervisor's force_rate check)
 
     def force_rate_n_per_s(self) -> float:
@@ -61,10 +65,11 @@ class FTMonitor:
 
     def force_rate_noise_n_per_s(self) -> float:
         """The standard deviation of ``force_rate_n_per_s`` that the sensor's noise alone gives [N/s], from the
-        running mean of |ΔF| between samples (each step's contribution capped at three times the mean, so a
-        cough's jump does not raise it): 14 N/s for the FT 300-S, five times that under five times its noise."""
+        running mean of the second difference |Δ²F| over samples (white noise: σ_ΔF = σ_Δ²F / √3; each sample's
+        contribution capped at three times the mean, so a cough's jump does not raise it): 14 N/s for the
+        FT 300-S, five times that under five times its noise, whether the force holds or rises steadily."""
         ticks = (self._samples[-1][0] - self._samples[-2][0]) if len(self._samples) > 1 else 5
-        return self._abs_diff / math.sqrt(2.0 / math.pi) / (max(ticks, 1) * SIM_DT)
+        return self._abs_d2 / (math.sqrt(2.0 / math.pi) * math.sqrt(3.0)) / (max(ticks, 1) * SIM_DT)
 
     def check(self, wrench: np.ndarray) -> str | None:
         """The fault this tick's reading shows, if any (only once the reading has been seen live: changing).
@@ -81,8 +86,11 @@ class FTMonitor:
         self.fresh = last is None or fz != last[2]
         if self.fresh:  # a new 100 Hz sample (the reading is held in between)
             if self._samples:
-                step = min(abs(-fz - self._samples[-1][1]), 3.0 * self._abs_diff)
-                self._abs_diff += (step - self._abs_diff) / NOISE_SAMPLES
+                step = -fz - self._samples[-1][1]
+                if self._last_step is not None:
+                    d2 = min(abs(step - self._last_step), 3.0 * self._abs_d2)
+                    self._abs_d2 += (d2 - self._abs_d2) / NOISE_SAMPLES
+                self._last_step = step
             self._samples = self._samples[-RATE_WINDOW_SAMPLES:] + [(self._tick, -fz)]
         if last is not None:
             all_same = all(a == b for a, b in zip(w, last))  # element-wise, as numpy's (NaN never equals itself)

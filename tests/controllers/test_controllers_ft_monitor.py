@@ -73,3 +73,16 @@ def test_the_force_rate_stop_scales_with_the_measured_noise():
                 worst = max(worst, monitor.force_rate_n_per_s() / threshold)
         assert 0.7 * 14.0 * scale < monitor.force_rate_noise_n_per_s() < 1.3 * 14.0 * scale
         assert worst < 0.8, (scale, worst)
+
+
+def test_the_noise_estimate_ignores_a_steady_rise():
+    # a probe pressing in raises the force 0.7 N per sample: no noise, and no reason to raise the force_rate
+    # threshold (a mean of |ΔF| read it as 50 N/s of noise, 8 sigma past a cough's first telling sample)
+    sensor = FTSensor(FTSensorConfig(), 0.0, np.zeros(3), np.random.default_rng(2))
+    monitor = FTMonitor()
+    for k in range(1000):
+        if k % 5 == 0:
+            sensor.sample(np.array([0.0, 0.0, -(5.0 + 70.0 * k * 0.002), 0.0, 0.0, 0.0]), np.eye(3))
+        monitor.check(sensor.reading.copy())
+    assert 0.7 * 14.0 < monitor.force_rate_noise_n_per_s() < 1.3 * 14.0
+    assert 50.0 < monitor.force_rate_n_per_s() < 90.0  # the rise itself is still measured
