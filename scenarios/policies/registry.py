@@ -33,6 +33,7 @@ from typing import Any
 from urllib.parse import parse_qsl
 
 from controllers import CONTROLLERS
+from scenarios.policies.retry import RetryOnStall
 from scenarios.policies.wrappers import SpecCheckedPolicy
 from twin.errors import ForceuError
 from twin.io import load_attr
@@ -223,8 +224,6 @@ def _make_vla(path: str, kwargs: dict[str, Any]) -> Policy:
         raise PolicyLoadError(f"policy 'vla:{path}': {exc}") from exc
     if not retry:
         return policy
-    from scenarios.policies.retry import RetryOnStall
-
     return _construct(lambda **kw: RetryOnStall(policy, **kw), retry, f"policy 'vla:{path}' (retry)")
 
 

@@ -55,6 +55,7 @@ import websockets.sync.server
 from scenarios.policies import codec
 from scenarios.policies.frames import (OBSERVATION_LAYOUT, check_observation_frame, control_problem,  # noqa: F401
                                       observation_problem, reply_problem, sizes_of)
+from scenarios.policies.registry import default_controller
 from scenarios.policies.remote import INTERNAL_ERROR, RESET_CONTROL
 from twin import spec
 from twin.errors import ForceuError, UsageError
@@ -130,8 +131,6 @@ class PolicyServer:
         }
         if keys is not None:
             self.metadata["required_keys"] = list(keys)
-        from scenarios.policies.registry import default_controller
-
         # how the policy is meant to run, so a remote client uses the same rule as a local one
         self.metadata["forceu"]["controller"] = default_controller(policy)
         replan = policy_attr(policy, "replan_steps")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from scenarios.policies.registry import checkpoint_config_json
 from scenarios.report.paired import (
     PAPER_CLAIMS,
     PAPER_SUCCESS,
@@ -25,8 +26,6 @@ def arm_preset(policy: str) -> str | None:
     """The VLA preset of a ``vla:PATH`` arm (read from its ``config.json``, no torch), else None."""
     if not policy.startswith("vla:"):
         return None
-    from scenarios.policies.registry import checkpoint_config_json
-
     try:
         config = checkpoint_config_json(policy[len("vla:"):]).get("config") or {}
     except ForceuError:  # a report of an old sweep whose checkpoint has moved still renders

@@ -26,6 +26,8 @@ from functools import partial
 from typing import Any, Callable, Iterator
 
 from controllers import CONTROLLERS as _CONTROLLER_TABLE
+from scenarios.policies.registry import (checkpoint_folder, default_controller, episode_setpoint, make_policy, resolve,
+                                         split_name)
 from scenarios.protocol import EpisodePlan, Scenario
 from scenarios.provenance import code_version
 from scenarios.runner.log import episode_force_stats
@@ -52,8 +54,6 @@ EpisodeFn = Callable[["EpisodeJob"], dict]
 def natural_controller(policy: str) -> str:
     """The low-level controller a policy runs on unless overridden (``registry.default_controller``: the policy's
     own, the checkpoint's for ``vla:PATH``, else position)."""
-    from scenarios.policies.registry import default_controller
-
     return default_controller(policy)
 
 
@@ -149,8 +149,7 @@ def run_twin_episode(job: EpisodeJob) -> dict[str, Any]:
     force set-point (``registry.episode_setpoint``: the protocol's, else the policy name's, else 5 N)."""
     import dataclasses
 
-    from scenarios.policies.registry import episode_setpoint, make_policy, resolve
-    from scenarios.runner.episode import run_episode
+    from scenarios.runner.episode import run_episode  # PyBullet: imported in the worker
     from twin.world import process_world
 
     name = resolve(job.policy)  # read once, for the set-point and the policy
@@ -294,8 +293,6 @@ def arm_fingerprint(policy: str) -> str | None:
     normalisation, training state). The arm's record folder is named after the path, so without it a sweep resumed
     after the checkpoint there was replaced would mix two models under one label. None for other policies and for
     a name that does not resolve (its episodes report that error). Reads files only (no torch import)."""
-    from scenarios.policies.registry import checkpoint_folder, split_name
-
     try:
         target, _ = split_name(policy)
         if not target.startswith("vla:"):

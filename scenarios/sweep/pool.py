@@ -24,6 +24,7 @@ import sys
 from typing import Any, Callable, Iterable, Iterator
 
 from twin.errors import ForceuError
+from twin.spec import UnknownNameError
 
 BACKENDS = ("local", "ray")
 
@@ -108,8 +109,6 @@ def map_jobs(fn: Callable[[Any], Any], jobs: Iterable[Any], workers: int = 1, ba
     Raises:
         twin.spec.UnknownNameError: an unknown backend. WorkerDied: a worker process died.
     """
-    from twin.spec import UnknownNameError
-
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
     jobs = list(jobs)
