@@ -131,6 +131,15 @@ class Task:
         return float(quality["visible_frac"]) - min(1.0, quality["angle_err_rad"] / SCORE_ANGLE_SCALE_RAD) \
             - min(1.0, quality["offset_err_m"] / SCORE_OFFSET_SCALE_M)
 
+    def describe(self) -> str:
+        """The success conditions in words, with this task's numbers (the comparison report prints them)."""
+        tol, (lo, hi) = self.tolerance, self.force_band_n
+        roi = "" if math.isinf(tol.roi_m) else f" within {100 * tol.roi_m:g} cm of the landmark"
+        angle_deg, offset_mm = math.degrees(tol.angle_rad), 1e3 * tol.offset_m
+        return (f"task {self.id}: at least {100 * tol.visible_frac:g} % of the target's section visible{roi}, the "
+                f"imaging plane within {angle_deg:g}° of the standard plane and {offset_mm:g} mm of its landmark, "
+                f"{lo:g}–{hi:g} N in skin contact, all held {self.hold_s:g} s")
+
     def evaluate(self, quality: Mapping[str, Any], normal_force_n: float, contact: Any,
                  held_steps: int = 0) -> Evaluation:
         """Judge one 15 Hz step: the only success rule (see the class docstring).

@@ -26,6 +26,7 @@ from scenarios.report.stats import body_type_of, compute_metrics
 from scenarios.sweep.engine import Arm, arm_labels, make_jobs
 from scenarios.sweep.store import SweepError, SweepStore
 from twin.io import atomic_write_json, json_safe
+from twin.tasks import TASKS
 
 REPORT_FORMAT = "forceu-report/1"
 FILES = {"success": "success_per_task.png", "timesteps": "timesteps_table.png", "force": "force_profile_task{task}.png",
@@ -321,7 +322,9 @@ def _result_sections(d: SweepData, t: Tables, force_png: str) -> list[Section]:
         Section("Success rate per task (paper Fig. 4)", [
             Image(FILES["success"], "Success rate per task and policy, 95% error bars"),
             "Success rate [%] with its 95% interval; Average is the mean of the task rates (as the paper). "
-            "Best point estimate per column in bold. " + _ci_note(d), t.success]),
+            "Best point estimate per column in bold. " + _ci_note(d), t.success,
+            "An episode succeeds at the step that completes the hold (twin.tasks.Task.evaluate): "
+            + "; ".join(TASKS[task].describe() for task in d.tasks) + "."]),
         Section("Timesteps to success (paper Table 1)", [
             "Mean 15 Hz policy steps from the start to success, over successful episodes; Average is the mean "
             "of the task means (— where a task had no success). Lowest in bold. The same table drawn in the "

@@ -61,3 +61,10 @@ def test_tolerances_differ_per_task():
 def test_view_score_clips_each_error_term():
     assert TASKS[1].view_score(GOOD) == pytest.approx(0.9 - 0.01 / math.radians(30) - 0.001 / 0.03)
     assert TASKS[1].view_score({"visible_frac": 0.0, "angle_err_rad": 3.0, "offset_err_m": 1.0}) == -2.0
+
+
+def test_describe_states_each_tasks_numbers():
+    assert TASKS[5].describe() == ("task 5: at least 60 % of the target's section visible within 3 cm of the landmark, "
+                                   "the imaging plane within 10° of the standard plane and 8 mm of its landmark, "
+                                   "3–8 N in skin contact, all held 1 s")
+    assert "within" not in TASKS[1].describe().split("visible")[0]  # no ROI for the whole aorta
