@@ -304,18 +304,7 @@ def main(args: argparse.Namespace) -> int:
             sub.close()
         spec.close_policy(policy)
     m = result.metrics
-    if args.json:  # the metrics are printed before the files are written, so a failing disk loses nothing
-        print(json.dumps(json_safe({**{k: m.get(k) for k in JSON_KEYS}, **m})))
-    else:
-        print(f"{'SUCCESS' if result.success else 'FAILED'} ({m['stop_reason']}) task {task.id} {task.name}, "
-              f"subject {subjects[0]} ({m['body_type']}), {args.policy} on {controller}: "
-              f"{m['timesteps_run']} steps, {m['duration_s']:.1f} s simulated, {m['wall_s']:.1f} s wall")
-        fm = m["force_mean_n"]
-        if fm is not None:
-            print(f"force in contact: mean {fm:.2f} N, std {m['force_std_n']:.2f} N, RMSE {m['force_rmse_n']:.2f} N"
-                  f" to {m['force_setpoint_n']:g} N, peak {m['force_peak_n']:.2f} N, in band "
-                  f"{100 * m['force_in_band_frac']:.0f} %")
-        print(f"protective stops {m['protective_stops']}, interventions {m['interventions'] or 'none'}", flush=True)
+    _print_summary(result, args, task, subjects[0], controller)  # before the files: a failing disk loses nothing
     if args.out:
         write_outputs(result, Path(args.out), args.policy)
         if not args.json:
@@ -326,6 +315,23 @@ def main(args: argparse.Namespace) -> int:
         print(f"wrote {args.rerun} ({recorder.steps} steps; open it with forceu view {args.rerun})", file=sys.stderr)
     _report_failure(guarded, args, m["stop_reason"])
     return 0
+
+
+def _print_summary(result, args: argparse.Namespace, task, subject: int, controller: str) -> None:
+    """The episode's metrics: one JSON object with ``--json``, else three lines (outcome, force, safety)."""
+    m = result.metrics
+    if args.json:
+        print(json.dumps(json_safe({**{k: m.get(k) for k in JSON_KEYS}, **m})))
+        return
+    print(f"{'SUCCESS' if result.success else 'FAILED'} ({m['stop_reason']}) task {task.id} {task.name}, "
+          f"subject {subject} ({m['body_type']}), {args.policy} on {controller}: "
+          f"{m['timesteps_run']} steps, {m['duration_s']:.1f} s simulated, {m['wall_s']:.1f} s wall")
+    fm = m["force_mean_n"]
+    if fm is not None:
+        print(f"force in contact: mean {fm:.2f} N, std {m['force_std_n']:.2f} N, RMSE {m['force_rmse_n']:.2f} N"
+              f" to {m['force_setpoint_n']:g} N, peak {m['force_peak_n']:.2f} N, in band "
+              f"{100 * m['force_in_band_frac']:.0f} %")
+    print(f"protective stops {m['protective_stops']}, interventions {m['interventions'] or 'none'}", flush=True)
 
 
 def _report_failure(guarded: HoldOnFailure, args: argparse.Namespace, stop_reason: str) -> None:
