@@ -214,6 +214,10 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
     if args.force_task is not None and args.force_task not in scenario.tasks:  # else only the report would fail
         raise CompareError(f"--force-task {args.force_task} is not a task of protocol {scenario.name!r}; "
                            f"valid: {list(scenario.tasks)}")
+    from scenarios.protocol.atlas import ATLAS_TABLE, check_protocol
+
+    if ATLAS_TABLE.exists():  # which of the protocol's pairs no policy can solve (forceu atlas; stderr, not --json)
+        print(check_protocol(scenario).describe(scenario.name), file=sys.stderr)
 
 
 def _check_reference(reference: str | None, arms) -> None:

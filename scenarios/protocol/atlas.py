@@ -109,7 +109,7 @@ def write_tables(out: Path, rows: Iterable[dict[str, Any]], command: str) -> dic
     lines += [",".join("" if r.get(c) is None else str(r[c]) for c in COLUMNS) for r in rows]
     atomic_write_text(Path(out) / "atlas.csv", "\n".join(lines) + "\n")
     atomic_write_text(Path(out) / "atlas.json", json.dumps({"command": command, "summary": summary, "rows": rows},
-                                                           indent=1) + "\n")
+                                                           separators=(",", ":")) + "\n")
     atomic_write_text(Path(out) / "summary.md", summary_markdown(summary, command))
     return summary
 
