@@ -23,6 +23,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from controllers import make_controller
+from controllers.base import Controller
 from controllers.safety import SafetyLimits, SafetySupervisor
 from controllers.scanners.privileges import privileges_of
 from controllers.smoothing import ChunkSmoother, SmoothingLimits
@@ -31,11 +32,12 @@ from scenarios.runner import setup as S
 from scenarios.runner.loop import Episode, run_loop
 from scenarios.runner.subscribers import FrameRecorder, MetricsLog, PatientShift, bind_hooks
 from twin import spec
-from twin.anatomy import make_subject
+from twin.anatomy import Subject, make_subject
 from twin.breathing import Breathing
-from twin.tasks import task_by_name
+from twin.spec import Policy
+from twin.tasks import Task, task_by_name
 from twin.ultrasound import UltrasoundSimulator
-from twin.views import atlas_plane, standard_plane
+from twin.views import StandardPlane, atlas_plane, standard_plane
 from twin.world import ScannerWorld
 
 SETTLE_TICKS = 10  # let the motors take the start pose: two FT samples before the episode's clock starts
@@ -83,7 +85,7 @@ class EpisodeResult:
     stop_reason: str = ""
 
 
-def run_episode(policy: Any, episode: EpisodeSpec, controller: Any = "position", record: bool = False,
+def run_episode(policy: Policy, episode: EpisodeSpec, controller: str | Controller = "position", record: bool = False,
                 subscribers: Iterable[Any] = (), **kwargs: Any) -> EpisodeResult:
     """Run one episode of ``policy`` on the twin: ``episode_steps`` driven by ``policy.infer``.
 
@@ -106,11 +108,12 @@ def run_episode(policy: Any, episode: EpisodeSpec, controller: Any = "position",
         return stop.value
 
 
-def episode_steps(policy: Any, episode: EpisodeSpec, controller: Any = "position", record: bool = False,
-                  subscribers: Iterable[Any] = (), *, world: Any = None, controller_kwargs: dict | None = None,
-                  safety: SafetyLimits | None = None, smoothing: SmoothingLimits | None = None,
+def episode_steps(policy: Policy, episode: EpisodeSpec, controller: str | Controller = "position",
+                  record: bool = False, subscribers: Iterable[Any] = (), *, world: ScannerWorld | None = None,
+                  controller_kwargs: dict | None = None, safety: SafetyLimits | None = None,
+                  smoothing: SmoothingLimits | None = None,
                   camera_size: tuple[int, int] = spec.DEFAULT_CAMERA_SIZE,
-                  us_size: tuple[int, int] = spec.DEFAULT_US_SIZE, labeller: Any = None):
+                  us_size: tuple[int, int] = spec.DEFAULT_US_SIZE, labeller: Policy | None = None):
     """The episode as a generator: it yields each observation a policy call needs and receives the reply
     (``reply = yield obs``); its return value (``StopIteration.value``) is the EpisodeResult. ``run_episode``
     drives it with ``policy.infer``; the Gymnasium environment drives it with the agent's actions.
@@ -170,7 +173,8 @@ def _validated_task(episode: EpisodeSpec):
     return task
 
 
-def _place_at_start(world: Any, episode: EpisodeSpec, task: Any, subject: Any, atlas: Any) -> None:
+def _place_at_start(world: ScannerWorld, episode: EpisodeSpec, task: Task, subject: Subject,
+                    atlas: StandardPlane) -> None:
     """Reset the world with the probe at the episode's start pose (IK in the world's frames: the torso frame is
     known once the world is reset at HOME) and let the motors settle.
 
