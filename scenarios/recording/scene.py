@@ -140,37 +140,41 @@ def matrix_quat(R: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class OrganGroup:
-    """The primitives of one organ name: ellipsoids (centres, half sizes, quaternions) and capsules (starts,
-    lengths, radii, quaternions taking +z along the segment), in the torso frame [m]; ``group`` its breathing
-    motion group (``twin.anatomy.organs.GROUPS``)."""
+class OrganBatch:
+    """The organ primitives of one breathing motion group (``twin.anatomy.organs.GROUPS``), in the torso frame
+    [m], each with its tissue label as class id (``twin.anatomy.labels.LABELS``): ellipsoids (centres, half sizes,
+    quaternions x y z w, class ids) and capsules (starts, segment lengths, radii, quaternions taking +z along the
+    segment, class ids); None where the group has none."""
 
-    name: str
-    label: str
     group: str
-    rgba: tuple[int, int, int, int]
-    ellipsoids: tuple[np.ndarray, np.ndarray, np.ndarray] | None
-    capsules: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
+    ellipsoids: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
+    capsules: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
 
 
-def organ_groups(subject) -> list[OrganGroup]:
-    """The subject's organs grouped by name (wall layers and soft tissue left out)."""
-    by_name: dict[str, list] = {}
-    for prim in subject.organs:
-        if prim.label not in HIDDEN_LABELS:
-            by_name.setdefault(prim.name or LABEL_NAMES[prim.label], []).append(prim)
+def organ_batches(subject) -> list[OrganBatch]:
+    """The subject's organs batched by motion group (the wall layers and soft tissue left out): a few entities
+    for the viewer instead of one per organ."""
     out = []
-    for name, prims in by_name.items():
+    for group in sorted({p.group for p in subject.organs}):
+        prims = [p for p in subject.organs if p.group == group and p.label not in HIDDEN_LABELS]
         ells = [p for p in prims if hasattr(p, "axes")]
         caps = [p for p in prims if hasattr(p, "radius")]
-        label = LABEL_NAMES[prims[0].label]
         ell = None if not ells else (np.array([p.centre for p in ells]), np.array([p.axes for p in ells]),
-                                     np.array([matrix_quat(p.rot) for p in ells]))
+                                     np.array([matrix_quat(p.rot) for p in ells]),
+                                     np.array([p.label for p in ells], np.uint16))
         cap = None if not caps else (np.array([p.a for p in caps]),
                                      np.array([np.linalg.norm(p.b - p.a) for p in caps]),
-                                     np.array([p.radius for p in caps]), np.array([z_to(p.b - p.a) for p in caps]))
-        out.append(OrganGroup(name, label, prims[0].group, ORGAN_RGBA.get(label, (200, 170, 140, 255)), ell, cap))
+                                     np.array([p.radius for p in caps]), np.array([z_to(p.b - p.a) for p in caps]),
+                                     np.array([p.label for p in caps], np.uint16))
+        if ell is not None or cap is not None:
+            out.append(OrganBatch(group, ell, cap))
     return out
+
+
+def organ_classes() -> list[tuple[int, str, tuple[int, int, int, int]]]:
+    """(label id, tissue name, colour) of every drawn tissue label (the organs' annotation context)."""
+    return [(i, name, ORGAN_RGBA.get(name, (200, 170, 140, 255))) for i, name in LABEL_NAMES.items()
+            if i not in HIDDEN_LABELS]
 
 
 def fan_mesh(geometry, grid: tuple[int, int] = FAN_GRID) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

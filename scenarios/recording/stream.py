@@ -7,6 +7,7 @@ Only the functions here touch rerun, and they import it when called: ``import sc
 
 from __future__ import annotations
 
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -16,13 +17,15 @@ from scenarios.recording import scene
 from twin import spec
 
 APPLICATION_ID = "forceu-twin"
+FLUSH_TICK_S, FLUSH_BYTES, FLUSH_ROWS = 60.0, 16 << 20, 1 << 20  # the recording's chunk batching (open_recording)
 STEP, SIM_TIME = "step", "sim_time"  # the 15 Hz policy step (sequence) and the episode's clock [s] (duration)
 
 WORLD = "world"
 BED = "world/bed"
 TORSO = "world/torso"
 SKIN = "world/torso/skin"
-ORGANS = "world/torso/organs"  # ORGANS/<motion group>/<organ name>; the group entity moves with breathing
+ORGANS = "world/torso/organs"  # ORGANS/<motion group>/{ellipsoids,capsules}, class id = tissue label; the group
+# entity moves with breathing
 TARGET = "world/torso/target"  # the standard plane's target probe pose, with its imaging sector
 ROBOT = "world/robot"  # ROBOT/<link>: each link posed in base_link, its URDF visuals below it
 PROBE = "world/probe"  # probe_tip pose; PROBE/bmode: the B-mode image in its imaging plane
@@ -39,7 +42,7 @@ EVENTS = "events"
 
 STEP_ENTITIES = (ROBOT + "/probe_tip", PROBE, PROBE_BMODE, PROBE_PATH, BMODE, WRIST, SIDE, NORMAL_FORCE,
                  SETPOINT, BAND, STAGE)  # one row per 15 Hz step (live and dataset recordings alike)
-EYE_POSITION_M, EYE_TARGET_M = (0.45, -0.75, 1.35), (0.05, 0.15, 0.72)  # the patient's right, above the bed
+EYE_POSITION_M, EYE_TARGET_M = (0.6, -0.95, 1.45), (0.08, 0.2, 0.72)  # the patient's right, above the bed
 BED_TOP_RGBA, BED_LEGS_RGBA = (140, 173, 199, 255), (89, 94, 102, 255)
 
 
@@ -56,7 +59,11 @@ def open_recording(path: str | Path, recording_id: str, name: str):
     rr = rr_module()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=recording_id)
+    # few, large chunks: a viewer ingests a chunk at a time, and the web viewer on a software renderer took
+    # minutes over the ~30 small chunks per step that rerun's default 8 ms batching makes of an episode
+    batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=FLUSH_TICK_S), flush_num_bytes=FLUSH_BYTES,
+                                     flush_num_rows=FLUSH_ROWS)
+    rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=recording_id, batcher_config=batching)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.save(str(path), default_blueprint=blueprint())
@@ -125,16 +132,19 @@ def log_static_scene(rec, subject, task_id: int | None, geometry, urdf_path: str
     verts, idx = subject.shape.mesh()
     rec.log(SKIN, rr.Mesh3D(vertex_positions=verts, triangle_indices=np.asarray(idx).reshape(-1, 3),
                             albedo_factor=scene.SKIN_RGBA), static=True)
-    for organ in scene.organ_groups(subject):
-        path = f"{ORGANS}/{organ.group}/{rr.escape_entity_path_part(organ.name)}"
-        if organ.ellipsoids is not None:
-            c, half, quat = organ.ellipsoids
-            rec.log(path + "/ellipsoids", rr.Ellipsoids3D(centers=c, half_sizes=half, quaternions=quat,
-                                                          colors=organ.rgba, fill_mode="solid"), static=True)
-        if organ.capsules is not None:
-            a, length, radius, quat = organ.capsules
-            rec.log(path + "/capsules", rr.Capsules3D(translations=a, lengths=length, radii=radius,
-                                                      quaternions=quat, colors=organ.rgba), static=True)
+    rec.log(ORGANS, rr.AnnotationContext([rr.AnnotationInfo(id=i, label=name, color=rgba)
+                                          for i, name, rgba in scene.organ_classes()]), static=True)
+    for batch in scene.organ_batches(subject):
+        if batch.ellipsoids is not None:
+            c, half, quat, ids = batch.ellipsoids
+            rec.log(f"{ORGANS}/{batch.group}/ellipsoids", rr.Ellipsoids3D(
+                centers=c, half_sizes=half, quaternions=quat, class_ids=ids, fill_mode="solid", show_labels=False),
+                static=True)
+        if batch.capsules is not None:
+            a, length, radius, quat, ids = batch.capsules
+            rec.log(f"{ORGANS}/{batch.group}/capsules", rr.Capsules3D(
+                translations=a, lengths=length, radii=radius, quaternions=quat, class_ids=ids, show_labels=False),
+                static=True)
     if task_id is not None:
         from twin.views import standard_plane
 
@@ -147,6 +157,8 @@ def log_static_scene(rec, subject, task_id: int | None, geometry, urdf_path: str
     _log_arm_visuals(rec, urdf_path)
     rec.log(PROBE + "/sector", rr.LineStrips3D([scene.fan_outline(geometry)], colors=[[80, 200, 255]],
                                                radii=0.001), static=True)
+    verts, tris, uv, _ = _fan(geometry)  # the fan's geometry once; each step logs only its texture
+    rec.log(PROBE_BMODE, rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, vertex_texcoords=uv), static=True)
 
 
 def _log_arm_visuals(rec, urdf_path: str | Path) -> None:
@@ -185,12 +197,16 @@ def log_robot(rec, poses: dict[str, np.ndarray]) -> None:
 
 
 def log_probe(rec, T_world_probe: np.ndarray, bmode: np.ndarray, geometry, path_m: list[np.ndarray]) -> None:
-    """The probe's pose, its B-mode image on the imaging plane (3D) and as a fan (2D), and its path so far."""
+    """The probe's pose, its B-mode image on the imaging plane (3D: the texture of the fan mesh that
+    ``log_static_scene`` logged) and as a fan (2D), and its path so far."""
     rr = rr_module()
     rec.log(PROBE, rr.Transform3D(translation=T_world_probe[:3, 3], mat3x3=T_world_probe[:3, :3]))
-    verts, tris, uv, to_fan = _fan(geometry)
-    rec.log(PROBE_BMODE, rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, vertex_texcoords=uv,
-                                   albedo_texture=scene.bmode_texture(bmode)))
+    to_fan = _fan(geometry)[3]
+    texture = scene.bmode_texture(bmode)
+    h, w = texture.shape[:2]
+    rec.log(PROBE_BMODE, rr.Mesh3D.from_fields(  # on the static fan geometry (log_static_scene)
+        albedo_texture_buffer=texture.tobytes(),
+        albedo_texture_format=rr.components.ImageFormat(width=w, height=h, color_model="RGB", channel_datatype="U8")))
     rec.log(BMODE, rr.Image(to_fan(bmode), color_model="L").compress(jpeg_quality=85))
     rec.log(PROBE_PATH, rr.LineStrips3D([np.asarray(path_m)], colors=[[255, 120, 0]], radii=0.0015))
 

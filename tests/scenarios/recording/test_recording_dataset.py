@@ -56,7 +56,7 @@ def test_the_recording_has_one_row_per_parquet_row_with_its_values(dataset, tmp_
     _, side = timeline_values(out, stream.SIDE, "EncodedImage:blob", stream.STEP)
     table = pq.read_table(dataset / "data/chunk-000/file-000.parquet")
     first = table.filter(pc.equal(table.column("episode_index"), 1)).column("observation.images.side")[0]
-    assert bytes(side[0]) == first.as_py()["bytes"]  # the PNG of the first frame, as stored
+    assert bytes(side[0][0]) == first.as_py()["bytes"]  # the PNG of the first frame, as stored
 
 
 def test_bad_episode_numbers_and_paths_are_named(dataset, tmp_path, capsys):

@@ -64,8 +64,8 @@ def test_the_ft_reading_is_logged_at_each_new_100_hz_sample_with_the_sensor_valu
 def test_the_scene_arm_chunks_and_events_are_there(recorded):
     path, result, _ = recorded
     entities = summarize(path)
-    for static in (stream.SKIN, stream.TARGET, stream.BED, f"{stream.ORGANS}/liver/liver/ellipsoids",
-                   f"{stream.ORGANS}/static/aorta/capsules"):
+    for static in (stream.SKIN, stream.TARGET, stream.BED, f"{stream.ORGANS}/liver/ellipsoids",
+                   f"{stream.ORGANS}/static/capsules", f"{stream.ORGANS}/kidney/ellipsoids"):
         assert entities[static].static, static
     with_visuals = {v.link for v in urdf_visuals(URDF_PATH)}
     for link in link_names(URDF_PATH):
@@ -74,5 +74,5 @@ def test_the_scene_arm_chunks_and_events_are_there(recorded):
     assert entities[stream.CHUNK].rows == result.metrics["policy_calls"] >= 1
     assert "Mesh3D:albedo_texture_buffer" in entities[stream.PROBE_BMODE].components
     _, texts = timeline_values(path, stream.EVENTS, "TextLog:text", stream.STEP)
-    assert texts[-1] == (f"success at step {result.metrics['timesteps']}" if result.success
+    assert texts[-1][0] == (f"success at step {result.metrics['timesteps']}" if result.success
                          else f"stopped: {result.stop_reason}")

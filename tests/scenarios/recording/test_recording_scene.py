@@ -71,16 +71,18 @@ def test_z_to_turns_z_onto_the_capsule_axis():
         assert np.allclose(R @ [0, 0, 1], np.array(d) / np.linalg.norm(d), atol=1e-12)
 
 
-def test_organs_are_grouped_by_name_and_skip_the_wall_layers():
-    from twin.anatomy import make_subject
+def test_organs_are_batched_by_motion_group_with_their_labels_and_skip_the_wall_layers():
+    from twin.anatomy import LABELS, make_subject
 
     subject = make_subject(3)
-    groups = scene.organ_groups(subject)
-    names = {g.name for g in groups}
-    assert {"liver", "aorta", "left_kidney"} <= names and "below_diaphragm" not in names
-    shown = sum((0 if g.ellipsoids is None else len(g.ellipsoids[0])) +
-                (0 if g.capsules is None else len(g.capsules[0])) for g in groups)
-    assert shown == sum(p.label not in scene.HIDDEN_LABELS for p in subject.organs)
+    batches = {b.group: b for b in scene.organ_batches(subject)}
+    assert set(batches) == {"static", "liver", "kidney"}
+    assert LABELS["liver"] in batches["liver"].ellipsoids[3] and LABELS["aorta"] in batches["static"].capsules[4]
+    shown = sum((0 if b.ellipsoids is None else len(b.ellipsoids[0])) +
+                (0 if b.capsules is None else len(b.capsules[0])) for b in batches.values())
+    assert shown == sum(p.label not in scene.HIDDEN_LABELS for p in subject.organs) > 100
+    classes = {i for i, _, _ in scene.organ_classes()}
+    assert not classes & scene.HIDDEN_LABELS and LABELS["left_kidney"] in classes
 
 
 def test_samm_alpha_is_the_checkpoints_sigmoid_and_none_without_samm():

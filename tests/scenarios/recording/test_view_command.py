@@ -1,6 +1,7 @@
 """`forceu view`: clear errors for bad paths, the summary read back with rerun's reader, and the web viewer in
 headless Chromium showing the recording (skipped where Chromium is not installed)."""
 
+import io
 import json
 
 import numpy as np
@@ -66,17 +67,22 @@ def test_the_summary_lists_entities_and_rows(small_rrd, capsys):
 
 
 def test_the_web_viewer_shows_the_recording_in_headless_chromium(small_rrd, tmp_path):
-    from scenarios.recording.webshot import find_chromium, screenshot_recording
+    from scenarios.recording.webshot import find_chromium, screenshot_recording, timeline_shown
 
     if find_chromium() is None:
         pytest.skip("Chromium is not installed (apt-get install -y chromium)")
     from PIL import Image
 
-    png = screenshot_recording(small_rrd, tmp_path / "web.png", wait_s=30.0, web_port=9390, file_port=9391)
-    img = np.asarray(Image.open(png).convert("RGB"))
-    assert img.shape == (900, 1400, 3)
-    # the B-mode view (top right) shows the last step's image, a flat grey of 160 in a dark sector; a page that
-    # is still loading, or the welcome screen, is near-white there
-    bmode_view = img[60:280, 850:1380].reshape(-1, 3)
-    grey = np.all(np.abs(bmode_view.astype(int) - 160) <= 3, axis=1)
-    assert grey.mean() > 0.05, f"no B-mode fan in the web viewer's B-mode view ({grey.mean():.3f} of it grey)"
+    def bmode_grey(png: bytes) -> float:
+        # the B-mode view (top right) shows the last step's image, a flat grey of 160 in a dark sector; the
+        # welcome screen or a recording still loading is near-white there
+        img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+        view = img[60:280, 850:1380].reshape(-1, 3).astype(int)
+        return float(np.all(np.abs(view - 160) <= 3, axis=1).mean())
+
+    png = screenshot_recording(small_rrd, tmp_path / "web.png", web_port=9390, file_port=9391,
+                               ready=lambda data: bmode_grey(data) > 0.05, timeout_s=300.0)
+    data = png.read_bytes()
+    assert np.asarray(Image.open(png)).shape[:2] == (900, 1400)
+    assert bmode_grey(data) > 0.05, "no B-mode fan in the web viewer's B-mode view"
+    assert timeline_shown(data)  # the time panel lists the recording's entities
