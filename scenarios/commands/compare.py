@@ -272,10 +272,24 @@ def _report_only(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_plan(args: argparse.Namespace, scenario, arms) -> None:
+    """``--dry-run``: the episodes each policy would run (JSON with ``--json``)."""
+    from scenarios.sweep.engine import arm_labels
+
+    plans = scenario.expand()
+    out = {"protocol": scenario.name, "episodes_per_policy": len(plans),
+           "policies": [a.to_dict() for a in arms], "episodes": [p.to_dict() for p in plans]}
+    print(json.dumps(out, indent=2) if args.json else
+          f"protocol {scenario.name}: {len(plans)} episodes per policy x {len(arms)} policies "
+          f"({', '.join(arm_labels(arms))})\n" + "\n".join(
+              f"  {p.episode_id}: subject {p.subject} ({p.body_type}), start {p.start_direction}, "
+              f"{p.condition}, seed {p.seed}" for p in plans))
+
+
 def main(args: argparse.Namespace) -> int:
     from scenarios.protocol import resolve_scenario
     from scenarios.report.document import write_report
-    from scenarios.sweep.engine import arm_labels, run_sweep
+    from scenarios.sweep.engine import run_sweep
 
     if not args.out and not args.dry_run:
         raise CompareError("--out DIR is required (the directory of the records and the report)")
@@ -293,14 +307,7 @@ def main(args: argparse.Namespace) -> int:
     _check_reference(args.reference, arms)
     options = _parse_pairs(args.episode_option, "--episode-option")
     if args.dry_run:
-        plans = scenario.expand()
-        out = {"protocol": scenario.name, "episodes_per_policy": len(plans),
-               "policies": [a.to_dict() for a in arms], "episodes": [p.to_dict() for p in plans]}
-        print(json.dumps(out, indent=2) if args.json else
-              f"protocol {scenario.name}: {len(plans)} episodes per policy x {len(arms)} policies "
-              f"({', '.join(arm_labels(arms))})\n" + "\n".join(
-                  f"  {p.episode_id}: subject {p.subject} ({p.body_type}), start {p.start_direction}, "
-                  f"{p.condition}, seed {p.seed}" for p in plans))
+        _print_plan(args, scenario, arms)
         return 0
     _check_runner(args.episode_fn)
     summary = run_sweep(args.out, scenario, arms, episode_fn=args.episode_fn, episode_options=options,
