@@ -106,7 +106,6 @@ def _check_args(args: argparse.Namespace) -> None:
     for folder in args.data or ():
         if not Path(folder).is_dir():
             raise UsageError(f"--data {folder!r} is not a folder; give a LeRobot dataset written by forceu collect")
-        _check_meta(folder)
     if args.out is None and (not args.prepare_only or args.resume):
         raise UsageError("--out DIR is required: the run folder for checkpoints and the loss log (only "
                          "--prepare-only, which writes nothing but --encoders, runs without it)")
@@ -186,6 +185,8 @@ def main(args: argparse.Namespace) -> int:
     from vla.train import TrainConfig, train
 
     _check_args(args)
+    for folder in args.data or ():  # the data's own checks, after the arguments' and before any work
+        _check_meta(folder)
     out = Path(args.out) if args.out is not None else None
     if args.threads:
         torch.set_num_threads(args.threads)
