@@ -152,3 +152,32 @@ def test_the_nearest_target_scans_a_subject_whose_best_window_is_far_from_the_at
     policy = make_policy("expert?target=nearest")
     r = run_episode(policy, EpisodeSpec(task=5, subject=24, seed=5, max_duration_s=12.0), controller="position")
     assert r.success, r.metrics
+
+
+def test_the_default_target_is_the_privileged_acceptable_pose(truth):
+    """The default labeller slides to the teacher target (the standard plane where its view passes, else an
+    acceptable pose near it); without that key, to the standard plane."""
+    T_base_torso, T_plane = truth
+    obs = _obs((0.02, 0.01, 0.0), (0, 0, 0), 5.0, T_base_torso, T_plane)
+    np.testing.assert_array_equal(MarkovLabeller().goal(obs), T_base_torso @ T_plane)
+    target = T_plane.copy()
+    target[:3, 3] += (0.0, 0.008, 0.0)
+    obs[K.TEACHER_TARGET] = target
+    np.testing.assert_array_equal(MarkovLabeller().goal(obs), T_base_torso @ target)
+    assert not np.array_equal(MarkovLabeller(target="nearest").goal({**obs, K.NEAREST_WINDOW: T_plane}),
+                              T_base_torso @ target)
+
+
+@pytest.mark.parametrize("subject,body,seed", [(102, "normal", 3), (40, None, 4)])
+def test_the_labellers_hold_passes_where_the_standard_plane_does_not(subject, body, seed):
+    """Task 5 on subject 102 (normal) and training subject 40: the standard plane's view fails the criterion
+    (forceu atlas, docs/results/atlas/); the labeller's target is an acceptable pose beside it, and the episode's
+    final hold passes the criterion at every step."""
+    from scenarios.policies.registry import make_policy
+    from scenarios.runner.episode import EpisodeSpec, run_episode
+
+    r = run_episode(make_policy("expert"), EpisodeSpec(task=5, subject=subject, body_type=body, seed=seed,
+                                                       max_duration_s=20.0), controller="position")
+    assert r.success, r.metrics
+    hold = np.asarray(r.series["plane_ok"])[-15:]
+    assert hold.all() and np.all(np.asarray(r.series["visible_frac"])[-15:] >= 0.6)
