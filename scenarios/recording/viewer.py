@@ -44,9 +44,11 @@ def check_recordings(paths: list[str | Path]) -> list[Path]:
     return out
 
 
-def web_url(files: list[Path], web_port: int = WEB_PORT, file_port: int = FILE_PORT) -> str:
-    """The address that opens the served recordings in a browser (one ``url`` parameter per file)."""
-    query = "&".join("url=" + quote(f"http://127.0.0.1:{file_port}/{i}/{quote(p.name)}", safe="")
+def web_url(files: list[Path], web_port: int = WEB_PORT, file_port: int = FILE_PORT, when: str | None = None) -> str:
+    """The address that opens the served recordings in a browser (one ``url`` parameter per file); ``when``
+    (``TIMELINE@VALUE``, e.g. ``step@40``) puts the time cursor there (rerun's ``#when=`` fragment)."""
+    fragment = f"#when={when}" if when else ""
+    query = "&".join("url=" + quote(f"http://127.0.0.1:{file_port}/{i}/{quote(p.name)}{fragment}", safe="")
                      for i, p in enumerate(files))
     return f"http://127.0.0.1:{web_port}/?{query}"
 

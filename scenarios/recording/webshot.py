@@ -1,7 +1,7 @@
 """A screenshot of rerun's web viewer showing a recording, taken by headless Chromium over the DevTools protocol
 (tests, and the picture in docs/report.md)::
 
-    python -m scenarios.recording.webshot FILE.rrd OUT.png [--wait S | --settle S]
+    python -m scenarios.recording.webshot FILE.rrd OUT.png [--wait S | --settle S] [--in-contact]
 
 Chromium's own ``--screenshot`` fires before the viewer's WebAssembly has loaded the recording (it waits on
 virtual time, not on the viewer), so the page is opened over the DevTools protocol, left to load in real time,
@@ -45,11 +45,12 @@ def _page_socket(port: int, timeout_s: float = 20.0) -> str:
 
 
 def capture(url: str, out: str | Path, wait_s: float = 40.0, size: tuple[int, int] = (1400, 900),
-            ready=None, timeout_s: float = 300.0, poll_s: float = 10.0, settle_s: float | None = None) -> Path:
+            ready=None, timeout_s: float = 300.0, poll_s: float = 10.0, settle_s: float | None = None,
+            then=None) -> Path:
     """Open ``url`` in headless Chromium and write a PNG screenshot to ``out``: after ``wait_s`` [s] of real time,
     or, with ``ready`` (a test of the PNG's bytes), at the first screenshot every ``poll_s`` that passes it (the
     last one after ``timeout_s``), and then ``settle_s`` [s] later (default ``poll_s``: the views finish drawing,
-    the playback moves on). SwiftShader compiles each of the viewer's shaders on the CPU: on a busy
+    the playback moves on), or with ``then`` at the first screenshot after that which passes it. SwiftShader compiles each of the viewer's shaders on the CPU: on a busy
     machine a recording takes minutes to appear.
 
     Raises:
@@ -80,6 +81,10 @@ def capture(url: str, out: str | Path, wait_s: float = 40.0, size: tuple[int, in
                 if ready is not None and ready(data):  # loaded: let the views finish drawing
                     time.sleep(poll_s if settle_s is None else settle_s)
                     data = base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
+                    deadline = time.monotonic() + timeout_s
+                    while then is not None and not then(data) and time.monotonic() < deadline:
+                        time.sleep(poll_s / 4)  # the playback loops: wait for a moment that passes ``then``
+                        data = base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
         finally:
             proc.terminate()
             proc.wait(timeout=10)
@@ -106,13 +111,13 @@ def _caller(ws):
 
 def screenshot_recording(rrd: str | Path, out: str | Path, wait_s: float = 40.0, web_port: int = 9190,
                          file_port: int = 9191, ready=None, timeout_s: float = 300.0,
-                         settle_s: float | None = None) -> Path:
+                         settle_s: float | None = None, when: str | None = None, then=None) -> Path:
     """Serve ``rrd`` with ``forceu view --web`` on localhost and screenshot it in headless Chromium (``capture``)."""
     files = check_recordings([rrd])
     server = serve_web(files, web_port, file_port)
     try:
-        return capture(web_url(files, web_port, file_port), out, wait_s, ready=ready, timeout_s=timeout_s,
-                       settle_s=settle_s)
+        return capture(web_url(files, web_port, file_port, when), out, wait_s, ready=ready, timeout_s=timeout_s,
+                       settle_s=settle_s, then=then)
     finally:
         stop(server)
 
@@ -144,6 +149,14 @@ def views_filled(png: bytes) -> bool:
     return bool((bmode < 30).mean() > 0.1 and (side > 240).mean() < 0.5 and timeline_shown(png))
 
 
+def bmode_bright(png: bytes) -> bool:
+    """Whether the B-mode view shows an image in contact (tissue echoes, not the black frame off the skin)."""
+    img = _grey(png)
+    h, w = img.shape
+    view = img[int(0.07 * h):int(0.31 * h), int(0.61 * w):int(0.99 * w)]
+    return bool(((view > 60) & (view < 235)).mean() > 0.15)  # grey echoes; not the view's white margin
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="screenshot rerun's web viewer showing a recording")
     parser.add_argument("rrd")
@@ -152,9 +165,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="seconds the viewer is given to load (default: until its views show images, <= 300 s)")
     parser.add_argument("--settle", type=float, default=None,
                         help="seconds from the views showing to the screenshot (the playback runs meanwhile)")
+    parser.add_argument("--in-contact", action="store_true",
+                        help="then wait for a moment with the probe on the skin (the B-mode view shows tissue)")
     args = parser.parse_args(argv)
     ready = views_filled if args.wait is None else None
-    print(screenshot_recording(args.rrd, args.out, args.wait or 0.0, ready=ready, settle_s=args.settle))
+    print(screenshot_recording(args.rrd, args.out, args.wait or 0.0, ready=ready, settle_s=args.settle,
+                               then=bmode_bright if args.in_contact else None))
     return 0
 
 

@@ -76,3 +76,28 @@ def test_the_scene_arm_chunks_and_events_are_there(recorded):
     _, texts = timeline_values(path, stream.EVENTS, "TextLog:text", stream.STEP)
     assert texts[-1][0] == (f"success at step {result.metrics['timesteps']}" if result.success
                          else f"stopped: {result.stop_reason}")
+
+
+def test_a_vla_with_samm_has_its_alpha_at_every_step_and_a_scanner_has_none(recorded, tmp_path):
+    torch = pytest.importorskip("torch")
+    from vla.config import get_config
+    from vla.model import VLAModel
+    from vla.normalize import compute_stats
+    from vla.policy import VLAPolicy
+    from vla.synthetic import SyntheticScans
+
+    assert summarize(recorded[0])[stream.ALPHA].rows == 0  # hybrid: no SAMM
+    torch.manual_seed(0)
+    model = VLAModel(get_config("forceu-vla-tiny"), compute_stats(SyntheticScans(8, horizon=10, seed=0)))
+    path = tmp_path / "vla.rrd"
+    recorder = RerunRecorder(path, cameras=False)
+    result = run_episode(recorder.wrap(VLAPolicy(model)), EpisodeSpec(task=2, subject=3, max_duration_s=0.5),
+                         controller="position", subscribers=[recorder])
+    _, alpha = timeline_values(path, stream.ALPHA, "Scalars:scalars", stream.STEP)
+    alpha = np.ravel(alpha)
+    samm = model.samm
+    assert len(alpha) == result.metrics["timesteps_run"] + 1
+    assert np.all((alpha >= samm.alpha_low - 1e-9) & (alpha <= samm.alpha_high + 1e-9))
+    # off the skin the force is the sensor's noise (|f| << tau): alpha stays near its low end, as SAMM is built to
+    lo = samm.alpha_low + (samm.alpha_high - samm.alpha_low) / (1 + np.exp(float(samm.tau) / float(samm.gamma)))
+    assert alpha[0] == pytest.approx(lo, abs=0.02)

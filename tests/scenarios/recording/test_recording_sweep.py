@@ -13,7 +13,7 @@ from scenarios.recording.readback import summarize  # noqa: E402
 from scenarios.sweep.store import SweepStore  # noqa: E402
 
 TINY = ["--protocol", "quick", "--set", "tasks=[2]", "--set", 'subjects={"normal": [102]}',
-        "--set", "trials_per_body_type=1", "--set", "max_duration_s=0.7", "--policies", "hybrid", "admittance",
+        "--set", "trials_per_body_type=1", "--set", "max_duration_s=1.0", "--policies", "hybrid", "admittance",
         "--workers", "1", "--no-progress"]
 
 

@@ -86,3 +86,18 @@ def test_the_web_viewer_shows_the_recording_in_headless_chromium(small_rrd, tmp_
     assert np.asarray(Image.open(png)).shape[:2] == (900, 1400)
     assert bmode_grey(data) > 0.05, "no B-mode fan in the web viewer's B-mode view"
     assert timeline_shown(data)  # the time panel lists the recording's entities
+
+
+def test_run_and_dataset_view_refuse_a_bad_recording_path_before_running(tmp_path, capsys):
+    assert forceu(["run", "--policy", "hybrid", "--task", "2", "--subject", "3", "--rerun", str(tmp_path)]) == 2
+    assert "give a file name ending in .rrd" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert forceu(["run", "--policy", "hybrid", "--task", "2", "--subject", "3",
+                   "--rerun", str(blocker / "sub" / "e.rrd")]) == 2
+    assert "is not a folder this user can write into" in capsys.readouterr().err
+    assert forceu(["run", "--policy", "hybrid", "--task", "2", "3", "--subject", "3",
+                   "--rerun", str(tmp_path / "e.rrd")]) == 2
+    assert "--rerun records one episode" in capsys.readouterr().err
+    assert forceu(["dataset", "view", str(tmp_path), "--episode", "0", "--out", str(tmp_path / "x.mp4")]) == 2
+    assert "--out" in capsys.readouterr().err
