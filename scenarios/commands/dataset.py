@@ -39,7 +39,10 @@ def _view(args: argparse.Namespace) -> int:
     from scenarios.recording.dataset_view import record_dataset_episode
     from scenarios.recording.viewer import has_display, open_viewer
 
+    from scenarios.recording.errors import check_rrd_path
+
     out = args.out or Path(f"{args.root.resolve().name}-episode{args.episode}.rrd")
+    check_rrd_path(out, "--out")
     done = record_dataset_episode(args.root, args.episode, out)
     print(f"wrote {out} ({done['frames']} frames of episode {args.episode}: subject {done['subject']}, "
           f"{done['task']})", flush=True)

@@ -273,8 +273,10 @@ def main(args: argparse.Namespace) -> int:
     if args.rerun and len(tasks) * len(subjects) > 1:
         raise UsageError("--rerun records one episode; give one --task and one --subject (or use "
                          "forceu compare --rerun N for several)")
-    if args.rerun and (Path(args.rerun).suffix != ".rrd" or Path(args.rerun).is_dir()):
-        raise UsageError(f"--rerun {args.rerun}: give a file name ending in .rrd")
+    if args.rerun:
+        from scenarios.recording.errors import check_rrd_path
+
+        check_rrd_path(args.rerun)
     _check_args(args, len(tasks) * len(subjects))
     policy_name = resolve(args.policy)  # the name is read and its class imported once
     policy_kwargs, setpoint_n = episode_setpoint(policy_name, args.force_setpoint)
