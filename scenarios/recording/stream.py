@@ -280,8 +280,11 @@ def samm_alpha(policy: Any) -> Any:
         inner = inner.inner
     if samm is None or not getattr(getattr(inner, "config", None), "samm", True):
         return None
-    tau, gamma = float(samm.tau), float(samm.gamma)
-    lo, hi = float(samm.alpha_low), float(samm.alpha_high)
+    def scalar(value) -> float:  # a torch parameter (detached: no gradient is wanted) or a number
+        return float(value.detach()) if hasattr(value, "detach") else float(value)
+
+    tau, gamma = scalar(samm.tau), scalar(samm.gamma)
+    lo, hi = scalar(samm.alpha_low), scalar(samm.alpha_high)
 
     def alpha(force: np.ndarray) -> float:
         magnitude_n = float(np.linalg.norm(np.asarray(force, float)[:3]))
