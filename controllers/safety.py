@@ -27,6 +27,8 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
      most 1 cm/s above it), always the lower of the two there. A continuous bound rather than a switch: a
      position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
      (measured: 13–28 N) each time it let go.
+   * **Contact slew** (``contact_slew``): in contact the commanded linear velocity changes by at most
+     ``contact_accel_m_s2`` per second, the bounds above still met: a step makes the servo lurch off its path.
 4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
    outward components of the commanded velocity are removed.
 
@@ -36,7 +38,7 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 5. **Probe speed** (``probe_speed``) and **joint speed** (``joint_speed``) → the command is scaled down.
 6. **Joint position** (``joint_limit``): a target beyond a limit (minus a margin) is clamped, that joint stopped.
 
-Before a chunk is used: ``check_chunk`` rejects non-finite or out-of-range increments and force targets
+Before a chunk is used (``controllers.chunk_vetting``): ``check_chunk`` rejects non-finite or out-of-range increments and force targets
 (``action_rejected``), ``check_latency`` a policy answer later than the deadline (``deadline``); the runner then
 holds. While the supervisor overrides a servoj command it integrates its own joint target from the safe joint
 velocity (re-targeting to the measured joints each tick would let a loaded arm creep), and re-synchronises the
@@ -55,6 +57,7 @@ from controllers.barrier import (contact_force_magnitude, corrected_joint_veloci
                                  outward_directions, push_direction)
 from controllers.base import (ControlStatus, JointCommand, Reference, all_finite, check_gain, damped_joint_velocity,
                               hold_command)
+from controllers.chunk_vetting import ChunkVetting
 from controllers.ft_monitor import FTMonitor
 from controllers.tissue_bound import TissueBound
 from twin.kinematics import RobotKinematics
@@ -97,13 +100,19 @@ class SafetyLimits:
     # the probe brakes or backs off misses the damping's share and understates the elastic force (measured: a
     # 7 N reading over 9 N elastic; releasing at once re-entered at 72 mm/s, 24 N true, every 20 ms)
     entry_recovery_m_s2: float = 1.0
+    # in contact the commanded linear velocity changes by at most this much per second: a step (a chunk re-anchored
+    # after the barrier held its reference 4 cm deep: +1 -> -43 mm/s in a tick) made the servo lurch sideways at
+    # 123 mm/s into an obese flank, 27 N true
+    contact_accel_m_s2: float = 2.0
 
     def __post_init__(self):
         check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)
         check_gain("hard_force_n", self.hard_force_n, 1.0, 300.0)
         check_gain("joint_speed_rad_s", self.joint_speed_rad_s, 0.01, math.pi)
         check_gain("deadline_s", self.deadline_s, 1e-3)
-        for name in ("retract_distance_m", "retract_speed_m_s", "probe_speed_m_s", "max_step_m", "max_step_rad"):
+        check_gain("touch_force_n", self.touch_force_n, 0.01, self.hard_force_n)
+        for name in ("retract_distance_m", "retract_speed_m_s", "probe_speed_m_s", "max_step_m", "max_step_rad",
+                     "entry_recovery_m_s2", "contact_accel_m_s2"):
             check_gain(name, getattr(self, name), 1e-6)
 
 
@@ -114,7 +123,7 @@ class Workspace(NamedTuple):
     upper: np.ndarray
 
 
-class SafetySupervisor:
+class SafetySupervisor(ChunkVetting):
     """A Controller that wraps another and makes its commands safe (see the module docstring).
 
     Args:
@@ -178,6 +187,7 @@ class SafetySupervisor:
         self._entry_cap = math.inf  # the stoppable speed as the supervisor lets it recover [m/s]
         self._stoppable = (math.nan, 0.0)  # (|F|, its stoppable speed) of the last solve
         self._last_sample = None  # (tick, |F|, probe position, velocity) at the last F/T sample
+        self._v_out: tuple | None = None  # the probe's linear velocity as last commanded [m/s]
         self.ft_monitor.reset()
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
@@ -193,32 +203,6 @@ class SafetySupervisor:
     def count_event(self, kind: str) -> None:
         """Count one intervention outside the tick filter (chunk rejections, deadlines)."""
         self.interventions[kind] = self.interventions.get(kind, 0) + 1
-
-    # ------------------------------------------------------------------ chunks and latencies
-    def check_chunk(self, actions: np.ndarray, force_targets: np.ndarray | None = None) -> str | None:
-        """Return None if a chunk is acceptable, else the reason (and count ``action_rejected``)."""
-        a = np.asarray(actions, dtype=float)
-        reason = None
-        if a.ndim != 2 or a.shape[1] != 6 or not np.all(np.isfinite(a)):
-            reason = "non-finite or malformed increments"
-        elif np.max(np.linalg.norm(a[:, :3], axis=1)) > self.limits.max_step_m:
-            reason = f"a translation step exceeds {self.limits.max_step_m} m"
-        elif np.max(np.linalg.norm(a[:, 3:], axis=1)) > self.limits.max_step_rad:
-            reason = f"a rotation step exceeds {self.limits.max_step_rad} rad"
-        elif force_targets is not None:
-            f = np.asarray(force_targets, dtype=float)
-            if not np.all(np.isfinite(f)) or np.any(f < 0) or np.any(f > self.limits.max_force_target_n):
-                reason = f"force targets outside [0, {self.limits.max_force_target_n}] N"
-        if reason is not None:
-            self.count_event("action_rejected")
-        return reason
-
-    def check_latency(self, latency_s: float) -> bool:
-        """True if a policy answer came within the deadline; else count ``deadline`` and return False."""
-        if latency_s > self.limits.deadline_s:
-            self.count_event("deadline")
-            return False
-        return True
 
     # ------------------------------------------------------------------ the tick
     def _retract(self, state, T: np.ndarray, J: np.ndarray) -> JointCommand:
@@ -253,6 +237,7 @@ class SafetySupervisor:
             if fault is not None:
                 self.count_event(fault)
         if self.stopped:
+            self._v_out = None
             self._count({"protective_stop"})
             return (self._retract(state, T, J),
                     ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N"))
@@ -261,6 +246,7 @@ class SafetySupervisor:
         if not all_finite(qd.tolist()) or (cmd.q is not None and not all_finite(np.asarray(cmd.q, float).tolist())):
             self._count({"non_finite_command"})
             self._sync(state.q)
+            self._v_out = (0.0, 0.0, 0.0)
             return hold_command(state), ControlStatus(False, "non_finite_command")
         # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
@@ -272,6 +258,7 @@ class SafetySupervisor:
         if self._no_intervention(state, T, v, qd, magnitude, push):
             self._count(_NONE)
             self._q_target = None
+            self._v_out = tuple(v[:3].tolist())
             return cmd, status
         return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
 
@@ -312,6 +299,10 @@ class SafetySupervisor:
         lim, dt = self.limits, self.dt
         (_, _, z0, p0), (_, _, z1, p1), (_, _, z2, p2), _ = T.tolist()
         v0, v1, v2, *_ = v.tolist()
+        if self._v_out is not None and force >= lim.touch_force_n:
+            a0, a1, a2 = self._v_out
+            if (v0 - a0) ** 2 + (v1 - a1) ** 2 + (v2 - a2) ** 2 > (lim.contact_accel_m_s2 * dt) ** 2:
+                return False
         allowed = self._entry_bound(force)[0]
         if z0 * v0 + z1 * v1 + z2 * v2 > allowed:
             return False
@@ -360,6 +351,13 @@ class SafetySupervisor:
                 kinds.add("workspace")
         if "workspace" in kinds:
             change = half_space_change(v[:3], normals, bounds)
+        if self._v_out is not None and force >= lim.touch_force_n:  # in contact: no step of the velocity
+            jump = v[:3] + change - np.asarray(self._v_out)
+            step = lim.contact_accel_m_s2 * self.dt
+            if float(np.linalg.norm(jump)) > step:
+                change = change - jump * (1.0 - step / float(np.linalg.norm(jump)))
+                change = change + half_space_change(v[:3] + change, normals, bounds)  # the bounds still win
+                kinds.add("contact_slew")
         if kinds:
             qd_eff = corrected_joint_velocity(J, qd, change)
         speed = float(np.linalg.norm(v[:3] + change))
@@ -378,7 +376,9 @@ class SafetySupervisor:
         self._count(kinds)
         if not kinds:
             self._q_target = None
+            self._v_out = tuple(v[:3].tolist())
             return cmd, status
+        self._v_out = tuple((J[:3] @ qd_eff).tolist())
         q_target = None
         if cmd.q is not None:
             start = state.q if self._q_target is None else self._q_target

@@ -215,8 +215,9 @@ def test_the_entry_into_the_tissue_is_held_to_the_stoppable_speed(kin):
 
 def test_the_stoppable_speed_falls_at_once_and_recovers_slowly(kin):
     # a 14 N reading, then 7 N (the probe braked: the damping's share is gone from the reading, not the elastic
-    # force): the entry speed allowed grows from the 14 N figure by entry_recovery_m_s2 per second
-    limits, bound = SafetyLimits(ft_monitor=False), TissueBound()
+    # force): the entry speed allowed grows from the 14 N figure by entry_recovery_m_s2 per second (the command's
+    # own slew limit set far above it, to see the recovery alone)
+    limits, bound = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6), TissueBound()
     J = kin.jacobian(HOME_Q)
     T = robot_state(kin, HOME_Q).T_base_probe
     sup = SafetySupervisor(_Stub(np.linalg.solve(J, np.r_[0.1 * T[:3, 2], 0.0, 0.0, 0.0])), kin, limits)
@@ -232,6 +233,31 @@ def test_the_stoppable_speed_falls_at_once_and_recovers_slowly(kin):
         expected = min(cap_14 + k * limits.entry_recovery_m_s2 * SIM_DT, bound.stoppable_speed_m_s(7.0))
         assert speeds[k] == pytest.approx(expected, rel=1e-6), k
     assert speeds[-1] == pytest.approx(bound.stoppable_speed_m_s(7.0), rel=1e-9)  # recovered in 32 ms
+
+
+def test_in_contact_the_commanded_velocity_ramps_instead_of_stepping(kin):
+    """A command that steps from rest to 50 mm/s across the probe (in contact) ramps at contact_accel_m_s2; in
+    free space the same step passes at once."""
+    limits = SafetyLimits(ft_monitor=False)
+    J = kin.jacobian(HOME_Q)
+    T = robot_state(kin, HOME_Q).T_base_probe
+    side = np.cross(T[:3, 2], [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    for force_n, ramps in ((5.0, True), (0.0, False)):
+        stub = _Stub(np.zeros(6))
+        sup = SafetySupervisor(stub, kin, limits)
+        sup.reset(robot_state(kin, HOME_Q, force_n=force_n))
+        speeds = []
+        for k in range(20):
+            stub.qd = np.zeros(6) if k == 0 else np.linalg.solve(J, np.r_[0.05 * side, 0.0, 0.0, 0.0])
+            cmd, _ = sup.compute(robot_state(kin, HOME_Q, force_n=force_n), Reference(T, np.zeros(6), math.nan))
+            speeds.append(float(side @ (J[:3] @ cmd.qd)))
+        if ramps:
+            step = limits.contact_accel_m_s2 * SIM_DT
+            assert speeds[1:13] == pytest.approx([min(k * step, 0.05) for k in range(1, 13)], rel=1e-6)
+            assert sup.interventions["contact_slew"] == 1 and sup.intervention_ticks["contact_slew"] == 12
+        else:
+            assert speeds[1] == pytest.approx(0.05, rel=1e-9) and "contact_slew" not in sup.interventions
 
 
 def test_a_barrier_correction_near_a_wrist_singularity_stays_small(kin):
@@ -298,7 +324,9 @@ def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, mon
     """The supervisor's float fast path must give the same commands, statuses and counts as the numpy filter
     alone, on commands spread across every limit's boundary (soft force, workspace, reach, probe and joint speed,
     joint position)."""
-    limits = SafetyLimits(ft_monitor=False)  # the filter alone: these synthetic states are no live sensor
+    # the filter alone (these synthetic states are no live sensor); random commands jump every tick, so the
+    # contact slew limit, checked on its own below, is set out of the way here
+    limits = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6)
     box = Workspace(np.array([-0.5, -0.2, -0.3]), np.array([0.2, 0.6, 0.5]))
 
     def run(fast: bool):
@@ -322,6 +350,10 @@ def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, mon
         return out, dict(sup.interventions), dict(sup.intervention_ticks)
 
     fast, slow = run(True), run(False)
+    limits = SafetyLimits(ft_monitor=False)
+    slewed_fast, slewed_slow = run(True), run(False)
+    assert slewed_fast == slewed_slow and "contact_slew" in slewed_fast[2]
+    limits = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6)
     assert fast == slow
     counted = fast[2]
     assert {"soft_force", "workspace", "probe_speed", "joint_speed", "joint_limit"} <= set(counted)
