@@ -40,9 +40,10 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 
 Before a chunk is used (``controllers.chunk_vetting``): ``check_chunk`` rejects non-finite or out-of-range
 increments and force targets (``action_rejected``), ``check_latency`` a policy answer later than the deadline
-(``deadline``); the runner then holds. While the supervisor overrides a servoj command it integrates its own joint target from the safe joint
-velocity (re-targeting to the measured joints each tick would let a loaded arm creep), and re-synchronises the
-wrapped controller to that target (``sync``), so the controller does not jump when the intervention ends.
+(``deadline``); the runner then holds. While the supervisor overrides a servoj command it integrates its own joint
+target from the safe joint velocity (re-targeting to the measured joints each tick would let a loaded arm creep),
+and re-synchronises the wrapped controller to that target (``sync``), so the controller does not jump when the
+intervention ends.
 """
 
 from __future__ import annotations
