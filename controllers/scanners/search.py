@@ -16,7 +16,8 @@ sx (slide along the array) and rock (in-plane tilt) move the view within it. The
 over ``measure_steps`` frames after the probe has reached it and ``settle_steps`` frames have passed (the
 image and the force settle). When every step is at its minimum the scanner dwells on the best pose; if the
 quality then falls below ``regress_frac`` of the best for a while (the patient moved) it searches again.
-The probe-axis depth is left to the force loop throughout.
+The probe-axis depth is left to the force loop throughout. Task 5 surveys the acoustic windows round the kidney
+when the atlas's is shadowed, and its search keeps the plane's tilt (controllers/scanners/survey.py).
 
 Perception (``perception=``): the oracle scanners (``hybrid``, ``admittance``) read the simulator's plane quality
 and the exact registration; the realistic ones (``hybrid?perception=learned``) compute the quality from a learned
@@ -32,6 +33,8 @@ import numpy as np
 
 from controllers.scanners import keys as K
 from controllers.scanners.base import ScannerPhases, increments_towards, local_pose, normal_force, probe_pose
+from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, better_window,
+                                         survey_windows)
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
@@ -128,6 +131,13 @@ class PlaneSearchScanner(ScannerPhases):
         """Start over: approach, then a fresh search."""
         super().reset()
         self._registration_error = None
+        self.base: np.ndarray | None = None  # T_torso_probe the search parameters are about (None: the atlas)
+        self.windows: list[np.ndarray] = []  # task 5: the windows still to survey (controllers.scanners.survey)
+        self.surveying = False
+        self.limits = MAX_OFFSET  # the search's bounds (task 5: survey.SURVEY_LIMITS)
+        self.surveyed: tuple[float, float, np.ndarray | None] = (-1.0, 0.0, None)  # best (quality, offset, window)
+        self.transit = False  # moving to the next window: its sweep records nothing yet
+        self.target_steps = 0  # steps spent on the survey's current move
         self._restart_search()
         self.evaluations = 0
 
@@ -165,14 +175,18 @@ class PlaneSearchScanner(ScannerPhases):
         while self.step[self.axis] < MIN_STEP[self.axis]:
             self.axis = (self.axis + 1) % 5
         c = self.p.copy()
-        c[self.axis] = np.clip(c[self.axis] + self.sign * self.step[self.axis], -MAX_OFFSET[self.axis],
-                               MAX_OFFSET[self.axis])
+        c[self.axis] = np.clip(c[self.axis] + self.sign * self.step[self.axis], -self.limits[self.axis],
+                               self.limits[self.axis])
         self.candidate = c
         self.scores, self.wait = [], 0
 
+    def base_pose(self, obs: dict[str, Any]) -> np.ndarray:
+        """T_torso_probe the search parameters are about: the atlas plane, or the window the survey chose."""
+        return self.base if self.base is not None else np.asarray(obs[K.ATLAS_PLANE], float)
+
     def _search_chunk(self, obs: dict[str, Any]) -> dict[str, Any]:
         T_now = probe_pose(obs)
-        T_goal = self.torso_frame(obs) @ goal_pose(np.asarray(obs[K.ATLAS_PLANE], float), self.candidate)
+        T_goal = self.torso_frame(obs) @ goal_pose(self.base_pose(obs), self.candidate)
         actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
                                                lateral=True)
         quality = self.quality(obs)
@@ -193,30 +207,51 @@ class PlaneSearchScanner(ScannerPhases):
         """Slide in elevation to each sweep end in turn, recording (offset, quality); then pick the best offset."""
         T_now = probe_pose(obs)
         T_base_torso = self.torso_frame(obs)
-        T_atlas = np.asarray(obs[K.ATLAS_PLANE], float)
+        T_atlas = self.base_pose(obs)
         offset = float((np.linalg.inv(T_base_torso @ T_atlas) @ T_now)[1, 3])
-        self.sweep_samples.append((offset, self.quality(obs)))
+        if not self.transit:
+            self.sweep_samples.append((offset, self.quality(obs)))
         target = np.zeros(5)
-        target[0] = self.sweep_targets[0]
+        target[0] = 0.0 if self.transit else self.sweep_targets[0]
         T_goal = T_base_torso @ goal_pose(T_atlas, target)
         actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
                                                lateral=True)
-        if lin < 0.0015 and ang < 0.02:
-            self.sweep_targets.pop(0)
+        self.target_steps += 1
+        if (lin < 0.0015 and ang < 0.02) or (self.base is not None and self.target_steps > TARGET_STEPS):
+            self.target_steps = 0
+            if self.transit:
+                self.transit = False
+            else:
+                self.sweep_targets.pop(0)
             if not self.sweep_targets:
-                self.p = np.zeros(5)
-                self.p[0] = self._best_sweep_offset()
-                self.candidate = self.p.copy()
-                self.goto("search")
+                self._sweep_done()
         return self.keeper.apply(actions, normal_force(obs))
 
-    def _best_sweep_offset(self) -> float:
-        """Centre of the bin of elevation offsets with the highest mean quality over the sweep."""
+    def _sweep_done(self) -> None:
+        """After a sweep: the next window of the survey, or the search from the best elevation (of the best
+        window)."""
+        offset, score = self._best_sweep_bin()
+        if self.surveying:  # task 5: keep the best window so far, then sweep the next or go on from the best
+            if self.surveyed[0] < 0.0 or better_window(score, self.surveyed[0]):
+                self.surveyed = (score, offset, self.base)
+            if self.windows and self.surveyed[0] < GOOD_WINDOW:
+                self.base, self.transit = self.windows.pop(0), True
+                self.sweep_targets, self.sweep_samples = [-SURVEY_SWEEP_M, SURVEY_SWEEP_M], []
+                return
+            _, offset, self.base = self.surveyed
+            self.surveying = False
+        self.p = np.zeros(5)
+        self.p[0] = offset
+        self.candidate = self.p.copy()
+        self.goto("search")
+
+    def _best_sweep_bin(self) -> tuple[float, float]:
+        """(centre, mean quality) of the bin of elevation offsets with the highest mean quality over the sweep."""
         y, q = np.array(self.sweep_samples).T
         bins = np.round(y / SWEEP_BIN_M).astype(int)
         means = {b: float(q[bins == b].mean()) for b in np.unique(bins)}
         best = max(means, key=lambda b: (means[b], -abs(b)))  # ties: the bin nearest the atlas
-        return float(np.clip(best * SWEEP_BIN_M, -MAX_OFFSET[0], MAX_OFFSET[0]))
+        return float(np.clip(best * SWEEP_BIN_M, -MAX_OFFSET[0], MAX_OFFSET[0])), means[best]
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The next chunk: approach, contact, sweep, search or dwell."""
@@ -224,6 +259,11 @@ class PlaneSearchScanner(ScannerPhases):
         if chunk is not None:
             return chunk
         if self.phase == "settle":
+            self.windows = survey_windows(int(obs[K.TASK_ID]), np.asarray(obs[K.ATLAS_PLANE], float)) \
+                if self.sweep_targets else []
+            self.surveying = bool(self.windows)  # task 5: the atlas window's sweep is the survey's first
+            if self.surveying:  # and the search keeps the plane's tilt (survey.SURVEY_LIMITS)
+                self.limits = np.minimum(MAX_OFFSET, SURVEY_LIMITS)
             self.goto("sweep" if self.sweep_targets else "search")
         self.steps_in_phase += 1
         if self.phase == "sweep":

@@ -1,0 +1,76 @@
+"""The acoustic-window survey of the classical scanners' task-5 search: which way into the kidney shows the hilum.
+
+The left kidney's transverse plane through the hilum is reached from the flank through one of several acoustic
+windows: approaches at different angles about the kidney's long axis, between ribs, the colon's gas and the bed,
+all imaging the same plane (``twin.views.planes``, task 5's candidates). The atlas plane is the best window of
+the population-mean subject; on a given subject a rib can shadow it, and the windows in between are shadowed too.
+Measured still (end-expiration, 5 N) on validation subjects 10-19 in every body type: on 8 of the 30 no elevation
+of the atlas window within ±35 mm passed the criterion (at best 0.47-0.73 of the section visible); on 7 of those
+8 the window 40° round the kidney had an acceptable elevation, while those at 8-32° showed 0.18-0.66, so a local
+search from the atlas never gets there. A sonographer who sees the hilum shadowed rolls the probe round the flank
+to the next window and sweeps again: the survey does the same. The scanner sweeps the atlas window in elevation
+as for every task; where its best elevation shows ``GOOD_WINDOW`` of the section it goes on as before (the same
+episode as without the survey), else it orbits the probe about the atlas kidney's axis (at the hilum's level) by
+each of ``WINDOW_TURNS_RAD`` in turn (those a robot can hold clear of the bed), sweeps each over
+±``SURVEY_SWEEP_M`` (the hilum lay up to 29 mm off the atlas plane), and goes on from the best window
+(``MIN_GAIN`` better than an earlier one to be taken). In whichever window, the compass search then keeps the
+plane's tilt within ``SURVEY_LIMITS`` of the atlas's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SURVEY_TASKS = (5,)
+WINDOW_TURNS_RAD = (math.radians(40.0), math.radians(-40.0))  # the windows tried after the atlas's
+SURVEY_SWEEP_M = 0.03  # each window's elevation sweep: ±3 cm (the hilum lay up to 29 mm off the atlas plane)
+GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the section (a bin's mean over the
+# breath) ends the survey: shadowed atlas windows showed at most 0.47-0.73 at any elevation, still (validation)
+TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
+MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better
+# the compass search's bounds after the survey (sy, fan, yaw, sx, rock): the plane's tilt (fan, yaw) stays within 3°
+# of the atlas's. A tilted cut shows more kidney, so the visible share rewards tilting on: searches ended 12-14° off
+# the transverse plane (validation subjects 11 normal and 18 slim, held-out 178 obese); the atlas's own tilt was
+# within 7.6° of every validation subject's (10-19, each body type), inside the criterion's 10°.
+SURVEY_LIMITS = np.array([0.03, math.radians(3.0), math.radians(3.0), 0.04, math.radians(25.0)])
+
+
+def orbit(T_torso_probe: np.ndarray, pivot: np.ndarray, turn_rad: float) -> np.ndarray:
+    """The pose turned by ``turn_rad`` about its own imaging-plane normal (probe y) through ``pivot`` (torso
+    frame): the imaging plane stays, the probe rolls round the flank to another window."""
+    n = T_torso_probe[:3, 1]
+    K = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])
+    R = np.eye(3) + math.sin(turn_rad) * K + (1.0 - math.cos(turn_rad)) * (K @ K)
+    out = np.array(T_torso_probe, float)
+    out[:3, :3] = R @ T_torso_probe[:3, :3]
+    out[:3, 3] = pivot + R @ (T_torso_probe[:3, 3] - pivot)
+    return out
+
+
+def survey_windows(task_id: int, T_torso_atlas: np.ndarray) -> list[np.ndarray]:
+    """The windows the survey tries after the atlas's own (T_torso_probe each, at contact onset on the atlas
+    subject's skin): the atlas plane orbited by ``WINDOW_TURNS_RAD`` about the atlas kidney's axis at the hilum's
+    level, those clear of the bed (``twin.views.planes.clear_of_bed``); none for tasks outside ``SURVEY_TASKS``."""
+    if int(task_id) not in SURVEY_TASKS:
+        return []
+    from controllers.perception.segmenter import atlas_for
+    from twin.views.planes import clear_of_bed, contact_onset
+
+    _, subject = atlas_for(int(task_id), T_torso_atlas)
+    marks = subject.anatomy.landmarks
+    e, centre = marks["left_kidney_axis"], marks["left_kidney_centre"]
+    pivot = centre + e * float(e @ (marks["left_hilum"] - centre))  # on the atlas beam, at the hilum's level
+    out = []
+    for turn in WINDOW_TURNS_RAD:
+        T = orbit(np.asarray(T_torso_atlas, float), pivot, turn)
+        T[:3, 3] = contact_onset(subject.shape, T[:3, :3], T[:3, 3])
+        if clear_of_bed(T):
+            out.append(T)
+    return out
+
+
+def better_window(score: float, best_score: float) -> bool:
+    """Whether a window's best-bin quality replaces the best so far."""
+    return score > best_score + MIN_GAIN
