@@ -73,18 +73,20 @@ def main(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     log = out / "rows.jsonl"
     done = read_rows(log)
+    if not done and (out / "atlas.json").exists():  # a finished table without its rows file: resume from the table
+        done = {key_of(r): r for r in json.loads((out / "atlas.json").read_text())["rows"]}
     jobs = [j for j in (_missing(job, done) for job in _jobs(args)) if j[2]]
     command = "forceu atlas " + " ".join(shlex.quote(a) for a in sys.argv[2:] if a)
     bar = progress_bar(sum(len(j[2]) for j in jobs), desc="pairs", enabled=sys.stderr.isatty())
-    with log.open("a") as f:
-        for rows in map_jobs(subject_rows, jobs, workers=args.workers):
+    for rows in map_jobs(subject_rows, jobs, workers=args.workers):
+        with log.open("a") as f:  # one line per row, on disk before the next job's
             for row in rows:
                 f.write(json.dumps(row) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
                 done[key_of(row)] = row
-            if bar is not None:
-                bar.update(len(rows))
+            f.flush()
+            os.fsync(f.fileno())
+        if bar is not None:
+            bar.update(len(rows))
     if bar is not None:
         bar.close()
     wanted = set()

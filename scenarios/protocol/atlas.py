@@ -1,5 +1,5 @@
-"""The atlas table: the success set (``twin.views.success_set``) of many (subject, body type, task) triples, and the check
-of a protocol's triples against it.
+"""The atlas table: the success set (``twin.views.success_set``) of many (subject, body type, task) triples, and
+the check of a protocol's triples against it.
 
 A row says whether the standard plane's view is acceptable at the nominal force, the best view found, the
 teacher's target and its margin, and whether any acceptable pose exists; a triple without one is a twin defect
