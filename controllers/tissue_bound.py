@@ -41,7 +41,7 @@ class TissueBound:
         rate_per_m: B̄ [1/m] (twin/contact.py: 195–270 /m; 270 gives the upper 2.6 N/mm at 5 N of docs/design.md).
         damping_s_per_m: c̄, the Hunt–Crossley damping [s/m] (twin/contact.py: 15–20 s/m).
         reaction_s: τ, from the tissue's force to the arm's reversal: a 100 Hz sample (10 ms) and a tick of
-            reading lag (2 ms), the arm's reversal (4–6 ms measured on position control), rounded up.
+            reading lag (2 ms), the arm coming to a standstill (2–4 ms measured on position control), rounded up.
         force_limit_n: F_lim, the largest true force a stop at the stoppable speed may leave (5 N under the 25 N
             hard limit: the reading also lags through the tool's inertia while the arm brakes).
     """
