@@ -352,13 +352,7 @@ class SafetySupervisor(ChunkVetting):
                 kinds.add("workspace")
         if "workspace" in kinds:
             change = half_space_change(v[:3], normals, bounds)
-        if self._v_out is not None and force >= lim.touch_force_n:  # in contact: no step of the velocity
-            jump = v[:3] + change - np.asarray(self._v_out)
-            step = lim.contact_accel_m_s2 * self.dt
-            if float(np.linalg.norm(jump)) > step:
-                change = change - jump * (1.0 - step / float(np.linalg.norm(jump)))
-                change = change + half_space_change(v[:3] + change, normals, bounds)  # the bounds still win
-                kinds.add("contact_slew")
+        change = self._slew(v, change, normals, bounds, force, kinds)
         if kinds:
             qd_eff = corrected_joint_velocity(J, qd, change)
         speed = float(np.linalg.norm(v[:3] + change))
@@ -387,6 +381,21 @@ class SafetySupervisor(ChunkVetting):
         self._sync(state.q if q_target is None else q_target)
         return JointCommand(q_target, qd_eff), ControlStatus(status.ok, status.code if not status.ok else
                                                              "safety_" + "+".join(sorted(kinds)), status.detail)
+
+    def _slew(self, v: np.ndarray, change: np.ndarray, normals: list[np.ndarray], bounds: list[float], force: float,
+              kinds: set[str]) -> np.ndarray:
+        """In contact the probe's commanded linear velocity ramps at ``contact_accel_m_s2`` instead of stepping
+        (step 3's contact slew in the module docstring); the half-space bounds still win. Adds ``contact_slew`` to ``kinds``."""
+        lim = self.limits
+        if self._v_out is None or force < lim.touch_force_n:
+            return change
+        jump = v[:3] + change - np.asarray(self._v_out)
+        step = lim.contact_accel_m_s2 * self.dt
+        if float(np.linalg.norm(jump)) > step:
+            change = change - jump * (1.0 - step / float(np.linalg.norm(jump)))
+            change = change + half_space_change(v[:3] + change, normals, bounds)
+            kinds.add("contact_slew")
+        return change
 
     def _sync(self, q: np.ndarray) -> None:
         sync = getattr(self.controller, "sync", None)

@@ -214,9 +214,14 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
     if args.force_task is not None and args.force_task not in scenario.tasks:  # else only the report would fail
         raise CompareError(f"--force-task {args.force_task} is not a task of protocol {scenario.name!r}; "
                            f"valid: {list(scenario.tasks)}")
+
+
+def _print_atlas_check(scenario) -> None:
+    """Say on stderr which of the protocol's pairs no policy can solve (forceu atlas), once the sweep has run, so that
+    a refused input's error stays the first line a user reads."""
     from scenarios.protocol.atlas import ATLAS_TABLE, check_protocol
 
-    if ATLAS_TABLE.exists():  # which of the protocol's pairs no policy can solve (forceu atlas; stderr, not --json)
+    if ATLAS_TABLE.exists():
         print(check_protocol(scenario).describe(scenario.name), file=sys.stderr)
 
 
@@ -313,6 +318,7 @@ def main(args: argparse.Namespace) -> int:
     summary = run_sweep(args.out, scenario, arms, episode_fn=args.episode_fn, episode_options=options,
                         workers=args.workers, backend=args.backend, address=args.address, resume=args.resume,
                         progress=not args.no_progress and not args.json, argv=sys.argv[1:])
+    _print_atlas_check(scenario)
     files = write_report(args.out, arms, args.force_task, args.reference)
     if args.videos > 0 and not summary.interrupted:
         files = _with_videos(args, scenario, arms, files)

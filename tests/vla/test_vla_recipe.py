@@ -2,11 +2,13 @@
 checkpoint names its controller, per-stage normalisation round-trips, privileged keys never reach the network."""
 
 import json
+import re
 
 import numpy as np
 import pytest
 import torch
 
+from scenarios.protocol.model import training_pool
 from vla.config import PRESET_NAMES, get_config
 from vla.model import VLAModel
 from vla.normalize import in_contact
@@ -253,5 +255,6 @@ def test_encoders_pretrain_on_every_training_subject_and_no_other():
         np.testing.assert_array_equal(getattr(joined, name), getattr(together, name), err_msg=name)
     assert joined.prompts == together.prompts
     store.subjects[:] = 15
-    with pytest.raises(UsageError, match="no frame of a training subject \\(0-9, 20-99\\).*subjects found: \\[15\\]"):
+    pool = re.escape(f"({training_pool()})")  # the pool's ranges as every message formats them
+    with pytest.raises(UsageError, match=f"no frame of a training subject {pool}.*subjects found: \\[15\\]"):
         pretraining_frames(store)
