@@ -58,7 +58,11 @@ def test_any_chunk_policy_runs_on_any_controller(controller):
 
 
 def test_recorded_frames_follow_the_dataset_convention():
-    r = run_episode(Press(dz=0.003, dx=0.001), EpisodeSpec(**SHORT), controller="position", record=True)
+    # this press slides while the soft barrier holds it: the supervisor's contact slew (issue 35) would ramp each
+    # re-step of that held velocity and the slide with it (realised 0.43 of 1 mm a step); the convention is about
+    # recording and tracking, so the slew is out of the way here and tested in tests/controllers
+    r = run_episode(Press(dz=0.003, dx=0.001), EpisodeSpec(**SHORT), controller="position", record=True,
+                    safety=SafetyLimits(contact_accel_m_s2=1e6))
     frames = r.frames
     assert len(frames) == len(r.series["t"])
     for f in frames[:3]:
