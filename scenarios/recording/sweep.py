@@ -23,25 +23,14 @@ def rerun_path(root: str | Path, job: Any) -> Path:
 
 def record_job(item: tuple[str, Any]) -> dict[str, Any]:
     """Run one job again with a recorder (a pool worker's job); returns its key, file and success."""
-    from scenarios.policies.registry import make_policy
     from scenarios.recording.recorder import RerunRecorder
-    from scenarios.runner.episode import run_episode
-    from scenarios.sweep.engine import _seed_globals
-    from twin.spec import close_policy
-    from twin.world import process_world
+    from scenarios.sweep.videos import replay_job
 
     root, job = item
     path = rerun_path(root, job)
-    _seed_globals(job.plan.seed)
     recorder = RerunRecorder(path, recording_id=f"{job.plan.episode_id}/{job.arm.slug}",
                              name=f"{job.plan.episode_id} · {job.arm.slug}")
-    policy = recorder.wrap(make_policy(job.policy))
-    try:
-        result = run_episode(policy, job.plan.to_episode_spec(), controller=job.controller, subscribers=[recorder],
-                             world=process_world())
-    finally:
-        recorder.close()
-        close_policy(policy)
+    result = replay_job(job, recorder, wrap=recorder.wrap)
     return {"key": job.key, "file": str(path.relative_to(root)), "success": bool(result.success),
             "steps": recorder.steps}
 

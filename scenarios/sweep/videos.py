@@ -8,7 +8,7 @@ example episode and the next N − 1 episodes that every arm recorded; the repor
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from scenarios.sweep.engine import EpisodeJob, _seed_globals, make_jobs
 from scenarios.sweep.pool import map_jobs
@@ -22,24 +22,33 @@ def video_path(root: Path, job: EpisodeJob) -> Path:
     return Path(root) / VIDEO_DIR / job.arm.slug / f"{job.plan.episode_id}.mp4"
 
 
-def record_video(item: tuple[str, EpisodeJob]) -> dict[str, Any]:
-    """Run one job again with a video recorder (a pool worker's job); returns its key, file and success."""
+def replay_job(job: EpisodeJob, recorder: Any, wrap: Callable[[Any], Any] | None = None) -> Any:
+    """Run one job again (same policy, controller, plan and seed as the sweep ran it) with ``recorder`` subscribed,
+    the policy passed through ``wrap`` if given; closes the recorder and the policy. Returns the EpisodeResult."""
     from scenarios.policies.registry import make_policy
     from scenarios.runner.episode import run_episode
-    from scenarios.runner.video import VideoRecorder
     from twin.world import process_world
 
-    root, job = item
-    path = video_path(Path(root), job)
     _seed_globals(job.plan.seed)
     policy = make_policy(job.policy)
-    recorder = VideoRecorder(path)
+    if wrap is not None:
+        policy = wrap(policy)
     try:
-        result = run_episode(policy, job.plan.to_episode_spec(), controller=job.controller, subscribers=[recorder],
-                             world=process_world())
+        return run_episode(policy, job.plan.to_episode_spec(), controller=job.controller, subscribers=[recorder],
+                           world=process_world())
     finally:
         recorder.close()
         close_policy(policy)
+
+
+def record_video(item: tuple[str, EpisodeJob]) -> dict[str, Any]:
+    """Run one job again with a video recorder (a pool worker's job); returns its key, file and success."""
+    from scenarios.runner.video import VideoRecorder
+
+    root, job = item
+    path = video_path(Path(root), job)
+    recorder = VideoRecorder(path)
+    result = replay_job(job, recorder)
     return {"key": job.key, "file": str(path.relative_to(root)), "success": bool(result.success),
             "frames": recorder.frames}
 

@@ -49,3 +49,18 @@ def v3_copy(v3_dataset, tmp_path) -> Path:
     target = tmp_path / "copy"
     shutil.copytree(v3_dataset[0], target)
     return target
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """An untrained ``forceu-vla-tiny`` checkpoint (seed 0): a learner for the DAgger tests."""
+    import torch
+
+    from vla.checkpoint import save_checkpoint
+    from vla.config import get_config
+    from vla.model import VLAModel
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
+    return path

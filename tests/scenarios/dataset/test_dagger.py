@@ -8,20 +8,6 @@ from controllers.scanners.labeller import MarkovLabeller
 from twin import spec
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    import torch
-
-    from vla.checkpoint import save_checkpoint
-    from vla.config import get_config
-    from vla.model import VLAModel
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
-    return path
-
-
 class SpyLabeller(MarkovLabeller):
     """The labeller, remembering the (privileged) observations it labelled and its labels."""
 
