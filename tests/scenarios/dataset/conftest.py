@@ -64,3 +64,21 @@ def tiny_checkpoint(tmp_path_factory):
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
     save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
     return path
+
+
+@pytest.fixture
+def tiny_dagger_inputs(tmp_path, tiny_checkpoint):
+    """What ``forceu dagger`` starts from, in ``tmp_path``: a synthetic demonstration set (``demos``), a run whose one
+    checkpoint is the tiny learner (``run``) and encoders pretrained one step (``enc``). Returns those three paths."""
+    from vla.config import get_config
+    from vla.pretrain import load_frames, pretrain_encoders
+
+    demos, run, enc = tmp_path / "demos", tmp_path / "run", tmp_path / "enc"
+    collect(CollectConfig(out=demos, source="synthetic:frames=20-30", subjects=(0,), tasks=(1,), repetitions=2,
+                          workers=1, progress=False))
+    (run / "checkpoints").mkdir(parents=True)
+    shutil.copytree(tiny_checkpoint, run / "checkpoints" / "00000001")
+    enc.mkdir()
+    pretrain_encoders(get_config("forceu-vla-tiny"), load_frames([demos], 10, progress=False), enc, steps=1,
+                      batch_size=4, progress=False)
+    return demos, run, enc

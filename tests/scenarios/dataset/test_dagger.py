@@ -135,30 +135,17 @@ def test_forceu_collect_and_dagger_pass_the_labeller_options_on():
             assert dagger_verb._round_source(args, "ck", 3) == "dagger:ck?round=3&target=nearest"
 
 
-def test_forceu_dagger_round_on_a_tiny_setup(tiny_checkpoint, tmp_path):
+def test_forceu_dagger_round_on_a_tiny_setup(tiny_dagger_inputs, tmp_path):
     """One round end to end: learner episodes labelled, aggregated, trained from the learner, recorded."""
     import json
 
     from scenarios.cli import main
-    from scenarios.dataset.collect import CollectConfig, collect
 
-    collect(CollectConfig(out=tmp_path / "demos", source="synthetic:frames=20-30", subjects=(0,), tasks=(1,),
-                          repetitions=2, workers=1, progress=False))
-    run = tmp_path / "run"
-    (run / "checkpoints").mkdir(parents=True)
-    import shutil
-
-    shutil.copytree(tiny_checkpoint, run / "checkpoints" / "00000001")
-    args = ["dagger", "--run", str(run), "--data", str(tmp_path / "demos"), "--encoders", str(tmp_path / "enc"),
+    demos, run, enc = tiny_dagger_inputs
+    args = ["dagger", "--run", str(run), "--data", str(demos), "--encoders", str(enc),
             "--out", str(tmp_path / "dagger"), "--rounds", "1", "--episodes", "1", "--steps", "2",
             "--batch-size", "4", "--validate", "0", "--workers", "1", "--max-duration", "1", "--no-progress",
             "--subjects", "7", "--tasks", "4"]
-    (tmp_path / "enc").mkdir()
-    from vla.config import get_config
-    from vla.pretrain import load_frames, pretrain_encoders
-
-    pretrain_encoders(get_config("forceu-vla-tiny"), load_frames([tmp_path / "demos"], 10, progress=False),
-                      tmp_path / "enc", steps=1, batch_size=4, progress=False)
     assert main(args) == 0
     state = json.loads((tmp_path / "dagger" / "dagger.json").read_text())
     assert [r["round"] for r in state["rounds"]] == [1] and state["rounds"][0]["episodes"] == 1

@@ -3,7 +3,6 @@
 
 import argparse
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -136,30 +135,21 @@ def test_the_mixture_plays_the_labeller_with_probability_beta_and_replays():
     with pytest.raises(SourceError, match=r"\[0, 1\]"):
         LabellerMixture(Constant(1.0), Constant(2.0), beta=1.2, seed=0)
 
-def _tiny_dagger_setup(tmp_path, tiny_checkpoint):
-    from scenarios.dataset.collect import CollectConfig, collect
-    from vla.config import get_config
-    from vla.pretrain import load_frames, pretrain_encoders
 
-    collect(CollectConfig(out=tmp_path / "demos", source="synthetic:frames=20-30", subjects=(0,), tasks=(1,),
-                          repetitions=2, workers=1, progress=False))
-    run = tmp_path / "run"
-    (run / "checkpoints").mkdir(parents=True)
-    shutil.copytree(tiny_checkpoint, run / "checkpoints" / "00000001")
-    (tmp_path / "enc").mkdir()
-    pretrain_encoders(get_config("forceu-vla-tiny"), load_frames([tmp_path / "demos"], 10, progress=False),
-                      tmp_path / "enc", steps=1, batch_size=4, progress=False)
-    return ["dagger", "--run", str(run), "--data", str(tmp_path / "demos"), "--encoders", str(tmp_path / "enc"),
+
+def _tiny_dagger_args(tmp_path, inputs):
+    demos, run, enc = inputs
+    return ["dagger", "--run", str(run), "--data", str(demos), "--encoders", str(enc),
             "--out", str(tmp_path / "dagger"), "--episodes", "1", "--steps", "2", "--batch-size", "4",
             "--validate", "0", "--workers", "1", "--max-duration", "1", "--no-progress", "--subjects", "7,22",
             "--tasks", "4,5"]
 
 
-def test_rounds_aggregate_every_earlier_round_with_its_sources_and_a_final_fit(tiny_checkpoint, tmp_path):
+def test_rounds_aggregate_every_earlier_round_with_its_sources_and_a_final_fit(tiny_dagger_inputs, tmp_path):
     from scenarios.cli import main
     from vla.checkpoint import load_online_weights
 
-    base = _tiny_dagger_setup(tmp_path, tiny_checkpoint)
+    base = _tiny_dagger_args(tmp_path, tiny_dagger_inputs)
     assert main(base + ["--rounds", "1", "--beta", "0.5", "--dart-episodes", "1", "--ema-decay", "0.9"]) == 0
     out = tmp_path / "dagger"
     round_1 = sorted(p.read_bytes() for p in (out / "round-1").rglob("*.parquet"))
