@@ -5,8 +5,9 @@ shipped checkpoint only if, on the same ``episodes`` (at least ``MIN_EPISODES``)
 (``scenarios.dataset.validation``; the ``stratified`` layout covers 10-19 and 160-199), it solves more of them and
 the exact McNemar test on the discordant episodes (``scenarios.report.paired.mcnemar_exact``) gives p < ``alpha``.
 Nothing here ever runs on a protocol's subjects, nor on training subjects: both are refused before any episode
-runs. Each model's outcomes are written to ``OUT/<name>.json`` as soon as they are known, so a killed selection
-resumes where it stopped.
+runs. Each model's outcomes are written to ``OUT/<name>.json`` once all are known, and each episode's to
+``OUT/<name>.partial.jsonl`` as it ends, so a killed selection resumes at the episodes it had not finished;
+``--only previous`` runs the shipped model's half alone (e.g. while the candidate trains).
 
     python scripts/select_checkpoint.py CANDIDATE SHIPPED --episodes 200 --layout stratified --out out/select
 """
@@ -25,6 +26,7 @@ from twin.errors import ForceuError
 
 MIN_EPISODES = 200
 ALPHA = 0.05
+ONLY = ("candidate", "previous")
 
 
 class SelectionError(ForceuError, ValueError):
@@ -83,9 +85,62 @@ def paired_decision(candidate: Sequence[bool], previous: Sequence[bool], alpha: 
             "mcnemar_p": p, "alpha": alpha, "ship": gains > losses and p is not None and p < alpha}
 
 
-def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, out: Path | None) -> list[bool]:
-    """A policy's outcomes on the selection's episodes, read from ``out`` when an earlier run wrote them."""
-    from scenarios.dataset.validation import validation_success
+_POLICIES: dict[str, Any] = {}  # per process: each worker builds a policy once, not once per episode
+
+
+def episode_record(policy_name: str, episode: Any) -> dict[str, Any]:
+    """One validation episode of a policy (built once per process; ``reset`` reseeds it, so an episode's outcome
+    does not depend on which episodes ran before it in the process): success, force figures, duration [s]."""
+    from scenarios.policies.registry import default_controller, make_policy
+    from scenarios.runner.episode import run_episode
+    from twin.world import process_world
+
+    if policy_name not in _POLICIES:
+        name = policy_name if ":" in policy_name or policy_name in ("hybrid", "admittance", "expert") \
+            else f"vla:{policy_name}"
+        policy = make_policy(name)
+        _POLICIES[policy_name] = (policy, default_controller(policy))
+    policy, controller = _POLICIES[policy_name]
+    result = run_episode(policy, episode, controller=controller, world=process_world())
+    metrics = result.metrics
+    return {"success": bool(result.success), "controller": str(controller),
+            "force_in_band_frac": float(metrics.get("force_in_band_frac", float("nan"))),
+            "force_peak_n": float(metrics.get("force_peak_n", float("nan"))),
+            "duration_s": float(metrics.get("duration_s", float("nan"))), "stop_reason": result.stop_reason}
+
+
+def _job(job: tuple) -> dict[str, Any]:
+    policy, n, layout, subjects, index = job
+    from scenarios.dataset.validation import validation_episodes
+
+    return {"index": index, **episode_record(policy, validation_episodes(n, layout, subjects)[index])}
+
+
+def _read_partial(file: Path, key: dict) -> dict[int, dict]:
+    """The episodes an interrupted run finished (``OUT/<name>.partial.jsonl``: the key, then one line each)."""
+    if not file.is_file():
+        return {}
+    lines = file.read_text().splitlines()
+    if not lines or json.loads(lines[0]) != key:
+        return {}
+    done = {}
+    for line in lines[1:]:
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by the kill
+            continue
+        done[int(record["index"])] = record
+    return done
+
+
+def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, out: Path | None,
+             workers: int = 1) -> list[bool]:
+    """A policy's outcomes on the selection's episodes. With ``out``: read from ``OUT/<name>.json`` when an earlier
+    run finished them; else each episode is appended to ``OUT/<name>.partial.jsonl`` as it ends, so a killed run
+    resumes at the episodes it had not finished (on any number of ``workers``, each a process)."""
+    from scenarios.dataset.validation import validation_episodes
+    from scenarios.sweep.pool import map_jobs
+    from twin import spec
 
     file = out / f"{_slug(policy)}.json" if out is not None else None
     key = {"policy": policy, "episodes": n, "layout": layout, "subjects": list(subjects) if subjects else None}
@@ -93,25 +148,56 @@ def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, o
         stored = json.loads(file.read_text())
         if {k: stored.get(k) for k in key} == key:
             return [bool(o) for o in stored["outcomes"]]
-    rate, details = validation_success(policy, n, layout, subjects)
+    partial = file.with_suffix(".partial.jsonl") if file is not None else None
+    done = _read_partial(partial, key) if partial is not None else {}
+    if partial is not None:
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        with partial.open("w") as stream:  # rewritten whole: the key, then what is kept
+            stream.write(json.dumps(key) + "\n" + "".join(json.dumps(done[i]) + "\n" for i in sorted(done)))
+    jobs = [(policy, n, layout, list(subjects) if subjects else None, i) for i in range(n) if i not in done]
+    for record in map_jobs(_job, jobs, workers=workers):
+        done[record["index"]] = record
+        if partial is not None:
+            with partial.open("a") as stream:
+                stream.write(json.dumps(record) + "\n")
+    records = [done[i] for i in range(n)]
+    episodes = validation_episodes(n, layout, subjects)
+    results = [bool(r["success"]) for r in records]
+    details = {"controller": records[0]["controller"] if records else None, "outcomes": results,
+               **{f: [r[f] for r in records] for f in ("force_in_band_frac", "force_peak_n", "duration_s")},
+               "pool_subjects": sorted({e.subject for e in episodes}), "fps": spec.POLICY_HZ, "layout": layout,
+               "episode_tasks": [e.task for e in episodes], "episode_subjects": [e.subject for e in episodes],
+               "episode_lying": [e.lying_position for e in episodes],
+               "episode_bodies": [e.body_type for e in episodes]}
     if file is not None:
-        file.parent.mkdir(parents=True, exist_ok=True)
-        file.write_text(json.dumps({**key, "success": rate, **details}) + "\n")
-    return [bool(o) for o in details["outcomes"]]
+        # the key last: it is what a resumed run compares (its "subjects" is what was asked, None for the default)
+        file.write_text(json.dumps({**details, "success": sum(results) / max(n, 1), **key}) + "\n")
+        partial.unlink(missing_ok=True)
+    return results
 
 
 def select(candidate: str, previous: str, episodes: int = MIN_EPISODES, layout: str = "stratified",
            subjects: Sequence[int] | None = None, out: str | Path | None = None, alpha: float = ALPHA,
-           min_episodes: int = MIN_EPISODES) -> dict[str, Any]:
+           min_episodes: int = MIN_EPISODES, workers: int = 1, only: str | None = None) -> dict[str, Any]:
     """Run both policies on the same validation-pool episodes and decide whether the candidate ships.
 
+    ``only`` (``"candidate"`` or ``"previous"``) runs that policy's episodes alone and decides nothing (its
+    outcomes are kept in ``out`` for the full selection later: e.g. the shipped model's while a candidate trains).
+
     Raises:
-        SelectionError: before any episode runs, for too few episodes or a subject outside the validation pool.
+        SelectionError: before any episode runs, for too few episodes or a subject outside the validation pool,
+            or an unknown ``only``.
     """
+    if only not in (None, *ONLY):
+        raise SelectionError(f"only={only!r}: choose one of {', '.join(ONLY)} (or neither, for the decision)")
     check_episodes(episodes, layout, subjects, min_episodes)
     folder = Path(out) if out is not None else None
-    new = outcomes(candidate, episodes, layout, subjects, folder)
-    old = outcomes(previous, episodes, layout, subjects, folder)
+    if only is not None:
+        policy = candidate if only == "candidate" else previous
+        alone = outcomes(policy, episodes, layout, subjects, folder, workers)
+        return {"policy": policy, "layout": layout, "episodes": episodes, "successes": sum(alone)}
+    new = outcomes(candidate, episodes, layout, subjects, folder, workers)
+    old = outcomes(previous, episodes, layout, subjects, folder, workers)
     decision = {"candidate": candidate, "previous": previous, "layout": layout, **paired_decision(new, old, alpha)}
     if folder is not None:
         (folder / "selection.json").write_text(json.dumps(decision, indent=1) + "\n")
@@ -129,11 +215,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=MIN_EPISODES)
     parser.add_argument("--layout", default="stratified", choices=LAYOUTS)
     parser.add_argument("--subjects", default=None, help="validation subjects, e.g. 10-19,160-199")
-    parser.add_argument("--out", default=None, help="folder of the outcomes and selection.json (resumable)")
+    parser.add_argument("--out", default=None, help="folder of the outcomes and selection.json (resumable, "
+                        "episode by episode)")
+    parser.add_argument("--workers", type=int, default=1, help="episode worker processes")
+    parser.add_argument("--only", default=None, choices=ONLY,
+                        help="run this policy's episodes alone into --out, no decision (the other's can run later)")
     args = parser.parse_args(argv)
     try:
+        if args.workers < 1:
+            raise SelectionError(f"--workers {args.workers}: must be an integer >= 1")
         subjects = parse_index_list(args.subjects, what="subject") if args.subjects else None
-        decision = select(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out)
+        decision = select(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out,
+                          workers=args.workers, only=args.only)
     except ForceuError as exc:
         print(f"select_checkpoint: error: {exc}", file=sys.stderr)
         return 2

@@ -10,21 +10,36 @@ import pytest
 from scenarios.dataset.selection import SelectionError, paired_decision, select
 
 
+TABLE = {"new": [True] * 180 + [False] * 20, "old": [True] * 165 + [False] * 35,
+         "same": [True] * 165 + [False] * 35}
+
+
 @pytest.fixture
 def fake_validation(monkeypatch):
-    """validation_success replaced by fixed outcomes per policy name; records the calls."""
-    from scenarios.dataset import validation
+    """Each validation episode replaced by a fixed outcome per policy name and episode; records the calls
+    (policy, episode index), and raises after ``fail_after`` of them when that is set (a killed run)."""
+    from scenarios.dataset import selection
 
-    calls = []
-    table = {"new": [True] * 180 + [False] * 20, "old": [True] * 165 + [False] * 35,
-             "same": [True] * 165 + [False] * 35}
+    class Calls(list):
+        fail_after = None
 
-    def fake(policy, n, layout="crossed", subjects=None):
-        calls.append(policy)
-        return sum(table[policy][:n]) / n, {"outcomes": table[policy][:n]}
+    calls = Calls()
 
-    monkeypatch.setattr(validation, "validation_success", fake)
+    def fake(job):
+        policy, n, layout, subjects, index = job
+        if calls.fail_after is not None and len(calls) >= calls.fail_after:
+            raise KeyboardInterrupt
+        calls.append((policy, index))
+        return {"index": index, "success": TABLE[policy][index], "controller": "position",
+                "force_in_band_frac": 0.95, "force_peak_n": 9.0, "duration_s": 12.0, "stop_reason": ""}
+
+    monkeypatch.setattr(selection, "_job", fake)
     return calls
+
+
+def policies(calls):
+    """The policies in the order their first episodes ran."""
+    return list(dict.fromkeys(policy for policy, _ in calls))
 
 
 @pytest.mark.parametrize("which", ["quick", "mixed", "last"])
@@ -61,11 +76,42 @@ def test_the_paired_rule():
 def test_select_runs_both_on_the_same_episodes_and_resumes(fake_validation, tmp_path):
     decision = select("new", "old", 200, "crossed", out=tmp_path)
     assert decision["ship"] and (decision["gains"], decision["losses"]) == (15, 0)
-    assert fake_validation == ["new", "old"]
+    assert policies(fake_validation) == ["new", "old"] and len(fake_validation) == 400
     assert json.loads((tmp_path / "selection.json").read_text()) == decision
     assert select("new", "old", 200, "crossed", out=tmp_path) == decision  # resumed: read from the files
-    assert fake_validation == ["new", "old"]
+    assert len(fake_validation) == 400
+    assert not list(tmp_path.glob("*.partial.jsonl"))  # finished models keep only their outcome file
     assert not select("same", "old", 200, "crossed")["ship"]
+
+
+def test_a_killed_selection_resumes_at_the_episodes_it_had_not_finished(fake_validation, tmp_path):
+    fake_validation.fail_after = 250  # the candidate's 200, then 50 of the shipped model's
+    with pytest.raises(KeyboardInterrupt):
+        select("new", "old", 200, "crossed", out=tmp_path)
+    (partial,) = tmp_path.glob("*.partial.jsonl")
+    assert len(partial.read_text().splitlines()) == 1 + 50  # the key, then the 50 finished episodes
+    with partial.open("a") as stream:
+        stream.write('{"index": 50, "succ')  # a line the kill cut short is run again
+    fake_validation.fail_after = None
+    decision = select("new", "old", 200, "crossed", out=tmp_path)
+    assert fake_validation[250:] == [("old", i) for i in range(50, 200)]
+    assert (decision["candidate_successes"], decision["previous_successes"]) == (180, 165)
+    stored = json.loads(next(tmp_path.glob("old-*.json")).read_text())
+    assert stored["outcomes"] == TABLE["old"] and stored["episode_tasks"][:5] == [1, 2, 3, 4, 5]
+    assert stored["duration_s"] == [12.0] * 200
+
+
+def test_only_runs_one_model_whose_outcomes_the_full_selection_reuses(fake_validation, tmp_path):
+    alone = select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    assert alone == {"policy": "old", "layout": "stratified", "episodes": 200, "successes": 165}
+    assert policies(fake_validation) == ["old"] and not (tmp_path / "selection.json").exists()
+    decision = select("new", "old", 200, "stratified", out=tmp_path)
+    assert policies(fake_validation) == ["old", "new"] and len(fake_validation) == 400
+    assert decision["ship"]
+    other = select("new", "old", 200, "crossed", out=tmp_path, only="previous")  # other episodes: run again
+    assert other["successes"] == 165 and len(fake_validation) == 600
+    with pytest.raises(SelectionError, match="choose one of candidate, previous"):
+        select("new", "old", 200, "stratified", out=tmp_path, only="both")
 
 
 def test_the_script_refuses_protocol_subjects_with_a_clear_error():
