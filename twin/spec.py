@@ -96,6 +96,19 @@ class Policy(Protocol):
     * ``controller`` (None) — the low-level controller the policy expects (``position``, ``hybrid``,
       ``admittance``); None means position (``scenarios.policies.registry.default_controller``).
     * ``metadata`` (None) — a dict a policy server announces to its clients.
+
+    Batch support (optional, :func:`supports_batch`): a policy that can answer several episodes in one call (one
+    forward of a network for N observations) defines both, on its class:
+
+    * ``fork() -> Policy`` — a policy for one more episode: the same weights, its own episode state (what
+      ``reset`` resets: noise generator, history), reset;
+    * ``infer_batch(members, observations) -> list[dict]`` — for forks of this policy and one observation each,
+      the replies ``[m.infer(o) for m, o in zip(members, observations)]`` would give, each member's state moved
+      as its ``infer`` would move it.
+
+    The lockstep runner (``scenarios.runner.lockstep``) then runs N episodes in one process and asks once for all
+    of them; it always passes N members (idle ones get a copy of another's observation, their replies dropped), so
+    a policy sees one batch size. An optional ``warmup(batch_size)`` is called once before the first episode.
     """
 
     def reset(self) -> None:
@@ -112,6 +125,15 @@ POLICY_DEFAULTS: dict[str, Any] = {"privileged": False, "replan_steps": None, "r
 def policy_attr(policy: Any, name: str) -> Any:
     """An optional Policy attribute, or its default (``POLICY_DEFAULTS``; a KeyError names an undeclared one)."""
     return getattr(policy, name, POLICY_DEFAULTS[name])
+
+
+def supports_batch(policy: Any) -> bool:
+    """Whether ``policy``'s class defines ``fork`` and ``infer_batch`` (the batch opt-in of :class:`Policy`).
+
+    The class is asked, not the instance, so a wrapper that forwards unknown attributes to the policy it wraps
+    does not pass the inner policy's batch methods off as its own (they would skip the wrapper)."""
+    cls = type(policy)
+    return callable(getattr(cls, "fork", None)) and callable(getattr(cls, "infer_batch", None))
 
 
 def close_policy(policy: Any) -> None:

@@ -9,9 +9,10 @@ reseeded by ``reset()``, so an episode replays exactly.
 from __future__ import annotations
 
 import collections
+import copy
 import math
 import os
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -74,11 +75,16 @@ class VLAPolicy:
             self.warmup()
         self.reset()
 
-    def warmup(self) -> None:
+    def warmup(self, batch_size: int = 1) -> None:
         """Build the traces now, on a blank observation of the spec's shapes (the layout every episode's
         observations have), so that no episode's first chunk pays for them: the runner times each answer
         against the supervisor's deadline (1 s), and two traces built on a loaded machine came close to it.
-        The noise generator is not touched, so episodes replay exactly whether or not this ran."""
+        The noise generator is not touched, so episodes replay exactly whether or not this ran.
+
+        Args:
+            batch_size: the number of observations per forward to build them for (``infer_batch``: one trace
+                per batch size; the lockstep runner warms every size it will use).
+        """
         cfg = self.config
         blank = {spec.WRIST_IMAGE: np.zeros((*cfg.camera_size, 3), np.uint8),
                  spec.SIDE_IMAGE: np.zeros((*cfg.camera_size, 3), np.uint8),
@@ -86,7 +92,9 @@ class VLAPolicy:
                  spec.STATE: np.zeros(spec.STATE_DIM, np.float32), spec.FORCE: np.zeros(spec.FORCE_DIM, np.float32),
                  spec.PROMPT: ""}
         spec.check_observation(blank, camera_size=cfg.camera_size, us_size=cfg.us_size)
-        self._sample(blank, torch.zeros(1, cfg.horizon, cfg.action_dim), blank[spec.ULTRASOUND])
+        b = int(batch_size)
+        self._sample_many([blank] * b, [torch.zeros(1, cfg.horizon, cfg.action_dim)] * b,
+                          [blank[spec.ULTRASOUND]] * b)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
@@ -143,9 +151,53 @@ class VLAPolicy:
         Raises:
             twin.spec.SpecError: the observation lacks a key or has the wrong shape/dtype for this checkpoint.
         """
+        obs, noise, previous = self._prepare(obs)
+        return self._finish(self._sample_many([obs], [noise], [previous])[0])
+
+    # ------------------------------------------------------------------ batches (the plug-in opt-in, twin.spec)
+    def fork(self) -> VLAPolicy:
+        """A policy for one more episode in lockstep: this one's model, weights and traces, its own episode state
+        (noise generator at ``seed``, ensembling chunks, B-mode history), reset."""
+        twin_policy = copy.copy(self)
+        twin_policy.reset()
+        return twin_policy
+
+    def infer_batch(self, members: Sequence[VLAPolicy], observations: Sequence[dict[str, Any]]) -> list[dict]:
+        """What ``[m.infer(o) for m, o in zip(members, observations)]`` returns, from one forward of the model
+        for all of them: each member draws its own noise from its own generator and keeps its own history and
+        ensembling; the observations are stacked into one batch (b = len(members)).
+
+        The batched forward gives each episode the actions of its single forward to float tolerance, bit for bit
+        on the CPU where the kernels' results do not depend on the batch size (``tests/vla/test_vla_batch.py``
+        says which; docs/twin.md, "Batched policy calls").
+
+        Raises:
+            ValueError: the members are not forks of this policy (another model), or the counts differ.
+            twin.spec.SpecError: an observation does not follow the spec (no member's state has moved then).
+        """
+        if len(members) != len(observations) or not members:
+            raise ValueError(f"infer_batch: {len(members)} members for {len(observations)} observations; give one "
+                             "observation per member, at least one")
+        strangers = [i for i, m in enumerate(members) if getattr(m, "model", None) is not self.model]
+        if strangers:
+            raise ValueError(f"infer_batch: members {strangers} are not forks of this policy (another model)")
+        for member, obs in zip(members, observations):  # all checked before any generator moves
+            member._check(obs)
+        prepared = [m._prepare(obs) for m, obs in zip(members, observations)]
+        chunks = self._sample_many(*(list(part) for part in zip(*prepared)))
+        return [m._finish(chunk) for m, chunk in zip(members, chunks)]
+
+    def _check(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """The public observation, checked against this checkpoint's spec (SpecError otherwise)."""
         obs = spec.public_observation(obs)
-        # checked before the noise is drawn and the frame kept: a refused observation leaves the episode as it was
         spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
+        return obs
+
+    def _prepare(self, obs: dict[str, Any]) -> tuple[dict[str, Any], torch.Tensor, np.ndarray | None]:
+        """(public observation, initial noise (1, H, 6), history frame or None) of one request; moves this
+        episode's generator and history."""
+        # checked before the noise is drawn and the frame kept: a refused observation leaves the episode as it was
+        obs = self._check(obs)
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
         if self.noise_scale != 1.0:
             noise = noise * self.noise_scale
@@ -153,7 +205,10 @@ class VLAPolicy:
         if self.config.us_history:  # the history frame: the request history_steps earlier, else the episode's first
             self._us_frames.append(np.array(obs[spec.ULTRASOUND], copy=True))
             previous = self._us_frames[0]
-        chunk = self._sample(obs, noise, previous)
+        return obs, noise, previous
+
+    def _finish(self, chunk: np.ndarray) -> dict[str, Any]:
+        """The reply of one sampled chunk (H, 6), ensembled with this episode's earlier chunks if asked."""
         if self.ensemble is not None:
             chunk = self._ensembled(chunk)
         return {"actions": chunk}
@@ -161,13 +216,22 @@ class VLAPolicy:
     def _sample(self, obs: dict[str, Any], noise: torch.Tensor, previous_us: np.ndarray | None = None) -> np.ndarray:
         """The raw chunk (H, 6) float32 for a public observation already checked against the spec, from
         ``noise`` (``previous_us``: the history frame, for ``us_history`` models)."""
-        batch = observation_to_batch(obs, self.device)
+        return self._sample_many([obs], [noise], [previous_us])[0]
+
+    def _sample_many(self, observations: list[dict[str, Any]], noises: list[torch.Tensor],
+                     previous_us: list[np.ndarray | None]) -> list[np.ndarray]:
+        """Raw chunks (H, 6) float32 of checked public observations, in one forward (b = len(observations))."""
+        singles = [observation_to_batch(obs, self.device) for obs in observations]
+        batch = {key: ([p for one in singles for p in one[key]] if key == "prompt"
+                       else torch.cat([one[key] for one in singles]))
+                 for key in singles[0]}  # (b, ...) tensors; a batch of one is the single batch unchanged
         if self.config.us_history:
-            batch["ultrasound_prev"] = torch.from_numpy(np.ascontiguousarray(previous_us))[None].to(self.device)
+            batch["ultrasound_prev"] = torch.stack([torch.from_numpy(np.ascontiguousarray(p))
+                                                    for p in previous_us]).to(self.device)
         with torch.inference_mode():
-            actions = self.model.sample_actions(batch, noise=noise.to(self.device), velocity=self._velocity,
-                                               prefix=self._prefix)
-        return actions[0].float().cpu().numpy().astype(np.float32)
+            actions = self.model.sample_actions(batch, noise=torch.cat(noises).to(self.device),
+                                               velocity=self._velocity, prefix=self._prefix)  # (b, H, 6)
+        return [a.float().cpu().numpy().astype(np.float32) for a in actions]
 
     def _ensembled(self, chunk: np.ndarray) -> np.ndarray:
         """The weighted mean, step by step, of ``chunk`` and the earlier chunks that cover the same steps."""
