@@ -32,6 +32,10 @@ from twin.views.planes import target_labels, target_section_mask
 from twin.views.quality import expected_section_px
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "segmentation"
+# intra-op threads of one forward: torch's default (one per core) made a 128 x 128 frame cost 90-150 ms of CPU on
+# the shared 2-core machine against 13-15 ms on one thread (the threads spin against each other and every other
+# job); one thread also makes the class image independent of the machine's core count (docs/control.md)
+THREADS = 1
 
 
 class SegmentationLoadError(ForceuError, RuntimeError):
@@ -72,14 +76,22 @@ class Segmenter:
         self.input_size = tuple(self.config["input_size"])
 
     def segment(self, bmode: np.ndarray) -> np.ndarray:
-        """Class image (H, W) uint8 (``classes.CLASSES``) of one B-mode frame (H, W) uint8."""
+        """Class image (H, W) uint8 (``classes.CLASSES``) of one B-mode frame (H, W) uint8, computed on
+        ``THREADS`` intra-op threads (the caller's setting is restored)."""
         img = np.asarray(bmode)
         if img.shape != self.input_size:
             raise ValueError(f"B-mode frame of shape {img.shape}; the segmentation was trained on {self.input_size}")
         torch = self._torch
-        with torch.inference_mode():
-            x = torch.from_numpy(img.astype(np.float32) / 255.0)[None, None]
-            return self.model(x)[0].argmax(0).numpy().astype(np.uint8)
+        before = torch.get_num_threads()
+        if before != THREADS:
+            torch.set_num_threads(THREADS)
+        try:
+            with torch.inference_mode():
+                x = torch.from_numpy(img.astype(np.float32) / 255.0)[None, None]
+                return self.model(x)[0].argmax(0).numpy().astype(np.uint8)
+        finally:
+            if before != THREADS:
+                torch.set_num_threads(before)
 
 
 _ATLASES: dict = {}

@@ -91,6 +91,33 @@ def test_segmentation_forward_is_deterministic(segmenter):
         segmenter.segment(np.zeros((64, 64), np.uint8))
 
 
+def test_segmentation_runs_on_one_thread_and_restores_the_callers(segmenter):
+    """The forward runs on ``THREADS`` intra-op threads whatever the caller set (one per core cost 6-10x the CPU
+    on the shared machine), gives the class image of a one-thread call, and leaves the caller's setting."""
+    import torch
+
+    from controllers.perception import segmenter as S
+    from controllers.perception.dataset import render_frames
+
+    bmode, _ = render_frames(14, 5, 3, seed=4)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = np.stack([segmenter.segment(b) for b in bmode])
+        torch.set_num_threads(2)
+        seen = []
+        forward = segmenter.model.forward
+        segmenter.model.forward = lambda x: (seen.append(torch.get_num_threads()), forward(x))[1]
+        try:
+            two = np.stack([segmenter.segment(b) for b in bmode])
+        finally:
+            del segmenter.model.forward
+        assert seen == [S.THREADS] * len(bmode) and torch.get_num_threads() == 2
+        np.testing.assert_array_equal(one, two)
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_shipped_segmentation_finds_the_structures_of_a_validation_subject(segmenter):
     """On frames it was not trained on (validation subject 15), the shipped weights segment every structure."""
     from controllers.perception.dataset import render_frames
