@@ -196,12 +196,65 @@ def select(candidate: str, previous: str, episodes: int = MIN_EPISODES, layout: 
         policy = candidate if only == "candidate" else previous
         alone = outcomes(policy, episodes, layout, subjects, folder, workers)
         return {"policy": policy, "layout": layout, "episodes": episodes, "successes": sum(alone)}
+    from scenarios.dataset.validation import validation_episodes
+
     new = outcomes(candidate, episodes, layout, subjects, folder, workers)
     old = outcomes(previous, episodes, layout, subjects, folder, workers)
-    decision = {"candidate": candidate, "previous": previous, "layout": layout, **paired_decision(new, old, alpha)}
+    decision = {"candidate": candidate, "previous": previous, "layout": layout, **paired_decision(new, old, alpha),
+                "breakdown": breakdown(new, old, validation_episodes(episodes, layout, subjects))}
     if folder is not None:
         (folder / "selection.json").write_text(json.dumps(decision, indent=1) + "\n")
     return decision
+
+
+def breakdown(candidate: Sequence[bool], previous: Sequence[bool], episodes: Sequence[Any]) -> dict[str, dict]:
+    """Per task, lying position and body type of the paired episodes: episodes, each model's successes, gains
+    (only the candidate solved) and losses (only the previous one)."""
+    keys = {"task": lambda e: f"task{e.task}", "lying": lambda e: e.lying_position, "body": lambda e: e.body_type or "the subject's own"}
+    out: dict[str, dict] = {}
+    for name, key in keys.items():
+        table: dict[str, dict[str, int]] = {}
+        for episode, a, b in zip(episodes, candidate, previous):
+            row = table.setdefault(key(episode), dict.fromkeys(("episodes", "candidate", "previous", "gains",
+                                                                "losses"), 0))
+            row["episodes"] += 1
+            row["candidate"] += bool(a)
+            row["previous"] += bool(b)
+            row["gains"] += bool(a and not b)
+            row["losses"] += bool(b and not a)
+        out[name] = dict(sorted(table.items()))
+    return out
+
+
+def status(candidate: str, previous: str, episodes: int, layout: str, subjects: Sequence[int] | None,
+           out: str | Path) -> dict[str, Any]:
+    """What a selection in ``out`` has finished, running nothing: each model's finished episodes, and the paired
+    table on the episodes both finished. Before both have all ``episodes`` it is an interim table and decides
+    nothing (``ship`` False): the shipping rule needs every episode."""
+    from scenarios.dataset.validation import validation_episodes
+
+    check_episodes(episodes, layout, subjects)
+    folder = Path(out)
+    key = lambda policy: {"policy": policy, "episodes": episodes, "layout": layout,  # noqa: E731
+                          "subjects": list(subjects) if subjects else None}
+    done = {}
+    for policy in (candidate, previous):
+        file = folder / f"{_slug(policy)}.json"
+        stored = json.loads(file.read_text()) if file.is_file() else {}
+        if stored and {k: stored.get(k) for k in key(policy)} == key(policy):
+            done[policy] = dict(enumerate(bool(o) for o in stored["outcomes"]))
+        else:
+            partial = _read_partial(file.with_suffix(".partial.jsonl"), key(policy))
+            done[policy] = {i: bool(r["success"]) for i, r in partial.items()}
+    common = sorted(set(done[candidate]) & set(done[previous]))
+    new, old = [done[candidate][i] for i in common], [done[previous][i] for i in common]
+    table = paired_decision(new, old)
+    complete = len(common) == episodes
+    all_episodes = validation_episodes(episodes, layout, subjects)
+    return {"candidate": candidate, "previous": previous, "layout": layout,
+            "finished": {candidate: len(done[candidate]), previous: len(done[previous])}, "complete": complete,
+            **table, "ship": table["ship"] and complete,
+            "breakdown": breakdown(new, old, [all_episodes[i] for i in common])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,13 +273,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="episode worker processes")
     parser.add_argument("--only", default=None, choices=ONLY,
                         help="run this policy's episodes alone into --out, no decision (the other's can run later)")
+    parser.add_argument("--status", action="store_true",
+                        help="run nothing: what --out has finished, and the paired table on the episodes both "
+                             "finished (an interim table decides nothing)")
     args = parser.parse_args(argv)
     try:
         if args.workers < 1:
             raise SelectionError(f"--workers {args.workers}: must be an integer >= 1")
         subjects = parse_index_list(args.subjects, what="subject") if args.subjects else None
-        decision = select(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out,
-                          workers=args.workers, only=args.only)
+        if args.status and args.out is None:
+            raise SelectionError("--status reads a selection's --out folder: name it")
+        decision = status(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out) \
+            if args.status else select(args.candidate, args.previous, args.episodes, args.layout, subjects,
+                                       args.out, workers=args.workers, only=args.only)
     except ForceuError as exc:
         print(f"select_checkpoint: error: {exc}", file=sys.stderr)
         return 2

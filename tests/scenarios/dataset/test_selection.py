@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.dataset.selection import SelectionError, paired_decision, select
+from scenarios.dataset.selection import SelectionError, paired_decision, select, status
 
 
 TABLE = {"new": [True] * 180 + [False] * 20, "old": [True] * 165 + [False] * 35,
@@ -121,3 +121,24 @@ def test_the_script_refuses_protocol_subjects_with_a_clear_error():
                           cwd=root, timeout=120)
     assert done.returncode == 2
     assert "select_checkpoint: error: subjects [101] belong to an evaluation protocol" in done.stderr
+
+
+def test_status_pairs_what_both_finished_and_decides_nothing_before_the_end(fake_validation, tmp_path):
+    select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    fake_validation.fail_after = 200 + 120  # the candidate killed after 120 episodes
+    with pytest.raises(KeyboardInterrupt):
+        select("new", "old", 200, "stratified", out=tmp_path)
+    interim = status("new", "old", 200, "stratified", None, tmp_path)
+    assert interim["finished"] == {"new": 120, "old": 200} and not interim["complete"]
+    assert interim["episodes"] == 120 and not interim["ship"]  # all 15 gains lie past episode 165
+    assert sum(row["episodes"] for row in interim["breakdown"]["task"].values()) == 120
+    assert len(fake_validation) == 320  # status ran nothing
+    fake_validation.fail_after = None
+    decision = select("new", "old", 200, "stratified", out=tmp_path)
+    final = status("new", "old", 200, "stratified", None, tmp_path)
+    assert final["complete"] and final["ship"] and final["breakdown"] == decision["breakdown"]
+    tasks = decision["breakdown"]["task"]
+    assert sum(row["gains"] for row in tasks.values()) == 15 and tasks["task5"]["episodes"] == 67  # a third
+    assert set(decision["breakdown"]["lying"]) == {"higher", "lower", "nominal"}
+    with pytest.raises(SelectionError, match="evaluation protocol"):
+        status("new", "old", 200, "stratified", [12, 101], tmp_path)
