@@ -23,6 +23,7 @@ SECTIONS = {
     "segmentation": ("controllers.perception.bench", "time_segmentation"),
     "episode": ("scenarios.runner.bench", "bench_episodes"),
     "stacks": ("scenarios.runner.stacks_bench", "bench_stacks"),  # FORCEU_TICK python vs compiled
+    "lockstep": ("scenarios.runner.lockstep_bench", "bench_lockstep"),  # N VLA episodes single vs lockstep
 }
 
 

@@ -65,6 +65,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="episodes in parallel (default: the number of CPUs)")
     parser.add_argument("--backend", choices=BACKENDS, default="local",
                         help="local process pool (default) or ray")
+    parser.add_argument("--lockstep", metavar="N", default="1",
+                        help="run N episodes of a VLA (or batch-capable plug-in) arm together in each worker, one "
+                             "policy forward for all N; their records match one-at-a-time runs to float tolerance, "
+                             "not bit for bit (docs/twin.md, 'Batched policy calls'); default 1")
     parser.add_argument("--address", help="Ray address of an existing cluster (e.g. auto, ray://head:10001); "
                                            "without it --backend ray starts a local Ray with --workers CPUs")
     parser.add_argument("--out", metavar="DIR", help="output directory (required unless --dry-run)")
@@ -302,6 +306,9 @@ def main(args: argparse.Namespace) -> int:
         return _report_only(args)
     if args.workers < 1:
         raise CompareError(f"--workers must be at least 1, got {args.workers}")
+    from scenarios.runner.lockstep import check_lockstep
+
+    lockstep = check_lockstep(args.lockstep)  # LockstepError: names the value and 1..64
     if args.rerun < 0:
         raise CompareError(f"--rerun must be a number of episodes >= 0, got {args.rerun}")
     if args.address and args.backend != "ray":
@@ -317,7 +324,7 @@ def main(args: argparse.Namespace) -> int:
     _check_runner(args.episode_fn)
     summary = run_sweep(args.out, scenario, arms, episode_fn=args.episode_fn, episode_options=options,
                         workers=args.workers, backend=args.backend, address=args.address, resume=args.resume,
-                        progress=not args.no_progress and not args.json, argv=sys.argv[1:])
+                        progress=not args.no_progress and not args.json, argv=sys.argv[1:], lockstep=lockstep)
     _print_atlas_check(scenario)
     files = write_report(args.out, arms, args.force_task, args.reference)
     if args.videos > 0 and not summary.interrupted:

@@ -63,3 +63,25 @@ class HoldStill:
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """Return ``{"actions": zeros (H, 6)}``."""
         return {"actions": np.zeros((self.horizon, ACTION_DIM), np.float32)}
+
+
+class PressAlongProbeZBatch(PressAlongProbeZ):
+    """:class:`PressAlongProbeZ` with batch support (the template of ``twin.spec``'s opt-in): the lockstep runner
+    asks once for N episodes, and the N force magnitudes are computed in one array operation."""
+
+    def fork(self) -> PressAlongProbeZBatch:
+        """A policy for one more episode: the same settings, its own call count."""
+        return type(self)(self.step_m, self.horizon, self.target_force_n)
+
+    def infer_batch(self, members: list[PressAlongProbeZBatch], observations: list[dict[str, Any]]) -> list[dict]:
+        """The replies of ``members[i].infer(observations[i])``, every force compared at once."""
+        forces = np.stack([np.asarray(obs[FORCE], dtype=float)[:3] for obs in observations])  # (N, 3) [N]
+        pressing = np.sqrt(np.einsum("ij,ij->i", forces, forces)) < np.array([m.target_force_n for m in members])
+        replies = []
+        for member, press in zip(members, pressing):
+            member.calls += 1
+            actions = np.zeros((member.horizon, ACTION_DIM), np.float32)
+            actions[:, 2] = member.step_m if press else 0.0
+            replies.append({"actions": actions,
+                            "force_targets": np.full(member.horizon, member.target_force_n, np.float32)})
+        return replies

@@ -16,7 +16,8 @@ Keyword arguments for the constructor come from ``make_policy(name, **kwargs)`` 
 is always constructor arguments, never part of the remote URL.
 
 Plug-ins (entry points, ``module:Class``) and remote policies are wrapped in :class:`SpecCheckedPolicy`: they see
-the public observation only and their first exchange is checked against the spec. Built-ins and VLA policies
+the public observation only and their first exchange is checked against the spec (a plug-in with batch support
+in its subclass :class:`~scenarios.policies.batch.BatchSpecCheckedPolicy`). Built-ins and VLA policies
 are returned bare (built-in scanners may declare ``privileged = True``).
 """
 
@@ -33,6 +34,7 @@ from typing import Any
 from urllib.parse import parse_qsl
 
 from controllers import CONTROLLERS
+from scenarios.policies.batch import checked_plugin
 from scenarios.policies.retry import RetryOnStall
 from scenarios.policies.wrappers import SpecCheckedPolicy
 from twin.errors import ForceuError
@@ -313,7 +315,7 @@ def make_policy(name: str | PolicyName, **kwargs: Any) -> Policy:
     if resolved.form == "vla":
         return _make_vla(resolved.checkpoint, kwargs)
     policy = _construct(resolved.factory, kwargs, resolved.what)
-    return policy if resolved.form == "builtin" else SpecCheckedPolicy(policy, name=resolved.target)
+    return policy if resolved.form == "builtin" else checked_plugin(policy, resolved.target)  # batch: its forks
 
 
 def takes_setpoint(name: str | PolicyName) -> bool:

@@ -64,3 +64,16 @@ class CallTimer:
         queued = (q1 - self._q0) * 1e-9 if (q1 is not None and self._q0 is not None) else 0.0
         queued = min(max(queued, 0.0), wall)
         return wall - queued, queued
+
+
+class MeasuredReply(dict):
+    """A policy reply whose latency its driver measured: the lockstep runner times one batched call for all its
+    episodes, and the loop's own timer would add the other episodes' simulation to each one's figure.
+
+    Attributes:
+        latency_s, queued_s: as :meth:`CallTimer.stop` returns them for the call that produced the reply.
+    """
+
+    def __init__(self, reply: dict, latency_s: float, queued_s: float):
+        super().__init__(reply)
+        self.latency_s, self.queued_s = float(latency_s), float(queued_s)

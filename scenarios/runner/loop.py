@@ -18,7 +18,7 @@ import numpy as np
 from controllers.safety import SafetySupervisor
 from controllers.smoothing import ChunkSmoother
 from scenarios.runner import setup as S
-from scenarios.runner.latency import CallTimer
+from scenarios.runner.latency import CallTimer, MeasuredReply
 from scenarios.runner.subscribers import Step
 from twin import spec
 from twin.anatomy.subjects import Subject
@@ -187,6 +187,8 @@ def run_loop(ep: Episode, hooks: dict[str, list]):
             timer.start()
             reply = yield step.obs  # the driver calls the policy (run_episode) or the agent acts (Gymnasium)
             latency, queued = timer.stop()  # wall time less the host's CPU contention (see runner.latency)
+            if isinstance(reply, MeasuredReply):  # a batched call, timed by its driver (runner.lockstep)
+                latency, queued = reply.latency_s, reply.queued_s
             ep.policy_queued_s += queued
             accepted = schedule.accept(ep, step.state, reply, latency)
             for fn in hooks["on_chunk"]:

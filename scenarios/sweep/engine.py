@@ -246,14 +246,20 @@ def execute(job: EpisodeJob, fn: str | EpisodeFn) -> dict[str, Any]:
 
 
 def iter_results(jobs: list[EpisodeJob], fn: str | EpisodeFn, workers: int = 1, backend: str = "local",
-                 address: str | None = None) -> Iterator[dict]:
-    """Records of ``jobs`` in completion order, on the one pool (``scenarios.sweep.pool``).
+                 address: str | None = None, lockstep: int = 1) -> Iterator[dict]:
+    """Records of ``jobs`` in completion order, on the one pool (``scenarios.sweep.pool``); ``lockstep`` > 1 runs
+    the batchable arms' episodes that many together (``scenarios.sweep.lockstep``).
 
     Raises:
         SweepError: a worker died or Ray cannot be reached (the records written so far are kept).
     """
     try:
-        yield from map_jobs(partial(execute, fn=fn), jobs, workers, backend, address)
+        if lockstep == 1:
+            yield from map_jobs(partial(execute, fn=fn), jobs, workers, backend, address)
+        else:
+            from scenarios.sweep.lockstep import iter_unit_results
+
+            yield from iter_unit_results(jobs, fn, lockstep, workers, backend, address)
     except ForceuError as exc:
         if isinstance(exc, UnknownNameError):
             raise
@@ -330,7 +336,7 @@ def _check_fingerprints(root, manifest: dict, arms: list[Arm]) -> None:
 def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str | EpisodeFn = DEFAULT_EPISODE_FN,
               episode_options: dict[str, Any] | None = None, workers: int = 1, backend: str = "local",
               address: str | None = None, resume: bool = False, progress: bool = True,
-              argv: list[str] | None = None) -> SweepSummary:
+              argv: list[str] | None = None, lockstep: int = 1) -> SweepSummary:
     """Run (or resume) the episodes of ``scenario`` for ``arms`` and record each one in ``out_dir``.
 
     Args:
@@ -345,13 +351,19 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
         resume: continue a sweep that already has records in ``out_dir``.
         progress: show a tqdm bar on stderr (episodes done, successes so far, time left).
         argv: the command line, kept in the manifest.
+        lockstep: episodes of a batchable arm run together per worker, one policy call for all
+            (``scenarios.sweep.lockstep``; 1: one at a time). Its records say so.
 
     Returns:
         A SweepSummary. A Ctrl-C ends the sweep early with ``interrupted`` set (never a half-written record).
 
     Raises:
         SweepError: the directory holds another protocol, is busy, or has records and ``resume`` is false.
+        LockstepError: a bad ``lockstep``.
     """
+    from scenarios.runner.lockstep import check_lockstep  # no PyBullet: the runner's modules load lazily
+
+    lockstep = check_lockstep(lockstep)
     options = json_safe(dict(episode_options or {}))
     fn_name = episode_fn_name(episode_fn)
     resolve_episode_fn(episode_fn)  # fail here, not once per episode in the workers
@@ -363,7 +375,8 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
         manifest = store.check_compatible(scenario.to_dict(), fn_name, options, resume)
         _check_fingerprints(out_dir, manifest, arms)
         run_entry = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version(),
-                     "backend": backend, "address": address, "workers": workers, "argv": argv, "ran": 0,
+                     "backend": backend, "address": address, "workers": workers, "lockstep": lockstep, "argv": argv,
+                     "ran": 0,
                      "errors": 0, "interrupted": True, "finished": None}  # interrupted until it finishes: a kill
         manifest["runs"].append(run_entry)
         store.write_manifest(manifest)
@@ -374,7 +387,8 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
             store.write_manifest(manifest)
 
         summary = _run_jobs(store, jobs, {a.slug for a in arms}, episode_fn,
-                            dict(workers=workers, backend=backend, address=address), progress, on_record=count)
+                            dict(workers=workers, backend=backend, address=address, lockstep=lockstep), progress,
+                            on_record=count)
         summary.wall_s = time.perf_counter() - t0
         run_entry.update(ran=len(summary.ran), errors=len(summary.errors), interrupted=summary.interrupted,
                          finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"), wall_s=round(summary.wall_s, 3))
