@@ -29,6 +29,9 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
      most 1 cm/s above it), always the lower of the two there. A continuous bound rather than a switch: a
      position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
      (measured: 13–28 N) each time it let go.
+   * **Held force** (``held_force``; ``controllers.held_force``): from 6.5 N of |F| the entry slows to zero at
+     7 N, and above 7 N the probe backs off in proportion to the excess and its integral — a governor, not a stop,
+     for every policy: a cough on more than about 7.5 N held outruns the stop (``scripts/safety_cough_phases.py``).
    * **Contact slew** (``contact_slew``): in contact the commanded linear velocity changes by at most
      ``contact_accel_m_s2`` per second, the bounds above still met: a step makes the servo lurch off its path.
 4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
@@ -63,6 +66,7 @@ from controllers.base import (ControlStatus, JointCommand, Reference, all_finite
 from controllers.chunk_vetting import ChunkVetting
 from controllers.flange_watch import FlangeLimits, FlangeWatch
 from controllers.ft_monitor import FTMonitor
+from controllers.held_force import HeldForceGovernor, HeldForceLimits
 from controllers.tissue_bound import TissueBound
 from twin.kinematics import RobotKinematics
 from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
@@ -109,6 +113,7 @@ class SafetyLimits:
     # 123 mm/s into an obese flank, 27 N true
     contact_accel_m_s2: float = 2.0
     flange: FlangeLimits | None = FlangeLimits()  # the 500 Hz check on the flange F/T reading (None: off)
+    held: HeldForceLimits | None = HeldForceLimits()  # the held-force governor, 7 N (None: off)
 
     def __post_init__(self):
         check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)
@@ -159,6 +164,7 @@ class SafetySupervisor(ChunkVetting):
         self.stop_cause: str | None = None  # "force" or the F/T fault that stopped the arm
         self.ft_monitor = FTMonitor()
         self.flange_watch = FlangeWatch(self.limits.flange or FlangeLimits(), self.limits.tissue)
+        self.held = None if self.limits.held is None else HeldForceGovernor(self.limits.held, dt_s)
 
     @property
     def workspace(self) -> Workspace | None:
@@ -194,6 +200,9 @@ class SafetySupervisor(ChunkVetting):
         self._stoppable = (math.nan, 0.0)  # (|F|, its stoppable speed) of the last solve
         self._last_sample = None  # (tick, |F|, probe position, velocity) at the last F/T sample
         self._v_out: tuple | None = None  # the probe's linear velocity as last commanded [m/s]
+        self._held_bound = None  # the held-force governor's entry bound this tick [m/s], None: not acting
+        if self.held is not None:
+            self.held.reset()
         self.ft_monitor.reset()
         self.flange_watch.reset()
         self._hold_q = None
@@ -264,6 +273,7 @@ class SafetySupervisor(ChunkVetting):
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
         push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
+        self._held_bound = None if self.held is None else self.held.update(magnitude)
         if magnitude != self._stoppable[0]:  # the reading is held between 100 Hz samples: solve once per sample
             self._stoppable = (magnitude, lim.tissue.stoppable_speed_m_s(magnitude))
         self._entry_cap = min(self._stoppable[1], self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
@@ -276,15 +286,17 @@ class SafetySupervisor(ChunkVetting):
 
     def _entry_bound(self, force: float) -> tuple[float, str]:
         """(the fastest the probe may enter the tissue at |F| = ``force`` [m/s], the kind that sets it): the
-        stoppable speed (step 3, ``stoppable_speed``), or from half the soft limit on the barrier, always the lower
-        there (``soft_force``; a retreat of at most 1 cm/s above the limit)."""
+        stoppable speed (step 3, ``stoppable_speed``), from half the soft limit on the barrier (``soft_force``; a
+        retreat of at most 1 cm/s above the limit), and the held-force governor (``held_force``), the lowest."""
         lim = self.limits
-        allowed = self._entry_cap
+        allowed, kind = self._entry_cap, "stoppable_speed"
         if force >= 0.5 * lim.soft_force_n:
             barrier = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
             if barrier <= allowed:
-                return barrier, "soft_force"
-        return allowed, "stoppable_speed"
+                allowed, kind = barrier, "soft_force"
+        if self._held_bound is not None and self._held_bound < allowed:
+            allowed, kind = self._held_bound, "held_force"
+        return allowed, kind
 
     def _probe_motion(self, state, T: np.ndarray, J: np.ndarray, force: float) -> tuple:
         """The probe's position [m], linear velocity from the joint states [m/s] and the unit direction it presses

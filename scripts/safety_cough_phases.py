@@ -3,7 +3,8 @@
 The probe is held still on position control under the safety supervisor against each body type's bare tissue (no
 anatomy, no breathing), then the body rises as ``scenarios.runner.faults.COUGH`` (5 mm in 50 ms). For each held
 force and each of the five onset phases (2 ms apart) it prints the true force's peak and the stop's delay after
-the onset. docs/control.md quotes the table.
+the onset, with the held-force governor (``controllers.held_force``) off, since the table is what its 7.5 N limit
+is derived from. docs/control.md quotes the table.
 
 Usage: python scripts/safety_cough_phases.py [--forces 3,5,7] [--flange-noise-n 1.17] [--flange-lag-ticks 1]
 (the flange F/T model's noise and lag, twin/flange_ft.py; ``--no-flange`` runs the supervisor on the 100 Hz FT 300-S
@@ -32,7 +33,8 @@ def cough_peak(world, body_type: str, preload_n: float, onset_tick: int, ticks: 
     subject = bare_subject(body_type)
     world.reset(seed=0, subject=subject, breathing="none")
     world.place_probe(skin_pose(subject.shape, 0.0, 0.1), preload_n)
-    limits = SafetyLimits() if flange else SafetyLimits(flange=None)
+    # the held-force governor off: the table is the governor's derivation, a cough on the force as held
+    limits = SafetyLimits(held=None) if flange else SafetyLimits(flange=None, held=None)
     sup = SafetySupervisor(PositionController(world.kin), world.kin, limits)
     state = world.robot_state()
     sup.reset(state)

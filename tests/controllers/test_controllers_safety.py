@@ -8,6 +8,7 @@ import pytest
 from controllers_testlib import robot_state
 
 from controllers.base import OK, JointCommand, Reference, damped_joint_velocity
+from controllers.held_force import HeldForceLimits
 from controllers.position import PositionController
 from controllers.safety import SafetyLimits, SafetySupervisor, Workspace
 from controllers.tissue_bound import TissueBound
@@ -56,8 +57,8 @@ def _press(world, limits: SafetyLimits, speed_m_s: float, ticks: int):
 def test_protective_stop_within_one_tick_of_a_breach_and_retract(world):
     # soft limit at the hard limit and a stoppable speed far above 3 cm/s, so nothing but the hard limit intervenes
     # while the probe is pushed in; the FT 300-S's limit alone (the flange channel's stops up to a sample earlier)
-    sup, log = _press(world, SafetyLimits(soft_force_n=25.0, tissue=TissueBound(force_limit_n=300.0), flange=None),
-                      0.03, 1500)
+    sup, log = _press(world, SafetyLimits(soft_force_n=25.0, tissue=TissueBound(force_limit_n=300.0), flange=None,
+                                          held=None), 0.03, 1500)
     breach = next(e for e in log if e["reading"] >= 25.0)
     assert breach["stopped"] and not breach["was_stopped"]  # latched at the very tick the reading breaches
     assert all(not e["stopped"] for e in log[:breach["i"]])
@@ -73,7 +74,8 @@ def test_protective_stop_within_one_tick_of_a_breach_and_retract(world):
 
 
 def test_soft_limit_stops_pressing_further(world):
-    sup, log = _press(world, SafetyLimits(), 0.01, 1500)
+    # the held-force governor off: the soft barrier behind it (its own test: test_controllers_safety_held.py)
+    sup, log = _press(world, SafetyLimits(held=None), 0.01, 1500)
     peak = max(e["true"] for e in log)
     assert 14.0 < peak < 16.0  # the reference keeps pushing; the force stops at the soft limit
     assert not sup.stopped and sup.interventions.get("soft_force", 0) >= 1
@@ -164,7 +166,7 @@ def test_the_soft_barrier_bounds_the_speed_into_a_tilted_contact(kin):
     for _ in range(50):
         v = rng.normal(0.0, 0.03, 3) + 0.02 * push
         qd = np.linalg.solve(J, np.concatenate([v, rng.normal(0.0, 0.05, 3)]))
-        sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False))
+        sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False, held=None))
         sup.reset(state)
         cmd, _ = sup.compute(state, Reference(T, np.zeros(6), math.nan))
         out = J @ cmd.qd
@@ -218,7 +220,7 @@ def test_the_stoppable_speed_falls_at_once_and_recovers_slowly(kin):
     # a 14 N reading, then 7 N (the probe braked: the damping's share is gone from the reading, not the elastic
     # force): the entry speed allowed grows from the 14 N figure by entry_recovery_m_s2 per second (the command's
     # own slew limit set far above it, to see the recovery alone)
-    limits, bound = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6), TissueBound()
+    limits, bound = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6, held=None), TissueBound()
     J = kin.jacobian(HOME_Q)
     T = robot_state(kin, HOME_Q).T_base_probe
     sup = SafetySupervisor(_Stub(np.linalg.solve(J, np.r_[0.1 * T[:3, 2], 0.0, 0.0, 0.0])), kin, limits)
@@ -270,7 +272,7 @@ def test_a_barrier_correction_near_a_wrist_singularity_stays_small(kin):
     T, J = state.T_base_probe, kin.jacobian(q)
     qd = damped_joint_velocity(J, np.array([0.0, 0.0, 0.0, 0.05, 0.02, 0.0]), damping=1e-4)  # a controller's
     qd = qd + np.linalg.lstsq(J[:3], 0.012 * T[:3, 2], rcond=None)[0]  # and 12 mm/s into the tissue
-    sup = SafetySupervisor(_Stub(qd, servoj=True), kin, SafetyLimits(ft_monitor=False))
+    sup = SafetySupervisor(_Stub(qd, servoj=True), kin, SafetyLimits(ft_monitor=False, held=None))
     sup.reset(state)
     cmd, _ = sup.compute(state, Reference(T, np.zeros(6), math.nan))
     v = J[:3] @ cmd.qd
@@ -321,13 +323,14 @@ class _Fixed:
         return self.cmd, OK
 
 
-def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, monkeypatch):
+@pytest.mark.parametrize("held", [HeldForceLimits(), None], ids=["governor", "no-governor"])
+def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, monkeypatch, held):
     """The supervisor's float fast path must give the same commands, statuses and counts as the numpy filter
-    alone, on commands spread across every limit's boundary (soft force, workspace, reach, probe and joint speed,
-    joint position)."""
+    alone, on commands spread across every limit's boundary (held force, soft force, workspace, reach, probe and
+    joint speed, joint position)."""
     # the filter alone (these synthetic states are no live sensor); random commands jump every tick, so the
     # contact slew limit, checked on its own below, is set out of the way here
-    limits = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6)
+    limits = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6, held=held)
     box = Workspace(np.array([-0.5, -0.2, -0.3]), np.array([0.2, 0.6, 0.5]))
 
     def run(fast: bool):
@@ -351,13 +354,14 @@ def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, mon
         return out, dict(sup.interventions), dict(sup.intervention_ticks)
 
     fast, slow = run(True), run(False)
-    limits = SafetyLimits(ft_monitor=False)
+    limits = SafetyLimits(ft_monitor=False, held=held)
     slewed_fast, slewed_slow = run(True), run(False)
     assert slewed_fast == slewed_slow and "contact_slew" in slewed_fast[2]
-    limits = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6)
+    limits = SafetyLimits(ft_monitor=False, contact_accel_m_s2=1e6, held=held)
     assert fast == slow
     counted = fast[2]
-    assert {"soft_force", "workspace", "probe_speed", "joint_speed", "joint_limit"} <= set(counted)
+    force_kind = "soft_force" if held is None else "held_force"  # the governor's bound is the lower from 7.5 N
+    assert {force_kind, "workspace", "probe_speed", "joint_speed", "joint_limit"} <= set(counted)
     assert 100 < sum(1 for _, _, s in fast[0] if s.code == "ok") < 500  # both paths taken often
 
 

@@ -1,0 +1,81 @@
+"""The held-force governor: a cap on the contact force a policy may hold, whatever the policy (issue 35).
+
+A cough on a probe held still is met by a protective stop 10-12 ms after its onset (``controllers.flange_watch``);
+what the tissue presses by then grows with the force held before it. ``scripts/safety_cough_phases.py --forces
+3,5,7,8`` (bare tissue, the probe on position control, every onset phase against the 100 Hz clock) gives the
+worst true peak 23.3 N for 7 N held and 26.3 N for 8 N (docs/control.md, "Safety evaluation"): about 3 N of peak
+per newton held, 25 N crossed at about 7.6 N held. A scanner regulating its probe-axis force to 5 N on an oblique
+window holds 7.7-10.1 N of magnitude; a learned policy may ask for 15 N. The limit is 7 N, not 7.5: breathing
+lifts the wall into the probe at up to ~6 mm/s, which a proportional back-off of 8 mm/s/N follows ~0.75 N late.
+
+The governor is a bound on the probe's speed into the tissue (along its axis and along the direction it presses
+the tissue), the same half-spaces as the supervisor's stoppable speed and soft barrier, from what the arm senses:
+the FT 300-S's force magnitude (the supervisor's ``contact_force_magnitude``; never the twin's truth). With e the
+magnitude less the limit, once e > -``ramp_n``:
+
+    bound = -(g e + I),   g = approach_m_s_per_n below the limit, backoff_m_s_per_n above it,
+    I = integral of integral_m_s2_per_n · e dt, clamped to [0, max_backoff_m_s] (zero below the ramp),
+
+at most ``max_backoff_m_s`` of retreat. A command pressing on slows to a standstill near the limit; above it the
+supervisor removes the command's motion into the body and backs the probe off, in proportion to the excess and to
+how long it has lasted (the integral: breathing lifts the wall into the probe at a few mm/s, which a proportional
+back-off alone follows ~1 N late). It is no stop, and the episode goes on.
+
+Why these gains: the tissue's force changes at once by c F Δv with the probe's speed (Hunt–Crossley, c = 15-20
+s/m, twin/contact.py), so a back-off gain g closes a loop of gain c F g from one 100 Hz sample to the next: 20 s/m
+x 7 N x 3 mm/s/N = 0.42 above the limit, x 6 mm/s/N = 0.8 on the ramp below it (a gain over 1 rings). The ramp
+starts at 6.5 N, above what the scanners' 5 N set-point overshoots to on a square contact, so a nominal episode
+that stays under 6.5 N is the same bit for bit. (Taking the damping share off the reading instead, with the
+probe's speed from the joint states, let a fast brake read as a rising elastic force: the estimate ran to 8 N
+while the true force fell, and the hard brake loaded the flange sensor into a stop.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from controllers.base import check_gain
+
+
+@dataclass(frozen=True)
+class HeldForceLimits:
+    """The governor's limit [N] and gains [m/s per N, m/s² per N, m/s] (see the module docstring)."""
+
+    limit_n: float = 7.0
+    ramp_n: float = 0.5
+    approach_m_s_per_n: float = 0.006
+    backoff_m_s_per_n: float = 0.003
+    integral_m_s2_per_n: float = 0.02
+    max_backoff_m_s: float = 0.015
+
+    def __post_init__(self):
+        check_gain("limit_n", self.limit_n, 1.0, 25.0)
+        check_gain("ramp_n", self.ramp_n, 0.0, self.limit_n)
+        for name in ("approach_m_s_per_n", "backoff_m_s_per_n", "max_backoff_m_s"):
+            check_gain(name, getattr(self, name), 1e-6, 1.0)
+        check_gain("integral_m_s2_per_n", self.integral_m_s2_per_n, 0.0, 10.0)
+
+
+class HeldForceGovernor:
+    """The governor's state: one :meth:`update` per 500 Hz tick gives that tick's bound."""
+
+    def __init__(self, limits: HeldForceLimits, dt_s: float):
+        self.limits, self.dt = limits, float(dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integral."""
+        self.integral_m_s = 0.0
+
+    def update(self, force_n: float) -> float | None:
+        """The fastest the probe may enter the tissue this tick at the sensed contact-force magnitude ``force_n``
+        [N] (m/s; negative: it must back off at that speed), or None below the ramp (the governor does not act)."""
+        lim = self.limits
+        excess = force_n - lim.limit_n
+        if excess < -lim.ramp_n:
+            self.integral_m_s = 0.0
+            return None
+        self.integral_m_s = min(lim.max_backoff_m_s,
+                                max(0.0, self.integral_m_s + lim.integral_m_s2_per_n * excess * self.dt))
+        gain = lim.approach_m_s_per_n if excess <= 0.0 else lim.backoff_m_s_per_n
+        return max(-lim.max_backoff_m_s, -(gain * excess + self.integral_m_s))

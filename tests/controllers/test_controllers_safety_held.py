@@ -1,0 +1,174 @@
+"""The held-force governor (controllers.held_force, in the supervisor's step 3): a policy that keeps pressing is
+held under 7 N of sensed contact-force magnitude, the probe backed off in proportion to any excess; below the
+limit's ramp nothing changes; it reads the F/T reading, never the twin's truth."""
+
+import math
+
+import numpy as np
+import pytest
+from controllers_testlib import robot_state
+
+from controllers.base import OK, JointCommand, Reference
+from controllers.held_force import HeldForceGovernor, HeldForceLimits
+from controllers.hybrid import HybridForceController
+from controllers.position import PositionController
+from controllers.safety import SafetyLimits, SafetySupervisor
+from twin.body import skin_pose
+from twin.contact import bare_subject
+from twin.kinematics import HOME_Q
+from twin.spec import SIM_DT
+
+LIMIT_N = HeldForceLimits().limit_n
+
+
+@pytest.fixture(scope="module")
+def world():
+    from twin.world import ScannerWorld
+
+    w = ScannerWorld()
+    yield w
+    w.close()
+
+
+class _Stub:
+    """A controller returning a fixed joint velocity."""
+
+    name = "stub"
+
+    def __init__(self, qd):
+        self.qd = np.asarray(qd, float)
+
+    def reset(self, state):
+        pass
+
+    def compute(self, state, ref):
+        return JointCommand(None, self.qd.copy()), OK
+
+
+def test_the_bound_is_continuous_proportional_and_integrating():
+    held = HeldForceLimits()
+    gov = HeldForceGovernor(held, SIM_DT)
+    assert gov.update(LIMIT_N - held.ramp_n - 1e-9) is None  # below the ramp: no bound at all
+    assert gov.update(LIMIT_N - held.ramp_n) == pytest.approx(held.approach_m_s_per_n * held.ramp_n)
+    gov.reset()
+    assert gov.update(LIMIT_N) == 0.0
+    assert gov.update(LIMIT_N + 2.0) == pytest.approx(-2.0 * held.backoff_m_s_per_n - 2.0 * held.integral_m_s2_per_n
+                                                      * SIM_DT)  # proportional, and the integral's first tick
+    bounds = [gov.update(LIMIT_N + 2.0) for _ in range(500)]  # an excess that lasts: the back-off grows
+    assert all(b1 < b0 for b0, b1 in zip(bounds, bounds[1:]) if b0 > -held.max_backoff_m_s)
+    assert bounds[-1] == -held.max_backoff_m_s
+    assert gov.update(LIMIT_N - held.ramp_n - 0.1) is None and gov.integral_m_s == 0.0  # out of the ramp: reset
+    with pytest.raises(ValueError, match="limit_n"):
+        HeldForceLimits(limit_n=float("nan"))
+
+
+def test_over_the_limit_a_tilted_contact_is_backed_off_along_the_axis_and_the_push(kin):
+    # 7 N on the probe axis and 7 N across it: |F| = 9.9 N, over the limit though the axis reads inside the 3-8 N
+    # band; a command pressing in at 20 mm/s must leave, along both the axis and the direction it presses the tissue
+    state = robot_state(kin, HOME_Q, force_n=7.0, lateral_n=(7.0, 0.0))
+    T, J = state.T_base_probe, kin.jacobian(HOME_Q)
+    magnitude = float(np.linalg.norm(state.wrench[:3]))
+    push = -(T[:3, :3] @ state.wrench[:3]) / magnitude
+    qd = np.linalg.solve(J, np.r_[0.02 * T[:3, 2], 0.0, 0.0, 0.0])
+    sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False))
+    sup.reset(state)
+    cmd, status = sup.compute(state, Reference(T, np.zeros(6), math.nan))
+    v = J[:3] @ cmd.qd
+    expected = HeldForceGovernor(HeldForceLimits(), SIM_DT).update(magnitude)
+    assert expected < -0.005  # backing off at more than 5 mm/s
+    assert max(T[:3, 2] @ v, push @ v) == pytest.approx(expected, rel=1e-6)
+    assert T[:3, 2] @ v <= expected + 1e-9 and push @ v <= expected + 1e-9
+    assert sup.interventions == {"held_force": 1} and status.code == "safety_held_force"
+    assert not sup.stopped  # a governor, not a stop
+
+
+def test_below_the_ramp_the_command_is_untouched(kin):
+    # just under the ramp (5.4 N): a 30 mm/s entry (under the stoppable speed there) passes bit for bit
+    state = robot_state(kin, HOME_Q, force_n=LIMIT_N - HeldForceLimits().ramp_n - 0.1)
+    J = kin.jacobian(HOME_Q)
+    qd = np.linalg.solve(J, np.r_[0.03 * state.T_base_probe[:3, 2], 0.0, 0.0, 0.0])
+    sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False))
+    sup.reset(state)
+    cmd, _ = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
+    assert np.array_equal(cmd.qd, qd) and sup.interventions == {}
+
+
+class _Biased:
+    """The world's RobotState with ``bias_n`` added to the F/T's pressing force (the sensor reads high)."""
+
+    def __init__(self, state, bias_n: float):
+        self._state, self.wrench = state, state.wrench.copy()
+        self.wrench[2] -= bias_n
+
+    def __getattr__(self, name):
+        return getattr(self._state, name)
+
+    @property
+    def normal_force_n(self) -> float:
+        return float(-self.wrench[2])
+
+
+def _hold(world, controller, ref_force_n: float, push_m_s: float, ticks: int, limits: SafetyLimits,
+          tilt_rad: float = 0.0, bias_n: float = 0.0):
+    """A policy that keeps pressing: the reference advances along the probe axis at ``push_m_s`` (position
+    control) or asks ``ref_force_n`` (hybrid). Returns (supervisor, true forces, sensed magnitudes) per tick."""
+    subject = bare_subject("normal")
+    world.reset(seed=0, subject=subject, breathing="none")
+    world.place_probe(skin_pose(subject.shape, 0.0, 0.1, tilt_rad=tilt_rad), 3.0)
+    sup = SafetySupervisor(controller, world.kin, limits)
+    state = world.robot_state()
+    sup.reset(state)
+    T = state.T_base_probe.copy()
+    twist = np.r_[push_m_s * T[:3, 2], np.zeros(3)]
+    true, sensed = [], []
+    for i in range(ticks):
+        ref_T = T.copy()
+        ref_T[:3, 3] += twist[:3] * i * SIM_DT
+        state = world.robot_state()
+        if bias_n:
+            state = _Biased(state, bias_n)
+        cmd, _ = sup.compute(state, Reference(ref_T, twist, ref_force_n))
+        world.command(q=cmd.q, qd=cmd.qd)
+        world.step(1)
+        true.append(world.contact.normal_force_n)
+        sensed.append(float(np.linalg.norm(world.robot_state().wrench[:3])) + bias_n)
+    return sup, np.array(true), np.array(sensed)
+
+
+def test_a_reference_that_keeps_pressing_is_held_under_the_limit(world):
+    # position control, the reference 10 mm/s into the skin for 3 s (30 mm: 15 N and the soft barrier without it)
+    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, SafetyLimits())
+    assert not sup.stopped and sup.interventions.get("held_force", 0) >= 1
+    assert sensed.max() < LIMIT_N + 0.5 and true.max() < LIMIT_N + 0.5, (sensed.max(), true.max())
+    assert abs(sensed[-500:].mean() - LIMIT_N) < 0.3  # held at the limit, not stopped short of it
+    off, true_off, _ = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, SafetyLimits(held=None))
+    assert true_off.max() > 14.0  # without the governor the same press goes on to the soft barrier
+
+
+def test_a_force_target_over_the_limit_on_a_tilted_contact_is_capped(world):
+    # a hybrid controller asked for 12 N on the probe axis, the probe tilted 0.5 rad off the skin's normal: the
+    # magnitude would be larger still; the governor caps it
+    sup, true, sensed = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, SafetyLimits(),
+                              tilt_rad=0.5)
+    assert not sup.stopped and sup.interventions.get("held_force", 0) >= 1
+    assert sensed[-1000:].max() < LIMIT_N + 0.5 and true[-1000:].max() < LIMIT_N + 0.7, (sensed.max(), true.max())
+    _, true_off, _ = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, SafetyLimits(held=None),
+                           tilt_rad=0.5)
+    assert true_off[-500:].mean() > 11.0
+
+
+def test_it_acts_on_the_reading_not_the_truth(world):
+    # the F/T reads 2 N high: the governor holds the reading at the limit, so the true force settles 2 N lower —
+    # it cannot know the truth, and is not told it
+    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, SafetyLimits(), bias_n=2.0)
+    assert abs(sensed[-500:].mean() - LIMIT_N) < 0.3
+    assert abs(true[-500:].mean() - (LIMIT_N - 2.0)) < 0.5, true[-500:].mean()
+
+
+def test_below_the_limit_a_nominal_hold_is_bit_identical(world):
+    # the hybrid controller at the 5 N set-point on a square contact: the governor never acts, the episode is the
+    # same tick for tick as without it
+    on, true_on, _ = _hold(world, HybridForceController(world.kin), 5.0, 0.0, 800, SafetyLimits())
+    off, true_off, _ = _hold(world, HybridForceController(world.kin), 5.0, 0.0, 800, SafetyLimits(held=None))
+    assert "held_force" not in on.interventions
+    assert np.array_equal(true_on, true_off)
