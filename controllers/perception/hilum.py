@@ -98,3 +98,10 @@ class HilumEstimate:
         if self.n_points < MIN_POINTS:
             return None
         return np.median(np.concatenate(self._points), axis=0)
+
+
+def plane_distance(T_torso_probe: np.ndarray, point: np.ndarray) -> float:
+    """Distance [m] of a torso-frame point from the imaging plane of a probe at ``T_torso_probe`` (its normal is
+    the probe's y axis): the criterion's offset term, taken to the located hilum instead of the subject's own."""
+    T = np.asarray(T_torso_probe, float)
+    return abs(float(T[:3, 1] @ (np.asarray(point, float) - T[:3, 3])))

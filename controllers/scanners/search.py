@@ -43,7 +43,10 @@ INITIAL_STEP = np.array([0.003, np.radians(5.0), np.radians(6.0), 0.008, np.radi
 MIN_STEP = np.array([0.001, np.radians(1.25), np.radians(1.5), 0.002, np.radians(1.25)])
 MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radians(25.0)])
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
-HILUMS = ("atlas", "located")  # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps
+# learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
+# less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
+HILUMS = ("atlas", "located", "plane")
+PLANE_SCALE_M = 0.03  # the offset term's scale, as the task's dense view score's (twin.tasks.Task.view_score)
 REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error of controllers.perception.registration
 # what the learned-perception scanner reads: no label image, no true plane, no truth-derived quality
 # (T_BASE_TORSO only through the registration error model, SEED only to draw that error)
@@ -71,8 +74,9 @@ class PlaneSearchScanner(ScannerPhases):
             controllers.perception.registration); default ``exact`` for oracle, ``estimated`` for learned.
         segmentation: checkpoint folder of the segmentation (default: the shipped checkpoints/segmentation).
         hilum: learned perception, task 5: where the quality's ROI is centred, ``atlas`` (the atlas landmark; the
-            default) or ``located`` (the hilum located in the survey's frames, controllers.perception.hilum; an
-            experiment, docs/control.md "Realistic perception").
+            default), ``located`` (the hilum located in the survey's frames, controllers.perception.hilum) or
+            ``plane`` (located, the score less that hilum's distance from the imaging plane / ``PLANE_SCALE_M``);
+            experiments, docs/control.md "Realistic perception".
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -87,8 +91,8 @@ class PlaneSearchScanner(ScannerPhases):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         if hilum not in HILUMS or (hilum != "atlas" and perception != "learned"):
-            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located with perception=learned only), "
-                             f"got {hilum!r} with perception={perception!r}")
+            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located and plane with perception=learned "
+                             f"only), got {hilum!r} with perception={perception!r}")
         self.hilum_mode = hilum
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
@@ -142,7 +146,12 @@ class PlaneSearchScanner(ScannerPhases):
 
     def _learned_share(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> float:
         centre = self.hilum.point() if self.hilum is not None else None
-        return float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre))
+        share = float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre))
+        if centre is None or self.hilum_mode != "plane":
+            return share
+        from controllers.perception.hilum import plane_distance
+
+        return share - plane_distance(T_torso_probe, centre) / PLANE_SCALE_M
 
     def reset(self) -> None:
         """Start over: approach, then a fresh search."""
@@ -300,7 +309,7 @@ class PlaneSearchScanner(ScannerPhases):
             self.windows = survey_windows(int(obs[K.TASK_ID]), np.asarray(obs[K.ATLAS_PLANE], float)) \
                 if self.sweep_targets else []
             self.surveying = bool(self.windows)  # task 5: the atlas window's sweep is the survey's first
-            if self.surveying and self.hilum_mode == "located":  # the learned scanner locates the hilum
+            if self.surveying and self.hilum_mode != "atlas":  # the learned scanner locates the hilum
                 from controllers.perception.hilum import HilumEstimate
                 from controllers.perception.segmenter import atlas_for
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from controllers.perception import hilum as H
-from controllers.perception.hilum import HilumEstimate, hilum_pixels, pixel_points
+from controllers.perception.hilum import HilumEstimate, hilum_pixels, pixel_points, plane_distance
 from twin.probe import DEFAULT_PROBE
 from twin.ultrasound.geometry import ImageGeometry
 
@@ -48,11 +48,42 @@ def test_the_estimate_needs_enough_points_near_the_atlas_hilum():
     assert far.add(img, T) == 0 and far.n_points == 0  # nowhere near the atlas hilum: a false positive
 
 
+def test_plane_distance_is_along_the_imaging_planes_normal():
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]  # probe y (the plane's normal) along torso -x
+    T[:3, 3] = (0.1, 0.0, 0.0)
+    assert plane_distance(T, np.array([0.07, 0.5, -0.2])) == pytest.approx(0.03)  # 3 cm off, whatever in-plane
+    assert plane_distance(T, np.array([0.1, -0.4, 0.9])) == pytest.approx(0.0)
+
+
+def test_the_plane_score_is_the_share_less_the_located_hilums_distance():
+    """``hilum=plane``: round the located hilum, the share less its distance from the imaging plane / 3 cm; with
+    no hilum located yet, the share alone (as ``located``)."""
+    pytest.importorskip("torch")
+    from controllers.scanners import search as S
+
+    class Fixed:  # an ImageQuality whose share is 0.9 wherever the ROI is
+        def share(self, classes, task_id, T_atlas, T, centre=None):
+            return 0.9
+
+    scanner = S.PlaneSearchScanner(perception="learned", hilum="plane")
+    scanner._image_quality, scanner._task_atlas = Fixed(), (5, np.eye(4))
+    T = np.eye(4)  # imaging plane y = 0
+    assert scanner._learned_share(None, T) == pytest.approx(0.9)  # no estimate yet
+    scanner.hilum = HilumEstimate(np.zeros(3))
+    scanner.hilum._points, scanner.hilum.n_points = [np.tile([0.0, 0.006, 0.05], (H.MIN_POINTS, 1))], H.MIN_POINTS
+    assert scanner._learned_share(None, T) == pytest.approx(0.9 - 0.006 / S.PLANE_SCALE_M)
+    scanner.hilum_mode = "located"
+    assert scanner._learned_share(None, T) == pytest.approx(0.9)
+
+
 def test_the_hilum_option_applies_to_learned_perception_only():
     from controllers.scanners.search import PlaneSearchScanner
 
-    with pytest.raises(ValueError, match="hilum must be one of atlas, located"):
+    with pytest.raises(ValueError, match="hilum must be one of atlas, located, plane"):
         PlaneSearchScanner(hilum="located")
+    with pytest.raises(ValueError, match="hilum must be one of"):
+        PlaneSearchScanner(hilum="plane")
     with pytest.raises(ValueError, match="hilum must be one of"):
         PlaneSearchScanner(perception="learned", hilum="nearest")
 
