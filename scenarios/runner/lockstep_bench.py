@@ -1,13 +1,16 @@
 """``forceu bench --only lockstep``: N VLA episodes one at a time and N in lockstep (one forward for all N), side by
 side in one process, for N in ``SIZES``.
 
-Both runs play the same N held-out episodes (task 2, subjects 101-103 in turn, set-up included) with one policy
-built once, on worlds reused as a pool worker reuses its own (``scenarios.runner.lockstep.slot_worlds``). Reported
-per N: CPU time of this thread for each run, their ratio (the gain), the real-time factors, the CPU time inside the
-policy (``infer`` calls against ``infer_batch`` calls) and the rest (physics, control, rendering: the same work in
-both), whether the two runs' episodes agree (success, timesteps; the batched forward differs in the last bits, so
-mean forces agree to a tolerance, reported), and the one-off costs lockstep adds per worker: building the N - 1
-extra worlds and the batch-size traces (``VLAPolicy.warmup``), with the memory the worlds take.
+Both ways play the same N held-out episodes (task 2, subjects 101-103 in turn, set-up included) with one policy
+built once, on worlds reused as a pool worker reuses its own (``scenarios.runner.lockstep.slot_worlds``), in
+``ROUNDS`` rounds whose order alternates (single first, then lockstep first). Reported per N, summed over rounds:
+CPU time of this thread each way, their ratio (the gain), the real-time factors, the CPU time inside the policy
+(``infer`` calls against ``infer_batch`` calls) and the rest (physics, control, rendering: the same work both ways),
+whether the two ways' episodes agree (success, timesteps; the batched forward differs in the last bits, so mean
+forces agree to a tolerance, reported), and the one-off costs lockstep adds per worker: building the N - 1 extra
+worlds and the batch-size traces (``VLAPolicy.warmup``), with the memory the worlds take. Besides: the CPU time of
+building the policy (load, traces), which a one-at-a-time sweep pays for every episode (``run_twin_episode`` builds
+a fresh policy) and a lockstep unit once for its 2N episodes.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import time
 from typing import Any
 
 SIZES = (4, 8)
+ROUNDS = 2
 VLA_CHECKPOINT = "checkpoints/forceu-vla+pool-dagger"
 EPISODE = dict(task=2, seed=7, max_duration_s=8.0)
 SUBJECTS = (101, 102, 103)
@@ -76,7 +80,7 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _size(policy, controller: str, n: int) -> dict[str, Any]:
+def _size(policy, controller: str, n: int, rounds: int) -> dict[str, Any]:
     from scenarios.runner.lockstep import slot_worlds
 
     rss0, cpu0 = _rss_mb(), time.thread_time()
@@ -86,13 +90,19 @@ def _size(policy, controller: str, n: int) -> dict[str, Any]:
     policy.warmup(batch_size=n)
     warmup_ms = 1e3 * (time.thread_time() - cpu0)
     episodes = _episodes(n)
-    single, single_cpu, single_policy = _single(policy, episodes, controller, worlds[0])
-    batched, lock_cpu, lock_policy, batches = _lockstep(policy, episodes, controller, worlds)
-    sim_s = sum(r.metrics["duration_s"] for r in single)
-    sim_lock = sum(r.metrics["duration_s"] for r in batched)
+    single_cpu = single_policy = lock_cpu = lock_policy = 0.0
+    for round_ in range(rounds):  # the order alternates, so both see the machine's load alike
+        for mode in (("single", "lockstep") if round_ % 2 == 0 else ("lockstep", "single")):
+            if mode == "single":
+                single, cpu, policy_s = _single(policy, episodes, controller, worlds[0])
+                single_cpu, single_policy = single_cpu + cpu, single_policy + policy_s
+            else:
+                batched, cpu, policy_s, batches = _lockstep(policy, episodes, controller, worlds)
+                lock_cpu, lock_policy = lock_cpu + cpu, lock_policy + policy_s
+    sim_s, sim_lock = (rounds * sum(r.metrics["duration_s"] for r in rs) for rs in (single, batched))
     forces = [abs((a.metrics.get("force_mean_n") or 0.0) - (b.metrics.get("force_mean_n") or 0.0))
               for a, b in zip(single, batched)]
-    return {"episodes": n, "sim_s_single": round(sim_s, 2), "sim_s_lockstep": round(sim_lock, 2),
+    return {"episodes": n, "rounds": rounds, "sim_s_single": round(sim_s, 2), "sim_s_lockstep": round(sim_lock, 2),
             "cpu_s_single": round(single_cpu, 2), "cpu_s_lockstep": round(lock_cpu, 2),
             "lockstep_speedup": round(single_cpu / max(lock_cpu, 1e-9), 2),
             "real_time_factor_single": round(sim_s / single_cpu, 2),
@@ -110,8 +120,9 @@ def _size(policy, controller: str, n: int) -> dict[str, Any]:
             "batch_warmup_cpu_ms": round(warmup_ms, 1)}
 
 
-def bench_lockstep(vla: str = VLA_CHECKPOINT, sizes: tuple[int, ...] = SIZES) -> dict[str, Any]:
-    """The ``lockstep`` section: per N in ``sizes``, N episodes of a VLA checkpoint single and in lockstep."""
+def bench_lockstep(vla: str = VLA_CHECKPOINT, sizes: tuple[int, ...] = SIZES, rounds: int = ROUNDS) -> dict[str, Any]:
+    """The ``lockstep`` section: per N in ``sizes``, N episodes of a VLA checkpoint single and in lockstep, in
+    ``rounds`` rounds of alternating order (CPU times summed over the rounds)."""
     import importlib.util
     from pathlib import Path
 
@@ -121,13 +132,15 @@ def bench_lockstep(vla: str = VLA_CHECKPOINT, sizes: tuple[int, ...] = SIZES) ->
     from scenarios.runner.episode import EpisodeSpec, run_episode
     from twin.world import process_world
 
-    policy = make_policy(f"vla:{vla}")
+    cpu0 = time.thread_time()
+    policy = make_policy(f"vla:{vla}")  # what a one-at-a-time sweep pays per episode, a lockstep unit once
+    build_ms = 1e3 * (time.thread_time() - cpu0)
     controller = default_controller(policy)
     run_episode(policy, EpisodeSpec(task=2, subject=101, max_duration_s=0.2), controller=controller,
                 world=process_world())  # first-call costs out of the figures
-    out: dict[str, Any] = {"checkpoint": vla, "controller": controller}
+    out: dict[str, Any] = {"checkpoint": vla, "controller": controller, "policy_build_cpu_ms": round(build_ms, 1)}
     for n in sizes:
-        r = _size(policy, controller, n)
+        r = _size(policy, controller, n, rounds)
         out[f"n{n}_speedup"] = r["lockstep_speedup"]
         out[f"n{n}_policy_speedup"] = r["policy_speedup"]
         out[f"n{n}_detail"] = r

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from scenarios.report.equivalence import TOLERANCES, compare_sweeps, main, markdown
+from scenarios.report.equivalence import TOLERANCES, compare_sweeps, main, markdown, sign_test_p
 from twin.errors import ForceuError
 
 
@@ -34,6 +34,34 @@ def test_each_rule_can_fail(tmp_path, change):
     result = compare_sweeps(tmp_path / "a", tmp_path / "b")
     assert not result["holds"]
     assert main([str(tmp_path / "a"), str(tmp_path / "b")]) == 1
+
+
+def _arm(root, steps_a, steps_b):
+    for i, (x, y) in enumerate(zip(steps_a, steps_b)):
+        _write(root / "a", "hybrid", f"e{i}", True, 5.0, 0.2, x)
+        _write(root / "b", "hybrid", f"e{i}", True, 5.0, 0.2, y)
+    return compare_sweeps(root / "a", root / "b")["arms"]["hybrid"]
+
+
+def test_one_branch_flip_in_thirty_episodes_holds_though_it_moves_the_mean(tmp_path):
+    steps = [120 + i for i in range(30)]
+    row = _arm(tmp_path, steps, steps[:-1] + [steps[-1] + 160])  # the quick protocol's t5-normal-001 in kind
+    assert row["holds"] and abs(row["timesteps_rel_diff"]) > 0.02 and row["timesteps_agree_frac"] == 29 / 30
+
+
+def test_two_flips_in_thirty_or_a_shift_of_every_episode_fail(tmp_path):
+    steps = [120 + i for i in range(30)]
+    flips = _arm(tmp_path / "flips", steps, steps[:-2] + [s + 160 for s in steps[-2:]])
+    assert not flips["holds"] and flips["timesteps_agree_frac"] < TOLERANCES["timesteps_agree_frac"]
+    shift = _arm(tmp_path / "shift", steps, [s + 1 for s in steps])  # each within 2 %, all the same way
+    assert shift["timesteps_agree_frac"] == 1.0 and shift["timesteps_shift_p"] < 1e-8 and not shift["holds"]
+
+
+def test_the_sign_test():
+    assert sign_test_p([]) == sign_test_p([0, 0]) == 1.0
+    assert sign_test_p([1, -1]) == 1.0 and sign_test_p([3]) == 1.0
+    assert sign_test_p([1] * 5) == pytest.approx(2 / 32)
+    assert sign_test_p([1, 1, 1, 1, 1, -2]) == pytest.approx(2 * 7 / 64)
 
 
 def test_different_episodes_and_empty_dirs_are_refused(tmp_path, capsys):

@@ -49,7 +49,7 @@ def test_vla_lockstep_episodes_match_separate_runs_and_do_not_depend_on_their_ne
 
 def test_the_bench_section_runs_both_ways_and_reports_the_gain(checkpoint, monkeypatch):
     monkeypatch.setattr(lockstep_bench, "EPISODE", dict(task=2, seed=7, max_duration_s=0.5))
-    out = lockstep_bench.bench_lockstep(vla=str(checkpoint), sizes=(2,))
+    out = lockstep_bench.bench_lockstep(vla=str(checkpoint), sizes=(2,), rounds=2)
     detail = out["n2_detail"]
     assert detail["episodes"] == 2 and detail["same_success"] and detail["sim_s_single"] > 0
     assert detail["batched_calls"] < detail["policy_calls_single"]
