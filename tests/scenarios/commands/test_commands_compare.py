@@ -58,6 +58,9 @@ def test_arm_labels_keep_the_short_label_when_it_is_unique():
     (["--policies", "ws://host:notaport"], "the port must be a number in 1-65535"),
     (["--checkpoints", "no-such-folder"], "--checkpoints 'no-such-folder' is not a folder"),
     (["--backend", "ray", "--address", "nonsense"], "--address 'nonsense' must read auto, HOST:PORT"),
+    (["--lockstep", "0"], "lockstep 0: give a whole number of episodes run together, 1..64"),
+    (["--lockstep=-1"], "lockstep -1: give a whole number"),
+    (["--lockstep", "2.5"], "lockstep '2.5': give a whole number"),
 ])
 def test_bad_input_is_refused_before_any_episode(argv, message, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
