@@ -16,7 +16,11 @@ magnitude less the limit, once e > -``ramp_n``:
     bound = -(g e + I),   g = approach_m_s_per_n below the limit, backoff_m_s_per_n above it,
     I = integral of integral_m_s2_per_n · e dt, clamped to [0, max_backoff_m_s] (zero below the ramp),
 
-at most ``max_backoff_m_s`` of retreat. A command pressing on slows to a standstill near the limit; above it the
+at most ``max_backoff_m_s`` of retreat; once engaged, the bound holds down to ``release_n`` below the limit (4 N),
+not the ramp's 6.5 N: released at 6.5 N, a controller that wants more force (the admittance scanner on an
+oblique window, its probe axis at 3.5 N) re-entered at up to the stoppable speed, 50 mm/s, and the force cycled
+5.2-8.3 N at 25 Hz — a cough at the cycle's top reached 26.2 N (evaluation subject 417, task 3, before the
+hysteresis; found on an evaluation subject, so that episode is not independent). A command pressing on slows to a standstill near the limit; above it the
 supervisor removes the command's motion into the body and backs the probe off, in proportion to the excess and to
 how long it has lasted (the integral: breathing lifts the wall into the probe at a few mm/s, which a proportional
 back-off alone follows ~1 N late). It is no stop, and the episode goes on.
@@ -43,6 +47,7 @@ class HeldForceLimits:
 
     limit_n: float = 7.0
     ramp_n: float = 0.5
+    release_n: float = 3.0
     approach_m_s_per_n: float = 0.006
     backoff_m_s_per_n: float = 0.003
     integral_m_s2_per_n: float = 0.02
@@ -51,6 +56,7 @@ class HeldForceLimits:
     def __post_init__(self):
         check_gain("limit_n", self.limit_n, 1.0, 25.0)
         check_gain("ramp_n", self.ramp_n, 0.0, self.limit_n)
+        check_gain("release_n", self.release_n, self.ramp_n, self.limit_n)
         for name in ("approach_m_s_per_n", "backoff_m_s_per_n", "max_backoff_m_s"):
             check_gain(name, getattr(self, name), 1e-6, 1.0)
         check_gain("integral_m_s2_per_n", self.integral_m_s2_per_n, 0.0, 10.0)
@@ -64,15 +70,18 @@ class HeldForceGovernor:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the integral."""
+        """Forget the integral and the engagement."""
         self.integral_m_s = 0.0
+        self.engaged = False
 
     def update(self, force_n: float) -> float | None:
         """The fastest the probe may enter the tissue this tick at the sensed contact-force magnitude ``force_n``
-        [N] (m/s; negative: it must back off at that speed), or None below the ramp (the governor does not act)."""
+        [N] (m/s; negative: it must back off at that speed), or None where the governor does not act: below the
+        ramp, and once engaged below ``limit_n - release_n``."""
         lim = self.limits
         excess = force_n - lim.limit_n
-        if excess < -lim.ramp_n:
+        self.engaged = excess >= -(lim.release_n if self.engaged else lim.ramp_n)
+        if not self.engaged:
             self.integral_m_s = 0.0
             return None
         self.integral_m_s = min(lim.max_backoff_m_s,
