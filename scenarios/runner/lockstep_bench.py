@@ -132,6 +132,7 @@ def bench_lockstep(vla: str = VLA_CHECKPOINT, sizes: tuple[int, ...] = SIZES, ro
     from scenarios.runner.episode import EpisodeSpec, run_episode
     from twin.world import process_world
 
+    make_policy(f"vla:{vla}")  # the first build imports torch and the model code: once per worker
     cpu0 = time.thread_time()
     policy = make_policy(f"vla:{vla}")  # what a one-at-a-time sweep pays per episode, a lockstep unit once
     build_ms = 1e3 * (time.thread_time() - cpu0)
