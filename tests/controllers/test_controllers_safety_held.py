@@ -57,7 +57,10 @@ def test_the_bound_is_continuous_proportional_and_integrating():
     bounds = [gov.update(LIMIT_N + 2.0) for _ in range(500)]  # an excess that lasts: the back-off grows
     assert all(b1 < b0 for b0, b1 in zip(bounds, bounds[1:]) if b0 > -held.max_backoff_m_s)
     assert bounds[-1] == -held.max_backoff_m_s
-    assert gov.update(LIMIT_N - held.ramp_n - 0.1) is None and gov.integral_m_s == 0.0  # out of the ramp: reset
+    # engaged, it holds on below the ramp (the integral unwinding, still a retreat) and lets go under the release
+    assert gov.update(LIMIT_N - held.ramp_n - 0.1) < 0.0
+    assert gov.update(LIMIT_N - held.release_n - 0.01) is None and gov.integral_m_s == 0.0
+    assert gov.update(LIMIT_N - held.ramp_n - 0.1) is None  # not engaged again until the ramp
     with pytest.raises(ValueError, match="limit_n"):
         HeldForceLimits(limit_n=float("nan"))
 
