@@ -153,7 +153,8 @@ def test_a_protective_stop_ends_the_episode_after_the_retract():
     pusher.infer = lambda obs: {"actions": np.tile([0, 0, 0.01, 0, 0, 0], (5, 1))}  # ignores the force
     r = run_episode(pusher, EpisodeSpec(**{**SHORT, "max_duration_s": 8.0}), controller="position",
                     safety=SafetyLimits(soft_force_n=25.0, tissue=TissueBound(force_limit_n=300.0),
-                                        flange=None))  # the FT 300-S's 25 N stop (the flange check stops sooner)
+                                        flange=None, held=None))  # the FT 300-S's 25 N stop (the flange check
+    # stops sooner, and the held-force governor would hold the press at 7 N)
     m = r.metrics
     assert m["stop_reason"] == "protective_stop" and m["protective_stops"] == 1 and not r.success
     assert 25.0 <= m["force_peak_n"] < 32.0
