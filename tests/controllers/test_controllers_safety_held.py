@@ -18,6 +18,8 @@ from twin.contact import bare_subject
 from twin.kinematics import HOME_Q
 from twin.spec import SIM_DT
 
+ON = SafetyLimits(held=HeldForceLimits())  # the governor is opt-in: these tests switch it on
+
 LIMIT_N = HeldForceLimits().limit_n
 
 
@@ -73,7 +75,7 @@ def test_over_the_limit_a_tilted_contact_is_backed_off_along_the_axis_and_the_pu
     magnitude = float(np.linalg.norm(state.wrench[:3]))
     push = -(T[:3, :3] @ state.wrench[:3]) / magnitude
     qd = np.linalg.solve(J, np.r_[0.02 * T[:3, 2], 0.0, 0.0, 0.0])
-    sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False))
+    sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False, held=HeldForceLimits()))
     sup.reset(state)
     cmd, status = sup.compute(state, Reference(T, np.zeros(6), math.nan))
     v = J[:3] @ cmd.qd
@@ -90,7 +92,7 @@ def test_below_the_ramp_the_command_is_untouched(kin):
     state = robot_state(kin, HOME_Q, force_n=LIMIT_N - HeldForceLimits().ramp_n - 0.1)
     J = kin.jacobian(HOME_Q)
     qd = np.linalg.solve(J, np.r_[0.03 * state.T_base_probe[:3, 2], 0.0, 0.0, 0.0])
-    sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False))
+    sup = SafetySupervisor(_Stub(qd), kin, SafetyLimits(ft_monitor=False, held=HeldForceLimits()))
     sup.reset(state)
     cmd, _ = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
     assert np.array_equal(cmd.qd, qd) and sup.interventions == {}
@@ -140,7 +142,7 @@ def _hold(world, controller, ref_force_n: float, push_m_s: float, ticks: int, li
 
 def test_a_reference_that_keeps_pressing_is_held_under_the_limit(world):
     # position control, the reference 10 mm/s into the skin for 3 s (30 mm: 15 N and the soft barrier without it)
-    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, SafetyLimits())
+    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, ON)
     assert not sup.stopped and sup.interventions.get("held_force", 0) >= 1
     assert sensed.max() < LIMIT_N + 0.5 and true.max() < LIMIT_N + 0.5, (sensed.max(), true.max())
     assert abs(sensed[-500:].mean() - LIMIT_N) < 0.3  # held at the limit, not stopped short of it
@@ -151,7 +153,7 @@ def test_a_reference_that_keeps_pressing_is_held_under_the_limit(world):
 def test_a_force_target_over_the_limit_on_a_tilted_contact_is_capped(world):
     # a hybrid controller asked for 12 N on the probe axis, the probe tilted 0.5 rad off the skin's normal: the
     # magnitude would be larger still; the governor caps it
-    sup, true, sensed = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, SafetyLimits(),
+    sup, true, sensed = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, ON,
                               tilt_rad=0.5)
     assert not sup.stopped and sup.interventions.get("held_force", 0) >= 1
     assert sensed[-1000:].max() < LIMIT_N + 0.5 and true[-1000:].max() < LIMIT_N + 0.7, (sensed.max(), true.max())
@@ -163,7 +165,7 @@ def test_a_force_target_over_the_limit_on_a_tilted_contact_is_capped(world):
 def test_it_acts_on_the_reading_not_the_truth(world):
     # the F/T reads 2 N high: the governor holds the reading at the limit, so the true force settles 2 N lower —
     # it cannot know the truth, and is not told it
-    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, SafetyLimits(), bias_n=2.0)
+    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.01, 1500, ON, bias_n=2.0)
     assert abs(sensed[-500:].mean() - LIMIT_N) < 0.3
     assert abs(true[-500:].mean() - (LIMIT_N - 2.0)) < 0.5, true[-500:].mean()
 
@@ -171,7 +173,7 @@ def test_it_acts_on_the_reading_not_the_truth(world):
 def test_below_the_limit_a_nominal_hold_is_bit_identical(world):
     # the hybrid controller at the 5 N set-point on a square contact: the governor never acts, the episode is the
     # same tick for tick as without it
-    on, true_on, _ = _hold(world, HybridForceController(world.kin), 5.0, 0.0, 800, SafetyLimits())
+    on, true_on, _ = _hold(world, HybridForceController(world.kin), 5.0, 0.0, 800, ON)
     off, true_off, _ = _hold(world, HybridForceController(world.kin), 5.0, 0.0, 800, SafetyLimits(held=None))
     assert "held_force" not in on.interventions
     assert np.array_equal(true_on, true_off)
