@@ -333,6 +333,12 @@ def _check_fingerprints(root, manifest: dict, arms: list[Arm]) -> None:
                          for a in arms if a.slug not in known]
 
 
+def _run_entry(**settings) -> dict[str, Any]:
+    """A run's manifest entry as it starts: interrupted until it finishes, so a kill leaves it saying so."""
+    return {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version(), **settings,
+            "ran": 0, "errors": 0, "interrupted": True, "finished": None}
+
+
 def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str | EpisodeFn = DEFAULT_EPISODE_FN,
               episode_options: dict[str, Any] | None = None, workers: int = 1, backend: str = "local",
               address: str | None = None, resume: bool = False, progress: bool = True,
@@ -374,10 +380,7 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
         store.remove_stale_temp_files()
         manifest = store.check_compatible(scenario.to_dict(), fn_name, options, resume)
         _check_fingerprints(out_dir, manifest, arms)
-        run_entry = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version(),
-                     "backend": backend, "address": address, "workers": workers, "lockstep": lockstep, "argv": argv,
-                     "ran": 0,
-                     "errors": 0, "interrupted": True, "finished": None}  # interrupted until it finishes: a kill
+        run_entry = _run_entry(backend=backend, address=address, workers=workers, lockstep=lockstep, argv=argv)
         manifest["runs"].append(run_entry)
         store.write_manifest(manifest)
         jobs = make_jobs(scenario, arms, options)
