@@ -22,7 +22,7 @@ def test_equal_within_tolerances_holds(tmp_path):
         _write(tmp_path / side, "hybrid", "e2", False, 4.0 - df, None, None if side == "a" else None)
     result = compare_sweeps(tmp_path / "a", tmp_path / "b")
     assert result["holds"], result
-    assert "| hybrid | 2 | 1 / 1 | 0 |" in markdown(result)
+    assert "| hybrid | 2 | 1 / 1 | 0 (0, 0) | 100.0 % |" in markdown(result)
 
 
 @pytest.mark.parametrize("change", ["success", "force", "steps"])
@@ -87,3 +87,46 @@ def test_the_two_stacks_are_equivalent_on_a_small_protocol(tmp_path, monkeypatch
     result = compare_sweeps(tmp_path / "python", tmp_path / "compiled")
     assert result["holds"], markdown(result)
     assert sum(r["success_a"] for r in result["arms"].values()) >= 3  # the episodes mostly succeed
+
+
+def _successes(root, side, arm, flags):
+    for i, ok in enumerate(flags):
+        _write(root / side, arm, f"e{i:03d}", ok, 5.0, 0.2, 100 if ok else None)
+
+
+@pytest.mark.parametrize("differs, holds", [(3, True), (4, False)])
+def test_a_classical_arm_may_differ_in_three_percent_of_its_episodes_when_asked(tmp_path, differs, holds):
+    flags = [True] * 100
+    _successes(tmp_path, "a", "hybrid", flags)
+    _successes(tmp_path, "b", "hybrid", [not f if i < differs else f for i, f in enumerate(flags)])
+    assert not compare_sweeps(tmp_path / "a", tmp_path / "b")["holds"]  # identical by default
+    row = compare_sweeps(tmp_path / "a", tmp_path / "b", {"success_agree_frac": 0.97})["arms"]["hybrid"]
+    assert row["success_agree_frac"] == pytest.approx(1 - differs / 100) and row["holds"] is holds
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), "--success-agree", "0.97"]) == (0 if holds else 1)
+
+
+def test_a_learned_arm_is_judged_by_mcnemar_and_three_points(tmp_path):
+    base = [i % 3 != 0 for i in range(100)]  # 66 successes
+    _successes(tmp_path, "a", "vla:m", base)
+    swapped = list(base)
+    swapped[0], swapped[1] = True, False  # one gained, one lost: the same rate, p = 1
+    _successes(tmp_path, "b", "vla:m", swapped)
+    row = compare_sweeps(tmp_path / "a", tmp_path / "b")["arms"]["vla:m"]
+    assert row["judged_as"] == "learned" and row["success_mcnemar_p"] == 1.0 and row["holds"]
+    gained = [True if i % 3 == 0 and i < 30 else f for i, f in enumerate(base)]  # 10 gained, none lost
+    _successes(tmp_path, "c", "vla:m", gained)
+    row = compare_sweeps(tmp_path / "a", tmp_path / "c")["arms"]["vla:m"]
+    assert row["success_b_only"] == 10 and row["success_mcnemar_p"] < 0.01 and not row["holds"]
+
+
+def test_common_compares_a_subset_against_a_whole_sweep(tmp_path, capsys):
+    _successes(tmp_path, "a", "hybrid", [True] * 6)
+    for i in (0, 3):
+        _write(tmp_path / "b", "hybrid", f"e{i:03d}", True, 5.0, 0.2, 100)
+    with pytest.raises(ForceuError, match="--common"):
+        compare_sweeps(tmp_path / "a", tmp_path / "b")
+    result = compare_sweeps(tmp_path / "a", tmp_path / "b", common=True)
+    assert result["holds"] and result["arms"]["hybrid"]["episodes"] == 2 and result["episodes_only_a"] == 4
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), "--common"]) == 0
+    assert "A alone holds 4" in capsys.readouterr().out
+    assert main([str(tmp_path / "a"), str(tmp_path / "b"), "--success-agree", "1.5"]) == 2

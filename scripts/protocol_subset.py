@@ -1,0 +1,82 @@
+"""A stated, stratified subset of a protocol's episodes for some arms, run one by one into a sweep folder (resumable).
+
+Issue 33's equivalence evidence on the paper protocol when not all of its episodes fit the CPU budget: the same
+episode plans as ``forceu compare --protocol paper`` (ids, seeds, start directions, lying positions), of which the
+trials ``i`` with ``i % every == offset`` in every (task, BMI class) stratum, so every task, class, start and
+lying position keeps its share. Records are the sweep's own (``scenarios.sweep.engine.execute``), written where
+``forceu compare --out DIR`` writes them, so ``python -m scenarios.report.equivalence --common`` pairs them with a
+recorded whole sweep:
+
+    FORCEU_TICK=compiled python scripts/protocol_subset.py --protocol paper --policies hybrid admittance \\
+        --every 3 --out logs/eq33/paper-compiled
+    python -m scenarios.report.equivalence docs/results/paper logs/eq33/paper-compiled --common --success-agree 0.97
+
+A re-run skips the episodes already recorded; ``--dry-run`` lists the episodes and stops; ``--ids`` runs named
+episode ids only (comma-separated, e.g. to re-run a few recorded ones bit for bit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from scenarios.protocol import get_scenario
+from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, execute, natural_controller
+from scenarios.sweep.store import SweepStore
+from twin.errors import ForceuError
+
+
+def select_plans(plans: list, every: int, offset: int, ids: set[str] | None) -> list:
+    """The plans of trial ``i % every == offset`` in each (task, class) stratum, or the named ``ids``."""
+    if ids is not None:
+        unknown = sorted(ids - {p.episode_id for p in plans})
+        if unknown:
+            raise ForceuError(f"--ids: {unknown[0]} is not an episode of the protocol (e.g. {plans[0].episode_id})")
+        return [p for p in plans if p.episode_id in ids]
+    return [p for p in plans if p.trial % every == offset]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the subset's episodes not yet recorded in ``--out``; print one line per episode and a summary."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--protocol", default="paper")
+    parser.add_argument("--policies", nargs="+", required=True)
+    parser.add_argument("--every", type=int, default=1, help="keep every k-th trial of each stratum (default 1)")
+    parser.add_argument("--offset", type=int, default=0, help="which trial of each k (0 .. every-1)")
+    parser.add_argument("--ids", help="comma-separated episode ids (instead of --every)")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--dry-run", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        if args.every < 1 or not 0 <= args.offset < args.every:
+            raise ForceuError(f"--every {args.every} --offset {args.offset}: valid: every >= 1, 0 <= offset < every")
+        plans = select_plans(get_scenario(args.protocol).expand(), args.every, args.offset,
+                             None if args.ids is None else {s.strip() for s in args.ids.split(",") if s.strip()})
+        arms = [Arm(p, natural_controller(p)) for p in args.policies]
+    except ForceuError as exc:
+        print(f"protocol_subset: error: {exc}", file=sys.stderr)
+        return 2
+    store = SweepStore(args.out)
+    store.lock()  # one run per folder
+    try:
+        done = store.done_keys()
+        jobs = [EpisodeJob(arm, plan) for plan in plans for arm in arms]
+        todo = [j for j in jobs if j.key not in done]
+        print(f"{len(jobs)} episodes in the subset, {len(jobs) - len(todo)} already recorded", flush=True)
+        if args.dry_run:
+            print("\n".join(j.key for j in todo))
+            return 0
+        t0 = time.process_time()
+        for job in todo:
+            record = execute(job, DEFAULT_EPISODE_FN)
+            (store.write_error if "error" in record else store.write_record)(record)
+            print(f"{job.key} success={record.get('success')} steps={record.get('metrics', {}).get('timesteps')} "
+                  f"wall={record['wall_s']:.1f}s cpu_total={time.process_time() - t0:.0f}s", flush=True)
+    finally:
+        store.unlock()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
