@@ -71,6 +71,25 @@ def test_contact_time_adds_up_across_touches_and_free_space_never_counts():
     assert fresh.retries == 0
 
 
+class Varied(Stuck):
+    """A scripted learner whose every chunk differs (so a changed or re-made reply would show)."""
+
+    def infer(self, obs):
+        self.calls += 1
+        return {"actions": np.full((10, ACTION_DIM), 1e-4 * self.calls, np.float32)}
+
+
+def test_before_the_stall_time_every_reply_is_the_policy_s_own_and_the_seed_its_own():
+    # what scenarios.dataset.retry_pairing relies on: an episode shorter than the stall time is the plain one
+    inner, twin = Varied(seed=11), Varied(seed=11)
+    policy = RetryOnStall(inner, stall_s=2.0)
+    for k in range(15):  # 15 calls x 2 steps / 15 Hz = 2 s in contact: the stall time is reached, not passed
+        obs = _obs(0.10, 5.0 if k % 3 else 0.0)
+        reply, plain = policy.infer(obs), twin.infer(obs)
+        assert np.array_equal(reply["actions"], plain["actions"]) and set(reply) == set(plain)
+    assert policy.retries == 0 and inner.resets == [11] and inner.seed == twin.seed
+
+
 @pytest.mark.parametrize("kwargs", [{"stall_s": 0}, {"stall_s": -1}, {"lift_m": float("nan")},
                                     {"max_retries": -1}])
 def test_bad_retry_settings_are_refused(kwargs):
