@@ -6,7 +6,9 @@ The before/after figures of the classical scanners' task-5 window survey (docs/c
 
 Each spec is ``[subject, start direction 0-7, lying 0-2 (nominal, higher, lower), body 0-2 (slim, normal, obese)
 or -1 (the subject's own)]``; the seed is ``1000 + 10 * subject + direction``. A line gives the success, the step
-of success, the last frame's visible share, angle [deg] and offset [mm], and the scanner's phases.
+of success, the last frame's visible share, angle [deg] and offset [mm], the scanner's phases and, for the learned
+task-5 scanner, the windows its survey swept and the hilum points its sweeps counted (``hilum_points``; null
+without a hilum estimate, ``hilum=atlas``).
 """
 
 from __future__ import annotations
@@ -42,7 +44,8 @@ def main(argv: list[str]) -> None:
             "vis_end": round(float(series["visible_frac"][-1]), 2),
             "ang_end": round(float(np.degrees(series["angle_err_rad"][-1])), 1),
             "off_end": round(float(1e3 * series["offset_err_m"][-1]), 1),
-            "hist": getattr(policy, "history", None)}), flush=True)
+            "hist": getattr(policy, "history", None), "windows_swept": len(getattr(policy, "swept", ())),
+            "hilum_points": getattr(getattr(policy, "hilum", None), "n_points", None)}), flush=True)
 
 
 if __name__ == "__main__":

@@ -33,8 +33,8 @@ import numpy as np
 
 from controllers.scanners import keys as K
 from controllers.scanners.base import ScannerPhases, increments_towards, local_pose, normal_force, probe_pose
-from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, better_window,
-                                         survey_windows)
+from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
+                                         better_window, survey_windows)
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
@@ -76,6 +76,8 @@ class PlaneSearchScanner(ScannerPhases):
         hilum: learned perception, task 5: where the quality's ROI is centred, ``atlas`` (the atlas landmark; the
             default), ``located`` (the hilum located in the survey's frames, controllers.perception.hilum) or
             ``plane`` (located, the score less that hilum's distance from the imaging plane / ``PLANE_SCALE_M``);
+            with either, the survey goes on past a window that looks good while no hilum is located
+            (``_survey_ends``) and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``;
             experiments, docs/control.md "Realistic perception".
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
@@ -145,6 +147,8 @@ class PlaneSearchScanner(ScannerPhases):
         return self._learned_share(classes, T_torso_probe)
 
     def _learned_share(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> float:
+        """The learned share of a segmented frame: round the located hilum (``plane``: less its distance from the
+        imaging plane / ``PLANE_SCALE_M``) once the sweeps have located one, else round the atlas hilum."""
         centre = self.hilum.point() if self.hilum is not None else None
         share = float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre))
         if centre is None or self.hilum_mode != "plane":
@@ -166,6 +170,7 @@ class PlaneSearchScanner(ScannerPhases):
         self.limits = MAX_OFFSET  # the search's bounds (task 5: survey.SURVEY_LIMITS)
         self.surveyed: tuple[float, float, np.ndarray | None] = (-1.0, 0.0, None)  # best (quality, offset, window)
         self.transit = False  # moving to the next window: its sweep records nothing yet
+        self.widening = False  # sweeping the chosen window over ±WIDE_SWEEP_M: the survey saw no hilum
         self.target_steps = 0  # steps spent on the survey's current move
         self._restart_search()
         self.evaluations = 0
@@ -250,7 +255,8 @@ class PlaneSearchScanner(ScannerPhases):
         actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
                                                lateral=True)
         self.target_steps += 1
-        if (lin < 0.0015 and ang < 0.02) or (self.base is not None and self.target_steps > TARGET_STEPS):
+        gives_up = self.target_steps > TARGET_STEPS and (self.base is not None or self.widening)
+        if (lin < 0.0015 and ang < 0.02) or gives_up:
             self.target_steps = 0
             if self.transit:
                 self.transit = False
@@ -267,17 +273,35 @@ class PlaneSearchScanner(ScannerPhases):
         if self.surveying:  # task 5: keep the best window so far, then sweep the next or go on from the best
             self.swept.append((self.base, self.sweep_samples, self.sweep_frames))
             self.surveyed = self._best_window()
-            if self.windows and self.surveyed[0] < GOOD_WINDOW:
+            if self.windows and not self._survey_ends():
                 self.base, self.transit = self.windows.pop(0), True
                 self.sweep_targets, self.sweep_samples = [-SURVEY_SWEEP_M, SURVEY_SWEEP_M], []
                 self.sweep_frames = []
                 return
             _, offset, self.base = self.surveyed
             self.surveying = False
+            if self.hilum is not None and self.hilum.point() is None:  # no sweep showed the hilum: sweep wider
+                self.widening, self.transit = True, True
+                self.sweep_targets, self.sweep_samples, self.sweep_frames = [-WIDE_SWEEP_M, WIDE_SWEEP_M], [], []
+                return
+        self.widening = False
         self.p = np.zeros(5)
         self.p[0] = offset
         self.candidate = self.p.copy()
         self.goto("search")
+
+    def _survey_ends(self) -> bool:
+        """Whether the survey stops at the windows swept so far: the best shows ``GOOD_WINDOW`` of the section and,
+        where the learned scanner locates the hilum, the sweeps have located it. A thin estimate (under
+        ``hilum.MIN_POINTS`` hilum pixels: no frame showed the vessels leaving the kidney, a rib shadowed the hilum
+        or it lay beyond the sweep) leaves only the share round the atlas hilum, capped at 1 where the oracle saw a
+        third of the section (validation subjects 11 and 15), so the next window is swept too. With every window
+        swept and the estimate still thin, the chosen window is swept once more over ±``WIDE_SWEEP_M``
+        (``_sweep_done``); where that shows no hilum either, the score stays the share round the atlas hilum
+        (``_learned_share``: the shipped learned score)."""
+        if self.surveyed[0] < GOOD_WINDOW:
+            return False
+        return self.hilum is None or self.hilum.point() is not None
 
     def _best_window(self) -> tuple[float, float, np.ndarray | None]:
         """(best-bin quality, its offset, base) of the best window swept, in the order swept (``better_window``);

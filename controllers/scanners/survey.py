@@ -30,6 +30,11 @@ GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the sect
 # breath) ends the survey: shadowed atlas windows showed at most 0.47-0.73 at any elevation, still (validation)
 TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
 MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better
+# the learned scanner that locates the hilum (search.py, hilum=located|plane) sweeps the chosen window once more over
+# this half-range when no sweep of the survey showed it: hilum pixels appear only with the plane within ~5 mm of the
+# hilum, and on validation subject 15 (obese; its hilum 23 mm off the atlas plane) the atlas window's ±2 cm sweep came
+# no nearer than 20 mm and the survey windows' ±3 cm no nearer than 9 mm (registration error and breath phase added)
+WIDE_SWEEP_M = 0.045
 # the compass search's bounds after the survey (sy, fan, yaw, sx, rock): the plane's tilt (fan, yaw) stays within 3°
 # of the atlas's. A tilted cut shows more kidney, so the visible share rewards tilting on: searches ended 12-14° off
 # the transverse plane (validation subjects 11 normal and 18 slim, held-out 178 obese); the atlas's own tilt was

@@ -145,3 +145,83 @@ def test_located_hilum_recovers_the_view_the_atlas_roi_cut_off():
     scanner.hilum = est
     best = scanner._best_sweep_bin(samples, sweep_frames)[0]
     assert np.abs(offsets[accepted] - best).min() <= 0.0031
+
+
+class _FixedShare:
+    """An ImageQuality whose share is the same wherever the ROI is."""
+
+    def __init__(self, share: float):
+        self.value = share
+
+    def share(self, classes, task_id, T_atlas, T, centre=None):
+        return self.value
+
+
+def _surveying_scanner(share: float, mode: str = "plane"):
+    """A learned scanner at the end of the atlas window's sweep (two samples), one survey window left."""
+    from controllers.scanners import search as S
+
+    scanner = S.PlaneSearchScanner(perception="learned", hilum=mode)
+    scanner._image_quality, scanner._task_atlas = _FixedShare(share), (5, np.eye(4))
+    scanner.hilum = HilumEstimate(np.zeros(3)) if mode != "atlas" else None
+    scanner.surveying = True
+    window = np.eye(4)
+    window[0, 3] = 0.05
+    scanner.windows = [window]
+    scanner.sweep_samples = [(0.0, share), (0.003, share)]
+    scanner.sweep_frames = [(None, np.eye(4)), (None, np.eye(4))]
+    return scanner, window
+
+
+def _locate(est: HilumEstimate, n: int) -> None:
+    est._points, est.n_points = [np.tile([0.0, 0.0, 0.05], (n, 1))], n
+
+
+def test_a_thin_hilum_estimate_falls_back_to_the_atlas_share():
+    """Under ``MIN_POINTS`` hilum pixels the plane score is the plain share (round the atlas hilum, no plane term);
+    at ``MIN_POINTS`` the plane term applies."""
+    pytest.importorskip("torch")
+    from controllers.scanners import search as S
+
+    scanner, _ = _surveying_scanner(0.9)
+    T = np.eye(4)
+    T[1, 3] = 0.006  # the imaging plane 6 mm from the located hilum
+    _locate(scanner.hilum, H.MIN_POINTS - 1)
+    assert scanner._learned_share(None, T) == pytest.approx(0.9)
+    _locate(scanner.hilum, H.MIN_POINTS)
+    assert scanner._learned_share(None, T) == pytest.approx(0.9 - 0.006 / S.PLANE_SCALE_M)
+
+
+def test_a_good_window_ends_the_survey_only_once_the_hilum_is_located():
+    """The atlas window scores above GOOD_WINDOW: the shipped scanner (hilum=atlas) goes on to search there; the
+    plane scanner with no hilum located sweeps the next window, and with one located searches."""
+    pytest.importorskip("torch")
+    from controllers.scanners.survey import GOOD_WINDOW
+
+    scanner, _ = _surveying_scanner(GOOD_WINDOW + 0.1, mode="atlas")
+    scanner._sweep_done()
+    assert scanner.phase == "search" and scanner.base is None and not scanner.surveying
+    scanner, window = _surveying_scanner(GOOD_WINDOW + 0.1)
+    scanner._sweep_done()
+    assert scanner.base is window and scanner.transit and scanner.surveying and scanner.windows == []
+    scanner, _ = _surveying_scanner(GOOD_WINDOW + 0.1)
+    _locate(scanner.hilum, H.MIN_POINTS)
+    scanner._sweep_done()
+    assert scanner.phase == "search" and scanner.base is None and not scanner.widening
+
+
+def test_a_survey_that_never_saw_the_hilum_sweeps_the_chosen_window_wider():
+    """Every window swept, no hilum located: the chosen window is swept once more over ±WIDE_SWEEP_M (its centre
+    first), and the search starts from that sweep's best bin."""
+    pytest.importorskip("torch")
+    from controllers.scanners.survey import WIDE_SWEEP_M
+
+    scanner, _ = _surveying_scanner(0.9)
+    scanner.windows = []  # the last window swept
+    scanner._sweep_done()
+    assert scanner.widening and scanner.transit and not scanner.surveying
+    assert scanner.sweep_targets == [-WIDE_SWEEP_M, WIDE_SWEEP_M] and scanner.base is None
+    scanner.sweep_samples = [(-0.04, 0.2), (-0.021, 0.8), (0.02, 0.5)]
+    scanner.sweep_frames = [(None, np.eye(4))] * 3
+    scanner._sweep_done()
+    assert scanner.phase == "search" and not scanner.widening and scanner.p[0] == pytest.approx(-0.021)
