@@ -18,22 +18,10 @@ mixed.
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 from typing import Any, Sequence
 
-from scenarios.dataset.selection import SelectionError, episode_record, paired_decision
-
-
-def code_version(root: Path | None = None) -> str:
-    """``git describe --always --dirty`` of the code that runs the episodes (``-dirty``: uncommitted changes, whose
-    episodes no later run can reproduce)."""
-    here = root or Path(__file__).resolve().parents[2]
-    try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=here, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+from scenarios.dataset.selection import SelectionError, code_version, episode_record, paired_decision
 
 
 def retry_name(policy: str, stall_s: float) -> str:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import subprocess
 import sys
 import zlib
 from pathlib import Path
@@ -32,6 +33,32 @@ ONLY = ("candidate", "previous")
 class SelectionError(ForceuError, ValueError):
     """A selection that would not follow the shipping rule (too few episodes, subjects outside the validation
     pool); names the problem and what is allowed."""
+
+
+def code_version(root: Path | None = None) -> str:
+    """``git describe --always --dirty`` of the code that runs the episodes (``-dirty``: uncommitted changes, whose
+    episodes no later run can reproduce; ``unknown`` outside a git checkout)."""
+    here = root or Path(__file__).resolve().parents[2]
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], cwd=here, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def check_code(allow_dirty: bool = False) -> str:
+    """The code version a selection's outcome files are keyed by.
+
+    Raises:
+        SelectionError: the work tree has uncommitted changes and ``allow_dirty`` is not set (its episodes could not
+            be rerun: the shipped model's 2026-12-23 half was, and its first 153 episodes do not reproduce).
+    """
+    version = code_version()
+    if version.endswith("-dirty") and not allow_dirty:
+        raise SelectionError(f"the code has uncommitted changes ({version}): a selection's episodes must be "
+                             "reproducible; commit them, or run from a clean tree (git worktree add DIR COMMIT), "
+                             "or pass --allow-dirty")
+    return version
 
 
 def check_episodes(n: int, layout: str, subjects: Sequence[int] | None, min_episodes: int = MIN_EPISODES):
@@ -134,16 +161,18 @@ def _read_partial(file: Path, key: dict) -> dict[int, dict]:
 
 
 def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, out: Path | None,
-             workers: int = 1) -> list[bool]:
+             workers: int = 1, code: str = "unknown") -> list[bool]:
     """A policy's outcomes on the selection's episodes. With ``out``: read from ``OUT/<name>.json`` when an earlier
-    run finished them; else each episode is appended to ``OUT/<name>.partial.jsonl`` as it ends, so a killed run
-    resumes at the episodes it had not finished (on any number of ``workers``, each a process)."""
+    run of the same ``code`` (``code_version``) finished them; else each episode is appended to
+    ``OUT/<name>.partial.jsonl`` as it ends, so a killed run resumes at the episodes it had not finished (on any
+    number of ``workers``, each a process). Outcomes of other code are run again, never mixed in."""
     from scenarios.dataset.validation import validation_episodes
     from scenarios.sweep.pool import map_jobs
     from twin import spec
 
     file = out / f"{_slug(policy)}.json" if out is not None else None
-    key = {"policy": policy, "episodes": n, "layout": layout, "subjects": list(subjects) if subjects else None}
+    key = {"policy": policy, "episodes": n, "layout": layout, "subjects": list(subjects) if subjects else None,
+           "code": code}
     if file is not None and file.is_file():
         stored = json.loads(file.read_text())
         if {k: stored.get(k) for k in key} == key:
@@ -178,7 +207,8 @@ def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, o
 
 def select(candidate: str, previous: str, episodes: int = MIN_EPISODES, layout: str = "stratified",
            subjects: Sequence[int] | None = None, out: str | Path | None = None, alpha: float = ALPHA,
-           min_episodes: int = MIN_EPISODES, workers: int = 1, only: str | None = None) -> dict[str, Any]:
+           min_episodes: int = MIN_EPISODES, workers: int = 1, only: str | None = None,
+           allow_dirty: bool = False) -> dict[str, Any]:
     """Run both policies on the same validation-pool episodes and decide whether the candidate ships.
 
     ``only`` (``"candidate"`` or ``"previous"``) runs that policy's episodes alone and decides nothing (its
@@ -186,21 +216,23 @@ def select(candidate: str, previous: str, episodes: int = MIN_EPISODES, layout: 
 
     Raises:
         SelectionError: before any episode runs, for too few episodes or a subject outside the validation pool,
-            or an unknown ``only``.
+            or an unknown ``only``, or with ``out`` from a work tree with uncommitted changes (``check_code``).
     """
     if only not in (None, *ONLY):
         raise SelectionError(f"only={only!r}: choose one of {', '.join(ONLY)} (or neither, for the decision)")
     check_episodes(episodes, layout, subjects, min_episodes)
     folder = Path(out) if out is not None else None
+    code = check_code(allow_dirty) if folder is not None else code_version()
     if only is not None:
         policy = candidate if only == "candidate" else previous
-        alone = outcomes(policy, episodes, layout, subjects, folder, workers)
-        return {"policy": policy, "layout": layout, "episodes": episodes, "successes": sum(alone)}
+        alone = outcomes(policy, episodes, layout, subjects, folder, workers, code)
+        return {"policy": policy, "layout": layout, "episodes": episodes, "successes": sum(alone), "code": code}
     from scenarios.dataset.validation import validation_episodes
 
-    new = outcomes(candidate, episodes, layout, subjects, folder, workers)
-    old = outcomes(previous, episodes, layout, subjects, folder, workers)
-    decision = {"candidate": candidate, "previous": previous, "layout": layout, **paired_decision(new, old, alpha),
+    new = outcomes(candidate, episodes, layout, subjects, folder, workers, code)
+    old = outcomes(previous, episodes, layout, subjects, folder, workers, code)
+    decision = {"candidate": candidate, "previous": previous, "layout": layout, "code": code,
+                **paired_decision(new, old, alpha),
                 "breakdown": breakdown(new, old, validation_episodes(episodes, layout, subjects))}
     if folder is not None:
         (folder / "selection.json").write_text(json.dumps(decision, indent=1) + "\n")
@@ -230,29 +262,33 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
            out: str | Path) -> dict[str, Any]:
     """What a selection in ``out`` has finished, running nothing: each model's finished episodes, and the paired
     table on the episodes both finished. Before both have all ``episodes`` it is an interim table and decides
-    nothing (``ship`` False): the shipping rule needs every episode."""
+    nothing (``ship`` False): the shipping rule needs every episode, both run on one code version (``codes``)."""
     from scenarios.dataset.validation import validation_episodes
 
     check_episodes(episodes, layout, subjects)
     folder = Path(out)
     key = lambda policy: {"policy": policy, "episodes": episodes, "layout": layout,  # noqa: E731
                           "subjects": list(subjects) if subjects else None}
-    done = {}
+    done, codes = {}, {}
     for policy in (candidate, previous):
         file = folder / f"{_slug(policy)}.json"
         stored = json.loads(file.read_text()) if file.is_file() else {}
         if stored and {k: stored.get(k) for k in key(policy)} == key(policy):
-            done[policy] = dict(enumerate(bool(o) for o in stored["outcomes"]))
+            done[policy], codes[policy] = dict(enumerate(bool(o) for o in stored["outcomes"])), stored.get("code")
         else:
-            partial = _read_partial(file.with_suffix(".partial.jsonl"), key(policy))
+            partial_file = file.with_suffix(".partial.jsonl")
+            first = partial_file.read_text().split("\n", 1)[0] if partial_file.is_file() else ""
+            codes[policy] = json.loads(first).get("code") if first.startswith("{") else None
+            partial = _read_partial(partial_file, {**key(policy), "code": codes[policy]})
             done[policy] = {i: bool(r["success"]) for i, r in partial.items()}
     common = sorted(set(done[candidate]) & set(done[previous]))
     new, old = [done[candidate][i] for i in common], [done[previous][i] for i in common]
     table = paired_decision(new, old)
-    complete = len(common) == episodes
+    complete = len(common) == episodes and codes[candidate] == codes[previous] is not None
     all_episodes = validation_episodes(episodes, layout, subjects)
     return {"candidate": candidate, "previous": previous, "layout": layout,
-            "finished": {candidate: len(done[candidate]), previous: len(done[previous])}, "complete": complete,
+            "finished": {candidate: len(done[candidate]), previous: len(done[previous])}, "codes": codes,
+            "complete": complete,
             **table, "ship": table["ship"] and complete,
             "breakdown": breakdown(new, old, [all_episodes[i] for i in common])}
 
@@ -273,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="episode worker processes")
     parser.add_argument("--only", default=None, choices=ONLY,
                         help="run this policy's episodes alone into --out, no decision (the other's can run later)")
+    parser.add_argument("--allow-dirty", action="store_true",
+                        help="run from a work tree with uncommitted changes (its outcomes cannot be reproduced)")
     parser.add_argument("--status", action="store_true",
                         help="run nothing: what --out has finished, and the paired table on the episodes both "
                              "finished (an interim table decides nothing)")
@@ -285,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SelectionError("--status reads a selection's --out folder: name it")
         decision = status(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out) \
             if args.status else select(args.candidate, args.previous, args.episodes, args.layout, subjects,
-                                       args.out, workers=args.workers, only=args.only)
+                                       args.out, workers=args.workers, only=args.only,
+                                       allow_dirty=args.allow_dirty)
     except ForceuError as exc:
         print(f"select_checkpoint: error: {exc}", file=sys.stderr)
         return 2

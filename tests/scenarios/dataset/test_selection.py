@@ -22,6 +22,7 @@ def fake_validation(monkeypatch):
 
     class Calls(list):
         fail_after = None
+        code = "abc1234"  # a clean checkout's git describe
 
     calls = Calls()
 
@@ -34,6 +35,7 @@ def fake_validation(monkeypatch):
                 "force_in_band_frac": 0.95, "force_peak_n": 9.0, "duration_s": 12.0, "stop_reason": ""}
 
     monkeypatch.setattr(selection, "_job", fake)
+    monkeypatch.setattr(selection, "code_version", lambda root=None: calls.code)
     return calls
 
 
@@ -103,7 +105,8 @@ def test_a_killed_selection_resumes_at_the_episodes_it_had_not_finished(fake_val
 
 def test_only_runs_one_model_whose_outcomes_the_full_selection_reuses(fake_validation, tmp_path):
     alone = select("new", "old", 200, "stratified", out=tmp_path, only="previous")
-    assert alone == {"policy": "old", "layout": "stratified", "episodes": 200, "successes": 165}
+    assert alone == {"policy": "old", "layout": "stratified", "episodes": 200, "successes": 165,
+                     "code": "abc1234"}
     assert policies(fake_validation) == ["old"] and not (tmp_path / "selection.json").exists()
     decision = select("new", "old", 200, "stratified", out=tmp_path)
     assert policies(fake_validation) == ["old", "new"] and len(fake_validation) == 400
@@ -142,3 +145,21 @@ def test_status_pairs_what_both_finished_and_decides_nothing_before_the_end(fake
     assert set(decision["breakdown"]["lying"]) == {"higher", "lower", "nominal"}
     with pytest.raises(SelectionError, match="evaluation protocol"):
         status("new", "old", 200, "stratified", [12, 101], tmp_path)
+
+
+def test_a_dirty_work_tree_is_refused_and_another_code_version_runs_again(tmp_path, fake_validation):
+    fake_runs = fake_validation
+    fake_runs.code = "abc1234-dirty"
+    with pytest.raises(SelectionError, match="uncommitted changes.*--allow-dirty"):
+        select("new", "old", 200, "stratified", out=tmp_path)
+    assert fake_runs == [] and not any(tmp_path.iterdir())  # refused before any episode or file
+    fake_runs.code = "abc1234"
+    first = select("new", "old", 200, "stratified", out=tmp_path)
+    assert first["code"] == "abc1234" and len(fake_runs) == 400
+    fake_runs.clear()
+    fake_runs.code = "def5678"  # other code: its episodes are not these, nothing is read back
+    select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    assert len(fake_runs) == 200
+    interim = status("new", "old", 200, "stratified", None, tmp_path)
+    assert interim["codes"] == {"new": "abc1234", "old": "def5678"} and not interim["complete"]
+    assert not interim["ship"]
