@@ -271,7 +271,7 @@ def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path
     from vla.config import get_config
     from vla.model import VLAModel
     from vla.pretrain import ENCODERS_FILE, load_encoders, load_frames, pretrain_encoders
-    from vla.token_cache import cache_tokens, cached_frames
+    from vla.token_stream import streamed_frames
 
     progress = not args.no_progress
     decoded = {}
@@ -286,12 +286,8 @@ def _cached_tokens(args: argparse.Namespace, config, roots: list, encoders: Path
     probe = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
                                 us_size=config.us_size))  # builds both encoders whatever the preset
     load_encoders(probe, encoders)
-    def decode(root):
-        store = decoded.pop(str(root), None)
-        return store if store is not None else load_frames([root], config.horizon, progress=progress)
-
-    return cached_frames(roots, config.horizon, encoders, encode=lambda s: cache_tokens(probe, s, progress=progress),
-                         decode=decode)  # memory-mapped: runs beside this one share the pages
+    # a root not decoded above is cached a batch at a time (bounded memory); the result is memory-mapped
+    return streamed_frames(roots, config.horizon, encoders, probe, decoded, progress=progress)
 
 
 def _recipe_summary(args: argparse.Namespace, out: Path, config, result, frames: int, roots: list,
