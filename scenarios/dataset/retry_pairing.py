@@ -88,6 +88,7 @@ def retry_paired(policy: str, stall_s: float, indices: Sequence[int], out: str |
     rows = [done[i] for i in indices]
     table = paired_decision([r["retry"]["success"] for r in rows], [r["plain"]["success"] for r in rows])
     table.pop("ship")  # a retry arm is its own arm: it never replaces the headline checkpoint
-    summary = {**key, "indices": list(indices), "retry_episodes_run": sum(r["retry_ran"] for r in rows), **table}
+    summary = {**key, "indices": list(indices), "paired": table.pop("episodes"),
+               "retry_episodes_run": sum(r["retry_ran"] for r in rows), **table}
     (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary

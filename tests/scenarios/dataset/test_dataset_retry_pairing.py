@@ -30,7 +30,7 @@ def test_only_long_plain_episodes_run_the_retry_arm_and_the_table_pairs_them(tmp
     summary = retry_pairing.retry_paired("vla:x", 20.0, [0, 1, 2, 3], tmp_path, episodes=10)
     assert [p for p, _ in fake_episodes] == ["vla:x", "vla:x", "vla:x?retry=20", "vla:x", "vla:x",
                                             "vla:x?retry=20"]
-    assert summary["retry_episodes_run"] == 2 and summary["gains"] == 2 and summary["losses"] == 0
+    assert summary["paired"] == 4 and summary["episodes"] == 10 and summary["retry_episodes_run"] == 2 and summary["gains"] == 2 and summary["losses"] == 0
     assert summary["candidate_successes"] == 4 and summary["previous_successes"] == 2 and "ship" not in summary
     fake_episodes.clear()
     again = retry_pairing.retry_paired("vla:x", 20.0, [0, 1, 2, 3], tmp_path, episodes=10)
