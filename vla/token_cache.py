@@ -108,14 +108,15 @@ def save_frame_cache(folder: str | Path, store: FrameStore, tokens: dict[str, to
 
 
 def _alive(pid: str) -> bool:
-    """Whether ``pid`` (text) names a running process (a non-number, e.g. an old ``.tmp`` suffix, is not)."""
+    """Whether ``pid`` (text) names a running process (a non-number, e.g. an old ``.tmp`` suffix, is not; nor is 0
+    or a number beyond what a pid can be, which ``os.kill`` would take for the process group or refuse)."""
     import os
 
-    if not pid.isdigit():
+    if not pid.isdecimal() or int(pid) == 0:
         return False
     try:
         os.kill(int(pid), 0)
-    except ProcessLookupError:
+    except (ProcessLookupError, OverflowError):  # no such process; a number no pid_t holds
         return False
     except PermissionError:
         return True

@@ -137,6 +137,23 @@ def test_a_changed_root_is_cached_again_and_a_killed_write_leaves_no_cache(tmp_p
     assert sorted(p.name for p in enc.glob("frames-0123456789abcdef*")) == ["frames-0123456789abcdef", live.name]
 
 
+@pytest.mark.parametrize("suffix", [str(2**31), str(2**32 + 7), "9" * 30, "0", "²", "abc", ""])
+def test_a_leftover_whose_suffix_is_no_pid_is_stale_and_removed(tmp_path, suffix):
+    """A ``.tmp`` suffix beyond the pid range (os.kill raises OverflowError), 0 (os.kill's process group) or not a
+    number names no running process: the next write removes the leftover instead of failing."""
+    import os
+
+    from vla.token_cache import _alive, load_frame_cache, save_frame_cache
+
+    assert not _alive(suffix)
+    assert _alive(str(os.getpid()))
+    folder = tmp_path / "enc" / "frames-0123456789abcdef"
+    stale = folder.with_name(f"{folder.name}.tmp{suffix}")
+    stale.mkdir(parents=True)
+    save_frame_cache(folder, _store(4, 9), _encode(_store(4, 9)))
+    assert not stale.exists() and load_frame_cache(folder) is not None
+
+
 def test_forceu_train_pretrains_then_caches_each_root_and_a_new_round_adds_one_folder(tmp_path, capsys):
     """`forceu train --prepare-only` end to end on two collected roots, then on those two plus a third."""
     from scenarios.cli import main
