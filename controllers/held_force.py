@@ -6,7 +6,14 @@ what the tissue presses by then grows with the force held before it. ``scripts/s
 worst true peak 23.3 N for 7 N held and 26.3 N for 8 N (docs/control.md, "Safety evaluation"): about 3 N of peak
 per newton held, 25 N crossed at about 7.6 N held. A scanner regulating its probe-axis force to 5 N on an oblique
 window holds 7.7-10.1 N of magnitude; a learned policy may ask for 15 N. The limit is 7 N, not 7.5: breathing
-lifts the wall into the probe at up to ~6 mm/s, which a proportional back-off of 8 mm/s/N follows ~0.75 N late.
+lifts the wall into the probe at up to ~6 mm/s, which a proportional back-off alone (3 mm/s/N, the first version's
+7.5 N limit, no integral) followed 0.6-0.8 N late (held 8.1-8.3 N, tuning subject 302).
+
+The limit follows the episode's set-point (the operator's, never a chunk's force target: a policy may ask for 15
+N): ``max(limit_n, set-point + headroom_n)``, 7 N up to the default 5 N, 10 N for an 8 N scan, so a scan at a
+set-point the operator chose is not capped below it. Above 5 N the governor then caps only what a policy presses
+beyond its set-point; a cough on a scan held at 8 N can still pass 25 N (26.3 N at the worst onset phase,
+``scripts/safety_cough_phases.py``), which no cap that lets the scan through can prevent.
 
 The governor is a bound on the probe's speed into the tissue (along its axis and along the direction it presses
 the tissue), the same half-spaces as the supervisor's stoppable speed and soft barrier, from what the arm senses:
@@ -22,8 +29,8 @@ oblique window, its probe axis at 3.5 N) re-entered at up to the stoppable speed
 5.2-8.3 N at 25 Hz — a cough at the cycle's top reached 26.2 N (evaluation subject 417, task 3, before the
 hysteresis; found on an evaluation subject, so that episode is not independent). A command pressing on slows to a standstill near the limit; above it the
 supervisor removes the command's motion into the body and backs the probe off, in proportion to the excess and to
-how long it has lasted (the integral: breathing lifts the wall into the probe at a few mm/s, which a proportional
-back-off alone follows ~1 N late). It is no stop, and the episode goes on.
+how long it has lasted (the integral: breathing lifts the wall into the probe at a few mm/s, which the
+proportional back-off alone follows 0.6-0.8 N late, above). It is no stop, and the episode goes on.
 
 Why these gains: the tissue's force changes at once by c F Δv with the probe's speed (Hunt–Crossley, c = 15-20
 s/m, twin/contact.py), so a back-off gain g closes a loop of gain c F g from one 100 Hz sample to the next: 20 s/m
@@ -39,13 +46,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from controllers.base import check_gain
+from twin.spec import DEFAULT_FORCE_SETPOINT_N
 
 
 @dataclass(frozen=True)
 class HeldForceLimits:
-    """The governor's limit [N] and gains [m/s per N, m/s² per N, m/s] (see the module docstring)."""
+    """The governor's limit [N] and gains [m/s per N, m/s² per N, m/s] (see the module docstring); the limit at
+    an episode's set-point is :meth:`limit_at`."""
 
     limit_n: float = 7.0
+    headroom_n: float = 2.0  # above ``limit_n - headroom_n`` of set-point the limit is the set-point plus this
     ramp_n: float = 0.5
     release_n: float = 3.0
     approach_m_s_per_n: float = 0.006
@@ -55,18 +65,28 @@ class HeldForceLimits:
 
     def __post_init__(self):
         check_gain("limit_n", self.limit_n, 1.0, 25.0)
+        check_gain("headroom_n", self.headroom_n, self.ramp_n, self.limit_n)
         check_gain("ramp_n", self.ramp_n, 0.0, self.limit_n)
         check_gain("release_n", self.release_n, self.ramp_n, self.limit_n)
         for name in ("approach_m_s_per_n", "backoff_m_s_per_n", "max_backoff_m_s"):
             check_gain(name, getattr(self, name), 1e-6, 1.0)
         check_gain("integral_m_s2_per_n", self.integral_m_s2_per_n, 0.0, 10.0)
 
+    def limit_at(self, setpoint_n: float) -> float:
+        """The limit [N] for an episode whose force set-point is ``setpoint_n`` [N]."""
+        return max(self.limit_n, float(setpoint_n) + self.headroom_n)
+
 
 class HeldForceGovernor:
-    """The governor's state: one :meth:`update` per 500 Hz tick gives that tick's bound."""
+    """The governor's state: one :meth:`update` per 500 Hz tick gives that tick's bound.
 
-    def __init__(self, limits: HeldForceLimits, dt_s: float):
+    Args:
+        limits: the limit and gains; dt_s: the tick [s]; setpoint_n: the episode's force set-point [N].
+    """
+
+    def __init__(self, limits: HeldForceLimits, dt_s: float, setpoint_n: float = DEFAULT_FORCE_SETPOINT_N):
         self.limits, self.dt = limits, float(dt_s)
+        self.limit_n = limits.limit_at(setpoint_n)  # [N]
         self.reset()
 
     def reset(self) -> None:
@@ -74,17 +94,22 @@ class HeldForceGovernor:
         self.integral_m_s = 0.0
         self.engaged = False
 
-    def update(self, force_n: float) -> float | None:
+    def update(self, force_n: float, pressing: bool = False) -> float | None:
         """The fastest the probe may enter the tissue this tick at the sensed contact-force magnitude ``force_n``
         [N] (m/s; negative: it must back off at that speed), or None where the governor does not act: below the
-        ramp, and once engaged below ``limit_n - release_n``."""
+        ramp, and once engaged below ``limit_n - release_n``. ``pressing``: the last tick's command pressed
+        against the bound; then the integral also runs below the limit (negative: more entry allowed), so a
+        command held at the bound settles at the limit, not on the ramp."""
         lim = self.limits
-        excess = force_n - lim.limit_n
+        excess = force_n - self.limit_n
         self.engaged = excess >= -(lim.release_n if self.engaged else lim.ramp_n)
         if not self.engaged:
             self.integral_m_s = 0.0
             return None
-        self.integral_m_s = min(lim.max_backoff_m_s,
-                                max(0.0, self.integral_m_s + lim.integral_m_s2_per_n * excess * self.dt))
+        if excess > 0.0:  # over the limit the back-off starts at once: an advance the integral allowed is dropped
+            base, low = max(0.0, self.integral_m_s), 0.0
+        else:
+            base, low = self.integral_m_s, -lim.max_backoff_m_s if pressing else min(0.0, self.integral_m_s)
+        self.integral_m_s = min(lim.max_backoff_m_s, max(low, base + lim.integral_m_s2_per_n * excess * self.dt))
         gain = lim.approach_m_s_per_n if excess <= 0.0 else lim.backoff_m_s_per_n
         return max(-lim.max_backoff_m_s, -(gain * excess + self.integral_m_s))

@@ -29,9 +29,11 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
      most 1 cm/s above it), always the lower of the two there. A continuous bound rather than a switch: a
      position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
      (measured: 13–28 N) each time it let go.
-   * **Held force** (``held_force``; ``controllers.held_force``): from 6.5 N of |F| the entry slows to zero at
-     7 N, and above 7 N the probe backs off in proportion to the excess and its integral — a governor, not a stop,
-     for every policy: a cough on more than about 7.5 N held outruns the stop (``scripts/safety_cough_phases.py``).
+   * **Held force** (``held_force``; ``controllers.held_force``; opt-in): from 6.5 N of |F| the entry slows to
+     zero at 7 N, and above 7 N the probe backs off in proportion to the excess and its integral — a governor, not
+     a stop, for every policy: a cough on more than about 7.5 N held outruns the stop
+     (``scripts/safety_cough_phases.py``). Above a 5 N set-point the limit is the set-point + 2 N. It bounds the
+     push direction only, and its correction is along the probe axis, not the smallest change.
    * **Contact slew** (``contact_slew``): in contact the commanded linear velocity changes by at most
      ``contact_accel_m_s2`` per second, the bounds above still met: a step makes the servo lurch off its path.
 4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
@@ -69,7 +71,7 @@ from controllers.ft_monitor import FTMonitor
 from controllers.held_force import HeldForceGovernor, HeldForceLimits
 from controllers.tissue_bound import TissueBound
 from twin.kinematics import RobotKinematics
-from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
+from twin.spec import DEFAULT_FORCE_SETPOINT_N, HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
 
 _NONE: frozenset = frozenset()  # no intervention this tick
 UR7E_REACH_M = 0.85
@@ -142,6 +144,7 @@ class SafetySupervisor(ChunkVetting):
         controller: the wrapped controller.
         kinematics: the arm's model (defaults to the controller's).
         limits: thresholds; workspace: optional box for the probe in base_link.
+        force_setpoint_n: the episode's force set-point [N], which the held-force governor's limit follows.
 
     Attributes:
         interventions: events per kind; intervention_ticks: ticks per kind; protective_stops: latched stops;
@@ -149,7 +152,8 @@ class SafetySupervisor(ChunkVetting):
     """
 
     def __init__(self, controller, kinematics: RobotKinematics | None = None, limits: SafetyLimits | None = None,
-                 workspace: Workspace | None = None, dt_s: float = SIM_DT):
+                 workspace: Workspace | None = None, dt_s: float = SIM_DT,
+                 force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N):
         self.controller = controller
         self.kin = kinematics or getattr(controller, "kin", None) or RobotKinematics()
         self.limits = limits or SafetyLimits()
@@ -166,7 +170,7 @@ class SafetySupervisor(ChunkVetting):
         self.stop_cause: str | None = None  # "force" or the F/T fault that stopped the arm
         self.ft_monitor = FTMonitor()
         self.flange_watch = FlangeWatch(self.limits.flange or FlangeLimits(), self.limits.tissue)
-        self.held = None if self.limits.held is None else HeldForceGovernor(self.limits.held, dt_s)
+        self.held = None if self.limits.held is None else HeldForceGovernor(self.limits.held, dt_s, force_setpoint_n)
 
     @property
     def workspace(self) -> Workspace | None:
@@ -203,6 +207,7 @@ class SafetySupervisor(ChunkVetting):
         self._last_sample = None  # (tick, |F|, probe position, velocity) at the last F/T sample
         self._v_out: tuple | None = None  # the probe's linear velocity as last commanded [m/s]
         self._held_bound = None  # the held-force governor's entry bound this tick [m/s], None: not acting
+        self._held_pressed = False  # the last tick's command pressed against it
         if self.held is not None:
             self.held.reset()
         self.ft_monitor.reset()
@@ -275,7 +280,8 @@ class SafetySupervisor(ChunkVetting):
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
         push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
-        self._held_bound = None if self.held is None else self.held.update(magnitude)
+        self._held_bound = None if self.held is None else self.held.update(magnitude, self._held_pressed)
+        self._held_pressed = False
         if magnitude != self._stoppable[0]:  # the reading is held between 100 Hz samples: solve once per sample
             self._stoppable = (magnitude, lim.tissue.stoppable_speed_m_s(magnitude))
         self._entry_cap = min(self._stoppable[1], self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
@@ -286,17 +292,19 @@ class SafetySupervisor(ChunkVetting):
             return cmd, status
         return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
 
-    def _entry_bound(self, force: float) -> tuple[float, str]:
+    def _entry_bound(self, force: float, held: bool = True) -> tuple[float, str]:
         """(the fastest the probe may enter the tissue at |F| = ``force`` [m/s], the kind that sets it): the
         stoppable speed (step 3, ``stoppable_speed``), from half the soft limit on the barrier (``soft_force``; a
-        retreat of at most 1 cm/s above the limit), and the held-force governor (``held_force``), the lowest."""
+        retreat of at most 1 cm/s above the limit), and with ``held`` the held-force governor (``held_force``), the
+        lowest. The governor bounds the push direction only (the probe axis where there is none): it holds the
+        force, which lies along the push (see ``_held_axis_change``)."""
         lim = self.limits
         allowed, kind = self._entry_cap, "stoppable_speed"
         if force >= 0.5 * lim.soft_force_n:
             barrier = max(-0.01, lim.soft_barrier_m_s_per_n * (lim.soft_force_n - force))
             if barrier <= allowed:
                 allowed, kind = barrier, "soft_force"
-        if self._held_bound is not None and self._held_bound < allowed:
+        if held and self._held_bound is not None and self._held_bound < allowed:
             allowed, kind = self._held_bound, "held_force"
         return allowed, kind
 
@@ -334,12 +342,11 @@ class SafetySupervisor(ChunkVetting):
             a0, a1, a2 = self._v_out
             if (v0 - a0) ** 2 + (v1 - a1) ** 2 + (v2 - a2) ** 2 > (lim.contact_accel_m_s2 * dt) ** 2:
                 return False
-        allowed = self._entry_bound(force)[0]
-        if z0 * v0 + z1 * v1 + z2 * v2 > allowed:
+        if z0 * v0 + z1 * v1 + z2 * v2 > self._entry_bound(force, held=push is None)[0]:
             return False
         if push is not None:
             d0, d1, d2 = push.tolist()
-            if d0 * v0 + d1 * v1 + d2 * v2 > allowed:
+            if d0 * v0 + d1 * v1 + d2 * v2 > self._entry_bound(force)[0]:
                 return False
         n0, n1, n2 = p0 + v0 * dt, p1 + v1 * dt, p2 + v2 * dt
         if self.workspace is not None:
@@ -367,12 +374,16 @@ class SafetySupervisor(ChunkVetting):
         # half-spaces n · v ≤ bound for the probe's linear velocity v: the entry into the tissue along the probe
         # axis and, in contact, along the direction the probe presses the tissue: on a tilted contact the two
         # differ, and a bound on either alone leaks a fast command's component along the other
-        allowed, entry_kind = self._entry_bound(force)
         normals: list[np.ndarray] = [T[:3, 2]] if push is None else [T[:3, 2], push]
-        bounds: list[float] = [allowed] * len(normals)
-        if any(float(n @ v[:3]) > allowed for n in normals):
-            kinds.add(entry_kind)
-        change = half_space_change(v[:3], normals, bounds) if kinds else np.zeros(3)
+        bounds: list[float] = []
+        for k, n in enumerate(normals):  # the governor on the last: the push, or the axis where there is none
+            allowed, entry_kind = self._entry_bound(force, held=k == len(normals) - 1)
+            bounds.append(allowed)
+            if float(n @ v[:3]) > allowed:
+                kinds.add(entry_kind)
+        axis_change = self._held_axis_change(v[:3], normals, bounds[-1]) if "held_force" in kinds else None
+        self._held_pressed = "held_force" in kinds
+        change = self._bounded_change(v[:3], normals, bounds, axis_change) if kinds else np.zeros(3)
         p_next = T[:3, 3] + (v[:3] + change) * self.dt
         for axis in outward_directions(p_next, self.workspace, SHOULDER_HEIGHT_M,
                                        UR7E_REACH_M - lim.reach_margin_m):
@@ -381,7 +392,7 @@ class SafetySupervisor(ChunkVetting):
             if float(axis @ (v[:3] + change)) > 0.0:
                 kinds.add("workspace")
         if "workspace" in kinds:
-            change = half_space_change(v[:3], normals, bounds)
+            change = self._bounded_change(v[:3], normals, bounds, axis_change)
         change = self._slew(v, change, normals, bounds, force, kinds)
         if kinds:
             qd_eff = corrected_joint_velocity(J, qd, change)
@@ -411,6 +422,29 @@ class SafetySupervisor(ChunkVetting):
         self._sync(state.q if q_target is None else q_target)
         return JointCommand(q_target, qd_eff), ControlStatus(status.ok, status.code if not status.ok else
                                                              "safety_" + "+".join(sorted(kinds)), status.detail)
+
+    @staticmethod
+    def _bounded_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float],
+                        axis_change: np.ndarray | None) -> np.ndarray:
+        """The smallest change of ``v`` [m/s] that meets every half-space, after the governor's axis correction
+        where it acts (``_held_axis_change``)."""
+        if axis_change is None:
+            return half_space_change(v, normals, bounds)
+        return axis_change + half_space_change(v + axis_change, normals, bounds)
+
+    @staticmethod
+    def _held_axis_change(v: np.ndarray, normals: list[np.ndarray], bound: float) -> np.ndarray | None:
+        """The held-force governor's correction of the linear velocity ``v`` [m/s]: along the probe axis
+        (``normals[0]``, where a force loop presses) only, the least that meets ``bound`` along the push
+        (``normals[-1]``), or None where the push lies within 72 degrees of across the axis (then the smallest
+        change, along the push). That smallest change turned a force loop's press along the axis into a slide
+        along the skin: on task 3's oblique window, the push 50 degrees off the axis, the hybrid scanner's sweep
+        drifted and never ended (training subject 5, 40 s; tests/controllers/test_controllers_scanners.py)."""
+        axis, push = normals[0], normals[-1]
+        cos = float(push @ axis)
+        if cos < 0.3:
+            return None
+        return -max(0.0, (float(push @ v) - bound) / cos) * axis
 
     def _slew(self, v: np.ndarray, change: np.ndarray, normals: list[np.ndarray], bounds: list[float], force: float,
               kinds: set[str]) -> np.ndarray:

@@ -209,8 +209,6 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
         kwargs, _ = episode_setpoint(resolved, scenario.force_setpoint_n)
         if resolved.form == "builtin":  # cheap to build (milliseconds): their arguments' values are checked
             close_policy(make_policy(resolved, **kwargs))
-    if not args.dry_run:
-        check_output_dir("--out", args.out)
     check_ray_address(args.address)
     from scenarios.commands.checks import check_int
 
@@ -218,6 +216,8 @@ def check_inputs(args: argparse.Namespace, scenario) -> None:
     if args.force_task is not None and args.force_task not in scenario.tasks:  # else only the report would fail
         raise CompareError(f"--force-task {args.force_task} is not a task of protocol {scenario.name!r}; "
                            f"valid: {list(scenario.tasks)}")
+    if not args.dry_run:  # last: it makes the folder, which a refused value above must not leave behind
+        check_output_dir("--out", args.out)
 
 
 def _print_atlas_check(scenario) -> None:

@@ -73,6 +73,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              f"{SETPOINT_RANGE_N[0]:g}-{SETPOINT_RANGE_N[1]:g} N; hybrid, admittance and expert "
                              f"hold {SCANNER_SETPOINT_RANGE_N[0]:g}-{SCANNER_SETPOINT_RANGE_N[1]:g} N (default: the "
                              f"policy name's force_setpoint_n, else {spec.DEFAULT_FORCE_SETPOINT_N:g})")
+    parser.add_argument("--held-force", choices=("on", "off"), default=None,
+                        help="the safety supervisor's held-force governor (7 N of |F|, or the set-point + 2 N "
+                             "above 5 N; docs/control.md): on or off (default: the supervisor's, off)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
     parser.add_argument("--out", default=None, metavar="DIR", help="write the time series and force.png here")
     parser.add_argument("--video", default=None, metavar="FILE.mp4",
@@ -154,7 +157,8 @@ def episode_record(result, policy: str) -> dict[str, Any]:
                        task=e.task, subject=e.subject, body_type=m["body_type"], trial=0, seed=e.seed,
                        start_direction=e.start_direction, condition=condition_name(e),
                        lying_position=e.lying_position, breathing=e.breathing, patient_shift_m=e.patient_shift_m,
-                       max_duration_s=e.max_duration_s, force_setpoint_n=e.force_setpoint_n, fault=e.fault)
+                       max_duration_s=e.max_duration_s, force_setpoint_n=e.force_setpoint_n, fault=e.fault,
+                       held_force=e.held_force)
     job = EpisodeJob(Arm(str(policy), m["controller"]), plan)
     out = {"success": result.success, "metrics": m, "series": result.series}
     return sweep_record(job, RUN_EPISODE_FN, out, m["wall_s"])
@@ -213,6 +217,8 @@ def _episode(args: argparse.Namespace, task_id: int, subject: int, setpoint_n: f
 
     direction = (subject + task_id) % 8 if args.start_direction == "cycle" else int(args.start_direction)
     kwargs = {} if args.max_duration is None else {"max_duration_s": float(args.max_duration)}
+    if getattr(args, "held_force", None) is not None:
+        kwargs["held_force"] = args.held_force == "on"
     return EpisodeSpec(task=task_id, subject=subject, seed=int(args.seed), body_type=args.body_type,
                        lying_position=args.lying_position, start_direction=direction, breathing=args.breathing,
                        patient_shift_m=args.patient_shift, force_setpoint_n=setpoint_n, **kwargs)

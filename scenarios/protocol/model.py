@@ -59,10 +59,12 @@ class ScenarioError(ForceuError, ValueError):
 
 
 def _as_json_object(obj: Any) -> dict[str, Any]:
-    """A dataclass as a dict, without its ``fault`` when unset (JSON written before faults existed stays equal)."""
+    """A dataclass as a dict, without its ``fault`` and ``held_force`` when unset (JSON written before they existed
+    stays equal)."""
     out = dataclasses.asdict(obj)
-    if out.get("fault") is None:
-        out.pop("fault", None)
+    for key in ("fault", "held_force"):
+        if out.get(key) is None:
+            out.pop(key, None)
     return out
 
 
@@ -128,6 +130,7 @@ class EpisodePlan:
         max_duration_s: episode time limit [s]; None keeps the runner's default.
         force_setpoint_n: contact-force set-point [N]; None keeps the runner's default.
         fault: the condition's injected fault, or None.
+        held_force: the supervisor's held-force governor on (true) or off (false); None keeps the runner's default.
     """
 
     episode_id: str
@@ -145,9 +148,10 @@ class EpisodePlan:
     max_duration_s: float | None
     force_setpoint_n: float | None
     fault: str | None = None
+    held_force: bool | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """As a JSON object; ``fault`` only when set (records from before faults stay equal)."""
+        """As a JSON object; ``fault`` and ``held_force`` only when set (records from before them stay equal)."""
         return _as_json_object(self)
 
     @classmethod
@@ -166,6 +170,8 @@ class EpisodePlan:
             kwargs["max_duration_s"] = self.max_duration_s
         if self.force_setpoint_n is not None:
             kwargs["force_setpoint_n"] = self.force_setpoint_n
+        if self.held_force is not None:
+            kwargs["held_force"] = self.held_force
         return EpisodeSpec(**kwargs)
 
 
@@ -196,6 +202,8 @@ class Scenario:
         base_seed: first seed of the seed formula.
         max_duration_s: episode time limit [s]; None keeps the runner's default.
         force_setpoint_n: contact-force set-point [N]; None keeps the runner's default.
+        held_force: the safety supervisor's held-force governor (``controllers.held_force``) on (true) or off
+            (false); None keeps the runner's default (docs/control.md).
     """
 
     name: str
@@ -209,6 +217,7 @@ class Scenario:
     base_seed: int = 0
     max_duration_s: float | None = None
     force_setpoint_n: float | None = None
+    held_force: bool | None = None
     source: str | None = field(default=None, compare=False, repr=False)  # file it was read from, for errors
 
     def __post_init__(self):
@@ -259,6 +268,9 @@ class Scenario:
                 if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                           or not lo <= value <= hi):
                     _fail(name, value, f"null (the runner's default) or a number in [{lo}, {hi}]")
+            if self.held_force is not None and not isinstance(self.held_force, bool):
+                _fail("held_force", self.held_force, "null (the runner's default), true (the held-force governor "
+                      "on) or false (off)")
         except ScenarioError as exc:
             if src and exc.source is None:
                 raise ScenarioError(exc.field, exc.detail, src) from None
@@ -274,6 +286,7 @@ class Scenario:
             "conditions": [c.to_dict() for c in self.conditions], "held_out": self.held_out,
             "base_seed": self.base_seed, "max_duration_s": self.max_duration_s,
             "force_setpoint_n": self.force_setpoint_n,
+            **({} if self.held_force is None else {"held_force": self.held_force}),
         }
 
     @classmethod
@@ -342,7 +355,7 @@ class Scenario:
                         start_direction=self.start_directions[(j + t_pos) % n_dir], condition=cond.name,
                         lying_position=cond.lying_position, breathing=cond.breathing,
                         patient_shift_m=cond.patient_shift_m, max_duration_s=self.max_duration_s,
-                        force_setpoint_n=self.force_setpoint_n, fault=cond.fault))
+                        force_setpoint_n=self.force_setpoint_n, fault=cond.fault, held_force=self.held_force))
         return plans
 
 

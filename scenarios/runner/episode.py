@@ -16,6 +16,7 @@ The loop itself is ``scenarios.runner.loop``; recording, metrics and the patient
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any, Iterable
@@ -24,6 +25,7 @@ import numpy as np
 
 from controllers import make_controller
 from controllers.base import Controller
+from controllers.held_force import HeldForceLimits
 from controllers.safety import SafetyLimits, SafetySupervisor
 from controllers.scanners.privileges import privileges_of
 from controllers.smoothing import ChunkSmoother, SmoothingLimits
@@ -56,6 +58,8 @@ class EpisodeSpec:
             the first skin contact (mid-scan); None for no shift.
         max_duration_s: time limit [s]; force_setpoint_n: the set-point of the force metrics and scanners [N].
         fault: an injected fault (``scenarios.runner.faults.FAULTS``) or None.
+        held_force: the supervisor's held-force governor (``controllers.held_force``) on (True) or off (False);
+            None: as the ``safety`` limits say (``SafetyLimits``' default: off). Its limit follows the set-point.
     """
 
     task: int
@@ -69,6 +73,7 @@ class EpisodeSpec:
     max_duration_s: float = 40.0
     force_setpoint_n: float = spec.DEFAULT_FORCE_SETPOINT_N
     fault: str | None = None
+    held_force: bool | None = None
 
 
 @dataclass
@@ -136,7 +141,7 @@ def episode_steps(policy: Policy, episode: EpisodeSpec, controller: str | Contro
         twin.spec.SpecError: a policy reply that is not a valid chunk.
     """
     wall0 = time.perf_counter()
-    task = _validated_task(episode)
+    task, limits = _validated_task(episode), _safety_limits(safety, episode)  # both before any world is built
     subject = make_subject(int(episode.subject), episode.body_type)
     truth, atlas = standard_plane(subject, task.id), atlas_plane(task.id, subject.body_type)
     own_world = world is None
@@ -147,13 +152,32 @@ def episode_steps(policy: Policy, episode: EpisodeSpec, controller: str | Contro
                                                                               phase_rad=world.breathing.phase_rad))
         low = controller if not isinstance(controller, str) else make_controller(controller, world.kin,
                                                                                   **(controller_kwargs or {}))
-        supervisor = SafetySupervisor(low, world.kin, safety, S.workspace(subject.shape, world.T_base_torso))
+        supervisor = SafetySupervisor(low, world.kin, limits,
+                                      S.workspace(subject.shape, world.T_base_torso),
+                                      force_setpoint_n=episode.force_setpoint_n)
         ep = Episode(episode, task, subject, truth, atlas, world, sim, supervisor, ChunkSmoother(smoothing), policy,
                      camera_size, record, labeller if record else None)
         return (yield from _run(ep, list(subscribers), wall0))
     finally:
         if own_world:
             world.close()
+
+
+def _safety_limits(safety: SafetyLimits | None, episode: EpisodeSpec) -> SafetyLimits:
+    """The supervisor's limits: ``safety`` (the defaults if None) with the episode's held-force switch applied.
+
+    Raises:
+        EpisodeSetupError: ``held_force`` that is not True, False or None.
+    """
+    limits = safety or SafetyLimits()
+    if episode.held_force is None:
+        return limits
+    if not isinstance(episode.held_force, bool):
+        raise S.EpisodeSetupError(f"held_force {episode.held_force!r}: valid: True (the held-force governor on), "
+                                  "False (off) or None (as the safety limits say)")
+    if episode.held_force == (limits.held is not None):
+        return limits
+    return dataclasses.replace(limits, held=HeldForceLimits() if episode.held_force else None)
 
 
 def _validated_task(episode: EpisodeSpec):

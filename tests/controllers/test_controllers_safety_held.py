@@ -67,6 +67,32 @@ def test_the_bound_is_continuous_proportional_and_integrating():
         HeldForceLimits(limit_n=float("nan"))
 
 
+def test_a_command_held_at_the_bound_is_let_on_to_the_limit_not_left_on_the_ramp():
+    # below the limit, while the command presses against the bound, the integral runs negative (more entry allowed,
+    # at most max_backoff_m_s more): a command pinned at the ramp's allowance settles at the limit, not on the ramp
+    held = HeldForceLimits()
+    gov = HeldForceGovernor(held, SIM_DT)
+    ramp_only = held.approach_m_s_per_n * 0.3
+    assert gov.update(LIMIT_N - 0.3) == pytest.approx(ramp_only)
+    bounds = [gov.update(LIMIT_N - 0.3, pressing=True) for _ in range(5000)]
+    assert all(b1 > b0 for b0, b1 in zip(bounds, bounds[1:]) if b1 < ramp_only + held.max_backoff_m_s)
+    assert bounds[-1] == pytest.approx(ramp_only + held.max_backoff_m_s)
+    assert gov.update(LIMIT_N - 0.3) == pytest.approx(bounds[-1], abs=1e-12)  # not pressing: kept, not wound on
+    assert gov.update(LIMIT_N + 1.0, pressing=True) < 0.0  # over the limit the advance is dropped: a back-off at once
+    gov.reset()
+    assert [gov.update(LIMIT_N - 0.3) for _ in range(100)][-1] == pytest.approx(ramp_only)  # never pressing
+
+
+def test_the_limit_follows_the_episodes_set_point_above_5_n():
+    held = HeldForceLimits()
+    assert [held.limit_at(f) for f in (0.5, 3.0, 5.0, 8.0, 15.0)] == [7.0, 7.0, 7.0, 10.0, 17.0]
+    gov = HeldForceGovernor(held, SIM_DT, setpoint_n=8.0)
+    assert gov.limit_n == 10.0
+    assert gov.update(9.4) is None and gov.update(10.0) == 0.0  # the ramp from 9.5 N, zero at the limit
+    with pytest.raises(ValueError, match="headroom_n"):
+        HeldForceLimits(headroom_n=0.1)  # under the ramp: a set-point held steady would be backed off
+
+
 def test_over_the_limit_a_tilted_contact_is_backed_off_along_the_axis_and_the_push(kin):
     # 7 N on the probe axis and 7 N across it: |F| = 9.9 N, over the limit though the axis reads inside the 3-8 N
     # band; a command pressing in at 20 mm/s must leave, along both the axis and the direction it presses the tissue
@@ -83,7 +109,11 @@ def test_over_the_limit_a_tilted_contact_is_backed_off_along_the_axis_and_the_pu
     assert expected < -0.005  # backing off at more than 5 mm/s
     assert max(T[:3, 2] @ v, push @ v) == pytest.approx(expected, rel=1e-6)
     assert T[:3, 2] @ v <= expected + 1e-9 and push @ v <= expected + 1e-9
-    assert sup.interventions == {"held_force": 1} and status.code == "safety_held_force"
+    # the correction is along the probe axis, where the command pressed: no slide along the skin comes of it (the
+    # smallest change, along the push, slid the hybrid scanner's probe sideways on task 3's oblique window)
+    assert np.linalg.norm(np.cross(v, T[:3, 2])) < 1e-6 * np.linalg.norm(v)
+    # the command broke the soft barrier along the axis too (9.9 N): the governor's axis correction meets both
+    assert sup.interventions == {"held_force": 1, "soft_force": 1} and status.code == "safety_held_force+soft_force"
     assert not sup.stopped  # a governor, not a stop
 
 
@@ -114,13 +144,13 @@ class _Biased:
 
 
 def _hold(world, controller, ref_force_n: float, push_m_s: float, ticks: int, limits: SafetyLimits,
-          tilt_rad: float = 0.0, bias_n: float = 0.0):
+          tilt_rad: float = 0.0, bias_n: float = 0.0, setpoint_n: float = 5.0):
     """A policy that keeps pressing: the reference advances along the probe axis at ``push_m_s`` (position
     control) or asks ``ref_force_n`` (hybrid). Returns (supervisor, true forces, sensed magnitudes) per tick."""
     subject = bare_subject("normal")
     world.reset(seed=0, subject=subject, breathing="none")
     world.place_probe(skin_pose(subject.shape, 0.0, 0.1, tilt_rad=tilt_rad), 3.0)
-    sup = SafetySupervisor(controller, world.kin, limits)
+    sup = SafetySupervisor(controller, world.kin, limits, force_setpoint_n=setpoint_n)
     state = world.robot_state()
     sup.reset(state)
     T = state.T_base_probe.copy()
@@ -177,3 +207,15 @@ def test_below_the_limit_a_nominal_hold_is_bit_identical(world):
     off, true_off, _ = _hold(world, HybridForceController(world.kin), 5.0, 0.0, 800, SafetyLimits(held=None))
     assert "held_force" not in on.interventions
     assert np.array_equal(true_on, true_off)
+
+
+def test_a_scan_at_8_n_is_held_at_8_n_not_capped_at_7(world):
+    # the operator's 8 N set-point on a square contact: the limit is 10 N, the governor never acts and the hold is
+    # the same tick for tick as without it; the same controller on a 5 N episode is capped at 7 N
+    on, true_on, sensed = _hold(world, HybridForceController(world.kin), 8.0, 0.0, 2000, ON, setpoint_n=8.0)
+    _, true_off, _ = _hold(world, HybridForceController(world.kin), 8.0, 0.0, 2000, SafetyLimits(held=None),
+                           setpoint_n=8.0)
+    assert "held_force" not in on.interventions and abs(sensed[-500:].mean() - 8.0) < 0.3
+    assert np.array_equal(true_on, true_off)
+    capped, _, sensed5 = _hold(world, HybridForceController(world.kin), 8.0, 0.0, 2000, ON, setpoint_n=5.0)
+    assert capped.interventions.get("held_force", 0) >= 1 and sensed5[-500:].max() < LIMIT_N + 0.5

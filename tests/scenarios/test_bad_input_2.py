@@ -128,3 +128,12 @@ def test_preview_reproduce_and_demo_refuse_an_unwritable_out(tmp_path, read_only
         assert "is not writable: Read-only file system" in _error(capsys, verb)
     assert forceu(["reproduce", "--quick", "--dry-run", "--out", str(tmp_path / "a-file")]) == 2
     assert "is an existing file" in _error(capsys, "reproduce")
+
+
+@pytest.mark.parametrize("argv", [["--force-task", "9"], ["--videos", "-1"], ["--set", "held_force=\"on\""]])
+def test_compare_refuses_a_bad_value_before_it_makes_the_out_folder(argv, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert forceu(["compare", *argv, "--policies", "hybrid", "--out", str(out), "--episode-fn", SYNTHETIC_EPISODES,
+                   "--no-progress"]) == 2
+    assert _error(capsys, "compare")
+    assert not out.exists()  # not even an empty folder (it once stayed behind after --force-task 9)

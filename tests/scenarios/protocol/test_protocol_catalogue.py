@@ -88,6 +88,8 @@ def _write(tmp_path, **changes):
     ({"start_directions": [0, 9]}, "start_directions", "[0, 1, 2, 3, 4, 5, 6, 7]"),
     ({"conditions": [{"name": "x", "patient_shift_m": 0.5}]}, "conditions[0].patient_shift_m", "[-0.1, 0.1]"),
     ({"max_duration_s": "long"}, "max_duration_s", "null"),
+    ({"held_force": "on"}, "held_force", "true (the held-force governor on) or false"),
+    ({"held_force": 1}, "held_force", "null (the runner's default)"),
 ])
 def test_a_malformed_scenario_file_names_the_field_and_the_valid_values(tmp_path, changes, field, valid):
     path = _write(tmp_path, **changes)
@@ -118,3 +120,16 @@ def test_plans_become_runner_specs():
             spec.breathing, spec.patient_shift_m, spec.max_duration_s) == (
         plan.task, plan.subject, plan.seed, plan.body_type, plan.lying_position, plan.start_direction,
         plan.breathing, plan.patient_shift_m, plan.max_duration_s)
+
+
+def test_the_held_force_switch_reaches_every_plan_and_its_runner_spec():
+    # unset, the protocol's JSON and its plans' are what they were before the switch existed (sweeps resume)
+    quick = get_scenario("quick")
+    assert "held_force" not in quick.to_dict() and "held_force" not in quick.expand()[0].to_dict()
+    assert quick.expand()[0].to_episode_spec().held_force is None
+    for value in (True, False):
+        on = quick.replace(held_force=value)
+        assert Scenario.from_dict(on.to_dict()) == on and on.to_dict()["held_force"] is value
+        plans = on.expand()
+        assert {p.held_force for p in plans} == {value} and plans[0].to_dict()["held_force"] is value
+        assert plans[0].to_episode_spec().held_force is value

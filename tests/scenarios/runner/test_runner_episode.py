@@ -251,3 +251,17 @@ def test_subscribers_see_the_episode():
                     subscribers=(counter, silent))
     assert counter.started == (1, "slim", "hybrid") and counter.ended == r.stop_reason == "time_limit"
     assert [s[0] for s in counter.steps] == list(range(len(r.series["t"]))) and counter.steps[-1][2]
+
+
+def test_the_episodes_held_force_switch_sets_the_supervisors_governor():
+    from controllers.held_force import HeldForceLimits
+    from scenarios.runner.episode import _safety_limits
+    from scenarios.runner.setup import EpisodeSetupError
+
+    base = SafetyLimits(held=None)
+    assert _safety_limits(base, EpisodeSpec(**SHORT)) is base  # None: as the limits say
+    assert _safety_limits(None, EpisodeSpec(**SHORT)) == SafetyLimits()
+    assert _safety_limits(base, EpisodeSpec(**SHORT, held_force=True)).held == HeldForceLimits()
+    assert _safety_limits(SafetyLimits(held=HeldForceLimits()), EpisodeSpec(**SHORT, held_force=False)).held is None
+    with pytest.raises(EpisodeSetupError, match="held_force 'on'.*True.*False"):
+        run_episode(Press(), EpisodeSpec(**SHORT, held_force="on"), controller="position")  # before any world
