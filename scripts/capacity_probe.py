@@ -77,11 +77,13 @@ def model_config(args):
 
 
 def frames_and_tokens(config, roots, encoders: Path, pretrain_steps: int | None):
-    """(store, tokens) of ``roots`` under ``encoders``, pretraining them on these frames first if missing."""
+    """(store, tokens) of ``roots`` under ``encoders``, pretraining them on these frames first if missing. A root
+    not cached yet is cached a batch of frames at a time (``vla.token_stream``: bounded memory, the same files as
+    decoding every frame at once); the result is memory-mapped."""
     from vla.config import get_config
     from vla.model import VLAModel
     from vla.pretrain import ENCODERS_FILE, load_encoders, load_frames, pretrain_encoders
-    from vla.token_cache import cache_tokens, cached_frames
+    from vla.token_stream import streamed_frames
 
     if not (encoders / ENCODERS_FILE).is_file():
         if not pretrain_steps:
@@ -91,9 +93,7 @@ def frames_and_tokens(config, roots, encoders: Path, pretrain_steps: int | None)
     probe = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
                                 us_size=config.us_size, width=config.width, heads=config.heads))
     load_encoders(probe, encoders)
-    store, tokens, _ = cached_frames(roots, config.horizon, encoders,
-                                     encode=lambda s: cache_tokens(probe, s, progress=False),
-                                     decode=lambda r: load_frames([r], config.horizon, progress=False))
+    store, tokens, _ = streamed_frames(roots, config.horizon, encoders, probe, progress=False)
     return store, tokens
 
 

@@ -1,4 +1,5 @@
-"""Held-out offline scores (vla/heldout.py) and the capacity probe's split check (scripts/capacity_probe.py)."""
+"""Held-out offline scores (vla/heldout.py) and the capacity probe (scripts/capacity_probe.py): its split check and
+its token cache."""
 
 import importlib.util
 from pathlib import Path
@@ -85,3 +86,40 @@ def test_the_start_row_scores_held_out_and_training_frames_and_the_table_shows_m
     later = {"step": 5, "train_loss": 0.5, ONLINE: row["online"], "ema-0.9": row["online"]}
     lines = probe.table([row, later]).splitlines()
     assert "ema-0.9" in lines[0] and lines[2].endswith("| — |") and lines[3].count("—") == 1  # no training column
+
+
+def test_the_probe_caches_a_batch_at_a_time_the_tokens_of_decoding_every_frame(tmp_path, monkeypatch):
+    """``frames_and_tokens`` streams a root's cache (``vla.token_stream``: no root decoded whole, the cache folder
+    of ``forceu train --encoders``) and gives the frames and tokens of decoding every frame and encoding them."""
+    import dataclasses
+
+    import numpy as np
+
+    import vla.pretrain
+    from scenarios.dataset.collect import CollectConfig, collect
+    from vla.pretrain import load_encoders, load_frames, pretrain_encoders
+    from vla.token_cache import ARRAY_FIELDS, cache_folder, cache_tokens, load_frame_cache
+
+    probe = _probe_script()
+    root, enc = tmp_path / "demos", tmp_path / "enc"
+    collect(CollectConfig(out=root, source="synthetic:frames=40-45", subjects=(0, 1), tasks=(1,), repetitions=1,
+                          workers=1, progress=False))
+    config = dataclasses.replace(get_config("forceu-vla-tiny"), frozen_encoders=True)
+    decoded = load_frames([root], config.horizon, progress=False)
+    pretrain_encoders(config, decoded, enc, steps=2, batch_size=8, progress=False)
+
+    def whole(*args, **kwargs):
+        raise AssertionError("the probe decoded a root whole to cache it")
+
+    monkeypatch.setattr(vla.pretrain, "load_frames", whole)
+    store, tokens = probe.frames_and_tokens(config, [root], enc, pretrain_steps=None)
+    monkeypatch.undo()
+    assert load_frame_cache(cache_folder(enc, root, config.horizon)) is not None
+    encoder = VLAModel(get_config("pi0.5+us", size=config.size, camera_size=config.camera_size,
+                                  us_size=config.us_size, width=config.width, heads=config.heads))
+    load_encoders(encoder, enc)
+    want = cache_tokens(encoder, decoded, progress=False)
+    assert len(store) == len(decoded) and store.prompts == decoded.prompts
+    for name in ARRAY_FIELDS:
+        assert np.array_equal(np.asarray(getattr(store, name)), np.asarray(getattr(decoded, name))), name
+    assert sorted(tokens) == sorted(want) and all(torch.equal(tokens[k], want[k]) for k in want)
