@@ -44,7 +44,7 @@ def test_the_validator_scores_on_the_chosen_layout_and_keeps_the_best(tmp_path, 
     unless a later one is as good (ties go to the later); an unknown layout is refused with the choices."""
     import json
 
-    from scenarios.commands.train import _Validator
+    from scenarios.commands.train_recipe import Validator
     from scenarios.dataset import validation
 
     rates, asked = iter([0.5, 0.8, 0.8, 0.6]), []
@@ -54,7 +54,7 @@ def test_the_validator_scores_on_the_chosen_layout_and_keeps_the_best(tmp_path, 
         return next(rates), {"layout": layout}
 
     monkeypatch.setattr(validation, "validation_success", fake)
-    validator = _Validator(tmp_path, 7, "bodies")
+    validator = Validator(tmp_path, 7, "bodies")
     for step in (1, 2, 3, 4):
         (tmp_path / f"c{step}").mkdir()
         (tmp_path / f"c{step}" / "step.txt").write_text(str(step))
