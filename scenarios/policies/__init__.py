@@ -19,8 +19,8 @@ __getattr__, __all__ = lazy_exports(__name__, {
     "ChunkBroker": "wrappers",
     "Recorder": "wrappers",
     "LatencyWatchdog": "wrappers",
-    "SpecCheckedPolicy": "wrappers",
-    "PluginSpecError": "wrappers",
-    "hold_chunk": "wrappers",
+    "SpecCheckedPolicy": "plugin",
+    "PluginSpecError": "plugin",
+    "hold_chunk": "base",
     "load_recording": "wrappers",
 })  # lazy (PEP 562): importing the package imports none of its modules

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-from scenarios.policies.wrappers import PluginSpecError, SpecCheckedPolicy, _plugin_failure
+from scenarios.policies.plugin import PluginSpecError, SpecCheckedPolicy, _plugin_failure
 from twin.errors import ForceuError
 from twin.spec import Policy, SpecError, check_action, public_observation, supports_batch
 

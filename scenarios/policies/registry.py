@@ -35,8 +35,8 @@ from urllib.parse import parse_qsl
 
 from controllers import CONTROLLERS
 from scenarios.policies.batch import checked_plugin
+from scenarios.policies.plugin import SpecCheckedPolicy
 from scenarios.policies.retry import RetryOnStall
-from scenarios.policies.wrappers import SpecCheckedPolicy
 from twin.errors import ForceuError
 from twin.io import load_attr
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, Policy, UnknownNameError, close_policy, policy_attr
