@@ -152,3 +152,21 @@ def test_help_states_the_episode_range_and_the_scanners_narrower_one(capsys):
         main(["run", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "0.5-15 N; hybrid, admittance and expert hold 2-10 N" in text
+
+
+def test_held_force_on_or_off_reaches_the_episode(monkeypatch, capsys):
+    from scenarios.runner import episode
+
+    seen = []
+
+    def spy(policy, spec_, **kwargs):
+        seen.append(spec_.held_force)
+        raise KeyboardInterrupt  # stop before the physics: the switch is what this test is about
+    monkeypatch.setattr(episode, "run_episode", spy)
+    for argv in (["--held-force", "on"], ["--held-force", "off"], []):
+        with pytest.raises(KeyboardInterrupt):
+            main(["run", "--policy", "hybrid", "--task", "2", "--subject", "0", *argv])
+    assert seen == [True, False, None]
+    with pytest.raises(SystemExit):
+        main(["run", "--policy", "hybrid", "--task", "2", "--subject", "0", "--held-force", "yes"])
+    assert "invalid choice: 'yes' (choose from 'on', 'off')" in capsys.readouterr().err
