@@ -115,8 +115,9 @@ class SafetyLimits:
     # 123 mm/s into an obese flank, 27 N true
     contact_accel_m_s2: float = 2.0
     flange: FlangeLimits | None = FlangeLimits()  # the 500 Hz check on the flange F/T reading (None: off)
-    # the held-force governor, 7 N: opt-in (SafetyLimits(held=HeldForceLimits())) until it stops costing the scanners'
-    # force hold on task 3's oblique window (hold RMSE 0.52/0.77 N on subject 101 against the 0.5 N target with it)
+    # the held-force governor, 7 N: opt-in (SafetyLimits(held=HeldForceLimits()), EpisodeSpec.held_force, a protocol's
+    # held_force): on task 3's oblique window the scanners' 5 N on the probe axis is 8.3 N of |F|, so with it the
+    # force-hold test misses its 0.5 N RMSE (0.94/0.97 N on subject 101); which target gives way is not decided
     held: HeldForceLimits | None = None
 
     def __post_init__(self):
