@@ -15,13 +15,15 @@ set-point the operator chose is not capped below it. Above 5 N the governor then
 beyond its set-point; a cough on a scan held at 8 N can still pass 25 N (26.3 N at the worst onset phase,
 ``scripts/safety_cough_phases.py``), which no cap that lets the scan through can prevent.
 
-The governor is a bound on the probe's speed into the tissue (along its axis and along the direction it presses
-the tissue), the same half-spaces as the supervisor's stoppable speed and soft barrier, from what the arm senses:
-the FT 300-S's force magnitude (the supervisor's ``contact_force_magnitude``; never the twin's truth). With e the
-magnitude less the limit, once e > -``ramp_n``:
+The governor is a bound on the probe's speed into the tissue along the direction it presses the tissue (along
+its axis before a contact), from what the arm senses: the FT 300-S's force magnitude (the supervisor's
+``contact_force_magnitude``; never the twin's truth); the supervisor meets it by taking motion off the probe axis
+(``SafetySupervisor._held_axis_change``). With e the magnitude less the limit, once e > -``ramp_n``:
 
     bound = -(g e + I),   g = approach_m_s_per_n below the limit, backoff_m_s_per_n above it,
-    I = integral of integral_m_s2_per_n · e dt, clamped to [0, max_backoff_m_s] (zero below the ramp),
+    I = integral of integral_m_s2_per_n · e dt, clamped to [0, max_backoff_m_s]; below the limit it only runs
+        negative (to -max_backoff_m_s) while the last tick's command pressed against the bound, and over the
+        limit it restarts from 0 if negative,
 
 at most ``max_backoff_m_s`` of retreat; once engaged, the bound holds down to ``release_n`` below the limit (4 N),
 not the ramp's 6.5 N: released at 6.5 N, a controller that wants more force (the admittance scanner on an
