@@ -34,9 +34,11 @@ def _chunks():
 def recorded():
     """(start state, [(state, ref)] of every tick) of a Python hybrid run through the chunks (set-point 0 N
     without a target, so the probe stays unloaded while the reference lifts away)."""
-    world = world_in_contact()
-    sup = SafetySupervisor(make_controller("hybrid", world.kin, setpoint_n=0.0), world.kin)
-    smoother = ChunkSmoother()
+    with pytest.MonkeyPatch.context() as mp:  # the Python reference records the sequence
+        mp.setenv("FORCEU_TICK", "python")
+        world = world_in_contact()
+        sup = SafetySupervisor(make_controller("hybrid", world.kin, setpoint_n=0.0), world.kin)
+        smoother = ChunkSmoother()
     state = world.robot_state()
     sup.reset(state)
     smoother.reset(state.T_base_probe, state.t_s)

@@ -23,6 +23,8 @@ from twin.world import ScannerWorld
 
 def test_tick_mode_reads_the_environment(monkeypatch):
     monkeypatch.delenv("FORCEU_TICK", raising=False)
+    assert tick_mode() == "compiled"  # the default since issue 33
+    monkeypatch.setenv("FORCEU_TICK", "python")
     assert tick_mode() == "python"
     monkeypatch.setenv("FORCEU_TICK", "Compiled")
     assert tick_mode() == "compiled"
@@ -59,7 +61,9 @@ def test_spd_solve_matches_numpy():
 def _recorded_contact_inputs(ticks: int = 400):
     """Per tick of a Python-path world pressing and sliding on the skin: (R9, p_torso, v, ω, lift) — what the
     contact model is evaluated on."""
-    world = ScannerWorld()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FORCEU_TICK", "python")
+        world = ScannerWorld()
     world.reset(seed=2, subject=bare_subject("normal"), breathing="deep")
     world.place_probe(skin_pose(world.subject.shape, 0.0, 0.2, tilt_rad=0.2), 6.0, settle_ticks=50)
     q0, rows = world.q.copy(), []
