@@ -12,14 +12,19 @@ recorded whole sweep:
     python -m scenarios.report.equivalence docs/results/paper logs/eq33/paper-compiled --common --success-agree 0.97
 
 A re-run skips the episodes already recorded; ``--dry-run`` lists the episodes and stops; ``--ids`` runs named
-episode ids only (comma-separated, e.g. to re-run a few recorded ones bit for bit).
+episode ids only (comma-separated, e.g. to re-run a few recorded ones bit for bit), ``--tasks`` some tasks only
+(to alternate two stacks task by task, so that an interrupted pair of runs still pairs).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # one thread, as a sweep's worker
+    os.environ.setdefault(_var, "1")
 
 from scenarios.protocol import get_scenario
 from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, execute, natural_controller
@@ -27,14 +32,23 @@ from scenarios.sweep.store import SweepStore
 from twin.errors import ForceuError
 
 
-def select_plans(plans: list, every: int, offset: int, ids: set[str] | None) -> list:
-    """The plans of trial ``i % every == offset`` in each (task, class) stratum, or the named ``ids``."""
+def select_plans(plans: list, every: int, offset: int, ids: set[str] | None, tasks: set[int] | None = None) -> list:
+    """The plans of trial ``i % every == offset`` in each (task, class) stratum, or the named ``ids``; of the
+    ``tasks`` only, when given."""
+    plans = [p for p in plans if tasks is None or p.task in tasks]
     if ids is not None:
         unknown = sorted(ids - {p.episode_id for p in plans})
         if unknown:
             raise ForceuError(f"--ids: {unknown[0]} is not an episode of the protocol (e.g. {plans[0].episode_id})")
         return [p for p in plans if p.episode_id in ids]
     return [p for p in plans if p.trial % every == offset]
+
+
+def _tasks(text: str) -> set[int]:
+    try:
+        return {int(t) for t in text.split(",") if t.strip()}
+    except ValueError:
+        raise ForceuError(f"--tasks {text!r}: valid: comma-separated task numbers, e.g. 1,5") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--every", type=int, default=1, help="keep every k-th trial of each stratum (default 1)")
     parser.add_argument("--offset", type=int, default=0, help="which trial of each k (0 .. every-1)")
     parser.add_argument("--ids", help="comma-separated episode ids (instead of --every)")
+    parser.add_argument("--tasks", help="comma-separated tasks (default: the protocol's)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--dry-run", action="store_true")
     args = parser.parse_args(argv)
@@ -52,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.every < 1 or not 0 <= args.offset < args.every:
             raise ForceuError(f"--every {args.every} --offset {args.offset}: valid: every >= 1, 0 <= offset < every")
         plans = select_plans(get_scenario(args.protocol).expand(), args.every, args.offset,
-                             None if args.ids is None else {s.strip() for s in args.ids.split(",") if s.strip()})
+                             None if args.ids is None else {s.strip() for s in args.ids.split(",") if s.strip()},
+                             None if args.tasks is None else _tasks(args.tasks))
         arms = [Arm(p, natural_controller(p)) for p in args.policies]
     except ForceuError as exc:
         print(f"protocol_subset: error: {exc}", file=sys.stderr)
