@@ -3,11 +3,11 @@
     python scripts/task5_hilum_trace.py "hybrid?perception=learned&hilum=plane" "[15,5,0,2]" 40
 
 Spec and seed as ``scripts/task5_episodes.py``. One JSON line per sweep frame (the frames ``HilumEstimate.add``
-sees): the step (the latest the subscribers saw), the window (0: the atlas's, then the survey's in turn), the vessel and kidney pixels of the class
-image, the hilum pixels (``hilum_pixels``) and those kept within ``SEARCH_RADIUS_M`` of the atlas hilum, the
-nearest such point's distance from the atlas hilum [mm], and the oracle's view at that step (visible share,
-offset [mm] from the subject's own hilum: the step's plane quality, truth, for the measurement only); then a
-summary line. Refuses protocol subjects.
+sees): the step (the latest the subscribers saw), the window (0: the atlas's, then the survey's in turn; the wide
+sweep after the survey is numbered after them), the vessel and kidney pixels of the class image, the hilum pixels
+(``hilum_pixels``) and those kept within ``SEARCH_RADIUS_M`` of the atlas hilum, the nearest hilum pixel's distance
+from the atlas hilum [mm], and the oracle's view at that step (visible share, offset [mm] from the subject's own
+hilum: the step's plane quality, truth, for the measurement only); then a summary line. Refuses protocol subjects.
 """
 
 from __future__ import annotations
