@@ -1,7 +1,6 @@
 """Golden regression: the same seeds give bit-identical episodes, whatever the code layout or speed work does.
 
-The digests in ``golden/episodes.json`` were re-recorded on 2026-12-24 from the compiled 500 Hz tick when it became
-the default (issue 33: the same successes and steps as before, forces within 0.002 N; docs/twin.md); each covers
+The digests in ``golden/episodes.json`` were recorded from the code before ``scenarios/`` was regrouped; each covers
 an episode's metrics (one digest per metric, wall-clock fields left out; metrics added later may sit beside them),
 every 15 Hz and 500 Hz series, byte for byte, and for recorded episodes every frame's arrays. One episode per kind
 of policy and controller: a classical scanner on each controller it names, the privileged labeller, a plug-in on

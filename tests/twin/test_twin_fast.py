@@ -23,8 +23,6 @@ from twin.world import ScannerWorld
 
 def test_tick_mode_reads_the_environment(monkeypatch):
     monkeypatch.delenv("FORCEU_TICK", raising=False)
-    assert tick_mode() == "compiled"  # the default since issue 33
-    monkeypatch.setenv("FORCEU_TICK", "python")
     assert tick_mode() == "python"
     monkeypatch.setenv("FORCEU_TICK", "Compiled")
     assert tick_mode() == "compiled"

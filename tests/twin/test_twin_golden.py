@@ -1,10 +1,8 @@
 """Golden trajectories: the twin's ticks and whole episodes must stay bit-identical across speed work.
 
-The golden data (``tests/twin/data/golden_tick.npz``, ``tests/twin/data/golden_episodes.json``) was re-recorded on
-2026-12-24 from the compiled 500 Hz tick when it became the default (issue 33; before it, from the code before issue
-13's optimisations: the tick sequence's joints moved by up to 2e-6 rad, its contact force by 0.007 N). A failure
-here means a change altered the physics, the sensor, a controller or the episode's numbers, not merely its speed:
-find the cause rather than re-record.
+The golden data (``tests/twin/data/golden_tick.npz``, ``tests/twin/data/golden_episodes.json``) was recorded from
+the code before the tick and reset optimisations of issue 13. A failure here means a change altered the physics,
+the sensor, a controller or the episode's numbers, not merely its speed: find the cause rather than re-record.
 Re-recording (``python tests/twin/test_twin_golden.py --write``) is for deliberate behaviour changes only, and the
 commit must say why.
 
