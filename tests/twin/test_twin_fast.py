@@ -148,3 +148,32 @@ def test_compiled_world_is_deterministic(monkeypatch):
     b = _driven_world(monkeypatch, "compiled", 200)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
+
+
+def _driven_with_link_queries(monkeypatch, mode: str, query: bool, ticks: int = 400) -> np.ndarray:
+    """Joints and wrench of a world pressing and swinging on the skin, with or without a camera-style
+    ``link_pose`` (PyBullet's forward kinematics) before every tick."""
+    monkeypatch.setenv("FORCEU_TICK", mode)
+    world = ScannerWorld()
+    monkeypatch.delenv("FORCEU_TICK")
+    world.reset(seed=4, subject=bare_subject("slim"), breathing="normal")
+    world.place_probe(skin_pose(world.subject.shape, 0.05, -0.1), 5.0, settle_ticks=50)
+    q0, rows = world.q.copy(), []
+    for k in range(ticks):
+        world.command(q=q0 + 0.04 * np.sin(2 * np.pi * k / ticks) * np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        if query:
+            world.link_pose("wrist_camera")
+        world.step(1)
+        rows.append(np.concatenate([world.q, world.robot_state().wrench]))
+    world.close()
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("mode", ["python", pytest.param("compiled", marks=pytest.mark.xfail(
+    strict=True, reason="known (issue 33): PyBullet's cached tip transform, refreshed by getLinkState's forward "
+                        "kinematics and otherwise a tick old, is the torque arm of the compiled tick's "
+                        "applyExternalForce; so a rendered camera moves the episode's last bits"))])
+def test_querying_link_poses_changes_nothing(monkeypatch, mode):
+    a = _driven_with_link_queries(monkeypatch, mode, False)
+    b = _driven_with_link_queries(monkeypatch, mode, True)
+    np.testing.assert_array_equal(a, b)
