@@ -18,7 +18,7 @@ beyond its set-point; a cough on a scan held at 8 N can still pass 25 N (26.3 N 
 The governor is a bound on the probe's speed into the tissue along the direction it presses the tissue (along
 its axis before a contact), from what the arm senses: the FT 300-S's force magnitude (the supervisor's
 ``contact_force_magnitude``; never the twin's truth); the supervisor meets it by taking motion off the probe axis
-(``SafetySupervisor._held_axis_change``). With e the magnitude less the limit, once e > -``ramp_n``:
+(``held_axis_change``). With e the magnitude less the limit, once e > -``ramp_n``:
 
     bound = -(g e + I),   g = approach_m_s_per_n below the limit, backoff_m_s_per_n above it,
     I = integral of integral_m_s2_per_n · e dt, clamped to [0, max_backoff_m_s]; below the limit it only runs
@@ -47,6 +47,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from controllers.barrier import half_space_change
 from controllers.base import check_gain
 from twin.spec import DEFAULT_FORCE_SETPOINT_N
 
@@ -115,3 +118,26 @@ class HeldForceGovernor:
         self.integral_m_s = min(lim.max_backoff_m_s, max(low, base + lim.integral_m_s2_per_n * excess * self.dt))
         gain = lim.approach_m_s_per_n if excess <= 0.0 else lim.backoff_m_s_per_n
         return max(-lim.max_backoff_m_s, -(gain * excess + self.integral_m_s))
+
+
+def bounded_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float],
+                   axis_change: np.ndarray | None) -> np.ndarray:
+    """The smallest change of ``v`` [m/s] that meets every half-space, after the governor's axis correction
+    where it acts (``held_axis_change``)."""
+    if axis_change is None:
+        return half_space_change(v, normals, bounds)
+    return axis_change + half_space_change(v + axis_change, normals, bounds)
+
+
+def held_axis_change(v: np.ndarray, normals: list[np.ndarray], bound: float) -> np.ndarray | None:
+    """The held-force governor's correction of the linear velocity ``v`` [m/s]: along the probe axis
+    (``normals[0]``, where a force loop presses) only, the least that meets ``bound`` along the push
+    (``normals[-1]``), or None where the push lies within 72 degrees of across the axis (then the smallest
+    change, along the push). That smallest change turned a force loop's press along the axis into a slide
+    along the skin: on task 3's oblique window, the push 50 degrees off the axis, the hybrid scanner's sweep
+    drifted and never ended (training subject 5, 40 s; tests/controllers/test_controllers_scanners.py)."""
+    axis, push = normals[0], normals[-1]
+    cos = float(push @ axis)
+    if cos < 0.3:
+        return None
+    return -max(0.0, (float(push @ v) - bound) / cos) * axis

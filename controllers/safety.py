@@ -56,88 +56,23 @@ intervention ends.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from controllers.barrier import (contact_force_magnitude, corrected_joint_velocity, half_space_change,
                                  outward_directions, push_direction)
-from controllers.base import (ControlStatus, JointCommand, Reference, all_finite, check_gain, damped_joint_velocity,
+from controllers.base import (ControlStatus, JointCommand, Reference, all_finite, damped_joint_velocity,
                               hold_command)
 from controllers.chunk_vetting import ChunkVetting
 from controllers.flange_watch import FlangeLimits, FlangeWatch
 from controllers.ft_monitor import FTMonitor
-from controllers.held_force import HeldForceGovernor, HeldForceLimits
-from controllers.tissue_bound import TissueBound
+from controllers.held_force import HeldForceGovernor, bounded_change, held_axis_change
+from controllers.safety_limits import (FORCE_RATE_NOISE_SIGMAS, SHOULDER_HEIGHT_M, UR7E_REACH_M,  # noqa: F401
+                                       SafetyLimits, Workspace)  # re-exported: where callers import them from
 from twin.kinematics import RobotKinematics
-from twin.spec import DEFAULT_FORCE_SETPOINT_N, HARD_FORCE_LIMIT_N, SIM_DT, SOFT_FORCE_LIMIT_N
+from twin.spec import DEFAULT_FORCE_SETPOINT_N, SIM_DT
 
 _NONE: frozenset = frozenset()  # no intervention this tick
-UR7E_REACH_M = 0.85
-SHOULDER_HEIGHT_M = 0.1625  # d1 of the UR7e (docs/design.md, "The UR7e arm")
-# a force_rate stop also needs more than 8 standard deviations of the rate's noise (controllers.ft_monitor): a fixed
-# threshold is 2 under five times the FT 300-S's noise, where 150 N/s stopped 4 of 6 VLA episodes for nothing
-FORCE_RATE_NOISE_SIGMAS = 8.0
-
-
-@dataclass(frozen=True)
-class SafetyLimits:
-    """Thresholds of the supervisor (forces [N], distances [m], angles [rad], speeds per second, times [s])."""
-
-    hard_force_n: float = HARD_FORCE_LIMIT_N
-    soft_force_n: float = SOFT_FORCE_LIMIT_N
-    retract_distance_m: float = 0.02
-    retract_speed_m_s: float = 0.03  # after an F/T fault; a force stop retracts at ``probe_speed_m_s``
-    # a stop when the force rises this fast above ``force_rate_from_n``: ten times the sensor's noise on the 10 ms
-    # rate and five times the fastest rise a scan makes (a probe sliding up a slope, deep breathing: <= 30 N/s);
-    # a cough's first 10 ms already exceed it, and each 10 ms of waiting let the true force climb 5-10 N
-    force_rate_stop_n_per_s: float = 150.0
-    force_rate_from_n: float = 6.0
-    ft_monitor: bool = True  # watch the F/T reading for faults (controllers.ft_monitor)
-    joint_margin_rad: float = 0.01
-    joint_speed_rad_s: float = 2.0
-    probe_speed_m_s: float = 0.25
-    max_step_m: float = 0.02  # one 15 Hz increment: 0.3 m/s
-    max_step_rad: float = 0.3
-    max_force_target_n: float = SOFT_FORCE_LIMIT_N
-    deadline_s: float = 1.0
-    reach_margin_m: float = 0.03
-    soft_barrier_m_s_per_n: float = 0.002
-    tissue: TissueBound = TissueBound()  # the stiffest tissue: the stoppable speed, the own force change
-    touch_force_n: float = 1.0  # from this |F| on the push direction is bounded too (10 times the sensor's noise)
-    # the stoppable speed falls at once with a rising force but comes back at most this fast: a reading taken while
-    # the probe brakes or backs off misses the damping's share and understates the elastic force (measured: a
-    # 7 N reading over 9 N elastic; releasing at once re-entered at 72 mm/s, 24 N true, every 20 ms)
-    entry_recovery_m_s2: float = 1.0
-    # in contact the commanded linear velocity changes by at most this much per second: a step (a chunk re-anchored
-    # after the barrier held its reference 4 cm deep: +1 -> -43 mm/s in a tick) made the servo lurch sideways at
-    # 123 mm/s into an obese flank, 27 N true
-    contact_accel_m_s2: float = 2.0
-    flange: FlangeLimits | None = FlangeLimits()  # the 500 Hz check on the flange F/T reading (None: off)
-    # the held-force governor, 7 N: opt-in (SafetyLimits(held=HeldForceLimits()), EpisodeSpec.held_force, a protocol's
-    # held_force): on task 3's oblique window the scanners' 5 N on the probe axis is 8.3 N of |F|, so with it the
-    # force-hold test misses its 0.5 N RMSE (0.94/0.97 N on subject 101); which target gives way is not decided
-    held: HeldForceLimits | None = None
-
-    def __post_init__(self):
-        check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)
-        check_gain("hard_force_n", self.hard_force_n, 1.0, 300.0)
-        check_gain("joint_speed_rad_s", self.joint_speed_rad_s, 0.01, math.pi)
-        check_gain("deadline_s", self.deadline_s, 1e-3)
-        check_gain("touch_force_n", self.touch_force_n, 0.01, self.hard_force_n)
-        for name in ("retract_distance_m", "retract_speed_m_s", "probe_speed_m_s", "max_step_m", "max_step_rad",
-                     "entry_recovery_m_s2", "contact_accel_m_s2"):
-            check_gain(name, getattr(self, name), 1e-6)
-
-
-class Workspace(NamedTuple):
-    """An axis-aligned box in base_link that the probe_tip must stay in [m]."""
-
-    lower: np.ndarray
-    upper: np.ndarray
-
-
 class SafetySupervisor(ChunkVetting):
     """A Controller that wraps another and makes its commands safe (see the module docstring).
 
@@ -298,7 +233,7 @@ class SafetySupervisor(ChunkVetting):
         stoppable speed (step 3, ``stoppable_speed``), from half the soft limit on the barrier (``soft_force``; a
         retreat of at most 1 cm/s above the limit), and with ``held`` the held-force governor (``held_force``), the
         lowest. The governor bounds the push direction only (the probe axis where there is none): it holds the
-        force, which lies along the push (see ``_held_axis_change``)."""
+        force, which lies along the push (see ``controllers.held_force.held_axis_change``)."""
         lim = self.limits
         allowed, kind = self._entry_cap, "stoppable_speed"
         if force >= 0.5 * lim.soft_force_n:
@@ -382,9 +317,9 @@ class SafetySupervisor(ChunkVetting):
             bounds.append(allowed)
             if float(n @ v[:3]) > allowed:
                 kinds.add(entry_kind)
-        axis_change = self._held_axis_change(v[:3], normals, bounds[-1]) if "held_force" in kinds else None
+        axis_change = held_axis_change(v[:3], normals, bounds[-1]) if "held_force" in kinds else None
         self._held_pressed = "held_force" in kinds
-        change = self._bounded_change(v[:3], normals, bounds, axis_change) if kinds else np.zeros(3)
+        change = bounded_change(v[:3], normals, bounds, axis_change) if kinds else np.zeros(3)
         p_next = T[:3, 3] + (v[:3] + change) * self.dt
         for axis in outward_directions(p_next, self.workspace, SHOULDER_HEIGHT_M,
                                        UR7E_REACH_M - lim.reach_margin_m):
@@ -393,7 +328,7 @@ class SafetySupervisor(ChunkVetting):
             if float(axis @ (v[:3] + change)) > 0.0:
                 kinds.add("workspace")
         if "workspace" in kinds:
-            change = self._bounded_change(v[:3], normals, bounds, axis_change)
+            change = bounded_change(v[:3], normals, bounds, axis_change)
         change = self._slew(v, change, normals, bounds, force, kinds)
         if kinds:
             qd_eff = corrected_joint_velocity(J, qd, change)
@@ -423,29 +358,6 @@ class SafetySupervisor(ChunkVetting):
         self._sync(state.q if q_target is None else q_target)
         return JointCommand(q_target, qd_eff), ControlStatus(status.ok, status.code if not status.ok else
                                                              "safety_" + "+".join(sorted(kinds)), status.detail)
-
-    @staticmethod
-    def _bounded_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float],
-                        axis_change: np.ndarray | None) -> np.ndarray:
-        """The smallest change of ``v`` [m/s] that meets every half-space, after the governor's axis correction
-        where it acts (``_held_axis_change``)."""
-        if axis_change is None:
-            return half_space_change(v, normals, bounds)
-        return axis_change + half_space_change(v + axis_change, normals, bounds)
-
-    @staticmethod
-    def _held_axis_change(v: np.ndarray, normals: list[np.ndarray], bound: float) -> np.ndarray | None:
-        """The held-force governor's correction of the linear velocity ``v`` [m/s]: along the probe axis
-        (``normals[0]``, where a force loop presses) only, the least that meets ``bound`` along the push
-        (``normals[-1]``), or None where the push lies within 72 degrees of across the axis (then the smallest
-        change, along the push). That smallest change turned a force loop's press along the axis into a slide
-        along the skin: on task 3's oblique window, the push 50 degrees off the axis, the hybrid scanner's sweep
-        drifted and never ended (training subject 5, 40 s; tests/controllers/test_controllers_scanners.py)."""
-        axis, push = normals[0], normals[-1]
-        cos = float(push @ axis)
-        if cos < 0.3:
-            return None
-        return -max(0.0, (float(push @ v) - bound) / cos) * axis
 
     def _slew(self, v: np.ndarray, change: np.ndarray, normals: list[np.ndarray], bounds: list[float], force: float,
               kinds: set[str]) -> np.ndarray:
