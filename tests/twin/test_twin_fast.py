@@ -169,11 +169,10 @@ def _driven_with_link_queries(monkeypatch, mode: str, query: bool, ticks: int = 
     return np.array(rows)
 
 
-@pytest.mark.parametrize("mode", ["python", pytest.param("compiled", marks=pytest.mark.xfail(
-    strict=True, reason="known (issue 33): PyBullet's cached tip transform, refreshed by getLinkState's forward "
-                        "kinematics and otherwise a tick old, is the torque arm of the compiled tick's "
-                        "applyExternalForce; so a rendered camera moves the episode's last bits"))])
+@pytest.mark.parametrize("mode", ["python", "compiled"])
 def test_querying_link_poses_changes_nothing(monkeypatch, mode):
+    # PyBullet's cached link transform is applyExternalForce's torque arm; a camera's link_pose refreshes it, so
+    # each tick refreshes it before the force (twin.fast.world.refresh_link_transform): without, compiled failed
     a = _driven_with_link_queries(monkeypatch, mode, False)
     b = _driven_with_link_queries(monkeypatch, mode, True)
     np.testing.assert_array_equal(a, b)

@@ -23,6 +23,16 @@ from twin.probe import ConvexProbe
 MAX_FACE_SPEED_M_S = 3.0  # as twin.world (the skip of far ticks)
 
 
+def refresh_link_transform(robot: int, link: int, c: int) -> None:
+    """Bring PyBullet's cached transform of ``link`` to the present joints (forward kinematics, ~9 us).
+
+    ``applyExternalForce`` in the world frame takes its torque arm from that cache, which otherwise holds the pose
+    of the last forward kinematics: a tick old, or fresh where something else (a camera's ``link_pose``) queried
+    the body. Refreshed before every applied force, an episode no longer depends on what else looked at it, and
+    the arm is the present one, as on the Python tick (whose ``getLinkState`` does the same)."""
+    pb.getLinkState(robot, link, computeForwardKinematics=1, physicsClientId=c)
+
+
 class FastTick:
     """The compiled tick of one world (its constants; the per-episode ones are looked up from the world)."""
 
@@ -87,6 +97,7 @@ class FastTick:
         point, normal = (o[6], o[7], o[8]), (o[9], o[10], o[11])
         if o[0] > 0.5:
             force = (o[3], o[4], o[5])
+            refresh_link_transform(robot, tip, c)
             pb.applyExternalForce(robot, tip, force, (o[6] + off[0], o[7] + off[1], o[8] + off[2]),
                                   pb.WORLD_FRAME, physicsClientId=c)
             w.contact = ContactState(True, o[1], o[2], force, point, normal)
@@ -106,6 +117,7 @@ class FastTick:
             v_point = (v[0] + om[1] * rz - om[2] * ry, v[1] + om[2] * rx - om[0] * rz, v[2] + om[0] * ry - om[1] * rx)
             contact = w.contact_model.friction(contact, v_point)
             pt = contact.point
+            refresh_link_transform(robot, tip, c)
             pb.applyExternalForce(robot, tip, contact.force, (pt[0] + off[0], pt[1] + off[1], pt[2] + off[2]),
                                   pb.WORLD_FRAME, physicsClientId=c)
         else:
