@@ -21,7 +21,7 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from scenarios.dataset.selection import SelectionError, code_version, episode_record, paired_decision
+from scenarios.dataset.selection import SelectionError, code_version, episode_record, paired_decision, read_indexed
 
 
 def retry_name(policy: str, stall_s: float) -> str:
@@ -30,19 +30,10 @@ def retry_name(policy: str, stall_s: float) -> str:
 
 
 def _read_pairs(file: Path, key: dict) -> dict[int, dict]:
-    if not file.is_file():
-        return {}
-    lines = file.read_text().splitlines()
-    if lines and json.loads(lines[0]) != key:
-        raise SelectionError(f"{file} holds pairs of another run ({lines[0]}); this one is {json.dumps(key)}: "
-                             "give another --out")
-    done = {}
-    for line in lines[1:]:
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a kill
-            continue
-        done[int(record["index"])] = record
+    stored, done = read_indexed(file)
+    if stored is not None and stored != key:
+        raise SelectionError(f"{file} holds pairs of another run ({json.dumps(stored)}); this one is "
+                             f"{json.dumps(key)}: give another --out")
     return done
 
 

@@ -143,13 +143,12 @@ def _job(job: tuple) -> dict[str, Any]:
     return {"index": index, **episode_record(policy, validation_episodes(n, layout, subjects)[index])}
 
 
-def _read_partial(file: Path, key: dict) -> dict[int, dict]:
-    """The episodes an interrupted run finished (``OUT/<name>.partial.jsonl``: the key, then one line each)."""
-    if not file.is_file():
-        return {}
-    lines = file.read_text().splitlines()
-    if not lines or json.loads(lines[0]) != key:
-        return {}
+def read_indexed(file: Path) -> tuple[dict | None, dict[int, dict]]:
+    """A resumable run's file (its key on the first line, then one record with an ``index`` per line): the key (None
+    for a missing or empty file) and the records by index; a line cut by a kill is skipped."""
+    lines = file.read_text().splitlines() if file.is_file() else []
+    if not lines:
+        return None, {}
     done = {}
     for line in lines[1:]:
         try:
@@ -157,7 +156,13 @@ def _read_partial(file: Path, key: dict) -> dict[int, dict]:
         except json.JSONDecodeError:  # a line cut by the kill
             continue
         done[int(record["index"])] = record
-    return done
+    return json.loads(lines[0]), done
+
+
+def _read_partial(file: Path, key: dict) -> dict[int, dict]:
+    """The episodes an interrupted run finished (``OUT/<name>.partial.jsonl``: the key, then one line each)."""
+    stored, done = read_indexed(file)
+    return done if stored == key else {}
 
 
 def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, out: Path | None,
@@ -276,11 +281,10 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
         if stored and {k: stored.get(k) for k in key(policy)} == key(policy):
             done[policy], codes[policy] = dict(enumerate(bool(o) for o in stored["outcomes"])), stored.get("code")
         else:
-            partial_file = file.with_suffix(".partial.jsonl")
-            first = partial_file.read_text().split("\n", 1)[0] if partial_file.is_file() else ""
-            codes[policy] = json.loads(first).get("code") if first.startswith("{") else None
-            partial = _read_partial(partial_file, {**key(policy), "code": codes[policy]})
-            done[policy] = {i: bool(r["success"]) for i, r in partial.items()}
+            stored_key, partial = read_indexed(file.with_suffix(".partial.jsonl"))
+            codes[policy] = (stored_key or {}).get("code")
+            matches = stored_key is not None and stored_key == {**key(policy), "code": codes[policy]}
+            done[policy] = {i: bool(r["success"]) for i, r in partial.items()} if matches else {}
     common = sorted(set(done[candidate]) & set(done[previous]))
     new, old = [done[candidate][i] for i in common], [done[previous][i] for i in common]
     table = paired_decision(new, old)
