@@ -99,9 +99,17 @@ def save_frame_cache(folder: str | Path, store: FrameStore, tokens: dict[str, to
     for name, value in tokens.items():
         np.save(tmp / f"{name}.npy", value.numpy())
     (tmp / "prompts.json").write_text(json.dumps(store.prompts))
+    publish_cache(tmp, folder)
+
+
+def publish_cache(tmp: Path, folder: Path) -> None:
+    """Rename a fully written ``tmp`` folder to the cache ``folder``; where another run wrote the same cache first
+    (same data, same encoders: its ``prompts.json``, written last, is there) ``tmp`` is discarded instead."""
+    import shutil
+
     try:
         tmp.rename(folder)
-    except OSError:  # another run wrote the same cache first (same data, same encoders)
+    except OSError:
         if not (folder / "prompts.json").is_file():
             raise
         shutil.rmtree(tmp, ignore_errors=True)

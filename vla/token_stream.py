@@ -23,12 +23,12 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-import torch
 from torch import nn
 
 from twin.errors import ForceuError
 from vla.pretrain import ENCODERS_FILE, FrameStore, _episode_meta, goal_frame_poses
-from vla.token_cache import _alive, cache_folder, cache_tokens, cached_frames, load_frame_cache, save_frame_cache
+from vla.token_cache import (_alive, cache_folder, cache_tokens, cached_frames, load_frame_cache, publish_cache,
+                             save_frame_cache)
 
 PROGRESS = "progress.json"
 STREAMED = ("wrist", "side", "ultrasound", "actions", "action_is_pad")  # written a batch at a time
@@ -216,12 +216,7 @@ def _finish(folder: Path, tmp: Path, frames, root: Path) -> Path:
         np.save(tmp / f"{name}.npy", np.asarray(value))
     (tmp / PROGRESS).unlink()
     (tmp / "prompts.json").write_text(json.dumps([frames.tasks[int(t)] for t in frames.task_index]))
-    try:
-        tmp.rename(folder)
-    except OSError:  # another run wrote the same cache first (same data, same encoders)
-        if not (folder / "prompts.json").is_file():
-            raise
-        shutil.rmtree(tmp, ignore_errors=True)
+    publish_cache(tmp, folder)
     return folder
 
 
