@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 from scenarios.policies.plugin import PluginSpecError, SpecCheckedPolicy, _plugin_failure
 from twin.errors import ForceuError
-from twin.spec import Policy, SpecError, check_action, public_observation, supports_batch
+from twin.spec import Policy, public_observation, supports_batch
 
 
 class BatchSpecCheckedPolicy(SpecCheckedPolicy):
@@ -49,13 +49,7 @@ class BatchSpecCheckedPolicy(SpecCheckedPolicy):
             raise PluginSpecError(f"policy {self.name!r}: infer_batch returned {len(replies)} replies for "
                                   f"{len(members)} observations (one per member)")
         for member, reply in zip(members, replies):
-            if not member.checked_action:
-                try:
-                    check_action(reply)
-                except SpecError as exc:
-                    raise PluginSpecError(f"policy {self.name!r} replied with an action that does not follow "
-                                          f"the spec: {exc}") from exc
-                member.checked_action = True
+            member.check_first_action(reply)
         return replies
 
 

@@ -126,11 +126,20 @@ class SpecCheckedPolicy(PolicyWrapper):
             raise
         except Exception as exc:  # noqa: BLE001 - the plug-in's own bug, reported as its, not the twin's
             raise _plugin_failure(self.name, "infer", exc) from exc
-        if not self.checked_action:
-            try:
-                check_action(reply)
-            except SpecError as exc:
-                raise PluginSpecError(f"policy {self.name!r} replied with an action that does not follow the "
-                                      f"spec: {exc}") from exc
-            self.checked_action = True
+        self.check_first_action(reply)
         return reply
+
+    def check_first_action(self, reply: Any) -> None:
+        """Check the first reply of an episode against the spec (later ones are not: the cost stays off the loop).
+
+        Raises:
+            PluginSpecError: the reply does not follow the spec.
+        """
+        if self.checked_action:
+            return
+        try:
+            check_action(reply)
+        except SpecError as exc:
+            raise PluginSpecError(f"policy {self.name!r} replied with an action that does not follow the "
+                                  f"spec: {exc}") from exc
+        self.checked_action = True
