@@ -1,0 +1,75 @@
+"""Paired arms on the stratified validation layout's task-5 episodes: a JSON line per (episode, arm), resumable.
+
+The stratified layout (scenarios.dataset.validation, validation-pool subjects only; protocol subjects are refused)
+puts task 5 at episodes 0, 3, 6, 9, ...; this runs the first ``--episodes`` of them, every arm on an episode before
+the next episode, so a run stopped part way is still paired. Lines already in ``--out`` are skipped.
+
+    python scripts/task5_validation_pair.py "hybrid?perception=learned&hilum=atlas" "hybrid?perception=learned" \
+        --episodes 16 --out docs/results/task5-learned-validation/stratified-hybrid.jsonl
+
+A line: the arm, the layout index, the episode (subject, body, lying, start direction, seed), success, the step of
+success, the failure class (scenarios.report.failures), the CPU seconds, the last frame's visible share and offset
+[mm], the best offset in contact [mm], and for the learned task-5 scanner the windows swept and the hilum points.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from scenarios.dataset.validation import validation_episodes
+from scenarios.policies.registry import default_controller, make_policy
+from scenarios.report.failures import classify_failure, view_summary
+from scenarios.runner.episode import run_episode
+from twin.world import process_world
+
+
+def task5_episodes(n: int) -> list[tuple[int, object]]:
+    """The first ``n`` task-5 episodes of the stratified layout, with their layout index."""
+    specs = validation_episodes(6 * n, "stratified")  # task 5 is two episodes in six
+    return [(i, s) for i, s in enumerate(specs) if s.task == 5][:n]
+
+
+def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
+    series = result.series
+    record = {"success": result.success, "metrics": result.metrics, "series": series, "plan": {"task": spec.task}}
+    view = view_summary(series) or {}
+    best = view.get("offset_err_min_m")
+    return {"arm": arm, "i": i, "s": spec.subject, "body": spec.body_type, "lying": spec.lying_position,
+            "d": spec.start_direction, "seed": spec.seed, "succ": bool(result.success),
+            "steps": result.metrics.get("timesteps"), "failure": classify_failure(record), "cpu_s": round(cpu_s, 1),
+            "vis_end": round(float(series["visible_frac"][-1]), 2),
+            "off_end_mm": round(float(1e3 * series["offset_err_m"][-1]), 1),
+            "off_best_mm": None if best is None else round(1e3 * best, 1),
+            "acceptable_steps": view.get("acceptable_steps"),
+            "windows_swept": len(getattr(policy, "swept", ())),
+            "hilum_points": getattr(getattr(policy, "hilum", None), "n_points", None)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("arms", nargs="+", help="policy names, run in turn on every episode")
+    ap.add_argument("--episodes", type=int, default=16, help="task-5 episodes of the layout (from its first)")
+    ap.add_argument("--out", type=Path, required=True, help="JSON lines; lines already there are skipped")
+    args = ap.parse_args()
+    done = set()
+    if args.out.exists():
+        done = {(r["arm"], r["i"]) for r in map(json.loads, args.out.read_text().splitlines()) if r}
+    policies = {arm: make_policy(arm) for arm in args.arms}
+    for i, spec in task5_episodes(args.episodes):
+        for arm, policy in policies.items():
+            if (arm, i) in done:
+                continue
+            c0 = time.process_time()
+            result = run_episode(policy, spec, controller=default_controller(policy), world=process_world())
+            line = _line(arm, i, spec, policy, result, time.process_time() - c0)
+            with args.out.open("a") as f:
+                f.write(json.dumps(line) + "\n")
+            print(json.dumps({k: line[k] for k in ("arm", "i", "s", "succ", "steps", "failure", "cpu_s")}),
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
