@@ -5,6 +5,7 @@ import time
 import numpy as np
 import pytest
 
+from controllers.barrier import contact_force_magnitude
 from controllers.safety import SafetyLimits
 from controllers.tissue_bound import TissueBound
 from scenarios.runner.episode import EpisodeSpec, run_episode
@@ -147,17 +148,32 @@ def test_non_finite_actions_and_late_answers_make_the_robot_hold():
     assert np.ptp(r.series["probe_y_m"]) < 1e-4
 
 
+class StopForce:
+    """Watches the F/T force's magnitude on every tick's state (what the supervisor's stop compares with the
+    hard limit) and keeps the one of the tick whose status was the stop's first."""
+
+    def __init__(self):
+        self.at_stop_n = None
+
+    def on_tick(self, world, state, status):
+        if self.at_stop_n is None and status.code == "protective_stop":
+            self.at_stop_n = contact_force_magnitude(state)
+
+
 def test_a_protective_stop_ends_the_episode_after_the_retract():
     pusher = Press(dz=0.01)
     pusher.infer_orig = pusher.infer
     pusher.infer = lambda obs: {"actions": np.tile([0, 0, 0.01, 0, 0, 0], (5, 1))}  # ignores the force
-    r = run_episode(pusher, EpisodeSpec(**{**SHORT, "max_duration_s": 8.0}), controller="position",
-                    safety=SafetyLimits(soft_force_n=25.0, tissue=TissueBound(force_limit_n=300.0),
-                                        flange=None, held=None))  # the FT 300-S's 25 N stop (the flange check
-    # stops sooner, and the held-force governor would hold the press at 7 N)
+    limits = SafetyLimits(soft_force_n=25.0, tissue=TissueBound(force_limit_n=300.0), flange=None, held=None)
+    watch = StopForce()  # the FT 300-S's 25 N stop (the flange check stops sooner, the governor holds at 7 N)
+    r = run_episode(pusher, EpisodeSpec(**{**SHORT, "max_duration_s": 8.0}), controller="position", safety=limits,
+                    subscribers=[watch])
     m = r.metrics
     assert m["stop_reason"] == "protective_stop" and m["protective_stops"] == 1 and not r.success
-    assert 25.0 <= m["force_peak_n"] < 32.0
+    # the stop fires on the force's magnitude reaching the hard limit (not on a rate, the flange or an F/T fault);
+    # the probe-axis component it has beside it (force_peak_n) can stay a few mN under 25 N on a slightly tilted press
+    assert not {"force_rate", "flange_force", "ft_zero", "ft_stale", "ft_saturated"} & set(m["interventions"])
+    assert limits.hard_force_n <= watch.at_stop_n < 32.0
     assert r.series["tick_normal_force"][-1] < 1.0  # retracted off the skin
     assert m["time_above_15n_s"] > 0.0
 
