@@ -20,8 +20,8 @@ from twin.errors import ForceuError
 
 TICK_MODES = ("python", "compiled")
 TICK_ENV = "FORCEU_TICK"
-DEFAULT_TICK = "python"  # not flipped yet: a recorded episode differs from an unrecorded one on the compiled tick
-# (docs/twin.md, "Before and after")
+DEFAULT_TICK = "python"  # not flipped yet: the classical half of issue 33's rule is met (450/450 on the paper
+# protocol), the learned half (the paper protocol's VLA episodes on both ticks) is not finished (docs/twin.md)
 
 
 class TickModeError(ForceuError, ValueError):
