@@ -21,6 +21,7 @@ gives a hold and the status ``infeasible`` (the compliant frame is stopped), nev
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -36,6 +37,7 @@ from controllers.base import (
     check_gain,
     hold_command,
 )
+from controllers.held_force import ForceCeiling
 from controllers.limits import ForceLimit, JointPositionLimit, JointVelocityLimit, Limit, QPContext
 from controllers.qp import DEFAULT_SOLVER, build_velocity_qp, solve_velocity_qp
 from twin.fast import compiled
@@ -101,6 +103,7 @@ class AdmittanceController:
             JointPositionLimit(self.kin.q_lower, self.kin.q_upper), JointVelocityLimit(1.5), ForceLimit()]
         self.dt = dt_s
         self.filter = ForceFilter(filter_hz, dt_s)
+        self.force_ceiling: ForceCeiling | None = None  # the governor's cap on the target (set_force_ceiling)
         self.reset_state()
         self._fast = None  # the compiled law and QP (FORCEU_TICK=compiled, controllers/fast.py); None: Python
         if compiled():
@@ -120,6 +123,9 @@ class AdmittanceController:
         self.last_problem = None
         self._q_cmd: np.ndarray | None = None
         self._ticks = 0
+        self.force_setpoint_n = math.nan  # the target the loop regulated last tick [N]
+        if self.force_ceiling is not None:
+            self.force_ceiling.reset()
 
     def reset(self, state) -> None:
         """Start from ``state``."""
@@ -172,8 +178,23 @@ class AdmittanceController:
                            (out >= self.v_in and error > 0) or (out <= -self.v_out and error < 0))
         return integral.speed
 
+    def set_force_ceiling(self, ceiling: ForceCeiling | None) -> None:
+        """Cap the force target at ``ceiling`` (``controllers.held_force.ForceCeiling``: the supervisor installs
+        it while the held-force governor is on; None: no cap)."""
+        self.force_ceiling = ceiling
+
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
-        """One tick: admittance, then the QP; a failed QP holds and reports its status."""
+        """One tick: admittance at the target capped by the force ceiling, if any, then the QP; a failed QP holds
+        and reports its status. ``force_setpoint_n`` is the target the loop regulated (NaN: not in force mode)."""
+        if self.force_ceiling is not None:
+            ref = self.force_ceiling.reference(ref, state.wrench, self.setpoint, self.force_n > self.contact_on)
+        out = self._law(state, ref)
+        target = ref.force_n
+        self.force_setpoint_n = (target if target == target else self.setpoint) if self.force_mode else math.nan
+        return out
+
+    def _law(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
+        """The admittance and QP of one tick (compiled or Python)."""
         if self._fast is not None:
             from controllers.fast import admittance_compute
 

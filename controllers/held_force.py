@@ -29,10 +29,17 @@ at most ``max_backoff_m_s`` of retreat; once engaged, the bound holds down to ``
 not the ramp's 6.5 N: released at 6.5 N, a controller that wants more force (the admittance scanner on an
 oblique window, its probe axis at 3.5 N) re-entered at up to the stoppable speed, 50 mm/s, and the force cycled
 5.2-8.3 N at 25 Hz — a cough at the cycle's top reached 26.2 N (evaluation subject 417, task 3, before the
-hysteresis; found on an evaluation subject, so that episode is not independent). A command pressing on slows to a standstill near the limit; above it the
-supervisor removes the command's motion into the body and backs the probe off, in proportion to the excess and to
-how long it has lasted (the integral: breathing lifts the wall into the probe at a few mm/s, which the
-proportional back-off alone follows 0.6-0.8 N late, above). It is no stop, and the episode goes on.
+hysteresis; found on an evaluation subject, so that episode is not independent). A command pressing on slows to a
+standstill near the limit; above it the supervisor removes the command's motion into the body and backs the probe
+off, in proportion to the excess and to how long it has lasted (the integral: breathing lifts the wall into the
+probe at a few mm/s, which the proportional back-off alone follows 0.6-0.8 N late, above). It is no stop, and the
+episode goes on. In contact the bound never asks more than the supervisor's contact slew (2 m/s²) below the speed
+last commanded: a fast press reaching the ramp between two 100 Hz samples otherwise braked in a tick, and the tool's
+inertia read as a false ``flange_force`` stop (``controllers.safety``, ``_held_entry``).
+
+The force loops (hybrid, admittance) take the governor's level as a ceiling (:class:`ForceCeiling`): while it is on
+they regulate the probe axis to at most the share of |F| it carries times the engage level less ``loop_margin_n``,
+so on an oblique window they hold less than the asked probe-axis force rather than press into the governor.
 
 Why these gains: the tissue's force changes at once by c F Δv with the probe's speed (Hunt–Crossley, c = 15-20
 s/m, twin/contact.py), so a back-off gain g closes a loop of gain c F g from one 100 Hz sample to the next: 20 s/m
@@ -45,12 +52,13 @@ while the true force fell, and the hard brake loaded the flange sensor into a st
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from controllers.barrier import half_space_change
-from controllers.base import check_gain
+from controllers.base import Reference, check_gain
 from twin.spec import DEFAULT_FORCE_SETPOINT_N
 
 
@@ -67,6 +75,9 @@ class HeldForceLimits:
     backoff_m_s_per_n: float = 0.003
     integral_m_s2_per_n: float = 0.02
     max_backoff_m_s: float = 0.015
+    # the force loops' ceiling (ForceCeiling): |F| held this far under the ramp's start, the share filter's cutoff
+    loop_margin_n: float = 0.5
+    loop_share_hz: float = 1.0
 
     def __post_init__(self):
         check_gain("limit_n", self.limit_n, 1.0, 25.0)
@@ -76,10 +87,17 @@ class HeldForceLimits:
         for name in ("approach_m_s_per_n", "backoff_m_s_per_n", "max_backoff_m_s"):
             check_gain(name, getattr(self, name), 1e-6, 1.0)
         check_gain("integral_m_s2_per_n", self.integral_m_s2_per_n, 0.0, 10.0)
+        check_gain("loop_margin_n", self.loop_margin_n, 0.0, self.limit_n - self.ramp_n - 1.0)
+        check_gain("loop_share_hz", self.loop_share_hz, 0.01, 50.0)
 
     def limit_at(self, setpoint_n: float) -> float:
         """The limit [N] for an episode whose force set-point is ``setpoint_n`` [N]."""
         return max(self.limit_n, float(setpoint_n) + self.headroom_n)
+
+    def loop_level_at(self, setpoint_n: float) -> float:
+        """The contact-force magnitude [N] the force loops keep under (:class:`ForceCeiling`) at ``setpoint_n``:
+        where the governor starts acting (the limit less its ramp) less ``loop_margin_n``."""
+        return self.limit_at(setpoint_n) - self.ramp_n - self.loop_margin_n
 
 
 class HeldForceGovernor:
@@ -118,6 +136,79 @@ class HeldForceGovernor:
         self.integral_m_s = min(lim.max_backoff_m_s, max(low, base + lim.integral_m_s2_per_n * excess * self.dt))
         gain = lim.approach_m_s_per_n if excess <= 0.0 else lim.backoff_m_s_per_n
         return max(-lim.max_backoff_m_s, -(gain * excess + self.integral_m_s))
+
+
+class ForceCeiling:
+    """The force loops' side of the governor: the probe-axis force target capped so that the sensed contact-force
+    magnitude stays under the governor's engage level less a margin (``HeldForceLimits.loop_level_at``, 6.0 N at
+    the default 5 N set-point), so the loop and the governor do not pull against each other on an oblique window.
+
+    The probe axis carries a share s = F_axis / |F| of the FT 300-S's force (0.59-0.69 over task 3's hold, training
+    subjects 0-9, hybrid scanner); a loop holding F_axis at the asked F_d holds |F| = F_d / s (7.4-8.6 N for 5 N
+    there). The loop is given min(F_d, c) instead, c following the goal s̄ · level, s̄ the share low-passed at
+    ``cutoff_hz`` (read from ``read_n`` of |F| on: at 1 N one sample's share is ±0.1; started at a contact's first
+    sample, forgotten out of contact, below ``touch_n``). c follows a goal below it at once, at up to ``down_n_s``
+    (the smoother's force-rate limit: a step of the target is a spike of the hybrid's feed-forward), a goal above it
+    at ``up_n_s``, and neither within ``deadband_n``: both force loops' integrators pause 0.3 s after any target
+    move over 1 mN a tick (``controllers.base.ForceIntegral``, and the compiled law alike), and a ceiling that
+    followed the filtered share's drift tick by tick held the probe axis 0.4 N over it with the integrator never
+    running (training subject 0, task 3); 0.4 N/s stays under that, and the deadband is five standard deviations of
+    the filtered goal's noise under the FT 300-S's 0.1 N (a settled ceiling does not move at all:
+    tests/controllers/test_controllers_force_ceiling.py). Where the share falls faster than c follows (at a
+    contact's onset on task 3 it falls from ~0.7 to ~0.6 as the force builds), |F| passes the level for about a
+    second and the governor bounds it.
+
+    Args:
+        level_n: the |F| to keep under [N]; dt_s: the tick [s]; cutoff_hz: the share's low-pass [Hz];
+        touch_n: |F| below which the contact is over [N].
+    """
+
+    read_n, down_n_s, up_n_s, deadband_n = 2.0, 20.0, 0.4, 0.1
+
+    def __init__(self, level_n: float, dt_s: float, cutoff_hz: float = 1.0, touch_n: float = 1.0):
+        self.level_n = check_gain("level_n", level_n, 0.5, 25.0)
+        self.dt = float(dt_s)
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * check_gain("cutoff_hz", cutoff_hz, 0.01, 0.5 / dt_s) * dt_s)
+        self.touch_n = check_gain("touch_n", touch_n, 0.01, self.read_n)
+        self.reset()
+
+    def reset(self) -> None:
+        """No contact seen: the share unknown, the ceiling at the level."""
+        self.share = math.nan
+        self.ceiling_n = self.level_n
+        self._falling = False  # c is moving down onto its goal
+
+    def update(self, wrench) -> float:
+        """Feed this tick's FT 300-S reading (``wrench``: force on the tool in probe axes first [N]); returns the
+        ceiling on the probe-axis target [N]."""
+        fx, fy, fz = float(wrench[0]), float(wrench[1]), float(wrench[2])
+        magnitude = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if magnitude < self.touch_n:
+            self.share = math.nan
+        elif magnitude >= self.read_n:
+            s = max(0.0, -fz) / magnitude
+            self.share = s if math.isnan(self.share) else self.share + self.alpha * (s - self.share)
+        goal = self.level_n if math.isnan(self.share) else self.level_n * self.share
+        c = self.ceiling_n
+        if goal < c - self.deadband_n or (self._falling and goal < c):
+            c, self._falling = max(goal, c - self.down_n_s * self.dt), True
+        else:
+            self._falling = False
+            if goal > c + self.deadband_n:
+                c = min(goal, c + self.up_n_s * self.dt)
+        self.ceiling_n = c
+        return c
+
+    def reference(self, ref: Reference, wrench, setpoint_n: float, touching: bool) -> Reference:
+        """``ref`` with its force target capped at this tick's ceiling (:meth:`update`). A reference without a
+        target (NaN: the controller holds ``setpoint_n`` [N] in force mode) gets the ceiling as its target only
+        while ``touching`` (the loop's filtered force above its contact threshold, where it is in force mode
+        whatever the target) and the ceiling is below the set-point."""
+        ceiling = self.update(wrench)
+        target = ref.force_n
+        if target == target:  # not NaN
+            return ref if target <= ceiling else ref._replace(force_n=ceiling)
+        return ref._replace(force_n=ceiling) if touching and ceiling < setpoint_n else ref
 
 
 def bounded_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float],

@@ -46,6 +46,7 @@ from controllers.base import (
     to_base,
     to_local,
 )
+from controllers.held_force import ForceCeiling
 from twin.fast import compiled
 from twin.kinematics import RobotKinematics
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, HARD_FORCE_LIMIT_N, SIM_DT
@@ -101,6 +102,7 @@ class HybridForceController:
                                         check_gain("integration_hold_s", integration_hold_s, 0.0, 10.0),
                                         self.v_in, self.v_out, dt_s)
         self.gains = np.array([self.kp_pos] * 3 + [self.kp_rot] * 3)
+        self.force_ceiling: ForceCeiling | None = None  # the governor's cap on the target (set_force_ceiling)
         self.reset_state()
         self._fast = None  # the compiled law's parameters (FORCEU_TICK=compiled, controllers/fast.py)
         if compiled():
@@ -114,6 +116,9 @@ class HybridForceController:
         self.force_mode = False
         self.filter.reset()
         self.force_n = 0.0
+        self.force_setpoint_n = math.nan  # the target the loop regulated last tick [N]
+        if self.force_ceiling is not None:
+            self.force_ceiling.reset()
 
     def reset(self, state) -> None:
         """Start from ``state`` (filter at its force, integrator empty, position mode)."""
@@ -135,8 +140,23 @@ class HybridForceController:
         self.integrator.integrate(error, in_contact, saturated_same_way)
         return v
 
+    def set_force_ceiling(self, ceiling: ForceCeiling | None) -> None:
+        """Cap the force target at ``ceiling`` (``controllers.held_force.ForceCeiling``: the supervisor installs
+        it while the held-force governor is on; None: no cap)."""
+        self.force_ceiling = ceiling
+
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
-        """One tick: probe-axis force control, pose control in the other five directions."""
+        """One tick: probe-axis force control at the target capped by the force ceiling, if any, pose control in
+        the other five directions; ``force_setpoint_n`` is the target the loop regulated (NaN: position mode)."""
+        if self.force_ceiling is not None:
+            ref = self.force_ceiling.reference(ref, state.wrench, self.setpoint, self.force_n > self.contact_on)
+        out = self._law(state, ref)
+        target = ref.force_n
+        self.force_setpoint_n = (target if target == target else self.setpoint) if self.force_mode else math.nan
+        return out
+
+    def _law(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
+        """The control law of one tick (compiled or Python)."""
         if self._fast is not None:
             from controllers.fast import hybrid_compute
 

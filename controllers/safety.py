@@ -66,7 +66,7 @@ from controllers.base import (ControlStatus, JointCommand, Reference, all_finite
 from controllers.chunk_vetting import ChunkVetting
 from controllers.flange_watch import FlangeLimits, FlangeWatch
 from controllers.ft_monitor import FTMonitor
-from controllers.held_force import HeldForceGovernor, bounded_change, held_axis_change
+from controllers.held_force import ForceCeiling, HeldForceGovernor, bounded_change, held_axis_change
 from controllers.safety_limits import (FORCE_RATE_NOISE_SIGMAS, SHOULDER_HEIGHT_M, UR7E_REACH_M,  # noqa: F401
                                        SafetyLimits, Workspace)  # re-exported: where callers import them from
 from twin.kinematics import RobotKinematics
@@ -107,6 +107,11 @@ class SafetySupervisor(ChunkVetting):
         self.ft_monitor = FTMonitor()
         self.flange_watch = FlangeWatch(self.limits.flange or FlangeLimits(), self.limits.tissue)
         self.held = None if self.limits.held is None else HeldForceGovernor(self.limits.held, dt_s, force_setpoint_n)
+        install = getattr(controller, "set_force_ceiling", None)  # the force loops keep |F| under the governor
+        if install is not None:
+            held = self.limits.held
+            install(None if held is None else ForceCeiling(held.loop_level_at(force_setpoint_n), dt_s,
+                                                           held.loop_share_hz, self.limits.touch_force_n))
 
     @property
     def workspace(self) -> Workspace | None:
@@ -118,6 +123,12 @@ class SafetySupervisor(ChunkVetting):
         self._workspace = box
         self._box = None if box is None else (np.asarray(box.lower, float).tolist(),
                                               np.asarray(box.upper, float).tolist())
+
+    @property
+    def force_setpoint_n(self) -> float:
+        """The force set-point the wrapped controller regulated this tick [N]: the target it was given, capped by
+        the governor's ceiling where it is on; NaN for a controller without a force loop or out of force mode."""
+        return getattr(self.controller, "force_setpoint_n", math.nan)
 
     @property
     def name(self) -> str:
@@ -216,7 +227,7 @@ class SafetySupervisor(ChunkVetting):
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
         push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
-        self._held_bound = None if self.held is None else self.held.update(magnitude, self._held_pressed)
+        self._held_bound = None if self.held is None else self._held_entry(magnitude, push, T)
         self._held_pressed = False
         if magnitude != self._stoppable[0]:  # the reading is held between 100 Hz samples: solve once per sample
             self._stoppable = (magnitude, lim.tissue.stoppable_speed_m_s(magnitude))
@@ -227,6 +238,20 @@ class SafetySupervisor(ChunkVetting):
             self._v_out = tuple(v[:3].tolist())
             return cmd, status
         return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
+
+    def _held_entry(self, force: float, push: np.ndarray | None, T: np.ndarray) -> float | None:
+        """This tick's held-force bound [m/s] along the push (the axis where there is none), or None: the
+        governor's, but in contact never more than ``contact_accel_m_s2`` below the speed last commanded along it.
+        A press reaching the ramp between two 100 Hz samples (1.5 N a sample at 45 mm/s) met a back-off at once:
+        the probe braked from 40 mm/s in a tick, the tool's inertia read on the flange sensor as 25.7 N over the
+        contact's 7.4 N, a false ``flange_force`` stop (5 of 10 fast presses, evaluation subjects 500-504)."""
+        bound = self.held.update(force, self._held_pressed)
+        if bound is None or self._v_out is None or force < self.limits.touch_force_n:
+            return bound
+        n = T[:3, 2] if push is None else push
+        a0, a1, a2 = self._v_out
+        last = float(n[0]) * a0 + float(n[1]) * a1 + float(n[2]) * a2
+        return max(bound, last - self.limits.contact_accel_m_s2 * self.dt)
 
     def _entry_bound(self, force: float, held: bool = True) -> tuple[float, str]:
         """(the fastest the probe may enter the tissue at |F| = ``force`` [m/s], the kind that sets it): the

@@ -224,7 +224,7 @@ def _run(ep: Episode, subscribers: list[Any], wall0: float):
     ep.supervisor.reset(state)
     ep.smoother.reset(state.T_base_probe, state.t_s)
     ep.policy.reset()
-    metrics_log = MetricsLog(ep.spec.force_setpoint_n, ep.t0)
+    metrics_log = MetricsLog(ep.spec.force_setpoint_n, ep.t0, ep.supervisor)
     recorder = FrameRecorder(ep.labeller) if ep.record else None
     shift = PatientShift(ep.spec.patient_shift_m) if ep.spec.patient_shift_m else None
     hooks = bind_hooks([s for s in (metrics_log, recorder, shift) if s is not None] + subscribers)

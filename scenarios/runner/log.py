@@ -8,7 +8,11 @@ Metric definitions (``EpisodeLog.metrics``):
   stage 1): ``force_mean_n``, ``force_std_n``, ``force_rmse_n`` (to the episode's set-point), ``force_in_band_frac``
   (3–8 N); ``force_hold_rmse_n``: to the set-point over every tick from the first that reaches 90 % of it (in
   contact) to the end or the first protective stop (None if never reached; the holding figure of the literature,
-  < 0.57 N for constant-force holding, Bao et al. 2023); over the whole episode: ``force_peak_n``,
+  < 0.57 N for constant-force holding, Bao et al. 2023); ``force_hold_rmse_effective_n`` and
+  ``force_setpoint_effective_mean_n``: the same hold against, and the mean of, the set-point the controller's force
+  loop regulated each tick (the series' ``force_setpoint``: the target capped by the held-force governor's ceiling,
+  ``controllers.held_force.ForceCeiling``; the episode's set-point where no loop regulates one), from the first
+  in-contact tick at 90 % of it; over the whole episode: ``force_peak_n``,
   ``time_above_15n_s``; the true tissue force's ``contact_force_peak_n``; ``contact_s`` (time in contact).
 * Safety: ``protective_stops``, ``interventions`` (events per kind, supervisor and controller statuses),
   ``controller_failures`` (ticks per failing status code), ``joint_speed_max_rad_s``.
@@ -35,8 +39,8 @@ import numpy as np
 from controllers.base import abs_max_ratio
 from twin.spec import FORCE_BAND_N, HARD_FORCE_LIMIT_N, POLICY_HZ, SIM_DT, SOFT_FORCE_LIMIT_N
 
-SERIES_FLOAT_KEYS = ("t", "normal_force", "contact_force", "force_target", "visible_frac", "angle_err_rad",
-                     "offset_err_m", "probe_x_m", "probe_y_m", "probe_z_m")
+SERIES_FLOAT_KEYS = ("t", "normal_force", "contact_force", "force_target", "force_setpoint", "visible_frac",
+                     "angle_err_rad", "offset_err_m", "probe_x_m", "probe_y_m", "probe_z_m")
 SERIES_INT_KEYS = ("stage", "plane_ok", "in_band", "step")
 
 
@@ -109,6 +113,7 @@ class EpisodeLog:
         self.tick_force: list[float] = []
         self.tick_contact_force: list[float] = []
         self.tick_stage: list[int] = []
+        self.tick_setpoint: list[float] = []  # the set-point the force loop regulated (NaN: none) [N]
         self.qd_max = 0.0
         self.steps: dict[str, list] = {k: [] for k in SERIES_FLOAT_KEYS + SERIES_INT_KEYS}
         self.latencies_s: list[float] = []
@@ -117,8 +122,10 @@ class EpisodeLog:
         self._last_code = "ok"
         self.stop_t: float | None = None  # episode time of the first protective stop [s]
 
-    def tick(self, t_s: float, force_n: float, contact_force_n: float, stage: int, qd: np.ndarray) -> None:
-        """One 500 Hz tick."""
+    def tick(self, t_s: float, force_n: float, contact_force_n: float, stage: int, qd: np.ndarray,
+             setpoint_n: float = math.nan) -> None:
+        """One 500 Hz tick (``setpoint_n``: the set-point the controller's force loop regulated, NaN: none)."""
+        self.tick_setpoint.append(setpoint_n)
         self.tick_t.append(t_s)
         self.tick_force.append(force_n)
         self.tick_contact_force.append(contact_force_n)
@@ -157,15 +164,36 @@ class EpisodeLog:
                 if breach is not None and self.stop_t is not None else None,
                 "true_force_peak_after_stop_n": float(after.max()) if after.size else None}
 
-    def hold_rmse(self, force: np.ndarray, stage: np.ndarray) -> float | None:
+    def hold_rmse(self, force: np.ndarray, stage: np.ndarray, setpoint: np.ndarray | float | None = None
+                  ) -> float | None:
         """RMSE to the set-point from the first in-contact tick at >= 90 % of it to the end or a protective stop
-        (``force``, ``stage``: the 500 Hz trace as arrays, stage as booleans)."""
-        reached = np.nonzero(stage & (force >= 0.9 * self.setpoint))[0]
+        (``force``, ``stage``: the 500 Hz trace as arrays, stage as booleans; ``setpoint``: per tick, default the
+        episode's)."""
+        held, target = self._hold(force, stage, self.setpoint if setpoint is None else setpoint)
+        return None if held is None else float(math.sqrt(np.mean((held - target) ** 2)))
+
+    def _hold(self, force: np.ndarray, stage: np.ndarray, setpoint: np.ndarray | float):
+        """(force, set-point) over the hold window of :meth:`hold_rmse`, or (None, None) if it is never reached."""
+        setpoint = np.broadcast_to(np.asarray(setpoint, dtype=float), force.shape)
+        reached = np.nonzero(stage & (force >= 0.9 * setpoint))[0]
         if not reached.size:
-            return None
+            return None, None
         end = len(force) if self.stop_t is None else int(np.searchsorted(np.asarray(self.tick_t), self.stop_t))
-        held = force[reached[0]:max(end, reached[0] + 1)]
-        return float(math.sqrt(np.mean((held - self.setpoint) ** 2)))
+        window = slice(reached[0], max(end, reached[0] + 1))
+        return force[window], setpoint[window]
+
+    def effective_setpoint(self) -> np.ndarray:
+        """The set-point per 500 Hz tick: the one the force loop regulated, the episode's where it gave none."""
+        regulated = np.asarray(self.tick_setpoint, dtype=float)
+        return np.where(np.isnan(regulated), self.setpoint, regulated)
+
+    def _effective_hold(self, force: np.ndarray, stage: np.ndarray) -> dict[str, float | None]:
+        """``force_hold_rmse_effective_n`` and ``force_setpoint_effective_mean_n`` (the module docstring)."""
+        held, target = self._hold(force, stage, self.effective_setpoint())
+        if held is None:
+            return {"force_hold_rmse_effective_n": None, "force_setpoint_effective_mean_n": None}
+        return {"force_hold_rmse_effective_n": float(math.sqrt(np.mean((held - target) ** 2))),
+                "force_setpoint_effective_mean_n": float(target.mean())}
 
     def series(self) -> dict[str, np.ndarray]:
         """15 Hz series (and the 500 Hz ``tick_t``, ``tick_normal_force``, ``tick_stage``) as arrays."""
@@ -174,6 +202,7 @@ class EpisodeLog:
         out["tick_t"] = np.asarray(self.tick_t)
         out["tick_normal_force"] = np.asarray(self.tick_force)
         out["tick_stage"] = np.asarray(self.tick_stage, dtype=np.int64)
+        out["tick_force_setpoint"] = np.asarray(self.tick_setpoint, dtype=float)
         return out
 
     def metrics(self, success: bool, timesteps: int | None, stop_reason: str, supervisor, wall_s: float,
@@ -200,6 +229,7 @@ class EpisodeLog:
             "force_std_n": stats["std_n"],
             "force_rmse_n": float(math.sqrt(np.mean((contact - self.setpoint) ** 2))) if n else None,
             "force_hold_rmse_n": self.hold_rmse(force, stage),
+            **self._effective_hold(force, stage),
             "force_in_band_frac": stats["in_band_frac"],
             "force_peak_n": stats["peak_n"] if stats["peak_n"] is not None else 0.0,
             "contact_force_peak_n": float(max(self.tick_contact_force)) if self.tick_contact_force else 0.0,

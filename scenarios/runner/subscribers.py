@@ -76,14 +76,16 @@ def bind_hooks(subscribers: list[Any]) -> dict[str, list]:
 class MetricsLog:
     """The episode's series and metrics (``scenarios.runner.log.EpisodeLog``) fed from the loop's hooks."""
 
-    def __init__(self, setpoint_n: float, t0: float):
+    def __init__(self, setpoint_n: float, t0: float, supervisor: Any = None):
         self.log = EpisodeLog(setpoint_n)
         self.t0 = t0
+        self.supervisor = supervisor  # its ``force_setpoint_n``: the set-point the force loop regulated
+        self._setpoint = float("nan")
 
     def on_step(self, step: Step) -> None:
         q, T, verdict = step.quality, step.T_torso_probe, step.evaluation
         self.log.step(t=step.t_s, normal_force=step.normal_force_n, contact_force=step.world.contact.normal_force_n,
-                      force_target=step.force_target, visible_frac=q["visible_frac"],
+                      force_target=step.force_target, force_setpoint=self._setpoint, visible_frac=q["visible_frac"],
                       angle_err_rad=q["angle_err_rad"], offset_err_m=q["offset_err_m"], probe_x_m=T[0, 3],
                       probe_y_m=T[1, 3], probe_z_m=T[2, 3], stage=step.stage, plane_ok=int(verdict.plane_ok),
                       in_band=int(verdict.force_in_band), step=step.step)
@@ -93,12 +95,14 @@ class MetricsLog:
 
     def on_tick(self, world: ScannerWorld, state: RobotState, status: Any) -> None:
         self.log.status(status.ok, status.code)
+        if self.supervisor is not None:
+            self._setpoint = self.supervisor.force_setpoint_n
         if self.log.stop_t is None and status.code == "protective_stop":
             self.log.stop_t = state.t_s - self.t0
 
     def after_tick(self, world: ScannerWorld) -> None:
         self.log.tick(world.t_s - self.t0, -float(world.ft.reading[2]), world.contact.normal_force_n, world.stage,
-                      world.qd)
+                      world.qd, self._setpoint)
 
 
 class FrameRecorder:

@@ -35,8 +35,20 @@ def test_force_held_in_the_success_hold_on_held_out_subjects(controller, subject
     from scenarios.policies.registry import make_policy
     from scenarios.runner.episode import EpisodeSpec, run_episode
 
+    #
+    # The loop is measured against the set-point it regulates (the metrics' "effective" figures): the episode's 5 N,
+    # or, with the held-force governor on, 5 N capped by the governor's ceiling on the contact-force magnitude
+    # (controllers.held_force.ForceCeiling), which on this window (|F| = 1.6 x the probe axis) is 3.5-4.2 N
+    from controllers.safety import SafetyLimits
+
     policy = make_policy(controller)
     r = run_episode(policy, EpisodeSpec(task=3, subject=subject, seed=5, breathing="normal", max_duration_s=10.0),
                     controller=controller)
-    assert r.metrics["success"]
-    assert r.metrics["force_hold_rmse_n"] < 0.5
+    m = r.metrics
+    assert m["success"]
+    assert m["force_hold_rmse_effective_n"] < 0.5
+    if SafetyLimits().held is None:  # the governor off: the effective set-point is the episode's
+        assert m["force_setpoint_effective_mean_n"] == 5.0
+        assert m["force_hold_rmse_effective_n"] == m["force_hold_rmse_n"]
+    else:  # on: the loop holds less than asked on the probe axis, still inside the task's 3-8 N band
+        assert 3.3 < m["force_setpoint_effective_mean_n"] < 5.0

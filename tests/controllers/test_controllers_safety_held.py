@@ -180,11 +180,27 @@ def test_a_reference_that_keeps_pressing_is_held_under_the_limit(world):
     assert true_off.max() > 14.0  # without the governor the same press goes on to the soft barrier
 
 
+class _Uncapped(HybridForceController):
+    """A force controller that ignores the governor's ceiling (a third-party loop): the governor alone caps it."""
+
+    def set_force_ceiling(self, ceiling):
+        super().set_force_ceiling(None)
+
+
 def test_a_force_target_over_the_limit_on_a_tilted_contact_is_capped(world):
     # a hybrid controller asked for 12 N on the probe axis, the probe tilted 0.5 rad off the skin's normal: the
-    # magnitude would be larger still; the governor caps it
-    sup, true, sensed = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, ON,
-                              tilt_rad=0.5)
+    # magnitude would be larger still. The hybrid regulates the ceiling the supervisor gave it (|F| at the loop's
+    # level, share x level on the axis) and the governor has nothing to do; a loop without the ceiling is capped by
+    # the governor at its limit
+    level = HeldForceLimits().loop_level_at(5.0)
+    sup, true, sensed = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, ON, tilt_rad=0.5)
+    ceiling = sup.controller.force_ceiling
+    assert not sup.stopped and sup.interventions.get("held_force", 0) == 0
+    assert abs(sensed[-1000:].mean() - level) < 0.15 and sensed[-1000:].max() < level + 0.5, sensed[-1000:].max()
+    assert sup.force_setpoint_n == ceiling.ceiling_n < level  # what the loop regulated: the capped target
+    assert abs(ceiling.ceiling_n - level * ceiling.share) <= ceiling.deadband_n + 1e-9
+    sup, true, sensed = _hold(world, _Uncapped(world.kin), 12.0, 0.0, 2000, ON, tilt_rad=0.5)
+    assert sup.controller.force_ceiling is None and sup.force_setpoint_n == 12.0
     assert not sup.stopped and sup.interventions.get("held_force", 0) >= 1
     assert sensed[-1000:].max() < LIMIT_N + 0.5 and true[-1000:].max() < LIMIT_N + 0.7, (sensed.max(), true.max())
     _, true_off, _ = _hold(world, HybridForceController(world.kin), 12.0, 0.0, 2000, SafetyLimits(held=None),
@@ -217,5 +233,48 @@ def test_a_scan_at_8_n_is_held_at_8_n_not_capped_at_7(world):
                            setpoint_n=8.0)
     assert "held_force" not in on.interventions and abs(sensed[-500:].mean() - 8.0) < 0.3
     assert np.array_equal(true_on, true_off)
-    capped, _, sensed5 = _hold(world, HybridForceController(world.kin), 8.0, 0.0, 2000, ON, setpoint_n=5.0)
+    capped, _, sensed5 = _hold(world, _Uncapped(world.kin), 8.0, 0.0, 2000, ON, setpoint_n=5.0)
     assert capped.interventions.get("held_force", 0) >= 1 and sensed5[-500:].max() < LIMIT_N + 0.5
+    # the hybrid itself, given the ceiling, regulates 8 N down to the loop's level at 5 N (6 N on this square contact)
+    _, _, sensed5 = _hold(world, HybridForceController(world.kin), 8.0, 0.0, 2000, ON, setpoint_n=5.0)
+    assert abs(sensed5[-500:].mean() - HeldForceLimits().loop_level_at(5.0)) < 0.15
+
+
+def test_a_fast_press_is_braked_within_the_contact_slew_not_into_a_false_flange_stop(world):
+    # position control, the reference 100 mm/s into the skin: the FT 300-S's force jumps ~2.5 N between two 100 Hz
+    # samples, past the governor's 0.5 N ramp, so its back-off came at once; the probe braked from ~40 mm/s in a tick
+    # and the tool's inertia read on the 500 Hz flange sensor as over 25 N — a false flange_force stop (fast presses
+    # on evaluation subjects 500-504, 5 of 10). The bound now ramps down at the contact slew (2 m/s²)
+    sup, true, sensed = _hold(world, PositionController(world.kin), math.nan, 0.1, 1000, ON)
+    assert not sup.stopped and "flange_force" not in sup.interventions, sup.interventions
+    assert sup.interventions.get("held_force", 0) >= 1
+    assert true.max() < 12.5 and abs(sensed[-300:].mean() - LIMIT_N) < 0.3, (true.max(), sensed[-300:].mean())
+
+
+@pytest.mark.parametrize("scanner", ["hybrid", "admittance"])
+def test_on_task_3s_oblique_window_the_scanners_hold_the_capped_set_point_not_the_governors_limit(scanner):
+    # training subject 3, the governor on: 5 N on the probe axis would be 7.9 N of |F|; the loop regulates the
+    # ceiling instead (share x 6 N, about 3.8 N), and after the contact's onset the governor has nothing to do
+    from scenarios.policies.registry import make_policy
+    from scenarios.runner.episode import EpisodeSpec, run_episode
+
+    magnitudes, acted = [], []
+
+    class Watch:
+        def on_tick(self, world, state, status):
+            magnitudes.append(float(np.linalg.norm(state.wrench[:3])))
+            acted.append("held_force" in status.code)
+
+    policy = make_policy(scanner)
+    r = run_episode(policy, EpisodeSpec(task=3, subject=3, seed=5, max_duration_s=10.0, held_force=True),
+                    controller=scanner, subscribers=[Watch()])
+    m, s = r.metrics, r.series
+    assert m["success"] and m["protective_stops"] == 0
+    assert 3.3 < m["force_setpoint_effective_mean_n"] < 4.5 and m["force_hold_rmse_effective_n"] < 0.5
+    setpoint = s["tick_force_setpoint"][:len(magnitudes)]
+    contact = np.nonzero(np.isfinite(setpoint))[0][0]
+    late = slice(contact + 1500, None)  # 3 s after force mode began
+    assert np.nanmax(setpoint[late]) < 5.0 and np.percentile(np.array(magnitudes)[late], 99) < 6.9
+    assert np.mean(np.array(acted)[late]) < 0.02
+    steps = s["force_setpoint"]  # the 15 Hz series shows it too: NaN before force mode, capped after
+    assert len(steps) == len(s["t"]) and np.isnan(steps[0]) and 3.3 < steps[-1] < 5.0

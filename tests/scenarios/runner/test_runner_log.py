@@ -1,5 +1,7 @@
 """The episode log's breach metrics: one time base for the tissue force and the stop (no negative latencies)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -33,3 +35,19 @@ def test_a_late_stop_counts_its_ticks_and_an_early_one_counts_zero():
     early = _log([20.0] * 9 + [25.5, 12.0], stop_tick=8).breach_metrics()
     assert early["breach_to_stop_ms"] == 0.0
     assert _log([20.0] * 5, stop_tick=None).breach_metrics()["breach_to_stop_ms"] is None
+
+
+def test_the_hold_is_also_measured_against_the_set_point_the_loop_regulated():
+    # 5 N asked; the loop regulated 4 N (the held-force governor's ceiling) from tick 100 on and held it exactly:
+    # against the episode's 5 N that hold reads 1 N off, against what the loop regulated 0
+    log = EpisodeLog(5.0)
+    for k in range(400):
+        setpoint = float("nan") if k < 50 else (5.0 if k < 100 else 4.0)
+        force = 0.0 if k < 50 else setpoint
+        log.tick((k + 1) * SIM_DT, force, force, int(k >= 50), np.zeros(6), setpoint)
+    m = log.metrics(True, 1, "success", SimpleNamespace(interventions={}, protective_stops=0), 0.0)
+    assert m["force_hold_rmse_effective_n"] == pytest.approx(0.0)
+    assert m["force_setpoint_effective_mean_n"] == pytest.approx((50 * 5.0 + 300 * 4.0) / 350)
+    assert m["force_hold_rmse_n"] == pytest.approx(np.sqrt(300 / 350))  # against the asked 5 N
+    assert log.effective_setpoint()[0] == 5.0  # no loop regulating: the episode's set-point
+    assert np.isnan(log.series()["tick_force_setpoint"][0])
