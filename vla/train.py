@@ -27,6 +27,7 @@ from vla.config import VLAConfig
 from vla.data import collate, resolve_device, to_device
 from vla.ema import WeightEMA, check_decay
 from vla.normalize import STAGE_KEYS, compute_stats
+from vla.sampling import SharedStepBatchSampler, check_shares
 
 LOG_FILE = "train_log.jsonl"
 
@@ -56,11 +57,14 @@ class TrainConfig:
     keep_last: int = 3  # checkpoints kept in the run folder (older ones are deleted)
     workers: int = 0  # DataLoader worker processes
     ema_decay: float | None = None  # moving average of the weights (vla.ema), saved as the checkpoints' weights
+    # a weight per data source (vla.sampling): each batch's share of each source; None: uniform over the frames
+    data_shares: tuple[float, ...] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "betas", tuple(self.betas))
         try:
             object.__setattr__(self, "ema_decay", check_decay(self.ema_decay))
+            object.__setattr__(self, "data_shares", check_shares(self.data_shares))
         except ValueError as exc:
             raise TrainError(str(exc)) from None
         if min(self.steps, self.batch_size, self.save_every, self.keep_last) < 1:
@@ -149,7 +153,7 @@ def _check_dataset(dataset, config: VLAConfig) -> None:
 
 def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, out_dir: str | Path, *,
           resume: bool = False, stats: dict[str, Any] | None = None, progress: bool = True,
-          prepare_model: Any = None, on_checkpoint: Any = None) -> TrainResult:
+          prepare_model: Any = None, on_checkpoint: Any = None, source_sizes: Any = None) -> TrainResult:
     """Train a preset on a dataset of training items, writing checkpoints under ``out_dir``.
 
     Args:
@@ -166,6 +170,8 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
         prepare_model: called with a freshly built model before training (e.g. to load frozen encoders).
         on_checkpoint: called with (step, checkpoint folder) after each checkpoint is written (e.g. a closed-loop
             validation that keeps the best checkpoint).
+        source_sizes: frames of each data source in dataset order, needed with ``train_config.data_shares``
+            (a resumed run's stored shares included).
 
     Raises:
         TrainError: dataset mismatch or nothing to resume. CheckpointError: an unreadable checkpoint.
@@ -186,7 +192,7 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
     if trainer_state is not None:  # the optimiser and both generators exactly where the checkpoint left them
         optimizer.load_state_dict(trainer_state["optimizer"])
         generator.set_state(trainer_state["rng"]["generator"]), torch.set_rng_state(trainer_state["rng"]["torch"])
-    loader = _loader(dataset, train_config, start, device)
+    loader = _loader(dataset, train_config, start, device, source_sizes)
 
     out.mkdir(parents=True, exist_ok=True)
     log = (out / LOG_FILE).open("a")
@@ -209,12 +215,24 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
                        seconds_per_step=elapsed / done, losses=losses)
 
 
-def _loader(dataset, train_config: "TrainConfig", start: int, device):
-    """The batches of steps ``start`` to ``train_config.steps`` (a resumed run continues the same sequence)."""
-    return torch.utils.data.DataLoader(
-        dataset, batch_sampler=StepBatchSampler(len(dataset), train_config.batch_size, train_config.seed, start,
-                                                train_config.steps),
-        collate_fn=collate, num_workers=train_config.workers, pin_memory=device.type == "cuda")
+def _loader(dataset, train_config: "TrainConfig", start: int, device, source_sizes=None):
+    """The batches of steps ``start`` to ``train_config.steps`` (a resumed run continues the same sequence), each
+    source's share fixed with ``data_shares`` (``vla.sampling``)."""
+    cfg = train_config
+    if cfg.data_shares is None:
+        sampler = StepBatchSampler(len(dataset), cfg.batch_size, cfg.seed, start, cfg.steps)
+    else:
+        sizes = [int(n) for n in source_sizes] if source_sizes is not None else None
+        if sizes is None or len(sizes) != len(cfg.data_shares) or sum(sizes) != len(dataset):
+            raise TrainError(f"data_shares {list(cfg.data_shares)} need the frames of each of their "
+                             f"{len(cfg.data_shares)} data sources adding up to the dataset's {len(dataset)}; got "
+                             f"{sizes} (a resumed run keeps its shares: give it the same --data)")
+        try:
+            sampler = SharedStepBatchSampler(sizes, cfg.data_shares, cfg.batch_size, cfg.seed, start, cfg.steps)
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
+    return torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
+                                       num_workers=cfg.workers, pin_memory=device.type == "cuda")
 
 
 def _resumed(out: Path, train_config: "TrainConfig", model_config: VLAConfig | None, dataset):

@@ -68,6 +68,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr", type=float, default=3e-4)
     parser.add_argument("--ema-decay", type=float, default=None, metavar="D",
                         help="moving average of the weights in training (forceu train --ema-decay)")
+    parser.add_argument("--dagger-share", type=float, default=None, metavar="S",
+                        help="share of every training batch drawn from the rounds' frames, the rest from --data "
+                             "(forceu train --data-shares, each side split by frames); default: uniform over all "
+                             "frames")
     parser.add_argument("--validate", type=int, default=10, help="validation episodes per checkpoint")
     parser.add_argument("--workers", type=int, default=2, help="collection worker processes")
     parser.add_argument("--max-duration", type=float, default=EVALUATION_MAX_DURATION_S,
@@ -147,6 +151,8 @@ def _train_argv(args: argparse.Namespace, out_run: Path, roots: list[str], steps
             "--validate", str(args.validate), "--validate-layout", args.validate_layout]
     argv += ["--init-from", str(init_from)] if init_from else []
     argv += ["--ema-decay", str(args.ema_decay)] if args.ema_decay else []
+    shares = dagger_shares(roots, len(args.data), args.dagger_share)
+    argv += ["--data-shares", ",".join(map(repr, shares))] if shares else []
     learned = load_config(preset_from)
     if list_checkpoints(out_run):  # a resumed run keeps the config its checkpoints were trained with
         argv.append("--resume")
@@ -183,6 +189,8 @@ def _check_args(args: argparse.Namespace) -> None:
             raise UsageError(f"{flag} {value}: must be an integer >= {least}")
     if not 0.0 <= args.beta <= 1.0:
         raise UsageError(f"--beta {args.beta:g}: the labeller's share of the chunks must lie in [0, 1]")
+    if args.dagger_share is not None and not 0.0 <= args.dagger_share <= 1.0:  # NaN too
+        raise UsageError(f"--dagger-share {args.dagger_share:g}: the rounds' share of each batch must lie in [0, 1]")
     from scenarios.commands.checks import check_duration, check_int, check_number
 
     check_duration("--max-duration", args.max_duration)  # NaN and inf too, as forceu run and collect
@@ -219,6 +227,7 @@ def main(args: argparse.Namespace) -> int:
         state["rounds"].append({"round": k, "learner": str(learner), "data": [str(p) for p in round_datasets(out, k)],
                                 "episodes": summary.kept, "frames": summary.frames, "run": str(next_run),
                                 "trained_on": roots, "sources": aggregate_sources(roots), "plan_shares": shares,
+                                "data_shares": dagger_shares(roots, len(args.data), args.dagger_share),
                                 "beta": args.beta ** k if args.beta else 0.0,
                                 "learner_success_on_training_subjects": _success_share(out / f"round-{k}"),
                                 "validation": validation, "wall_s": walls})
@@ -247,6 +256,20 @@ def _final_fit(args: argparse.Namespace, out: Path, state: dict) -> int:
         state["final"] = {"run": str(final), "steps": args.final_fit, "trained_on": roots,
                           "sources": aggregate_sources(roots), "validation": validation}
     return code
+
+
+def dagger_shares(roots: list[str], demos: int, share: float | None) -> list[float] | None:
+    """``forceu train --data-shares`` weights of ``roots`` (the first ``demos`` of them the demonstrations): the
+    rounds' roots ``share`` of each batch, the demonstrations the rest, each side split by its roots' frames
+    (None: no share asked, uniform over all frames)."""
+    if share is None:
+        return None
+    frames = [sum(aggregate_sources([root])[str(root)].values()) for root in roots]
+    weights = []
+    for k, n in enumerate(frames):
+        side, total = (1.0 - share, sum(frames[:demos])) if k < demos else (share, sum(frames[demos:]))
+        weights.append(side * n / total if total else 0.0)
+    return weights
 
 
 def aggregate_sources(roots: list[str]) -> dict[str, dict[str, int]]:

@@ -78,6 +78,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--ema-decay", type=float, metavar="D", help="average the weights (vla/ema.py), e.g. 0.999")
+    parser.add_argument("--data-shares", metavar="W,...",
+                        help="with --encoders: each --data folder's share of every batch, in --data order (weights, "
+                             "normalised; e.g. 0.5,0.5 for half the batch from the DAgger round); default: uniform "
+                             "over the frames (vla/sampling.py)")
 
 
 def _check_meta(folder: str) -> None:
@@ -116,6 +120,13 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--us-history needs --encoders DIR: the previous frame's tokens come from the token cache")
     if args.prepare_only and not args.encoders:
         raise UsageError("--prepare-only needs --encoders DIR: it pretrains the encoders and caches the tokens there")
+    if args.data_shares is not None:
+        args.data_shares = _shares(args.data_shares)
+        if not args.encoders:
+            raise UsageError("--data-shares needs --encoders DIR (several --data folders train on cached tokens)")
+        if args.data and len(args.data_shares) != len(args.data):
+            raise UsageError(f"--data-shares gives {len(args.data_shares)} shares for {len(args.data)} --data "
+                             "folders: give one share per folder, in --data order")
     check_output_dir("--out", args.out)
 
 
@@ -151,6 +162,8 @@ def _plan(args: argparse.Namespace, out: Path):
         overrides["us_history_gap"] = args.us_history_gap
     data = args.data[0] if args.data and len(args.data) == 1 else args.data  # one folder: a plain path
     run = {"data": data, "synthetic_items": args.synthetic_items, "seed": args.seed}
+    if args.data_shares is not None:
+        run["data_shares"] = list(args.data_shares)
     if args.resume:
         found = list_checkpoints(out)
         if not found:
@@ -167,8 +180,12 @@ def _plan(args: argparse.Namespace, out: Path):
         if args.us_history_gap is not None and args.us_history_gap != config.us_history_gap:
             raise UsageError(f"--us-history-gap {args.us_history_gap}: the checkpoints in {str(out)!r} were trained "
                              f"with a gap of {config.us_history_gap} (0: replan_steps); resume without it")
-        if (out / RUN_FILE).is_file():
-            run = {**run, **json.loads((out / RUN_FILE).read_text()), **({"data": data} if args.data else {})}
+        stored = json.loads((out / RUN_FILE).read_text()) if (out / RUN_FILE).is_file() else {}
+        if args.data_shares is not None and list(args.data_shares) != stored.get("data_shares"):
+            raise UsageError(f"--data-shares {','.join(map(repr, args.data_shares))}: the run in {str(out)!r} was "
+                             f"trained with shares {stored.get('data_shares')} (None: uniform); resume without "
+                             "--data-shares, or start a new --out")
+        run = {**run, **stored, **({"data": data} if args.data else {})}
         return config, run
     if args.config is None:
         raise UsageError("--config NAME is required (or --resume)")
@@ -257,23 +274,60 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, decay_steps=args.steps, final_lr_ratio=0.02,
                                seed=args.seed, bf16=args.bf16, device=args.device, save_every=args.save_every,
-                               workers=args.workers, ema_decay=args.ema_decay)
+                               workers=args.workers, ema_decay=args.ema_decay, data_shares=run.get("data_shares"))
     validator = Validator(out, args.validate, args.validate_layout) if args.validate else None
+    sizes = source_frames(caches)
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
                    stats=learner_stats(args.init_from) or store_stats(store), progress=not args.no_progress,
-                   prepare_model=lambda m: prepare_model(m, encoders, args.init_from), on_checkpoint=validator)
-    return _recipe_summary(args, out, config, result, len(store), roots, validator)
+                   prepare_model=lambda m: prepare_model(m, encoders, args.init_from), on_checkpoint=validator,
+                   source_sizes=sizes)
+    return _recipe_summary(args, out, config, result, len(store), roots, validator,
+                           shares_record(run.get("data_shares"), sizes))
 
 
 def _recipe_summary(args: argparse.Namespace, out: Path, config, result, frames: int, roots: list,
-                    validator) -> int:
+                    validator, shares: dict | None = None) -> int:
     """Write OUT/summary.json of a recipe run and print the summary; returns the exit status 0."""
     import torch
 
-    extra = {"frames": frames, "data": roots, "threads": torch.get_num_threads(),
+    extra = {"frames": frames, "data": roots, "data_shares": shares, "threads": torch.get_num_threads(),
              "validation": validator.history if validator else None,
              "best": str(out / "best") if validator and (out / "best").exists() else None}
     summary = {"preset": config.name, "size": config.size, "step": result.step, "loss": result.loss,
                "seconds_per_step": result.seconds_per_step, "checkpoint": str(result.checkpoint), **extra}
     atomic_write_json(out / "summary.json", summary, indent=1)
     return _report(args, config, result, **extra)
+
+
+def _shares(text: str | tuple) -> tuple[float, ...]:
+    """``0.5,0.5`` -> (0.5, 0.5); raises UsageError naming the problem (``vla.sampling.check_shares``)."""
+    from vla.sampling import check_shares
+
+    if isinstance(text, tuple):  # already parsed
+        return text
+    try:
+        values = [float(part) for part in str(text).split(",")]
+    except ValueError:
+        raise UsageError(f"--data-shares {text!r}: give numbers >= 0 separated by commas, one per --data folder, "
+                         "e.g. 0.5,0.5") from None
+    try:
+        return check_shares(values, "--data-shares")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def source_frames(caches: list) -> list[int]:
+    """Frames of each data root's token cache, in --data order (the sources of ``--data-shares``)."""
+    from vla.token_cache import load_frame_cache
+
+    return [len(load_frame_cache(folder)[0]) for folder in caches]
+
+
+def shares_record(weights: list | None, sizes: list[int]) -> dict | None:
+    """What summary.json says of the shares: the weights given, each source's share of a batch and its frames."""
+    if weights is None:
+        return None
+    from vla.sampling import normalised
+
+    return {"weights": list(weights), "shares": [round(s, 6) for s in normalised(weights)], "frames": sizes,
+            "frame_shares": [round(n / max(sum(sizes), 1), 6) for n in sizes]}
