@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from scenarios.dataset.selection import SelectionError, code_version
-from scenarios.policies.handover import CLOCKS, HandOver, after_handover
+from scenarios.policies.handover import CLOCKS, HandOver, after_handover, before_handover
 from scenarios.protocol.collection import parse_index_list
 from twin.errors import ForceuError
 from twin.io import atomic_write_json
@@ -55,9 +55,10 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--layout", default="stratified")
     parser.add_argument("--out", required=True)
+    parser.add_argument("--table", action="store_true", help="run nothing: print the table of OUT's records")
     args = parser.parse_args(argv)
     try:
-        return _run(args)
+        return _table(Path(args.out)) if args.table else _run(args)
     except (ForceuError, OSError, KeyError, IndexError, ValueError) as exc:
         print(f"handover_probe: error: {exc}", file=sys.stderr)
         return 2
@@ -101,6 +102,29 @@ def _run(args: argparse.Namespace) -> int:
                 stream.write(json.dumps({"index": index, **record}) + "\n")
             print(json.dumps({"index": index, **{k: record[k] for k in ("at_s", "success", "duration_s")}}),
                   flush=True)
+    return 0
+
+
+def _table(out: Path) -> int:
+    """Print OUT's records as a markdown table (one row per episode and hand-over time)."""
+    lines = (out / "handover.jsonl").read_text().splitlines()
+    print(f"code {json.loads(lines[0])['code']}")
+    print("| episode | task | T [s] | success | at hand-over: goal lateral [mm] / angle [deg] | visible / offset [mm] "
+          "| labeller: first ok / success after T [s] | learner before T: ok calls / longest ok [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for line in lines[1:]:
+        r = json.loads(line)
+        h = r["handover"] or {}
+        trace = json.loads((out / "traces" / f"{r['index']}-{r['at_s']:g}.json").read_text())
+        mine = before_handover(trace)
+        first_ok = None if r["first_ok_s"] is None or not h else round(r["first_ok_s"] - h["t_s"], 2)
+        ok = "—" if mine["ok_share"] is None else f"{mine['ok_share']:.0%} / {mine['longest_ok_s']:.2f}"
+        success = f"{'yes' if r['success'] else 'no'} {r['duration_s']:.1f} s"
+        dash = lambda v: "—" if v is None else v  # noqa: E731
+        offset = round(1e3 * h["offset_err_m"], 1) if h else None
+        print(f"| {r['index']} | {r['task']} | {r['at_s']:g} | {success} "
+              f"| {dash(h.get('goal_lateral_mm'))} / {dash(h.get('goal_deg'))} | {dash(h.get('visible_frac'))} / "
+              f"{dash(offset)} | {dash(first_ok)} / {dash(r['labeller_s'])} | {ok} |")
     return 0
 
 

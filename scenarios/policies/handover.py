@@ -141,3 +141,22 @@ def after_handover(trace: list[dict[str, Any]]) -> dict[str, Any]:
             "lift_offs": sum(1 for a, b in zip(contact, contact[1:]) if a and not b), "first_ok_s": first_ok,
             "nearest_lateral_mm": min(lateral) if lateral else None,
             "last_lateral_mm": lateral[-1] if lateral else None}
+
+
+def before_handover(trace: list[dict[str, Any]]) -> dict[str, Any]:
+    """What the learner did before the hand-over, from a :class:`HandOver` trace: the share of its calls that saw an
+    acceptable view, the longest run of them [s] (from its first call to the next call without one) and the first
+    time it had one [s] (None where it never had one, or never acted)."""
+    own = [line for line in trace if line["actor"] == "learner"]
+    longest, run_start = 0.0, None
+    for k, line in enumerate(trace):
+        if line["actor"] != "learner":
+            break
+        if line.get("ok") and run_start is None:
+            run_start = line["step"]
+        nxt = trace[k + 1] if k + 1 < len(trace) else None
+        if run_start is not None and (nxt is None or not nxt.get("ok") or nxt["actor"] != "learner"):
+            end = nxt["step"] if nxt is not None else line["step"]
+            longest, run_start = max(longest, (end - run_start) / POLICY_HZ), None
+    return {"ok_share": sum(bool(line.get("ok")) for line in own) / len(own) if own else None,
+            "longest_ok_s": longest, "first_ok_s": next((line["t_s"] for line in own if line.get("ok")), None)}

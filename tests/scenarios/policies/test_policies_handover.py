@@ -4,7 +4,7 @@ the same seed gives the same episode, and a hand-over after the episode's end is
 import numpy as np
 import pytest
 
-from scenarios.policies.handover import HandOver, after_handover
+from scenarios.policies.handover import HandOver, after_handover, before_handover
 from twin.spec import ACTION_DIM, FORCE, STATE
 
 
@@ -94,6 +94,15 @@ def test_after_handover_summarises_what_the_labeller_did():
     assert summary == {"labeller_calls": 4, "contact_share": 0.75, "lift_offs": 1, "first_ok_s": 1.2,
                        "nearest_lateral_mm": 20, "last_lateral_mm": 20}
     assert after_handover(trace[:1])["labeller_calls"] == 0
+
+
+def test_before_handover_measures_the_learner_s_acceptable_views():
+    oks = [False, True, True, True, False, True, True, False]  # runs of 3 and 2 calls, two steps a call
+    trace = [{"actor": "learner", "step": 2 * k, "t_s": 2 * k / 15, "ok": ok} for k, ok in enumerate(oks)]
+    trace.append({"actor": "labeller", "step": 16, "t_s": 16 / 15, "ok": True})
+    summary = before_handover(trace)
+    assert summary == {"ok_share": 5 / 8, "longest_ok_s": 6 / 15, "first_ok_s": 2 / 15}
+    assert before_handover(trace[-1:]) == {"ok_share": None, "longest_ok_s": 0.0, "first_ok_s": None}
 
 
 @pytest.mark.parametrize("kwargs", [{"at_s": -1}, {"at_s": float("nan")}, {"at_s": True}, {"at_s": 5, "clock": "x"}])
