@@ -339,6 +339,11 @@ def _print_summary(result, args: argparse.Namespace, task, subject: int, control
         print(f"force in contact: mean {fm:.2f} N, std {m['force_std_n']:.2f} N, RMSE {m['force_rmse_n']:.2f} N"
               f" to {m['force_setpoint_n']:g} N, peak {m['force_peak_n']:.2f} N, in band "
               f"{100 * m['force_in_band_frac']:.0f} %")
+    effective = m.get("force_setpoint_effective_mean_n")
+    if effective is not None and effective < m["force_setpoint_n"] - 1e-9:  # the held-force governor's ceiling
+        print(f"held-force ceiling: the force loop regulated {effective:.2f} N on the probe axis on average over the "
+              f"hold (asked {m['force_setpoint_n']:g} N: |F| kept under the governor), hold RMSE to it "
+              f"{m['force_hold_rmse_effective_n']:.2f} N")
     print(f"protective stops {m['protective_stops']}, interventions {m['interventions'] or 'none'}", flush=True)
 
 
