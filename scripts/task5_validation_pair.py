@@ -4,12 +4,14 @@ The stratified layout (scenarios.dataset.validation, validation-pool subjects on
 puts task 5 at episodes 0, 3, 6, 9, ...; this runs the first ``--episodes`` of them, every arm on an episode before
 the next episode, so a run stopped part way is still paired. Lines already in ``--out`` are skipped.
 
-    python scripts/task5_validation_pair.py "hybrid?perception=learned&hilum=atlas" "hybrid?perception=learned" \
+    python scripts/task5_validation_pair.py "hybrid?perception=learned&hilum=plane" \
+        "hybrid?perception=learned&hilum=atlas" \
         --episodes 16 --out docs/results/task5-learned-validation/stratified-hybrid.jsonl
 
 A line: the arm, the layout index, the episode (subject, body, lying, start direction, seed), success, the step of
-success, the failure class (scenarios.report.failures), the CPU seconds, the last frame's visible share and offset
-[mm], the best offset in contact [mm], and for the learned task-5 scanner the windows swept and the hilum points.
+success, the failure class (scenarios.report.failures), the CPU seconds, the last frame's visible share, angle
+[deg] and offset [mm], the best offset in contact [mm], and for the learned task-5 scanner the windows swept and
+the hilum points.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import argparse
 import json
 import time
 from pathlib import Path
+
+import numpy as np
 
 from scenarios.dataset.validation import validation_episodes
 from scenarios.policies.registry import default_controller, make_policy
@@ -41,11 +45,22 @@ def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
             "d": spec.start_direction, "seed": spec.seed, "succ": bool(result.success),
             "steps": result.metrics.get("timesteps"), "failure": classify_failure(record), "cpu_s": round(cpu_s, 1),
             "vis_end": round(float(series["visible_frac"][-1]), 2),
+            "ang_end_deg": round(float(np.degrees(series["angle_err_rad"][-1])), 1),
             "off_end_mm": round(float(1e3 * series["offset_err_m"][-1]), 1),
             "off_best_mm": None if best is None else round(1e3 * best, 1),
             "acceptable_steps": view.get("acceptable_steps"),
             "windows_swept": len(getattr(policy, "swept", ())),
-            "hilum_points": getattr(getattr(policy, "hilum", None), "n_points", None)}
+            "hilum_points": getattr(getattr(policy, "hilum", None), "n_points", None),
+            "phases": list(getattr(policy, "history", ()))}
+
+
+def _save_series(folder: Path, arm: str, i: int, result) -> None:
+    """The episode's 15 Hz view and force terms, for a failure's diagnosis (``--series``)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    keys = ("visible_frac", "angle_err_rad", "offset_err_m", "plane_ok", "stage", "in_band")
+    name = "".join(c if c.isalnum() else "-" for c in arm)
+    np.savez_compressed(folder / f"{i:03d}-{name}.npz",
+                        **{k: np.asarray(result.series[k]) for k in keys if k in result.series})
 
 
 def main() -> None:
@@ -53,6 +68,9 @@ def main() -> None:
     ap.add_argument("arms", nargs="+", help="policy names, run in turn on every episode")
     ap.add_argument("--episodes", type=int, default=16, help="task-5 episodes of the layout (from its first)")
     ap.add_argument("--out", type=Path, required=True, help="JSON lines; lines already there are skipped")
+    ap.add_argument("--indices", type=lambda v: {int(x) for x in v.split(",")}, default=None,
+                    help="only these layout indices (comma-separated), of the first --episodes")
+    ap.add_argument("--series", type=Path, default=None, help="a folder for each episode's 15 Hz view terms")
     args = ap.parse_args()
     done = set()
     if args.out.exists():
@@ -60,11 +78,13 @@ def main() -> None:
     policies = {arm: make_policy(arm) for arm in args.arms}
     for i, spec in task5_episodes(args.episodes):
         for arm, policy in policies.items():
-            if (arm, i) in done:
+            if (arm, i) in done or (args.indices is not None and i not in args.indices):
                 continue
             c0 = time.process_time()
             result = run_episode(policy, spec, controller=default_controller(policy), world=process_world())
             line = _line(arm, i, spec, policy, result, time.process_time() - c0)
+            if args.series is not None:
+                _save_series(args.series, arm, i, result)
             with args.out.open("a") as f:
                 f.write(json.dumps(line) + "\n")
             print(json.dumps({k: line[k] for k in ("arm", "i", "s", "succ", "steps", "failure", "cpu_s")}),
