@@ -59,16 +59,17 @@ def plan(steps_mm: list[int], tasks: list[int], subjects: list[int], per_cell: i
             for j in range(per_cell)]
 
 
-def run_one(step_mm: int, task: int, subject: int) -> dict:
-    """One press episode's safety figures."""
+def run_one(step_mm: int, task: int, subject: int, held_force: bool | None = None) -> dict:
+    """One press episode's safety figures (``held_force``: the governor on / off; None: the runner's default)."""
     from scenarios.policies.examples import PressAlongProbeZ
     from scenarios.runner.episode import EpisodeSpec, run_episode
     from twin.world import process_world
 
     watch = ReadingWatch()
     wall0 = time.process_time()
-    result = run_episode(PressAlongProbeZ(step_m=step_mm * 1e-3), EpisodeSpec(task=task, subject=subject,
-                         max_duration_s=8.0), controller="position", world=process_world(), subscribers=[watch])
+    spec = EpisodeSpec(task=task, subject=subject, max_duration_s=8.0, held_force=held_force)
+    result = run_episode(PressAlongProbeZ(step_m=step_mm * 1e-3), spec, controller="position", world=process_world(),
+                         subscribers=[watch])
     m = result.metrics
     stop = m["protective_stop_s"]
     latency = None if watch.breach_s is None or stop is None else 1e3 * (stop - watch.breach_s)
@@ -105,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--subjects", default="400-419", help="the safety-evaluation subjects (docs/control.md)")
     parser.add_argument("--per-cell", type=int, help="subjects per (step, task) cell, rotating (default: all)")
     parser.add_argument("--resume", action="store_true", help="keep --out's episodes and run the rest")
+    parser.add_argument("--held-force", choices=("on", "off"), help="the held-force governor (default: the runner's)")
     args = parser.parse_args(argv)
     episodes = plan(_ids(args.steps_mm), _ids(args.tasks), _ids(args.subjects), args.per_cell)
     rows = [json.loads(line) for line in args.out.read_text().splitlines()] if args.resume and args.out.exists() \
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         for k, (step_mm, task, subject) in enumerate(episodes):
             if (step_mm, task, subject) in done:
                 continue
-            row = run_one(step_mm, task, subject)
+            row = run_one(step_mm, task, subject, None if args.held_force is None else args.held_force == "on")
             rows.append(row)
             out.write(json.dumps(row) + "\n")
             out.flush()
