@@ -46,6 +46,10 @@ PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; le
 # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
 # less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
 HILUMS = ("atlas", "located", "plane")
+# the learned scanner's default since 2026-12-24: on the stratified validation layout's first 16 task-5 episodes
+# (validation-pool subjects only) hybrid solved 15 with it against 12 with the atlas share, none lost
+# (docs/results/task5-learned-validation/); hilum=atlas is the opt-out, the score of before
+DEFAULT_LEARNED_HILUM = "plane"
 PLANE_SCALE_M = 0.03  # the offset term's scale, as the task's dense view score's (twin.tasks.Task.view_score)
 REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error of controllers.perception.registration
 # what the learned-perception scanner reads: no label image, no true plane, no truth-derived quality
@@ -74,11 +78,12 @@ class PlaneSearchScanner(ScannerPhases):
             controllers.perception.registration); default ``exact`` for oracle, ``estimated`` for learned.
         segmentation: checkpoint folder of the segmentation (default: the shipped checkpoints/segmentation).
         hilum: learned perception, task 5: where the quality's ROI is centred, ``atlas`` (the atlas landmark; the
-            default), ``located`` (the hilum located in the survey's frames, controllers.perception.hilum) or
-            ``plane`` (located, the score less that hilum's distance from the imaging plane / ``PLANE_SCALE_M``);
-            with either, the survey goes on past a window that looks good while no hilum is located
-            (``_survey_ends``) and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``;
-            experiments, docs/control.md "Realistic perception".
+            oracle's only one and the learned scanner's opt-out), ``located`` (the hilum located in the survey's
+            frames, controllers.perception.hilum) or ``plane`` (located, the score less that hilum's distance from
+            the imaging plane / ``PLANE_SCALE_M``; the learned scanner's default, ``DEFAULT_LEARNED_HILUM``); with
+            either, the survey goes on past a window that looks good while no hilum is located (``_survey_ends``)
+            and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``; docs/control.md "Task 5
+            with learned perception".
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -89,9 +94,10 @@ class PlaneSearchScanner(ScannerPhases):
                  search_speed_rad_s: float = 0.25, settle_steps_search: int = 2, measure_steps: int = 3,
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
-                 hilum: str = "atlas"):
+                 hilum: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
+        hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
         if hilum not in HILUMS or (hilum != "atlas" and perception != "learned"):
             raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located and plane with perception=learned "
                              f"only), got {hilum!r} with perception={perception!r}")
@@ -298,7 +304,7 @@ class PlaneSearchScanner(ScannerPhases):
         third of the section (validation subjects 11 and 15), so the next window is swept too. With every window
         swept and the estimate still thin, the chosen window is swept once more over ±``WIDE_SWEEP_M``
         (``_sweep_done``); where that shows no hilum either, the score stays the share round the atlas hilum
-        (``_learned_share``: the shipped learned score)."""
+        (``_learned_share``: the score of ``hilum=atlas``)."""
         if self.surveyed[0] < GOOD_WINDOW:
             return False
         return self.hilum is None or self.hilum.point() is not None

@@ -88,6 +88,20 @@ def test_the_hilum_option_applies_to_learned_perception_only():
         PlaneSearchScanner(perception="learned", hilum="nearest")
 
 
+def test_learned_perception_defaults_to_the_plane_score_and_atlas_opts_out():
+    """``?perception=learned`` scores task 5 with the plane term unless ``hilum=atlas`` is named; the oracle scanners
+    keep the atlas landmark (they read the subject's own)."""
+    pytest.importorskip("torch")
+    from controllers.scanners.search import PlaneSearchScanner
+    from scenarios.policies.registry import make_policy
+
+    assert PlaneSearchScanner(perception="learned").hilum_mode == "plane"
+    assert PlaneSearchScanner().hilum_mode == "atlas"
+    assert make_policy("hybrid?perception=learned").hilum_mode == "plane"
+    assert make_policy("admittance?perception=learned&hilum=atlas").hilum_mode == "atlas"
+    assert make_policy("admittance").hilum_mode == "atlas"
+
+
 def test_located_hilum_recovers_the_view_the_atlas_roi_cut_off():
     """Paper-protocol subject 102, task 5: its hilum lies 18 mm from the atlas's. Along the window 40 degrees
     round the flank (the survey's), the view the criterion accepts showed 0.27 of the section through the
@@ -193,8 +207,8 @@ def test_a_thin_hilum_estimate_falls_back_to_the_atlas_share():
 
 
 def test_a_good_window_ends_the_survey_only_once_the_hilum_is_located():
-    """The atlas window scores above GOOD_WINDOW: the shipped scanner (hilum=atlas) goes on to search there; the
-    plane scanner with no hilum located sweeps the next window, and with one located searches."""
+    """The atlas window scores above GOOD_WINDOW: the atlas-share scanner (hilum=atlas, the opt-out) goes on to
+    search there; the plane scanner with no hilum located sweeps the next window, and with one located searches."""
     pytest.importorskip("torch")
     from controllers.scanners.survey import GOOD_WINDOW
 
