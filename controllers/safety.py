@@ -29,11 +29,13 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
      most 1 cm/s above it), always the lower of the two there. A continuous bound rather than a switch: a
      position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
      (measured: 13–28 N) each time it let go.
-   * **Held force** (``held_force``; ``controllers.held_force``; opt-in): from 6.5 N of |F| the entry slows to
+   * **Held force** (``held_force``; ``controllers.held_force``; on by default): from 6.5 N of |F| the entry slows to
      zero at 7 N, and above 7 N the probe backs off in proportion to the excess and its integral — a governor, not
      a stop, for every policy: a cough on more than about 7.5 N held outruns the stop
      (``scripts/safety_cough_phases.py``). Above a 5 N set-point the limit is the set-point + 2 N. It bounds the
-     push direction only, and its correction is along the probe axis, not the smallest change.
+     push direction only, and its correction is along the probe axis, not the smallest change. A wrapped hybrid or
+     admittance controller gets its level as a ceiling on its force target (``ForceCeiling``), so a scan on an
+     oblique window holds under it instead of pressing into it.
    * **Contact slew** (``contact_slew``): in contact the commanded linear velocity changes by at most
      ``contact_accel_m_s2`` per second, the bounds above still met: a step makes the servo lurch off its path.
 4. **Workspace** (``workspace``): the probe may not leave a box in base_link (nor the reach sphere) → the
