@@ -18,7 +18,7 @@ from twin.contact import bare_subject
 from twin.kinematics import HOME_Q
 from twin.spec import SIM_DT
 
-ON = SafetyLimits(held=HeldForceLimits())  # the governor is opt-in: these tests switch it on
+ON = SafetyLimits(held=HeldForceLimits())  # explicit, whatever the default (on since issue 35)
 
 LIMIT_N = HeldForceLimits().limit_n
 
