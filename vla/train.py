@@ -170,8 +170,7 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
         prepare_model: called with a freshly built model before training (e.g. to load frozen encoders).
         on_checkpoint: called with (step, checkpoint folder) after each checkpoint is written (e.g. a closed-loop
             validation that keeps the best checkpoint).
-        source_sizes: frames of each data source in dataset order, needed with ``train_config.data_shares``
-            (a resumed run's stored shares included).
+        source_sizes: frames of each data source in dataset order, for ``train_config.data_shares`` (stored ones too).
 
     Raises:
         TrainError: dataset mismatch or nothing to resume. CheckpointError: an unreadable checkpoint.
@@ -209,10 +208,8 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
     step, losses, checkpoint = run.step, run.losses, run.checkpoint
     if checkpoint is None:  # nothing to do (already at `steps`): the latest checkpoint stands
         checkpoint = list_checkpoints(out)[-1] if list_checkpoints(out) else run.save()
-    elapsed = time.perf_counter() - t0
-    done = max(step - start, 1)
     return TrainResult(step=step, loss=losses[-1] if losses else float("nan"), checkpoint=checkpoint,
-                       seconds_per_step=elapsed / done, losses=losses)
+                       seconds_per_step=(time.perf_counter() - t0) / max(step - start, 1), losses=losses)
 
 
 def _loader(dataset, train_config: "TrainConfig", start: int, device, source_sizes=None):

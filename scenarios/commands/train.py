@@ -34,26 +34,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(required unless --resume)")
     parser.add_argument("--data", metavar="DIR", nargs="+",
                         help="LeRobot dataset root(s), e.g. the demonstrations and DAgger rounds (omit: synthetic)")
-    parser.add_argument("--encoders", metavar="DIR",
-                        help="the recipe (docs/vla.md): frozen pretrained encoders from DIR, their tokens cached "
-                             "per frame; with --pretrain-encoders they are made there first if missing")
-    parser.add_argument("--pretrain-encoders", action="store_true", help="pretrain --encoders DIR when it has none")
-    parser.add_argument("--pretrain-steps", type=int, default=1500, help="encoder pretraining steps")
-    parser.add_argument("--encoders-from", metavar="CHECKPOINT",
-                        help="make --encoders DIR from this trained checkpoint's frozen encoders when DIR has none "
-                             "(continue a shipped checkpoint on the tokens its trunk saw); when DIR has encoders, "
-                             "check that they are the checkpoint's")
-    parser.add_argument("--prepare-only", action="store_true",
-                        help="with --encoders: pretrain the encoders and cache the frames' tokens, then stop")
-    parser.add_argument("--init-from", metavar="CHECKPOINT",
-                        help="start from this checkpoint's weights (DAgger rounds); same preset and size")
-    parser.add_argument("--us-history", action="store_true",
-                        help="a deviation from the paper: the model also sees the B-mode frame of its previous "
-                             "chunk request (replan_steps steps earlier), so breathing's phase and direction show "
-                             "(needs --encoders; with --init-from a checkpoint without it, its marker starts fresh)")
-    parser.add_argument("--us-history-gap", type=int, default=None, metavar="STEPS",
-                        help="with --us-history: the history frame is this many policy steps old instead of "
-                             "replan_steps (a multiple of it; e.g. 8 = 0.53 s, where the breath shows more)")
+    _recipe_arguments(parser)
     parser.add_argument("--validate", type=int, default=0, metavar="N",
                         help="at each checkpoint run N closed-loop episodes on validation subjects and keep "
                              "the best checkpoint by success in OUT/best (0: off)")
@@ -82,6 +63,30 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --encoders: each --data folder's share of every batch, in --data order (weights, "
                              "normalised; e.g. 0.5,0.5 for half the batch from the DAgger round); default: uniform "
                              "over the frames (vla/sampling.py)")
+
+
+def _recipe_arguments(parser: argparse.ArgumentParser) -> None:
+    """The recipe's arguments: frozen encoders and their tokens, the starting weights, the B-mode history."""
+    parser.add_argument("--encoders", metavar="DIR",
+                        help="the recipe (docs/vla.md): frozen pretrained encoders from DIR, their tokens cached "
+                             "per frame; with --pretrain-encoders they are made there first if missing")
+    parser.add_argument("--pretrain-encoders", action="store_true", help="pretrain --encoders DIR when it has none")
+    parser.add_argument("--pretrain-steps", type=int, default=1500, help="encoder pretraining steps")
+    parser.add_argument("--encoders-from", metavar="CHECKPOINT",
+                        help="make --encoders DIR from this trained checkpoint's frozen encoders when DIR has none "
+                             "(continue a shipped checkpoint on the tokens its trunk saw); when DIR has encoders, "
+                             "check that they are the checkpoint's")
+    parser.add_argument("--prepare-only", action="store_true",
+                        help="with --encoders: pretrain the encoders and cache the frames' tokens, then stop")
+    parser.add_argument("--init-from", metavar="CHECKPOINT",
+                        help="start from this checkpoint's weights (DAgger rounds); same preset and size")
+    parser.add_argument("--us-history", action="store_true",
+                        help="a deviation from the paper: the model also sees the B-mode frame of its previous "
+                             "chunk request (replan_steps steps earlier), so breathing's phase and direction show "
+                             "(needs --encoders; with --init-from a checkpoint without it, its marker starts fresh)")
+    parser.add_argument("--us-history-gap", type=int, default=None, metavar="STEPS",
+                        help="with --us-history: the history frame is this many policy steps old instead of "
+                             "replan_steps (a multiple of it; e.g. 8 = 0.53 s, where the breath shows more)")
 
 
 def _check_meta(folder: str) -> None:
