@@ -83,9 +83,9 @@ class HandOver(PolicyWrapper):
         if in_contact:
             self._contact_steps += self._last_steps  # ... ended in contact (the retry wrapper's count)
         clock = self._elapsed_steps if self.clock == "time" else self._contact_steps
-        if self.handover is None and clock >= self._due_steps:
-            self.handover = self._probe_state(obs)
         line = self._probe_state(obs)
+        if self.handover is None and clock >= self._due_steps:
+            self.handover = dict(line)
         if self.handover is None:
             reply = self.inner.infer(obs)
             steps = len(np.asarray(reply["actions"]))
