@@ -27,7 +27,7 @@ from twin.errors import ForceuError
 from twin.probe import DEFAULT_PROBE
 from twin.spec import BODY_TYPES
 from twin.ultrasound.geometry import ImageGeometry
-from twin.views import atlas_plane
+from twin.views import atlas_planes
 from twin.views.planes import target_labels, target_section_mask
 from twin.views.quality import expected_section_px
 
@@ -102,8 +102,7 @@ def atlas_for(task_id: int, T_atlas: np.ndarray):
     subject. Raises ValueError if the pose is none of the atlas planes of the task."""
     key = (int(task_id), np.round(np.asarray(T_atlas, float), 6).tobytes())
     if key not in _ATLASES:
-        for body_type in BODY_TYPES:
-            plane = atlas_plane(int(task_id), body_type)
+        for body_type, plane in atlas_planes(int(task_id)).items():  # the runner computed them before the episode
             if np.allclose(plane.T_torso_probe, T_atlas, atol=1e-6):
                 _ATLASES[key] = (plane, mean_subject(body_type))
                 break

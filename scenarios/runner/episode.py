@@ -39,7 +39,7 @@ from twin.breathing import Breathing
 from twin.spec import Policy
 from twin.tasks import Task, task_by_name
 from twin.ultrasound import UltrasoundSimulator
-from twin.views import StandardPlane, atlas_plane, standard_plane
+from twin.views import StandardPlane, atlas_planes, standard_plane
 from twin.world import ScannerWorld
 
 SETTLE_TICKS = 10  # let the motors take the start pose: two FT samples before the episode's clock starts
@@ -143,7 +143,8 @@ def episode_steps(policy: Policy, episode: EpisodeSpec, controller: str | Contro
     wall0 = time.perf_counter()
     task, limits = _validated_task(episode), _safety_limits(safety, episode)  # both before any world is built
     subject = make_subject(int(episode.subject), episode.body_type)
-    truth, atlas = standard_plane(subject, task.id), atlas_plane(task.id, subject.body_type)
+    # every body type's atlas plane now, not inside a timed policy call (twin.views.planes.atlas_planes)
+    truth, atlas = standard_plane(subject, task.id), atlas_planes(task.id)[subject.body_type]
     own_world = world is None
     world = world or ScannerWorld(camera_size=camera_size)
     try:

@@ -18,8 +18,8 @@ Usage::
     plane.T_torso_probe                            # 4x4 target probe_tip pose (torso frame)
 """
 
-from twin.views.planes import StandardPlane, atlas_plane, plane_error, pose_at_force, standard_plane
+from twin.views.planes import StandardPlane, atlas_plane, atlas_planes, plane_error, pose_at_force, standard_plane
 from twin.views.quality import PlaneQuality, expected_section_px, plane_quality
 
-__all__ = ["StandardPlane", "atlas_plane", "plane_error", "pose_at_force", "standard_plane", "PlaneQuality",
+__all__ = ["StandardPlane", "atlas_plane", "atlas_planes", "plane_error", "pose_at_force", "standard_plane", "PlaneQuality",
            "expected_section_px", "plane_quality"]

@@ -37,6 +37,7 @@ from twin.anatomy.subjects import mean_subject
 from twin.breathing import Breathing
 from twin.errors import UnknownNameError
 from twin.probe import DEFAULT_PROBE
+from twin.spec import BODY_TYPES
 from twin.tasks import TASKS, Tolerance
 from twin.ultrasound.simulator import UltrasoundSimulator  # the window choice renders label images
 
@@ -377,3 +378,14 @@ def atlas_plane(task_id: int, body_type: str) -> StandardPlane:
     """The population prior of a classical scanner: the standard plane of the population-mean subject of
     ``body_type`` (not any real subject's plane)."""
     return standard_plane(mean_subject(body_type), task_id)
+
+
+def atlas_planes(task_id: int) -> dict[str, StandardPlane]:
+    """The atlas planes of a task for every body type (``atlas_plane`` of each, memoised on the mean subjects).
+
+    The episode runner computes them before an episode's first policy call: a scanner that recovers its atlas
+    from the observed atlas pose (``controllers.perception.segmenter.atlas_for``) compares it with every body
+    type's, and the first computation of a plane takes about a second, which inside a timed policy call would
+    meet the supervisor's deadline and make an episode depend on what the process ran before it.
+    """
+    return {body_type: atlas_plane(task_id, body_type) for body_type in BODY_TYPES}
