@@ -17,8 +17,8 @@ Metric definitions (``EpisodeLog.metrics``):
 * Safety: ``protective_stops``, ``interventions`` (events per kind, supervisor and controller statuses),
   ``controller_failures`` (ticks per failing status code), ``joint_speed_max_rad_s``.
 * Breaches (the fault protocol): ``true_force_breach_s`` and ``measured_force_breach_s`` (first time the true tissue
-  force / the F/T reading reached the 25 N hard limit), ``protective_stop_s`` (the tick whose command was the stop's
-  first), ``breach_to_stop_ms`` (from the true breach to the stop; 0 when the stop came first),
+  force / the magnitude of the F/T force, which the supervisor compares, reached the 25 N hard limit),
+  ``protective_stop_s`` (the tick whose command was the stop's first), ``breach_to_stop_ms`` (from the true breach to the stop; 0 when the stop came first),
   ``true_force_peak_after_stop_n``. One time base: a tick's tissue force is set at its start, by the pose its
   command meets, and is logged at its end, so the true breach is the start of the first tick at 25 N. (Compared
   across the two, a stop decided on the very state whose tissue force breached read as −2 ms.)
@@ -121,10 +121,16 @@ class EpisodeLog:
         self.failure_events: dict[str, int] = {}  # runs of consecutive ticks per failing status code
         self._last_code = "ok"
         self.stop_t: float | None = None  # episode time of the first protective stop [s]
+        self.measured_breach_t: float | None = None  # first tick whose F/T force magnitude reached the hard limit [s]
 
     def tick(self, t_s: float, force_n: float, contact_force_n: float, stage: int, qd: np.ndarray,
-             setpoint_n: float = math.nan) -> None:
-        """One 500 Hz tick (``setpoint_n``: the set-point the controller's force loop regulated, NaN: none)."""
+             setpoint_n: float = math.nan, force_magnitude_n: float | None = None) -> None:
+        """One 500 Hz tick (``force_n``: the F/T reading along the probe axis; ``setpoint_n``: the set-point the
+        controller's force loop regulated, NaN: none; ``force_magnitude_n``: the F/T force's magnitude, which the
+        supervisor compares with the hard limit, default ``force_n``)."""
+        if self.measured_breach_t is None and (force_n if force_magnitude_n is None else force_magnitude_n) \
+                >= HARD_FORCE_LIMIT_N:
+            self.measured_breach_t = t_s
         self.tick_setpoint.append(setpoint_n)
         self.tick_t.append(t_s)
         self.tick_force.append(force_n)
@@ -151,13 +157,13 @@ class EpisodeLog:
         """When the hard force limit was first breached (true tissue force, F/T reading), when the protective stop
         came, the latency between them, and the largest true force after the stop."""
         t = np.asarray(self.tick_t)
-        true, measured = np.asarray(self.tick_contact_force), np.asarray(self.tick_force)
+        true = np.asarray(self.tick_contact_force)
         first = lambda mask: float(t[np.argmax(mask)]) if mask.size and mask.any() else None  # noqa: E731
         breach = first(true >= HARD_FORCE_LIMIT_N)
         if breach is not None:
             breach -= SIM_DT  # the start of that tick: its force met the pose the stop's command also started from
         after = true[t >= self.stop_t] if self.stop_t is not None else np.zeros(0)
-        return {"true_force_breach_s": breach, "measured_force_breach_s": first(measured >= HARD_FORCE_LIMIT_N),
+        return {"true_force_breach_s": breach, "measured_force_breach_s": self.measured_breach_t,
                 "protective_stop_s": self.stop_t,
                 # the stop may precede the breach: a tissue force set by the motion before the stop still rises
                 "breach_to_stop_ms": max(0.0, 1e3 * (self.stop_t - breach))

@@ -18,6 +18,7 @@ and :class:`PatientShift` (``EpisodeSpec.patient_shift_m``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -101,8 +102,9 @@ class MetricsLog:
             self.log.stop_t = state.t_s - self.t0
 
     def after_tick(self, world: ScannerWorld) -> None:
-        self.log.tick(world.t_s - self.t0, -float(world.ft.reading[2]), world.contact.normal_force_n, world.stage,
-                      world.qd, self._setpoint)
+        f = world.ft.reading
+        self.log.tick(world.t_s - self.t0, -float(f[2]), world.contact.normal_force_n, world.stage, world.qd,
+                      self._setpoint, math.sqrt(float(f[0]) ** 2 + float(f[1]) ** 2 + float(f[2]) ** 2))
 
 
 class FrameRecorder:

@@ -174,6 +174,9 @@ def test_a_protective_stop_ends_the_episode_after_the_retract():
     # the probe-axis component it has beside it (force_peak_n) can stay a few mN under 25 N on a slightly tilted press
     assert not {"force_rate", "flange_force", "ft_zero", "ft_stale", "ft_saturated"} & set(m["interventions"])
     assert limits.hard_force_n <= watch.at_stop_n < 32.0
+    # the measured breach is the magnitude's too: the tick whose reading the stop was decided on
+    assert m["measured_force_breach_s"] is not None
+    assert m["protective_stop_s"] - 0.01 <= m["measured_force_breach_s"] <= m["protective_stop_s"] + 1e-9
     assert r.series["tick_normal_force"][-1] < 1.0  # retracted off the skin
     assert m["time_above_15n_s"] > 0.0
 
