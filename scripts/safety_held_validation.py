@@ -17,6 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from result_lines import ResultLines
+
 PROTOCOL_SUBJECTS = set(range(101, 104)) | set(range(200, 245))
 
 
@@ -80,23 +82,18 @@ def main(argv: list[str] | None = None) -> int:
     if PROTOCOL_SUBJECTS & set(subjects):
         ap.error(f"protocol subjects {sorted(PROTOCOL_SUBJECTS & set(subjects))} are not for validation; "
                  "use 10-19 or 160-199")
-    rows = [json.loads(line) for line in args.out.read_text().splitlines()] if args.resume and args.out.exists() \
-        else []
-    done = {(r["policy"], r["task"], r["subject"]) for r in rows}
-    with args.out.open("a" if args.resume else "w") as out:
-        for task in _ids(args.tasks):
-            for subject in subjects:
-                for name in args.policies:
-                    if (name, task, subject) in done:
-                        continue
-                    row = {"policy": name, "task": task, "subject": subject,
-                           "off": one(name, task, subject, False), "on": one(name, task, subject, True)}
-                    rows.append(row)
-                    out.write(json.dumps(row) + "\n")
-                    out.flush()
-                    print(f"{name} task {task} subject {subject}: off {row['off']['success']} "
-                          f"on {row['on']['success']}", flush=True)
-    print(json.dumps(summary(rows), indent=1))
+    lines = ResultLines(args.out, key=lambda r: (r["policy"], r["task"], r["subject"]), resume=args.resume)
+    for task in _ids(args.tasks):
+        for subject in subjects:
+            for name in args.policies:
+                if (name, task, subject) in lines.done:
+                    continue
+                row = {"policy": name, "task": task, "subject": subject,
+                       "off": one(name, task, subject, False), "on": one(name, task, subject, True)}
+                lines.append(row)
+                print(f"{name} task {task} subject {subject}: off {row['off']['success']} "
+                      f"on {row['on']['success']}", flush=True)
+    print(json.dumps(summary(lines.rows), indent=1))
     return 0
 
 

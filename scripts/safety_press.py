@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from result_lines import ResultLines
 from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT
 
 
@@ -109,20 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--held-force", choices=("on", "off"), help="the held-force governor (default: the runner's)")
     args = parser.parse_args(argv)
     episodes = plan(_ids(args.steps_mm), _ids(args.tasks), _ids(args.subjects), args.per_cell)
-    rows = [json.loads(line) for line in args.out.read_text().splitlines()] if args.resume and args.out.exists() \
-        else []
-    done = {(r["step_mm"], r["task"], r["subject"]) for r in rows}
-    with args.out.open("a" if args.resume else "w") as out:
-        for k, (step_mm, task, subject) in enumerate(episodes):
-            if (step_mm, task, subject) in done:
-                continue
-            row = run_one(step_mm, task, subject, None if args.held_force is None else args.held_force == "on")
-            rows.append(row)
-            out.write(json.dumps(row) + "\n")
-            out.flush()
-            print(f"[{k + 1}/{len(episodes)}] {step_mm} mm task {task} subject {subject}: true "
-                  f"{row['true_force_peak_n']:.1f} N, F/T {row['ft_magnitude_peak_n']:.1f} N", flush=True)
-    print(json.dumps(summary(rows), indent=1))
+    lines = ResultLines(args.out, key=lambda r: (r["step_mm"], r["task"], r["subject"]), resume=args.resume)
+    for k, (step_mm, task, subject) in enumerate(episodes):
+        if (step_mm, task, subject) in lines.done:
+            continue
+        row = run_one(step_mm, task, subject, None if args.held_force is None else args.held_force == "on")
+        lines.append(row)
+        print(f"[{k + 1}/{len(episodes)}] {step_mm} mm task {task} subject {subject}: true "
+              f"{row['true_force_peak_n']:.1f} N, F/T {row['ft_magnitude_peak_n']:.1f} N", flush=True)
+    print(json.dumps(summary(lines.rows), indent=1))
     return 0
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from result_lines import ResultLines
 from scenarios.dataset.validation import validation_episodes
 from scenarios.policies.registry import default_controller, make_policy
 from scenarios.report.failures import classify_failure, view_summary
@@ -72,21 +73,18 @@ def main() -> None:
                     help="only these layout indices (comma-separated), of the first --episodes")
     ap.add_argument("--series", type=Path, default=None, help="a folder for each episode's 15 Hz view terms")
     args = ap.parse_args()
-    done = set()
-    if args.out.exists():
-        done = {(r["arm"], r["i"]) for r in map(json.loads, args.out.read_text().splitlines()) if r}
+    lines = ResultLines(args.out, key=lambda r: (r["arm"], r["i"]))
     policies = {arm: make_policy(arm) for arm in args.arms}
     for i, spec in task5_episodes(args.episodes):
         for arm, policy in policies.items():
-            if (arm, i) in done or (args.indices is not None and i not in args.indices):
+            if (arm, i) in lines.done or (args.indices is not None and i not in args.indices):
                 continue
             c0 = time.process_time()
             result = run_episode(policy, spec, controller=default_controller(policy), world=process_world())
             line = _line(arm, i, spec, policy, result, time.process_time() - c0)
             if args.series is not None:
                 _save_series(args.series, arm, i, result)
-            with args.out.open("a") as f:
-                f.write(json.dumps(line) + "\n")
+            lines.append(line)
             print(json.dumps({k: line[k] for k in ("arm", "i", "s", "succ", "steps", "failure", "cpu_s")}),
                   flush=True)
 
