@@ -74,6 +74,27 @@ class Sleepy:
         return {"actions": np.full((1, ACTION_DIM), 1e-3), "force_targets": np.array([6.0])}
 
 
+class Presser:
+    """A scripted learner on the twin: descends along the probe axis, then holds about 4 N, never searching; it
+    re-plans every 2 steps and records the seed of each reset (``seed``: what a wrapper may re-seed it with)."""
+
+    replan_steps = 2
+    controller = "position"
+
+    def __init__(self, seed: int = 7):
+        self.seed, self.resets, self.calls = seed, [], 0
+
+    def reset(self) -> None:
+        self.resets.append(self.seed)
+
+    def infer(self, obs):
+        self.calls += 1
+        push = -float(obs[FORCE][2])
+        actions = np.zeros((10, ACTION_DIM), np.float32)
+        actions[:, 2] = 0.002 if push < 3.0 else (0.0003 if push < 5.0 else 0.0)
+        return {"actions": actions}
+
+
 class ExitsOnCall:
     """Holds still, then ends its whole process on call ``n`` (os._exit: a server killed mid-episode, no close
     frame sent)."""

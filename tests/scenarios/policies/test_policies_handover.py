@@ -3,6 +3,7 @@ the same seed gives the same episode, and a hand-over after the episode's end is
 
 import numpy as np
 import pytest
+from forceu_policy_peers import Presser
 
 from scenarios.policies.handover import HandOver, after_handover, before_handover
 from twin.spec import ACTION_DIM, FORCE, STATE
@@ -111,17 +112,6 @@ def test_bad_handover_settings_are_refused(kwargs):
         HandOver(Learner(), Labeller(), **kwargs)
     with pytest.raises(TypeError, match="not a Policy"):
         HandOver(Learner(), object(), at_s=1)
-
-
-class Presser(Learner):
-    """A scripted learner on the twin: descends along the probe axis, then holds about 4 N, never searching."""
-
-    def infer(self, obs):
-        self.calls += 1
-        push = -float(obs[FORCE][2])
-        actions = np.zeros((10, ACTION_DIM), np.float32)
-        actions[:, 2] = 0.002 if push < 3.0 else (0.0003 if push < 5.0 else 0.0)
-        return {"actions": actions}
 
 
 def _episode(policy, seconds):

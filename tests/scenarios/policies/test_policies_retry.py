@@ -3,6 +3,7 @@ seed, and ``vla:PATH?retry=S`` is an arm of its own."""
 
 import numpy as np
 import pytest
+from forceu_policy_peers import Presser
 
 from scenarios.policies.retry import RETRY_SEED_STRIDE, RetryOnStall
 from twin.spec import ACTION_DIM, FORCE, STATE
@@ -121,19 +122,6 @@ def test_vla_retry_is_its_own_arm(tmp_path):
         make_policy(f"vla:{path}?retry=0")
     with pytest.raises(PolicyArgumentError, match="retry=SECONDS"):
         make_policy(f"vla:{path}?retry_lift_m=0.05")
-
-
-class Presser(Stuck):
-    """A scripted learner on the twin: descends along the probe axis and then holds about 4 N, never searching."""
-
-    controller = "position"
-
-    def infer(self, obs):
-        self.calls += 1
-        push = -float(obs[FORCE][2])
-        actions = np.zeros((10, ACTION_DIM), np.float32)
-        actions[:, 2] = 0.002 if push < 3.0 else (0.0003 if push < 5.0 else 0.0)
-        return {"actions": actions}
 
 
 def test_on_the_twin_a_stalled_scan_lifts_off_and_lands_again():
