@@ -91,3 +91,18 @@ def test_an_episode_in_a_fresh_process_equals_the_same_episode_after_another():
     drop = ("wall_s", "policy_latency_ms")
     assert {k: v for k, v in alone_metrics.items() if k not in drop} == \
         {k: v for k, v in after.metrics.items() if k not in drop}
+
+
+def test_a_reused_vla_policy_gives_the_same_episode_after_another():
+    """The checkpoint selection builds a policy once per process and resets it for each episode."""
+    from scenarios.dataset.validation import validation_episodes
+
+    first, target = (dataclasses.replace(e, max_duration_s=3.0) for e in validation_episodes(8, "stratified")[5:8:2])
+    name = "vla:checkpoints/forceu-vla+pool-dagger"
+    alone = _run(name, target)
+    policy = make_policy(name)
+    for episode in (first, target):
+        after = run_episode(policy, episode, controller=default_controller(policy), world=process_world())
+    assert np.max(alone.series["normal_force"]) > 1.0
+    for key in alone.series:
+        assert np.array_equal(alone.series[key], after.series[key], equal_nan=True), key
