@@ -3,6 +3,8 @@ they answer with when the wrapped policy cannot.
 
 A wrapper forwards ``privileged`` and ``required_keys`` of the policy it wraps (so the runner decides what to render
 and what to pass as it would for the bare policy), and any other public attribute it does not define itself.
+The wrappers that count steps in contact (``retry``, ``handover``) count them with :func:`in_contact` and
+:func:`executed_steps`: a reply's executed steps count when the next observation is in contact.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.spec import ACTION_DIM, Policy, policy_attr
+from twin.spec import ACTION_DIM, CONTACT_FORCE_N, FORCE, Policy, policy_attr
 
 
 class PolicyWrapper:
@@ -53,3 +55,15 @@ def hold_chunk(force_target_n: float | None = None) -> dict[str, Any]:
     if force_target_n is not None:
         reply["force_targets"] = np.array([force_target_n], dtype=float)
     return reply
+
+
+def in_contact(obs: dict[str, Any]) -> bool:
+    """Whether the observation's probe-axis push (-Fz of its F/T reading) is above ``CONTACT_FORCE_N`` [N]."""
+    return -float(np.asarray(obs[FORCE])[2]) > CONTACT_FORCE_N
+
+
+def executed_steps(policy: Policy, chunk_length: int) -> int:
+    """Steps of a chunk the runner executes before it asks again: ``policy``'s ``replan_steps``, at most the chunk
+    (the whole chunk where it has none)."""
+    replan = policy_attr(policy, "replan_steps")
+    return min(int(replan), chunk_length) if replan else chunk_length

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.policies.base import PolicyWrapper
+from scenarios.policies.base import PolicyWrapper, executed_steps, in_contact
 from twin.spec import CONTACT_FORCE_N, FORCE, POLICY_HZ, PRIVILEGED_PREFIX, Policy, policy_attr, pose_log
 
 CLOCKS = ("time", "contact")  # what at_s counts: episode time, or time in contact
@@ -78,9 +78,8 @@ class HandOver(PolicyWrapper):
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The learner's reply until the hand-over, then the labeller's, cut to its re-planning interval."""
-        in_contact = -float(np.asarray(obs[FORCE])[2]) > CONTACT_FORCE_N
         self._elapsed_steps += self._last_steps  # the last reply's executed steps
-        if in_contact:
+        if in_contact(obs):
             self._contact_steps += self._last_steps  # ... ended in contact (the retry wrapper's count)
         clock = self._elapsed_steps if self.clock == "time" else self._contact_steps
         line = self._probe_state(obs)
@@ -94,8 +93,7 @@ class HandOver(PolicyWrapper):
             reply = self._labeller_reply(obs)
             steps = len(reply["actions"])
             self.trace.append({**line, "actor": "labeller"})
-        replan = policy_attr(self.inner, "replan_steps")
-        self._last_steps = min(int(replan), steps) if replan else steps
+        self._last_steps = executed_steps(self.inner, steps)
         return reply
 
     def _labeller_reply(self, obs: dict[str, Any]) -> dict[str, Any]:

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from scenarios.policies.base import executed_steps, in_contact
 from scenarios.policies.wrappers import PolicyWrapper
-from twin.spec import ACTION_DIM, CONTACT_FORCE_N, FORCE, POLICY_HZ, STATE, Policy, policy_attr
+from twin.spec import ACTION_DIM, POLICY_HZ, STATE, Policy
 
 RETRY_SEED_STRIDE = 1_000_033  # the k-th retry's noise seed: the policy's seed + k * stride
 PROBE_POSITION = slice(6, 9)  # probe_tip position [m] in base_link within observation/state (twin.spec)
@@ -72,32 +73,27 @@ class RetryOnStall(PolicyWrapper):
             self.inner.seed = int(seed)
         self.inner.reset()
 
-    def _executed_steps(self, chunk_length: int) -> int:
-        """Steps of a chunk the runner executes before it asks again (``replan_steps``, at most the chunk)."""
-        replan = policy_attr(self.inner, "replan_steps")
-        return min(int(replan), chunk_length) if replan else chunk_length
-
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The policy's chunk, or a lift chunk while retrying."""
-        in_contact = -float(np.asarray(obs[FORCE])[2]) > CONTACT_FORCE_N
+        touching = in_contact(obs)
         position = np.asarray(obs[STATE], float)[PROBE_POSITION]
-        if self._lift_from is None and in_contact:
+        if self._lift_from is None and touching:
             self._contact_steps += self._last_steps  # the last chunk's executed steps ended in contact
         may_retry = self.max_retries is None or self.retries < self.max_retries
         if self._lift_from is None and self._contact_steps >= self.stall_s * POLICY_HZ and may_retry:
             self._lift_from, self.retries = position, self.retries + 1
         if self._lift_from is not None:
-            if np.linalg.norm(position - self._lift_from) < self.lift_m or in_contact:
+            if np.linalg.norm(position - self._lift_from) < self.lift_m or touching:
                 return self._lift_chunk()
             self._lift_from, self._contact_steps = None, 0  # lifted: approach again with a fresh seed
             self._reseed(None if self._base_seed is None else self._base_seed + self.retries * RETRY_SEED_STRIDE)
         reply = self.inner.infer(obs)
-        self._last_steps = self._executed_steps(len(np.asarray(reply["actions"])))
+        self._last_steps = executed_steps(self.inner, len(np.asarray(reply["actions"])))
         return reply
 
     def _lift_chunk(self) -> dict[str, Any]:
         """Probe-frame increments straight back along the probe axis (its z points into the tissue)."""
-        steps = self._executed_steps(10)
+        steps = executed_steps(self.inner, 10)
         actions = np.zeros((steps, ACTION_DIM), np.float32)
         actions[:, 2] = -self.lift_speed / POLICY_HZ
         self._last_steps = steps
