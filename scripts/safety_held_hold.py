@@ -4,13 +4,14 @@ integrator's wait after a target move, and whether the governor acted; one JSON 
 
     python scripts/safety_held_hold.py --policy admittance --subjects 0-9,20-60 --out logs/held-hold.jsonl
     python scripts/safety_held_hold.py --policy admittance --subjects 10-19 --out logs/held-hold-val.jsonl
+    python scripts/safety_held_hold.py --subjects 0-9 --held approach_m_s_per_n=0.003   # a governor gain tried
 
 Figures over the metrics' hold (from the first in-contact tick at 90 % of the regulated set-point, ``scenarios.
 runner.log``): the effective hold RMSE and its split into the first second (the contact's onset) and the rest,
 the share of hold ticks with the integrator paused (``controllers.base.ForceIntegral``: 0.3 s after any target
 move over 1 mN a tick), the ceiling's downward moves and span over the hold, the time |F| spent past the
-governor's ramp (6.5 N), the governor's acting share. Python tick only (the compiled law keeps its integrator in
-an array).
+governor's ramp (6.5 N), the governor's acting share, the 50 Hz alternation of |F| (``_period2``). Python tick
+only (the compiled law keeps its integrator in an array).
 """
 
 from __future__ import annotations
@@ -32,9 +33,12 @@ def _ids(text: str) -> list[int]:
     return out
 
 
-def episode(policy_name: str, subject: int, seed: int, duration_s: float, breathing: str) -> dict:
-    """One task-3 episode with the governor on; returns its hold's figures (forces [N], times [s])."""
+def episode(policy_name: str, subject: int, seed: int, duration_s: float, breathing: str,
+            held: dict | None = None) -> dict:
+    """One task-3 episode with the governor on (``held``: ``HeldForceLimits`` fields other than the defaults);
+    returns its hold's figures (forces [N], times [s])."""
     from controllers import safety
+    from controllers.held_force import HeldForceLimits
     from scenarios.policies.registry import make_policy
     from scenarios.runner.episode import EpisodeSpec, run_episode
 
@@ -56,7 +60,8 @@ def episode(policy_name: str, subject: int, seed: int, duration_s: float, breath
         policy = make_policy(policy_name)
         r = run_episode(policy, EpisodeSpec(task=3, subject=subject, seed=seed, breathing=breathing,
                                             max_duration_s=duration_s, held_force=True),
-                        controller=policy.controller)
+                        controller=policy.controller,
+                        safety=safety.SafetyLimits(held=HeldForceLimits(**(held or {}))))
     finally:
         safety.SafetySupervisor.compute = compute
     return _figures(r, np.array(rows, dtype=float), subject)
@@ -90,9 +95,20 @@ def _figures(r, a: np.ndarray, subject: int) -> dict:
         "over_ramp_s": float(np.sum(h[:, 2] > 6.5) * (a[1, 0] - a[0, 0])),
         "magnitude_max_n": float(h[:, 2].max()),
         "governed_frac": float(h[:, 7].mean()),
+        "period2_p95_n": _period2(h[:, 2]),
         "true_peak_n": m.get("contact_force_peak_n"),
     })
     return out
+
+
+def _period2(magnitude: np.ndarray) -> float:
+    """The p95 of |F|'s alternation at the FT 300-S's 100 Hz (one reading per 5 ticks, held between): |F_k -
+    (F_k-1 + F_k+1) / 2| [N]. A ringing of the governor's sampled loop at 50 Hz shows here (1-2 N), noise at
+    0.1 N per axis does not (~0.3 N)."""
+    f = magnitude[::5]
+    if len(f) < 3:
+        return math.nan
+    return float(np.percentile(np.abs(f[1:-1] - 0.5 * (f[:-2] + f[2:])), 95))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -104,10 +120,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--breathing", default="normal")
     ap.add_argument("--max-duration", type=float, default=10.0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--held", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="HeldForceLimits fields other than the defaults (numbers)")
     args = ap.parse_args(argv)
+    held = {k: float(v) for k, _, v in (item.partition("=") for item in args.held)}
     sink = open(args.out, "a") if args.out else None
     for subject in _ids(args.subjects):
-        line = json.dumps(episode(args.policy, subject, args.seed, args.max_duration, args.breathing))
+        line = json.dumps({**episode(args.policy, subject, args.seed, args.max_duration, args.breathing, held),
+                           "held": held})
         print(line, flush=True)
         if sink:
             sink.write(line + "\n")
