@@ -9,7 +9,6 @@ velocity targets (speedj), tracked by PyBullet's motors under the datasheet torq
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
@@ -19,51 +18,22 @@ from twin.contact import ContactModel, ContactState
 from twin.flange_ft import FlangeFTConfig, FlangeFTSensor
 from twin.kinematics import HOME_Q, JOINT_NAMES, URDF_PATH, RobotKinematics
 from twin.probe import DEFAULT_PROBE
+# re-exported: RobotState and the room (twin/scene.py) live in modules of their own; callers import them from here
+from twin.robot_state import RobotState
+from twin.scene import (BED_SIZE_M, BED_TOP_M, SIDE_CAMERA, T_WORLD_BASE, WRIST_CAMERA_FOV_DEG,  # noqa: F401
+                        add_patient, add_static_bodies, render_camera, tool_inertia)
 from twin.sensors import FTSensor, FTSensorConfig
 from twin.spec import DEFAULT_CAMERA_SIZE, LYING_POSITIONS, SIM_DT
 
-BED_TOP_M = 0.60
-BED_SIZE_M = (1.9, 0.70, 0.10)  # length, width, thickness of the mattress block
-# base beside the bed on the patient's left, placed by a reachability scan over all body types, lying positions
-# and the five tasks' skin regions (see twin/assets/ur7e/README.md)
-T_WORLD_BASE = np.array([[1.0, 0, 0, 0.15], [0, 1.0, 0, 0.65], [0, 0, 1.0, BED_TOP_M + 0.20], [0, 0, 0, 1]])
-SIDE_CAMERA = {"eye": (0.15, -1.05, BED_TOP_M + 0.75), "target": (0.05, 0.12, BED_TOP_M + 0.12), "fov_deg": 50.0}
-WRIST_CAMERA_FOV_DEG = 69.0
 _KP, _KD = [0.6] * 6, [1.0] * 6  # the servo's position and velocity gains (PyBullet's motor)
 MAX_CACHED_SKINS = 64  # skin meshes kept loaded across resets; one more rebuilds the scene (which frees them)
-MAX_FACE_SPEED_M_S = 3.0  # bound on the probe face speed at the UR7e's 180°/s joint limit (0.85 m reach × π rad/s ≈ 2.7 m/s)  # RealSense D435 colour horizontal field of view
+MAX_FACE_SPEED_M_S = 3.0  # bound on the probe face speed at the UR7e's 180°/s joint limit (0.85 m reach × π rad/s ≈ 2.7 m/s)
 
 
 def _floats(values) -> list[float]:
     """A joint vector as the list of Python floats PyBullet parses fastest."""
     return values.tolist() if isinstance(values, np.ndarray) and values.dtype == np.float64 \
         else np.asarray(values, float).tolist()
-
-
-@dataclass
-class RobotState:
-    """What a controller sees each tick (never the PyBullet client).
-
-    Attributes:
-        t_s: simulation time [s].
-        q: joint positions [rad]; qd: joint velocities [rad/s].
-        wrench: FT 300-S reading in ft_sensor (contact wrench on the tool, gravity compensated) [N, N·m].
-        T_base_probe: measured probe_tip pose in base_link (from the joint encoders through Pinocchio).
-        flange_wrench: the UR's built-in flange F/T reading, every 500 Hz tick, coarse (twin/flange_ft.py), in
-            ft_sensor's axes [N, N·m]; None where no such channel is modelled.
-    """
-
-    t_s: float
-    q: np.ndarray
-    qd: np.ndarray
-    wrench: np.ndarray
-    T_base_probe: np.ndarray
-    flange_wrench: np.ndarray | None = None
-
-    @property
-    def normal_force_n(self) -> float:
-        """Probe-axis contact force, positive when pressing (sensor z is the probe axis)."""
-        return float(-self.wrench[2])
 
 
 class ScannerWorld:
@@ -137,11 +107,11 @@ class ScannerWorld:
             self.rebuilds += 1
         else:
             pb.removeBody(self._patient, physicsClientId=self.client)
-        self._patient = self._add_patient(subject.shape)
+        self._patient = add_patient(self.client, self._skins, subject.shape, self.torso_offset)
         self._reset_robot(HOME_Q if q0 is None else np.asarray(q0, float))
         self.contact_model = ContactModel(subject.shape, subject.tissue, self.probe, SIM_DT)
         self.contact = ContactState(False, -1.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
-        tool_mass, tool_com = self._tool_inertia()
+        tool_mass, tool_com = tool_inertia()
         self.ft = FTSensor(self.sensor_config, tool_mass, tool_com, self.rng)
         # the flange sensor's own generator: the FT 300-S's stream and the breathing phase stay as they were
         self.flange = FlangeFTSensor(self.flange_config, tool_mass, tool_com, np.random.default_rng([seed, 500]))
@@ -184,42 +154,7 @@ class ScannerWorld:
         # the robot has no PyBullet contact with the patient: the tissue force comes from ContactModel
         for link in range(-1, pb.getNumJoints(self._robot, physicsClientId=c)):
             pb.setCollisionFilterGroupMask(self._robot, link, 0, 0, physicsClientId=c)
-        # pedestal and bed: static visuals
-        ped = pb.createVisualShape(pb.GEOM_CYLINDER, radius=0.09, length=T_WORLD_BASE[2, 3],
-                                   rgbaColor=[0.3, 0.3, 0.32, 1], physicsClientId=c)
-        pb.createMultiBody(0, -1, ped, [T_WORLD_BASE[0, 3], T_WORLD_BASE[1, 3], T_WORLD_BASE[2, 3] / 2],
-                           physicsClientId=c)
-        bed = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[s / 2 for s in BED_SIZE_M],
-                                   rgbaColor=[0.55, 0.68, 0.78, 1], physicsClientId=c)
-        pb.createMultiBody(0, -1, bed, [0.05, 0.0, BED_TOP_M - BED_SIZE_M[2] / 2], physicsClientId=c)
-        legs = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.85, 0.3, (BED_TOP_M - 0.1) / 2],
-                                    rgbaColor=[0.35, 0.37, 0.4, 1], physicsClientId=c)
-        pb.createMultiBody(0, -1, legs, [0.05, 0.0, (BED_TOP_M - 0.1) / 2], physicsClientId=c)
-
-    def _add_patient(self, shape) -> int:
-        """The patient's body: a light visual mesh of the analytic skin at the torso offset (no collision)."""
-        c = self.client
-        key = shape
-        try:
-            hash(shape)
-        except TypeError:  # an unhashable skin model: cached by identity (the entry keeps it alive)
-            key = ("id", id(shape))
-        entry = self._skins.get(key)
-        if entry is None:
-            verts, idx = shape.mesh()
-            entry = self._skins[key] = (pb.createVisualShape(pb.GEOM_MESH, vertices=verts.tolist(),
-                                                             indices=idx.tolist(), rgbaColor=[0.87, 0.68, 0.58, 1],
-                                                             physicsClientId=c), shape)
-        return pb.createMultiBody(0, -1, entry[0], self.torso_offset.tolist(), physicsClientId=c)
-
-    @staticmethod
-    def _tool_inertia() -> tuple[float, np.ndarray]:
-        """Calibrated mass and centre of mass (sensor frame) of everything beyond the sensor face."""
-        from twin.assets.ur7e import build_urdf as u
-
-        parts = [(u.HOLDER_MASS, u.HOLDER_LENGTH / 2), (u.PROBE_MASS, u.HOLDER_LENGTH + 0.45 * u.PROBE_BODY_LENGTH)]
-        mass = sum(m for m, _ in parts)
-        return mass, np.array([0.0, 0.0, sum(m * z for m, z in parts) / mass])
+        add_static_bodies(c)  # pedestal and bed
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -378,22 +313,9 @@ class ScannerWorld:
         return np.linalg.inv(self.T_world_torso) @ self.link_pose("probe_tip")
 
     def render_camera(self, name: str, size: tuple[int, int] | None = None) -> np.ndarray:
-        """RGB image (h, w, 3) uint8 of the ``wrist`` or ``side`` camera (TinyRenderer, no shadows)."""
-        h, w = size or self.camera_size
-        if name == "wrist":
-            T = self.link_pose("wrist_camera")
-            eye = T[:3, 3]
-            view = pb.computeViewMatrix(eye.tolist(), (eye + 0.2 * T[:3, 2]).tolist(), (-T[:3, 1]).tolist())
-            fov = WRIST_CAMERA_FOV_DEG
-        elif name == "side":
-            view = pb.computeViewMatrix(SIDE_CAMERA["eye"], SIDE_CAMERA["target"], (0, 0, 1))
-            fov = SIDE_CAMERA["fov_deg"]
-        else:
-            raise ValueError(f"unknown camera {name!r}; valid: wrist, side")
-        proj = pb.computeProjectionMatrixFOV(fov, w / h, 0.02, 3.0)
-        img = pb.getCameraImage(w, h, view, proj, renderer=pb.ER_TINY_RENDERER, shadow=0,
-                                flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
-        return np.asarray(img[2], dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+        """RGB image (h, w, 3) uint8 of the ``wrist`` or ``side`` camera (TinyRenderer, no shadows; twin/scene.py)."""
+        T_wrist = self.link_pose("wrist_camera") if name == "wrist" else None
+        return render_camera(self.client, name, size or self.camera_size, T_wrist)
 
     # ------------------------------------------------------------------ helpers
     def ik_torso(self, T_torso_probe: np.ndarray, q0: np.ndarray | None = None):
