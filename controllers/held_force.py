@@ -42,8 +42,14 @@ they regulate the probe axis to at most the share of |F| it carries times the en
 so on an oblique window they hold less than the asked probe-axis force rather than press into the governor.
 
 Why these gains: the tissue's force changes at once by c F Δv with the probe's speed (Hunt–Crossley, c = 15-20
-s/m, twin/contact.py), so a back-off gain g closes a loop of gain c F g from one 100 Hz sample to the next: 20 s/m
-x 7 N x 3 mm/s/N = 0.42 above the limit, x 6 mm/s/N = 0.8 on the ramp below it (a gain over 1 rings). The ramp
+s/m, twin/contact.py), so a gain g closes a loop of gain c F g from one 100 Hz sample to the next: 20 s/m x 7 N x
+3 mm/s/N = 0.42, on either side of the limit (a gain over 1 rings). The ramp's gain was 6 mm/s/N (0.84 by that
+count), and on task 3's oblique window it rang: the FT 300-S's |F| alternated 5.2 <-> 8.5 N from one sample to the
+next (50 Hz, the sample clock's limit), |F| reached 9.2-9.5 N over the 7 N limit, and the admittance scanner's
+hold missed 0.5 N RMSE on 11 of 51 training subjects (subjects 0-9 and 20-60, ``scripts/safety_held_hold.py``),
+every one of them ringing; the count above leaves out what the correction along the probe axis, 50 degrees off
+the push, does to the curved face's deepest point, so it is no margin. At the back-off's 3 mm/s/N the loop has
+a margin of 2 by the count and does not ring there (docs/control.md, "The held-force governor"). The ramp
 starts at 6.5 N, above what the scanners' 5 N set-point overshoots to on a square contact, so a nominal episode
 that stays under 6.5 N is the same bit for bit. (Taking the damping share off the reading instead, with the
 probe's speed from the joint states, let a fast brake read as a rising elastic force: the estimate ran to 8 N
@@ -71,7 +77,7 @@ class HeldForceLimits:
     headroom_n: float = 2.0  # above ``limit_n - headroom_n`` of set-point the limit is the set-point plus this
     ramp_n: float = 0.5
     release_n: float = 3.0
-    approach_m_s_per_n: float = 0.006
+    approach_m_s_per_n: float = 0.003  # 0.006 rang at 50 Hz on task 3 (the module docstring)
     backoff_m_s_per_n: float = 0.003
     integral_m_s2_per_n: float = 0.02
     max_backoff_m_s: float = 0.015

@@ -75,7 +75,8 @@ def test_a_command_held_at_the_bound_is_let_on_to_the_limit_not_left_on_the_ramp
     ramp_only = held.approach_m_s_per_n * 0.3
     assert gov.update(LIMIT_N - 0.3) == pytest.approx(ramp_only)
     bounds = [gov.update(LIMIT_N - 0.3, pressing=True) for _ in range(5000)]
-    assert all(b1 > b0 for b0, b1 in zip(bounds, bounds[1:]) if b1 < ramp_only + held.max_backoff_m_s)
+    # (short of the clamp by more than rounding: -(g e + I) there need not round to ramp_only + max_backoff_m_s)
+    assert all(b1 > b0 for b0, b1 in zip(bounds, bounds[1:]) if b1 < ramp_only + held.max_backoff_m_s - 1e-12)
     assert bounds[-1] == pytest.approx(ramp_only + held.max_backoff_m_s)
     assert gov.update(LIMIT_N - 0.3) == pytest.approx(bounds[-1], abs=1e-12)  # not pressing: kept, not wound on
     assert gov.update(LIMIT_N + 1.0, pressing=True) < 0.0  # over the limit the advance is dropped: a back-off at once
@@ -278,3 +279,29 @@ def test_on_task_3s_oblique_window_the_scanners_hold_the_capped_set_point_not_th
     assert np.mean(np.array(acted)[late]) < 0.02
     steps = s["force_setpoint"]  # the 15 Hz series shows it too: NaN before force mode, capped after
     assert len(steps) == len(s["t"]) and np.isnan(steps[0]) and 3.3 < steps[-1] < 5.0
+
+
+def test_on_task_3s_oblique_window_the_governors_ramp_does_not_ring_at_the_sensors_sample_clock():
+    # training subject 9, admittance, the governor on: with a ramp gain of 6 mm/s/N the FT 300-S's |F| alternated
+    # 5.2 <-> 8.5 N from one 100 Hz sample to the next (p95 of the alternation 3.7 N, |F| up to 9.2 N, the effective
+    # hold RMSE 0.79 N): the governor's sampled loop rang at 50 Hz. At the back-off's 3 mm/s/N: 0.46 N, 7.3 N, 0.27 N
+    # (scripts/safety_held_hold.py; 11 of 51 training subjects rang, every one over 0.5 N of hold RMSE)
+    from scenarios.policies.registry import make_policy
+    from scenarios.runner.episode import EpisodeSpec, run_episode
+
+    magnitudes = []
+
+    class Watch:
+        def on_tick(self, world, state, status):
+            magnitudes.append(float(np.linalg.norm(state.wrench[:3])))
+
+    policy = make_policy("admittance")
+    r = run_episode(policy, EpisodeSpec(task=3, subject=9, seed=5, max_duration_s=10.0, held_force=True),
+                    controller="admittance", subscribers=[Watch()])
+    m, s = r.metrics, r.series
+    setpoint = s["tick_force_setpoint"][:len(magnitudes)]
+    contact = np.nonzero(np.isfinite(setpoint))[0][0]
+    sampled = np.array(magnitudes)[contact::5]  # one reading per 100 Hz sample (held over 5 ticks)
+    alternation = np.abs(sampled[1:-1] - 0.5 * (sampled[:-2] + sampled[2:]))
+    assert np.percentile(alternation, 95) < 1.0 and sampled.max() < 8.0, (np.percentile(alternation, 95), sampled.max())
+    assert m["success"] and m["force_hold_rmse_effective_n"] < 0.5
