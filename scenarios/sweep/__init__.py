@@ -1,7 +1,8 @@
 """Many episodes: a protocol's (policy, episode) jobs on one pool, with one record store and one progress bar.
 
 * :mod:`~scenarios.sweep.engine` — arms, jobs, :func:`run_sweep` (resumable, reproducible) and the twin's
-  episode function :func:`run_twin_episode`.
+  episode function :func:`run_twin_episode`; :mod:`~scenarios.sweep.fingerprint` — the digest of a ``vla:`` arm's
+  checkpoint that a resumed sweep checks.
 * :mod:`~scenarios.sweep.pool` — the one pool (serial | spawn processes | Ray) and its worker set-up, used by
   ``run``, ``compare``, ``collect`` and ``dagger``; the one progress bar.
 * :mod:`~scenarios.sweep.store` — the sweep's files (atomic JSON records, manifest, lock).

@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import random
 import re
 import sys
@@ -26,11 +25,11 @@ from functools import partial
 from typing import Any, Callable, Iterator
 
 from controllers import CONTROLLERS as _CONTROLLER_TABLE
-from scenarios.policies.registry import (checkpoint_folder, default_controller, episode_setpoint, make_policy, resolve,
-                                         split_name)
+from scenarios.policies.registry import default_controller, episode_setpoint, make_policy, resolve
 from scenarios.protocol import EpisodePlan, Scenario
 from scenarios.provenance import code_version
 from scenarios.runner.log import episode_force_stats
+from scenarios.sweep.fingerprint import check_fingerprints
 from scenarios.sweep.pool import map_jobs, progress_bar
 from scenarios.sweep.store import SweepError, SweepStore, canonical_episode_fn
 from twin.errors import ForceuError
@@ -294,45 +293,6 @@ class SweepSummary:
         return self.already_done + len(self.ran) == self.total
 
 
-def arm_fingerprint(policy: str) -> str | None:
-    """What a ``vla:`` arm's episodes are made with: a digest of its checkpoint folder's files (weights, config,
-    normalisation, training state). The arm's record folder is named after the path, so without it a sweep resumed
-    after the checkpoint there was replaced would mix two models under one label. None for other policies and for
-    a name that does not resolve (its episodes report that error). Reads files only (no torch import)."""
-    try:
-        target, _ = split_name(policy)
-        if not target.startswith("vla:"):
-            return None
-        folder = checkpoint_folder(target[len("vla:"):])
-    except ForceuError:
-        return None
-    digest = hashlib.sha256()
-    for path in sorted(p for p in folder.iterdir() if p.is_file()):
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
-def _check_fingerprints(root, manifest: dict, arms: list[Arm]) -> None:
-    """Refuse to resume an arm whose checkpoint changed since its records were made; note each arm's fingerprint
-    (an arm of a manifest from before fingerprints gets the current one: its earlier records cannot be checked).
-
-    Raises:
-        SweepError: names the arm, both fingerprints and what to do.
-    """
-    now = {a.slug: arm_fingerprint(a.policy) for a in arms}
-    for entry in manifest["arms"]:
-        fingerprint, recorded = now.get(entry["slug"]), entry.get("fingerprint")
-        if recorded and fingerprint and recorded != fingerprint:
-            raise SweepError(f"{root}: arm {entry['label']!r} was recorded with checkpoint {recorded}, but "
-                             f"{entry['policy'][4:]} now holds {fingerprint} (another model); choose another --out, "
-                             f"or move its records ({entry['slug']}/) away to run it again")
-        if fingerprint and not recorded:
-            entry["fingerprint"] = fingerprint
-    known = {a["slug"] for a in manifest["arms"]}
-    manifest["arms"] += [{**a.to_dict(), **({"fingerprint": now[a.slug]} if now[a.slug] else {})}
-                         for a in arms if a.slug not in known]
-
-
 def _run_entry(**settings) -> dict[str, Any]:
     """A run's manifest entry as it starts: interrupted until it finishes, so a kill leaves it saying so."""
     return {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version(), **settings,
@@ -379,7 +339,7 @@ def run_sweep(out_dir, scenario: Scenario, arms: list[Arm], *, episode_fn: str |
     try:
         store.remove_stale_temp_files()
         manifest = store.check_compatible(scenario.to_dict(), fn_name, options, resume)
-        _check_fingerprints(out_dir, manifest, arms)
+        check_fingerprints(out_dir, manifest, arms)
         run_entry = _run_entry(backend=backend, address=address, workers=workers, lockstep=lockstep, argv=argv)
         manifest["runs"].append(run_entry)
         store.write_manifest(manifest)
