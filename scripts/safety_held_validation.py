@@ -18,17 +18,9 @@ import time
 from pathlib import Path
 
 from result_lines import ResultLines
+from scenarios.protocol.collection import parse_index_list
 
 PROTOCOL_SUBJECTS = set(range(101, 104)) | set(range(200, 245))
-
-
-def _ids(text: str) -> list[int]:
-    """``10-19`` or ``3,5`` (or a mix) as a list of ints."""
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += list(range(int(lo), int(hi or lo) + 1))
-    return out
 
 
 def one(policy_name: str, task: int, subject: int, held: bool) -> dict:
@@ -78,12 +70,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--subjects", default="10-19")
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
-    subjects = _ids(args.subjects)
+    subjects = parse_index_list(args.subjects)
     if PROTOCOL_SUBJECTS & set(subjects):
         ap.error(f"protocol subjects {sorted(PROTOCOL_SUBJECTS & set(subjects))} are not for validation; "
                  "use 10-19 or 160-199")
     lines = ResultLines(args.out, key=lambda r: (r["policy"], r["task"], r["subject"]), resume=args.resume)
-    for task in _ids(args.tasks):
+    for task in parse_index_list(args.tasks):
         for subject in subjects:
             for name in args.policies:
                 if (name, task, subject) in lines.done:

@@ -22,16 +22,8 @@ import time
 from pathlib import Path
 
 from result_lines import ResultLines
+from scenarios.protocol.collection import parse_index_list
 from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT
-
-
-def _ids(text: str) -> list[int]:
-    """``400-419`` or ``1,3,5`` (or a mix) as a list of ints."""
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += list(range(int(lo), int(hi or lo) + 1))
-    return out
 
 
 class ReadingWatch:
@@ -109,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", action="store_true", help="keep --out's episodes and run the rest")
     parser.add_argument("--held-force", choices=("on", "off"), help="the held-force governor (default: the runner's)")
     args = parser.parse_args(argv)
-    episodes = plan(_ids(args.steps_mm), _ids(args.tasks), _ids(args.subjects), args.per_cell)
+    episodes = plan(parse_index_list(args.steps_mm), parse_index_list(args.tasks), parse_index_list(args.subjects),
+                    args.per_cell)
     lines = ResultLines(args.out, key=lambda r: (r["step_mm"], r["task"], r["subject"]), resume=args.resume)
     for k, (step_mm, task, subject) in enumerate(episodes):
         if (step_mm, task, subject) in lines.done:
