@@ -45,11 +45,11 @@ Why these gains: the tissue's force changes at once by c F Δv with the probe's 
 s/m, twin/contact.py), so a gain g closes a loop of gain c F g from one 100 Hz sample to the next: 20 s/m x 7 N x
 3 mm/s/N = 0.42, on either side of the limit (a gain over 1 rings). The ramp's gain was 6 mm/s/N (0.84 by that
 count), and on task 3's oblique window it rang: the FT 300-S's |F| alternated 5.2 <-> 8.5 N from one sample to the
-next (50 Hz, the sample clock's limit), |F| reached 9.2-9.5 N over the 7 N limit, and the admittance scanner's
+next (50 Hz, the sample clock's limit), |F| reached 8.4-9.5 N over the 7 N limit, and the admittance scanner's
 hold missed 0.5 N RMSE on 11 of 51 training subjects (subjects 0-9 and 20-60, ``scripts/safety_held_hold.py``),
-every one of them ringing; the count above leaves out what the correction along the probe axis, 50 degrees off
-the push, does to the curved face's deepest point, so it is no margin. At the back-off's 3 mm/s/N the loop has
-a margin of 2 by the count and does not ring there (docs/control.md, "The held-force governor"). The ramp
+each of them with |F| past 8.4 N. The count leaves out what the correction along the probe axis, 50 degrees off
+the push, does to the curved face's deepest point, so 0.84 was no margin; at the back-off's 3 mm/s/N (a margin
+of 2 by the count) none missed and |F| stayed under 7.5 N (docs/control.md, "The held-force governor"). The ramp
 starts at 6.5 N, above what the scanners' 5 N set-point overshoots to on a square contact, so a nominal episode
 that stays under 6.5 N is the same bit for bit. (Taking the damping share off the reading instead, with the
 probe's speed from the joint states, let a fast brake read as a rising elastic force: the estimate ran to 8 N

@@ -285,7 +285,7 @@ def test_on_task_3s_oblique_window_the_governors_ramp_does_not_ring_at_the_senso
     # training subject 9, admittance, the governor on: with a ramp gain of 6 mm/s/N the FT 300-S's |F| alternated
     # 5.2 <-> 8.5 N from one 100 Hz sample to the next (p95 of the alternation 3.7 N, |F| up to 9.2 N, the effective
     # hold RMSE 0.79 N): the governor's sampled loop rang at 50 Hz. At the back-off's 3 mm/s/N: 0.46 N, 7.3 N, 0.27 N
-    # (scripts/safety_held_hold.py; 11 of 51 training subjects rang, every one over 0.5 N of hold RMSE)
+    # (scripts/safety_held_hold.py; 11 of 51 training subjects missed 0.5 N of hold RMSE, each with |F| past 8.4 N)
     from scenarios.policies.registry import make_policy
     from scenarios.runner.episode import EpisodeSpec, run_episode
 
