@@ -29,7 +29,7 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
      most 1 cm/s above it), always the lower of the two there. A continuous bound rather than a switch: a
      position-controlled reference that keeps pushing would otherwise make the force oscillate about the limit
      (measured: 13–28 N) each time it let go.
-   * **Held force** (``held_force``; ``controllers.held_force``; opt-in): from 6.5 N of |F| the entry slows to
+   * **Held force** (``held_force``; ``controllers.held_force``; on by default): from 6.5 N of |F| the entry slows to
      zero at 7 N, and above 7 N the probe backs off in proportion to the excess and its integral — a governor, not
      a stop, for every policy: a cough on more than about 7.5 N held outruns the stop
      (``scripts/safety_cough_phases.py``). Above a 5 N set-point the limit is the set-point + 2 N. It bounds the

@@ -56,11 +56,10 @@ class SafetyLimits:
     # 123 mm/s into an obese flank, 27 N true
     contact_accel_m_s2: float = 2.0
     flange: FlangeLimits | None = FlangeLimits()  # the 500 Hz check on the flange F/T reading (None: off)
-    # the held-force governor, 7 N: opt-in (SafetyLimits(held=HeldForceLimits()), EpisodeSpec.held_force, a protocol's
-    # held_force). With it the hybrid and admittance loops keep |F| under it (controllers.held_force.ForceCeiling);
-    # not yet the default: the task-3 hold test on subject 103 (admittance) misses 0.5 N RMSE to the effective
-    # set-point (0.62 N, both ticks; docs/control.md)
-    held: HeldForceLimits | None = None
+    # the held-force governor, 7 N, on by default (off: held=None, EpisodeSpec.held_force=False, a protocol's
+    # "held_force": false): safety wins over the 5 N probe-axis hold on oblique windows; the hybrid and admittance
+    # loops keep |F| under it (controllers.held_force.ForceCeiling), so on task 3 they hold 3.5-4.1 N on the axis
+    held: HeldForceLimits | None = HeldForceLimits()
 
     def __post_init__(self):
         check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)

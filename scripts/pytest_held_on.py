@@ -1,5 +1,6 @@
 """A pytest plug-in that turns the held-force governor on by default, to see which tests a default flip would fail
-(docs/control.md, "The held-force governor"); never loaded by the suite itself:
+(docs/control.md, "The held-force governor"); never loaded by the suite itself. Since the governor is on by
+default (issue 35) it changes nothing; kept for runs against older commits:
 
     PYTHONPATH=scripts python -m pytest -p pytest_held_on tests/controllers/test_controllers_force.py -k held_out
 

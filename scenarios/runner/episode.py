@@ -59,7 +59,7 @@ class EpisodeSpec:
         max_duration_s: time limit [s]; force_setpoint_n: the set-point of the force metrics and scanners [N].
         fault: an injected fault (``scenarios.runner.faults.FAULTS``) or None.
         held_force: the supervisor's held-force governor (``controllers.held_force``) on (True) or off (False);
-            None: as the ``safety`` limits say (``SafetyLimits``' default: off). Its limit follows the set-point.
+            None: as the ``safety`` limits say (``SafetyLimits``' default: on). Its limit follows the set-point.
     """
 
     task: int
