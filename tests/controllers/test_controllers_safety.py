@@ -362,7 +362,9 @@ def test_fast_no_intervention_path_decides_exactly_like_the_full_filter(kin, mon
     counted = fast[2]
     force_kind = "soft_force" if held is None else "held_force"  # the governor's bound is the lower from 7.5 N
     assert {force_kind, "workspace", "probe_speed", "joint_speed", "joint_limit"} <= set(counted)
-    assert 100 < sum(1 for _, _, s in fast[0] if s.code == "ok") < 500  # both paths taken often
+    # both paths taken often: at least a tenth of the 600 ticks each way (how many pass untouched depends on the
+    # bounds' gains: 99 with the governor's ramp at 3 mm/s/N, over 100 at 6)
+    assert 60 < sum(1 for _, _, s in fast[0] if s.code == "ok") < 540
 
 
 def cough_under_position_control(world, body_type: str, preload_n: float, onset_tick: int, ticks: int = 300,
