@@ -37,7 +37,7 @@ from controllers.base import (
     check_gain,
     hold_command,
 )
-from controllers.held_force import ForceCeiling
+from controllers.held_force import ForceCeiling, capped_compute
 from controllers.limits import ForceLimit, JointPositionLimit, JointVelocityLimit, Limit, QPContext
 from controllers.qp import DEFAULT_SOLVER, build_velocity_qp, solve_velocity_qp
 from twin.fast import compiled
@@ -186,12 +186,7 @@ class AdmittanceController:
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """One tick: admittance at the target capped by the force ceiling, if any, then the QP; a failed QP holds
         and reports its status. ``force_setpoint_n`` is the target the loop regulated (NaN: not in force mode)."""
-        if self.force_ceiling is not None:
-            ref = self.force_ceiling.reference(ref, state.wrench, self.setpoint, self.force_n > self.contact_on)
-        out = self._law(state, ref)
-        target = ref.force_n
-        self.force_setpoint_n = (target if target == target else self.setpoint) if self.force_mode else math.nan
-        return out
+        return capped_compute(self, state, ref)
 
     def _law(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """The admittance and QP of one tick (compiled or Python)."""

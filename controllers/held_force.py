@@ -217,6 +217,21 @@ class ForceCeiling:
         return ref._replace(force_n=ceiling) if touching and ceiling < setpoint_n else ref
 
 
+def capped_compute(controller, state, ref: Reference):
+    """One tick of a force loop (``controllers.hybrid``, ``controllers.admittance``) under its ceiling: ``ref``
+    capped by ``controller.force_ceiling`` where one is installed, ``controller._law`` run on it, and
+    ``controller.force_setpoint_n`` set to the target it regulated [N] (the reference's, its own set-point where
+    the reference has none; NaN out of force mode). Returns the law's (command, status)."""
+    ceiling = controller.force_ceiling
+    if ceiling is not None:
+        ref = ceiling.reference(ref, state.wrench, controller.setpoint, controller.force_n > controller.contact_on)
+    out = controller._law(state, ref)
+    target = ref.force_n
+    controller.force_setpoint_n = ((target if target == target else controller.setpoint) if controller.force_mode
+                                   else math.nan)
+    return out
+
+
 def bounded_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float],
                    axis_change: np.ndarray | None) -> np.ndarray:
     """The smallest change of ``v`` [m/s] that meets every half-space, after the governor's axis correction

@@ -46,7 +46,7 @@ from controllers.base import (
     to_base,
     to_local,
 )
-from controllers.held_force import ForceCeiling
+from controllers.held_force import ForceCeiling, capped_compute
 from twin.fast import compiled
 from twin.kinematics import RobotKinematics
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, HARD_FORCE_LIMIT_N, SIM_DT
@@ -148,12 +148,7 @@ class HybridForceController:
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """One tick: probe-axis force control at the target capped by the force ceiling, if any, pose control in
         the other five directions; ``force_setpoint_n`` is the target the loop regulated (NaN: position mode)."""
-        if self.force_ceiling is not None:
-            ref = self.force_ceiling.reference(ref, state.wrench, self.setpoint, self.force_n > self.contact_on)
-        out = self._law(state, ref)
-        target = ref.force_n
-        self.force_setpoint_n = (target if target == target else self.setpoint) if self.force_mode else math.nan
-        return out
+        return capped_compute(self, state, ref)
 
     def _law(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """The control law of one tick (compiled or Python)."""
