@@ -23,14 +23,7 @@ import sys
 
 import numpy as np
 
-
-def _ids(text: str) -> list[int]:
-    """``0-9,20-60`` → the subjects."""
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out.extend(range(int(lo), int(hi or lo) + 1))
-    return out
+from scenarios.protocol.collection import parse_index_list
 
 
 def episode(policy_name: str, subject: int, seed: int, duration_s: float, breathing: str,
@@ -125,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     held = {k: float(v) for k, _, v in (item.partition("=") for item in args.held)}
     sink = open(args.out, "a") if args.out else None
-    for subject in _ids(args.subjects):
+    for subject in parse_index_list(args.subjects, what="subject"):
         line = json.dumps({**episode(args.policy, subject, args.seed, args.max_duration, args.breathing, held),
                            "held": held})
         print(line, flush=True)
