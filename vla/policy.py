@@ -20,7 +20,7 @@ import torch
 from twin import spec
 from vla.checkpoint import CheckpointError, load_model  # noqa: F401  (CheckpointError: part of the API)
 from vla.data import observation_to_batch, resolve_device
-from vla.traced import TracedPrefix, TracedVelocity
+from vla.traced import READY_RUNS, TracedPrefix, TracedVelocity
 
 
 class VLAPolicy:
@@ -77,8 +77,10 @@ class VLAPolicy:
 
     def warmup(self, batch_size: int = 1) -> None:
         """Build the traces now, on a blank observation of the spec's shapes (the layout every episode's
-        observations have), so that no episode's first chunk pays for them: the runner times each answer
-        against the supervisor's deadline (1 s), and two traces built on a loaded machine came close to it.
+        observations have), and run them until TorchScript has optimised them (``vla.traced.READY_RUNS``
+        chunks), so that no episode's first chunk pays for either: the runner times each answer against the
+        supervisor's deadline (1 s); two traces built on a loaded machine came close to it, and the prefix's
+        optimisation at its second run made an episode's first chunk 3-4 times a later one (docs/control.md).
         The noise generator is not touched, so episodes replay exactly whether or not this ran.
 
         Args:
@@ -93,8 +95,9 @@ class VLAPolicy:
                  spec.PROMPT: ""}
         spec.check_observation(blank, camera_size=cfg.camera_size, us_size=cfg.us_size)
         b = int(batch_size)
-        self._sample_many([blank] * b, [torch.zeros(1, cfg.horizon, cfg.action_dim)] * b,
-                          [blank[spec.ULTRASOUND]] * b)
+        for _ in range(READY_RUNS):  # each chunk runs the prefix once and the step num_steps times
+            self._sample_many([blank] * b, [torch.zeros(1, cfg.horizon, cfg.action_dim)] * b,
+                              [blank[spec.ULTRASOUND]] * b)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,

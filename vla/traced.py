@@ -15,6 +15,12 @@ A trace is specialised to its inputs' shapes and to which optional prefix parts 
 fused force/ultrasound features), so one is kept per layout, built at its first use (about 0.2 s). It shares the
 model's parameters: weights changed afterwards (training) are the ones a later call uses. Inference only: the
 trace runs under ``torch.no_grad`` / ``inference_mode`` and records no autograd graph.
+
+A trace is not done with at its first run: TorchScript's profiling executor runs a new graph
+``torch._C._jit_get_num_profiled_runs()`` times (1) recording its tensors' types, and optimises it at the next run
+(about 0.1 s of CPU for ``forcevla``'s prefix, the largest graph: docs/control.md, "The safety supervisor"), which then
+returns the same values as the profiling run. :data:`READY_RUNS` is that count, and :meth:`_Traces.cold` names
+the layouts that have not had it yet (``VLAPolicy.warmup`` runs until none is).
 """
 
 from __future__ import annotations
@@ -26,6 +32,10 @@ import torch
 from torch import nn
 
 from vla.model import PrefixCache
+
+# runs after which a trace's graph is optimised and every later run is the same work (profiled runs, then the one
+# that optimises); 2 in torch 2.13, read from torch so that a changed default is followed
+READY_RUNS = int(getattr(torch._C, "_jit_get_num_profiled_runs", lambda: 1)()) + 1
 
 
 class _Step(nn.Module):
@@ -52,7 +62,13 @@ class _Traces:
     def __init__(self, model: nn.Module):
         self.model = model
         self._traces: dict[Any, Any] = {}
+        self._runs: dict[Any, int] = {}  # runs of each trace so far (cold below READY_RUNS)
         self.failed: str | None = None  # why tracing was given up (then every call runs eagerly)
+
+    def cold(self) -> list[Any]:
+        """The layouts whose trace has run fewer than :data:`READY_RUNS` times: its next run still does one-time
+        work (TorchScript's profiling or graph optimisation), so it is slower than later ones."""
+        return [key for key in self._traces if self._runs.get(key, 0) < READY_RUNS]
 
     def _run(self, key: Any, tensors: list[torch.Tensor], module, eager):
         """The trace of ``key`` (``module()`` traced on ``tensors`` at the first call) applied to ``tensors``;
@@ -83,6 +99,7 @@ class _Traces:
                               RuntimeWarning, stacklevel=3)
                 return eager()
             self._traces[key] = fn
+        self._runs[key] = self._runs.get(key, 0) + 1
         return fn(*tensors)
 
 
