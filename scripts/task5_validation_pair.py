@@ -17,6 +17,7 @@ the hilum points.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -28,6 +29,7 @@ from scenarios.dataset.validation import validation_episodes
 from scenarios.policies.registry import default_controller, make_policy
 from scenarios.report.failures import classify_failure, view_summary
 from scenarios.runner.episode import run_episode
+from scenarios.sweep.engine import BELIEF_KEYS
 from twin.world import process_world
 
 
@@ -43,7 +45,7 @@ def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
     view = view_summary(series) or {}
     best = view.get("offset_err_min_m")
     return {"arm": arm, "i": i, "s": spec.subject, "body": spec.body_type, "lying": spec.lying_position,
-            "d": spec.start_direction, "seed": spec.seed, "succ": bool(result.success),
+            "d": spec.start_direction, "seed": spec.seed, "held_force": spec.held_force, "succ": bool(result.success),
             "steps": result.metrics.get("timesteps"), "failure": classify_failure(record), "cpu_s": round(cpu_s, 1),
             "vis_end": round(float(series["visible_frac"][-1]), 2),
             "ang_end_deg": round(float(np.degrees(series["angle_err_rad"][-1])), 1),
@@ -58,7 +60,7 @@ def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
 def _save_series(folder: Path, arm: str, i: int, result) -> None:
     """The episode's 15 Hz view and force terms, for a failure's diagnosis (``--series``)."""
     folder.mkdir(parents=True, exist_ok=True)
-    keys = ("visible_frac", "angle_err_rad", "offset_err_m", "plane_ok", "stage", "in_band")
+    keys = ("visible_frac", "angle_err_rad", "offset_err_m", "plane_ok", "stage", "in_band") + BELIEF_KEYS
     name = "".join(c if c.isalnum() else "-" for c in arm)
     np.savez_compressed(folder / f"{i:03d}-{name}.npz",
                         **{k: np.asarray(result.series[k]) for k in keys if k in result.series})
@@ -71,11 +73,16 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True, help="JSON lines; lines already there are skipped")
     ap.add_argument("--indices", type=lambda v: {int(x) for x in v.split(",")}, default=None,
                     help="only these layout indices (comma-separated), of the first --episodes")
-    ap.add_argument("--series", type=Path, default=None, help="a folder for each episode's 15 Hz view terms")
+    ap.add_argument("--series", type=Path, default=None, help="a folder for each episode's 15 Hz view terms "
+                    "(and the learned scanner's own score of each view, scenarios.runner.belief)")
+    ap.add_argument("--held-force", choices=("on", "off"), default=None,
+                    help="the supervisor's held-force governor (default: the runner's)")
     args = ap.parse_args()
+    held = None if args.held_force is None else args.held_force == "on"
     lines = ResultLines(args.out, key=lambda r: (r["arm"], r["i"]))
     policies = {arm: make_policy(arm) for arm in args.arms}
     for i, spec in task5_episodes(args.episodes):
+        spec = dataclasses.replace(spec, held_force=held)
         for arm, policy in policies.items():
             if (arm, i) in lines.done or (args.indices is not None and i not in args.indices):
                 continue

@@ -27,6 +27,7 @@ segmentation of the B-mode frame and work in a registration with a per-episode e
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -55,6 +56,7 @@ REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error 
 # what the learned-perception scanner reads: no label image, no true plane, no truth-derived quality
 # (T_BASE_TORSO only through the registration error model, SEED only to draw that error)
 LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_ID, K.SEED)
+BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell")  # view_belief's scanner_phase
 
 
 def goal_pose(T_atlas: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -150,23 +152,33 @@ class PlaneSearchScanner(ScannerPhases):
         classes = self._image_quality.segmenter.segment(obs[ULTRASOUND])
         self.frame = (classes, T_torso_probe)  # a sweep keeps it: the hilum's pixels, a rescore
         self._task_atlas = (int(obs[K.TASK_ID]), np.asarray(obs[K.ATLAS_PLANE], float))
-        return self._learned_share(classes, T_torso_probe)
+        share, distance = self._learned_terms(classes, T_torso_probe)
+        score = share if math.isnan(distance) else share - distance / PLANE_SCALE_M
+        self._view = (score, share, distance)
+        return score
 
     def _learned_share(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> float:
         """The learned share of a segmented frame: round the located hilum (``plane``: less its distance from the
         imaging plane / ``PLANE_SCALE_M``) once the sweeps have located one, else round the atlas hilum."""
+        share, distance = self._learned_terms(classes, T_torso_probe)
+        return share if math.isnan(distance) else share - distance / PLANE_SCALE_M
+
+    def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> tuple[float, float]:
+        """(share, the located hilum's distance [m] from the imaging plane) of a segmented frame; the distance is
+        NaN unless ``hilum=plane`` has located the hilum (the score is then the share alone)."""
         centre = self.hilum.point() if self.hilum is not None else None
         share = float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre))
         if centre is None or self.hilum_mode != "plane":
-            return share
+            return share, math.nan
         from controllers.perception.hilum import plane_distance
 
-        return share - plane_distance(T_torso_probe, centre) / PLANE_SCALE_M
+        return share, plane_distance(T_torso_probe, centre)
 
     def reset(self) -> None:
         """Start over: approach, then a fresh search."""
         super().reset()
         self._registration_error = None
+        self._view: tuple[float, float, float] | None = None  # the last call's (score, share, hilum distance [m])
         self.hilum = None  # learned perception, task 5: the hilum located in the sweeps' frames (HilumEstimate)
         self.frame = None  # learned perception: the last (class image, estimated T_torso_probe) scored
         self.swept: list[tuple] = []  # the survey's windows swept so far: (base, samples, frames)
@@ -330,8 +342,26 @@ class PlaneSearchScanner(ScannerPhases):
         best = max(means, key=lambda b: (means[b], -abs(b)))  # ties: the bin nearest the atlas
         return float(np.clip(best * SWEEP_BIN_M, -MAX_OFFSET[0], MAX_OFFSET[0])), means[best]
 
+    def view_belief(self) -> dict[str, float] | None:
+        """What the learned scanner believed about the frame of its last call (None for the oracle's, whose score is
+        the recorded ``visible_frac``): the runner records it per step beside the oracle's view terms
+        (``scenarios.runner.belief``). ``scanner_score`` is what the search maximises (NaN where that call scored no
+        frame: approach, contact, a transit between windows), ``scanner_share`` its share of the atlas's section,
+        ``scanner_hilum_distance_m`` the located hilum's distance from the imaging plane (NaN without one, or off
+        ``hilum=plane``), ``scanner_best`` the compass search's best score (-1 before it has one),
+        ``scanner_survey_best`` the survey's best window's best-bin score, ``scanner_phase`` the index in
+        ``BELIEF_PHASES`` and ``scanner_hilum_points`` the hilum pixels located so far."""
+        if self._image_quality is None:
+            return None
+        score, share, distance = self._view or (math.nan, math.nan, math.nan)
+        return {"scanner_score": score, "scanner_share": share, "scanner_hilum_distance_m": distance,
+                "scanner_best": float(self.best), "scanner_survey_best": float(self.surveyed[0]),
+                "scanner_phase": float(BELIEF_PHASES.index(self.phase)),
+                "scanner_hilum_points": float(self.hilum.n_points if self.hilum is not None else 0)}
+
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The next chunk: approach, contact, sweep, search or dwell."""
+        self._view = None  # this call's (score, share, hilum distance), set where it scores the frame
         chunk = self.approach_and_contact(obs) if self.phase in ("approach", "contact", "settle") else None
         if chunk is not None:
             return chunk

@@ -31,6 +31,7 @@ from controllers.scanners.privileges import privileges_of
 from controllers.smoothing import ChunkSmoother, SmoothingLimits
 from scenarios.runner import faults
 from scenarios.runner import setup as S
+from scenarios.runner.belief import BeliefLog
 from scenarios.runner.loop import Episode, run_loop
 from scenarios.runner.subscribers import FrameRecorder, MetricsLog, PatientShift, bind_hooks
 from twin import spec
@@ -228,7 +229,8 @@ def _run(ep: Episode, subscribers: list[Any], wall0: float):
     metrics_log = MetricsLog(ep.spec.force_setpoint_n, ep.t0, ep.supervisor)
     recorder = FrameRecorder(ep.labeller) if ep.record else None
     shift = PatientShift(ep.spec.patient_shift_m) if ep.spec.patient_shift_m else None
-    hooks = bind_hooks([s for s in (metrics_log, recorder, shift) if s is not None] + subscribers)
+    belief = BeliefLog(ep.policy)  # the policy's own view score per step, where it states one
+    hooks = bind_hooks([s for s in (metrics_log, recorder, shift, belief) if s is not None] + subscribers)
     info = {"subject": ep.subject.name, "body_type": ep.subject.body_type, "task": ep.task.name,
             "controller": ep.supervisor.name, "privileged": bool(spec.policy_attr(ep.policy, "privileged")),
             "us_geometry": ep.sim.geometry}
@@ -241,7 +243,8 @@ def _run(ep: Episode, subscribers: list[Any], wall0: float):
                                        "smoother_errors": ep.smoother.errors,
                                        "privileges": list(privileges_of(ep.policy))})
     metrics["policy_latency_ms"]["queued_total"] = 1e3 * ep.policy_queued_s  # CPU contention left out of them
-    result = EpisodeResult(ep.spec, success, metrics, metrics_log.log.series(), recorder.frames if recorder else [],
+    result = EpisodeResult(ep.spec, success, metrics, {**metrics_log.log.series(), **belief.series()},
+                           recorder.frames if recorder else [],
                            ep.subject.body_type, stop_reason)
     for fn in hooks["on_episode_end"]:
         fn(result)

@@ -40,9 +40,14 @@ CONTROLLERS = tuple(_CONTROLLER_TABLE)  # the names of controllers.CONTROLLERS, 
 # the 15 Hz series a record keeps: time, force and contact, and the terms of the success rule (the view's plane
 # distance, angle and visible fraction, whether it is acceptable, whether the force is in 3-8 N), rounded to
 # well under their tolerances (0.1 mm, 1 mrad, 0.1 %) so that a record stays small; flags as integers
+# and, beside them, what a learned-perception scanner believed of the same frame (its own score, its terms, its phase;
+# controllers.scanners.search.PlaneSearchScanner.view_belief, NaN -> null where not scored): in no other arm's series
+BELIEF_KEYS = ("scanner_score", "scanner_share", "scanner_hilum_distance_m", "scanner_best", "scanner_survey_best",
+               "scanner_phase", "scanner_hilum_points")
 SERIES_KEYS = ("t", "normal_force", "stage", "plane_ok", "in_band", "visible_frac", "angle_err_rad",
-               "offset_err_m")
-SERIES_DECIMALS = {"visible_frac": 3, "angle_err_rad": 3}  # others: 4 decimals
+               "offset_err_m") + BELIEF_KEYS
+SERIES_DECIMALS = {"visible_frac": 3, "angle_err_rad": 3, "scanner_score": 3, "scanner_share": 3,
+                   "scanner_best": 3, "scanner_survey_best": 3}  # others: 4 decimals
 SERIES_INT_KEYS = ("stage", "plane_ok", "in_band")
 RECORD_FORMAT = "forceu-episode/1"
 DEFAULT_EPISODE_FN = "scenarios.sweep:run_twin_episode"
