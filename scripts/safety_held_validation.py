@@ -19,8 +19,7 @@ from pathlib import Path
 
 from result_lines import ResultLines
 from scenarios.protocol.collection import parse_index_list
-
-PROTOCOL_SUBJECTS = set(range(101, 104)) | set(range(200, 245))
+from scenarios.protocol.pools import SubjectPoolError, refuse_protocol_subjects
 
 
 def one(policy_name: str, task: int, subject: int, held: bool) -> dict:
@@ -71,9 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
     subjects = parse_index_list(args.subjects)
-    if PROTOCOL_SUBJECTS & set(subjects):
-        ap.error(f"protocol subjects {sorted(PROTOCOL_SUBJECTS & set(subjects))} are not for validation; "
-                 "use 10-19 or 160-199")
+    try:  # the shared rule (every built-in protocol's subjects), not a copy of its list
+        refuse_protocol_subjects(subjects, "scripts/safety_held_validation.py --subjects")
+    except SubjectPoolError as exc:
+        ap.error(str(exc))
     lines = ResultLines(args.out, key=lambda r: (r["policy"], r["task"], r["subject"]), resume=args.resume)
     for task in parse_index_list(args.tasks):
         for subject in subjects:
