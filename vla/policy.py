@@ -80,7 +80,7 @@ class VLAPolicy:
         observations have), and run them until TorchScript has optimised them (``vla.traced.READY_RUNS``
         chunks), so that no episode's first chunk pays for either: the runner times each answer against the
         supervisor's deadline (1 s); two traces built on a loaded machine came close to it, and the prefix's
-        optimisation at its second run made an episode's first chunk 3-4 times a later one (docs/control.md).
+        optimisation at its second run made an episode's first chunk 2-4 times a later one (docs/control.md).
         The noise generator is not touched, so episodes replay exactly whether or not this ran.
 
         Args:

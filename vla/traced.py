@@ -18,7 +18,7 @@ trace runs under ``torch.no_grad`` / ``inference_mode`` and records no autograd 
 
 A trace is not done with at its first run: TorchScript's profiling executor runs a new graph
 ``torch._C._jit_get_num_profiled_runs()`` times (1) recording its tensors' types, and optimises it at the next run
-(about 0.1 s of CPU for ``forcevla``'s prefix, the largest graph: docs/control.md, "The safety supervisor"), which then
+(30-130 ms of CPU for the checkpoints' prefixes: docs/control.md, "The safety supervisor"), which then
 returns the same values as the profiling run. :data:`READY_RUNS` is that count, and :meth:`_Traces.cold` names
 the layouts that have not had it yet (``VLAPolicy.warmup`` runs until none is).
 """
