@@ -10,6 +10,7 @@ atlas window's centre) with the oracle's verdict there (``ok``, visible share, o
 * ``atlas``: the shipped learned share (3 cm ROI round the atlas hilum, of the atlas's section, capped at 1);
 * ``located``: the same ROI round the located hilum (``&hilum=located``);
 * ``plane``: ``located`` minus the located hilum's distance from the imaging plane / 3 cm (``&score=plane``);
+* ``band``: ``plane`` with the distance counted only beyond ``search.HILUM_BAND_M`` (``&hilum=band``);
 * ``oracle``: the oracle's visible share (what ``hybrid`` maximises), for reference.
 
 Refuses protocol subjects (validation-pool design only).
@@ -25,6 +26,7 @@ import numpy as np
 from controllers.base import local_pose
 from controllers.perception.hilum import HilumEstimate, plane_distance
 from controllers.perception.segmenter import ImageQuality
+from controllers.scanners.search import HILUM_BAND_M
 from controllers.scanners.survey import survey_windows
 from scenarios.protocol.pools import refuse_protocol_subjects
 from twin.anatomy.subjects import make_subject
@@ -38,7 +40,7 @@ from twin.views.quality import plane_quality
 
 TASK = 5
 ELEVATIONS_M = np.arange(-0.03, 0.0301, 0.003)
-SCORES = ("atlas", "located", "plane", "oracle")
+SCORES = ("atlas", "located", "plane", "band", "oracle")
 
 
 def views(subject_id: int, body: str, iq: ImageQuality) -> tuple[list[dict], np.ndarray | None]:
@@ -64,6 +66,8 @@ def views(subject_id: int, body: str, iq: ImageQuality) -> tuple[list[dict], np.
         r["atlas"] = iq.share(r["classes"], TASK, T_atlas, r["T"])
         r["located"] = iq.share(r["classes"], TASK, T_atlas, r["T"], hilum) if hilum is not None else r["atlas"]
         r["plane"] = r["located"] - (plane_distance(r["T"], hilum) / 0.03 if hilum is not None else 0.0)
+        r["band"] = r["located"] - (max(0.0, plane_distance(r["T"], hilum) - HILUM_BAND_M) / 0.03
+                                    if hilum is not None else 0.0)
         r["oracle"] = r["vis"]
     return rows, hilum
 

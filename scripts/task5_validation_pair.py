@@ -54,7 +54,33 @@ def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
             "acceptable_steps": view.get("acceptable_steps"),
             "windows_swept": len(getattr(policy, "swept", ())),
             "hilum_points": getattr(getattr(policy, "hilum", None), "n_points", None),
-            "phases": list(getattr(policy, "history", ()))}
+            "phases": list(getattr(policy, "history", ())), **_hilum_error(policy, spec)}
+
+
+def _hilum_error(policy, spec) -> dict:
+    """Where the learned scanner located the hilum against the subject's own, breath-averaged (truth: a diagnosis
+    only): the distance [mm] and its part along the last scored frame's plane normal (the elevation the plane term
+    steers) [mm]; empty without an estimate."""
+    hilum = getattr(policy, "hilum", None)
+    point = hilum.point() if hilum is not None else None
+    E = getattr(policy, "_registration_error", None)
+    if point is None or getattr(policy, "frame", None) is None:
+        return {}
+    from twin.anatomy.organs import group_offsets
+    from twin.anatomy.subjects import make_subject
+    from twin.breathing import Breathing
+    from twin.views.planes import standard_plane
+
+    E = np.eye(4) if E is None else E
+    plane = standard_plane(make_subject(spec.subject, body_type=spec.body_type), 5)
+    breath = Breathing(spec.breathing)
+    ts = np.linspace(0.0, 1.0 / breath.rate_hz, 64, endpoint=False)
+    mean_shift = np.mean([group_offsets(breath, t)[plane.target_group] for t in ts], axis=0)
+    true = plane.target_point + mean_shift
+    located = E[:3, :3] @ point + E[:3, 3]
+    normal = E[:3, :3] @ policy.frame[1][:3, 1]
+    return {"hilum_err_mm": round(1e3 * float(np.linalg.norm(located - true)), 1),
+            "hilum_err_normal_mm": round(1e3 * float(normal @ (located - true)), 1)}
 
 
 def _save_series(folder: Path, arm: str, i: int, result) -> None:

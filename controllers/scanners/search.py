@@ -46,7 +46,13 @@ MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radian
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
 # less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
-HILUMS = ("atlas", "located", "plane")
+HILUMS = ("atlas", "located", "plane", "band")
+# "band": as "plane", but the distance counts only beyond HILUM_BAND_M. The located hilum is where segmented vessels
+# leave the kidney's contour, and in this twin those pixels lie in a band to one side of the hilum, either side: still
+# sweeps of training subjects 0-9 (1-2 mm apart, three windows) put it 4.9-6.9 mm from the subject's hilum along the
+# plane's normal on 9 of 10 (0.5 mm on the tenth; docs/control.md), so "plane" pulled the plane that far off the hilum,
+# and the breath's ±3.75 mm took the view past the 8 mm tolerance for part of every breath
+HILUM_BAND_M = 0.006
 # the learned scanner's default since 2026-12-24: on the stratified validation layout's first 16 task-5 episodes
 # (validation-pool subjects only) hybrid solved 15 with it against 12 with the atlas share, none lost
 # (docs/results/task5-learned-validation/); hilum=atlas is the opt-out, the score of before
@@ -101,8 +107,8 @@ class PlaneSearchScanner(ScannerPhases):
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
         if hilum not in HILUMS or (hilum != "atlas" and perception != "learned"):
-            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located and plane with perception=learned "
-                             f"only), got {hilum!r} with perception={perception!r}")
+            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located, plane and band with "
+                             f"perception=learned only), got {hilum!r} with perception={perception!r}")
         self.hilum_mode = hilum
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
@@ -153,22 +159,29 @@ class PlaneSearchScanner(ScannerPhases):
         self.frame = (classes, T_torso_probe)  # a sweep keeps it: the hilum's pixels, a rescore
         self._task_atlas = (int(obs[K.TASK_ID]), np.asarray(obs[K.ATLAS_PLANE], float))
         share, distance = self._learned_terms(classes, T_torso_probe)
-        score = share if math.isnan(distance) else share - distance / PLANE_SCALE_M
+        score = self._scored(share, distance)
         self._view = (score, share, distance)
         return score
 
     def _learned_share(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> float:
         """The learned share of a segmented frame: round the located hilum (``plane``: less its distance from the
         imaging plane / ``PLANE_SCALE_M``) once the sweeps have located one, else round the atlas hilum."""
-        share, distance = self._learned_terms(classes, T_torso_probe)
-        return share if math.isnan(distance) else share - distance / PLANE_SCALE_M
+        return self._scored(*self._learned_terms(classes, T_torso_probe))
+
+    def _scored(self, share: float, distance: float) -> float:
+        """The learned score from its terms: the share, less the plane term where there is a distance."""
+        if math.isnan(distance):
+            return share
+        if self.hilum_mode == "band":
+            return share - max(0.0, distance - HILUM_BAND_M) / PLANE_SCALE_M
+        return share - distance / PLANE_SCALE_M
 
     def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> tuple[float, float]:
         """(share, the located hilum's distance [m] from the imaging plane) of a segmented frame; the distance is
-        NaN unless ``hilum=plane`` has located the hilum (the score is then the share alone)."""
+        NaN unless ``hilum=plane`` or ``band`` has located the hilum (the score is then the share alone)."""
         centre = self.hilum.point() if self.hilum is not None else None
         share = float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre))
-        if centre is None or self.hilum_mode != "plane":
+        if centre is None or self.hilum_mode not in ("plane", "band"):
             return share, math.nan
         from controllers.perception.hilum import plane_distance
 

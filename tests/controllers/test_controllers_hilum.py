@@ -77,6 +77,25 @@ def test_the_plane_score_is_the_share_less_the_located_hilums_distance():
     assert scanner._learned_share(None, T) == pytest.approx(0.9)
 
 
+def test_the_band_score_counts_the_distance_beyond_the_locators_band_only():
+    """``hilum=band``: the share alone within ``HILUM_BAND_M`` of the located hilum, beyond it the share less the
+    excess / 3 cm; the recorded belief keeps the raw distance."""
+    pytest.importorskip("torch")
+    from controllers.scanners import search as S
+
+    class Fixed:
+        def share(self, classes, task_id, T_atlas, T, centre=None):
+            return 0.8
+
+    scanner = S.PlaneSearchScanner(perception="learned", hilum="band")
+    scanner._image_quality, scanner._task_atlas = Fixed(), (5, np.eye(4))
+    scanner.hilum = HilumEstimate(np.zeros(3))
+    for y, expected in ((0.004, 0.8), (-S.HILUM_BAND_M, 0.8), (0.015, 0.8 - (0.015 - S.HILUM_BAND_M) / 0.03)):
+        scanner.hilum._points, scanner.hilum.n_points = [np.tile([0.0, y, 0.05], (H.MIN_POINTS, 1))], H.MIN_POINTS
+        assert scanner._learned_share(None, np.eye(4)) == pytest.approx(expected), y
+    assert scanner._learned_terms(None, np.eye(4)) == (0.8, pytest.approx(0.015))
+
+
 def test_the_hilum_option_applies_to_learned_perception_only():
     from controllers.scanners.search import PlaneSearchScanner
 
