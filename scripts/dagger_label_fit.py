@@ -1,0 +1,410 @@
+"""Why did labelling the drifted states not teach the policy to recover? Offline label fit and label learnability
+of the recipe's demonstrations and DAgger rounds (issue 32; ``vla/label_fit.py``). A diagnostic, not the
+closed-loop target.
+
+    python scripts/dagger_label_fit.py --data data/demos-pool runs/recipe/round-1 runs/recipe/round-2 \
+        --encoders runs/enc-pool --models shipped=checkpoints/forceu-vla+pool-dagger \
+        train-1=runs/recipe/train-1/checkpoints/00001500 train-2=runs/recipe/train-2/checkpoints/00001500 \
+        --per-cell 150 --out out/label-fit
+
+Every frame is put in a state bin by the labeller's error to its goal (the teacher target of ``--atlas``, the
+subject's own acceptable pose) and scored per model (``frame_errors``: flow loss, sampled-chunk error, how much of
+the label's lateral slide the sample makes). Which models trained on which root is read from the checkpoint's run
+folder (``run.json``'s ``data``). The learnability half predicts the last ``--data`` root's sampled frames from
+the other roots' frames by nearest neighbours in two feature spaces: the probe's pose in the goal frame
+(privileged) and in the task's atlas frame (what a policy can know without reading the subject's anatomy from
+the B-mode image). Writes ``OUT/frames.jsonl`` (one line per scored frame) and ``OUT/summary.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+ATLAS_JSON = ROOT / "docs" / "results" / "atlas" / "atlas.json"
+TASK_GROUPS = ("tasks 1-4", "task 5")
+
+
+def episode_table(root: Path) -> list[dict]:
+    """The episodes of a dataset root in episode order: subject, task, body type, lying position, success, source."""
+    import pyarrow.parquet as pq
+
+    columns = ["episode_index", "subject", "task_id", "body_type", "lying_position", "success", "source"]
+    rows = []
+    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+        rows += pq.read_table(path, columns=columns).to_pylist()
+    return sorted(rows, key=lambda r: r["episode_index"])
+
+
+def teacher_targets(path: Path) -> dict[tuple[int, str, int], np.ndarray]:
+    """T_torso_probe of the labeller's target per (subject, body type, task) from an atlas table's ``T_target``."""
+    rows = json.loads(path.read_text())["rows"]
+    return {(int(r["subject"]), str(r["body_type"]), int(r["task"])): np.asarray(r["T_target"], float) for r in rows}
+
+
+def _target(targets, subject: int, body_type: str, task: int) -> np.ndarray:
+    """The teacher target from the table, else computed (twin.views.success_set; seconds per pair)."""
+    key = (subject, body_type, task)
+    if key not in targets:
+        from twin.anatomy import make_subject
+        from twin.views.success_set import teacher_target
+
+        targets[key] = teacher_target(make_subject(subject, body_type), task)
+    return targets[key]
+
+
+def annotate(store, episodes: list[dict], targets) -> dict[str, np.ndarray]:
+    """Per frame: task, success and source of its episode, probe-axis push, the probe pose in the goal and in the
+    atlas frame, the labeller's goal error and the state bin."""
+    from twin.views.planes import atlas_plane
+    from vla.label_fit import goal_error_mm, poses_in, probe_poses, state_bins, torso_in_base
+
+    ep = np.asarray(store.episode)
+    goal, atlas = np.zeros((len(ep), 6)), np.zeros((len(ep), 6))
+    T_probe = probe_poses(np.asarray(store.state))
+    for e in np.unique(ep):
+        row, rows = episodes[int(e)], np.flatnonzero(ep == e)
+        T_torso = torso_in_base(row["lying_position"])
+        T_goal = T_torso @ _target(targets, int(row["subject"]), row["body_type"], int(row["task_id"]))
+        goal[rows] = poses_in(T_probe[rows], T_goal)
+        atlas[rows] = poses_in(T_probe[rows], T_torso @ atlas_plane(int(row["task_id"]), row["body_type"]).T_torso_probe)
+    push = -np.asarray(store.force)[:, 2].astype(float)
+    error = goal_error_mm(goal)
+    pick = lambda key: np.array([episodes[int(e)][key] for e in ep])  # noqa: E731
+    return {"task": pick("task_id").astype(int), "success": pick("success").astype(bool), "source": pick("source"),
+            "subject": pick("subject").astype(int), "episode": ep, "push": push, "goal": goal, "atlas": atlas,
+            "error_mm": error, "bin": state_bins(push, error)}
+
+
+def sample_cells(info: dict[str, np.ndarray], per_cell: int, seed: int) -> np.ndarray:
+    """Up to ``per_cell`` frames of each (state bin, task group) with a whole label chunk (no padding), seeded."""
+    rng = np.random.default_rng(seed)
+    group = (info["task"] == 5).astype(int)
+    picked = []
+    for b in range(4):
+        for g in range(2):
+            rows = np.flatnonzero((info["bin"] == b) & (group == g) & info["whole"])
+            picked.append(rng.choice(rows, min(per_cell, len(rows)), replace=False) if len(rows) else rows)
+    return np.sort(np.concatenate(picked)).astype(int)
+
+
+def trained_roots(checkpoint: str) -> list[str]:
+    """The data roots a checkpoint's run trained on (its run folder's ``run.json``), [] where it has none."""
+    path = Path(checkpoint)
+    for folder in (path, *path.parents[:2]):
+        if (folder / "run.json").is_file():
+            return [str(Path(d)) for d in json.loads((folder / "run.json").read_text()).get("data", [])]
+    return []
+
+
+def same_encoders(folders: list[str]) -> None:
+    """Refuse encoder folders whose frozen encoders differ (their caches would not be one model's tokens)."""
+    import hashlib
+
+    digests = {f: hashlib.sha256((Path(f) / "encoders.safetensors").read_bytes()).hexdigest() for f in folders}
+    if len(set(digests.values())) > 1:
+        raise SystemExit(f"dagger_label_fit: --encoders folders hold different encoders: {digests}")
+
+
+def load_root(root: str, encoders: list[str], horizon: int, targets) -> tuple:
+    """(store, tokens, annotations) of one root whose tokens are cached under one of ``encoders``."""
+    from vla.label_fit import SLIDE_MM, lateral_follow
+    from vla.token_cache import cache_folder, load_frame_cache
+
+    cached = next((c for c in (load_frame_cache(cache_folder(e, root, horizon)) for e in encoders) if c), None)
+    if cached is None:
+        raise SystemExit(f"dagger_label_fit: {root} has no token cache under {', '.join(encoders)}; cache it first "
+                         f"with `forceu train --config forceu-vla --data {root} --encoders {encoders[0]} "
+                         "--prepare-only`")
+    store, tokens = cached
+    info = annotate(store, episode_table(Path(root)), targets)
+    info["whole"] = ~np.asarray(store.action_is_pad).any(1)
+    actions, valid = np.asarray(store.actions), ~np.asarray(store.action_is_pad)
+    info["holds"] = lateral_follow(actions, actions, valid)["label_mm"] < SLIDE_MM  # the label's chunk holds
+    return store, tokens, info
+
+
+def score_models(models: dict[str, str], roots: dict, picks: dict, seed: int) -> dict[str, dict]:
+    """Per model and root, :func:`vla.label_fit.frame_errors` on the picked frames."""
+    from vla.checkpoint import load_model
+    from vla.heldout import fixed_batches
+    from vla.label_fit import frame_errors
+    from vla.token_cache import CachedFrames
+
+    out = {}
+    for name, path in models.items():
+        model = load_model(path)
+        config = model.config
+        for root, (store, tokens, _info) in roots.items():
+            dataset = CachedFrames(store, tokens, history_offset=config.history_steps)
+            batches = fixed_batches(dataset, picks[root], seed=seed + 1, horizon=config.horizon,
+                                    action_dim=config.action_dim)
+            c0 = time.process_time()
+            out[(name, root)] = frame_errors(model, batches)
+            print(f"scored {name} on {root}: {len(picks[root])} frames, {time.process_time() - c0:.0f} CPU-s",
+                  flush=True)
+    return out
+
+
+def knn_table(roots: dict, picks: dict, normalizer, k: int, sources: list[str]) -> dict[str, np.ndarray]:
+    """Nearest-neighbour label errors of the last root's picked frames from the whole frames of the roots
+    ``sources``, in the goal frame (privileged) and the atlas frame, neighbours of the same task and contact
+    state."""
+    import torch
+
+    from vla.label_fit import COMPONENTS, knn_errors, pose_features
+
+    def labels(store, info, rows):
+        actions = torch.from_numpy(np.asarray(store.actions)[rows]).float()
+        force = torch.from_numpy(np.asarray(store.force)[rows]).float()
+        return normalizer.normalize_actions(actions, force).numpy()
+
+    names = list(roots)
+    test_root, train_names = names[-1], [n for n in sources if n != names[-1]]
+    train_parts = []
+    for root in train_names:
+        store, _, info = roots[root]
+        rows = np.flatnonzero(info["whole"])
+        train_parts.append((info, rows, labels(store, info, rows)))
+    store, _, tinfo = roots[test_root]
+    trows = picks[test_root]
+    ty = labels(store, tinfo, trows)
+    group = lambda info, rows: info["task"][rows] * 2 + (info["bin"][rows] > 0)  # noqa: E731
+    out = {}
+    for space in ("goal", "atlas"):
+        tx = np.concatenate([pose_features(i[space][r], i["push"][r]) for i, r, _ in train_parts])
+        squared = knn_errors(tx, np.concatenate([y for *_, y in train_parts]),
+                             np.concatenate([group(i, r) for i, r, _ in train_parts]),
+                             pose_features(tinfo[space][trows], tinfo["push"][trows]), ty, group(tinfo, trows), k)
+        out[space] = squared.mean((1, 2))
+        for part, dims in COMPONENTS.items():
+            out[f"{space}_{part}"] = squared[..., dims].mean((1, 2))
+    return out
+
+
+def _num(value: float, digits: int = 5) -> float | None:
+    """A JSON number (None for NaN)."""
+    return None if not np.isfinite(value) else round(float(value), digits)
+
+
+def us_probe(roots: dict, picks: dict, sources: list[str], per_task: int, seed: int) -> dict[str, np.ndarray]:
+    """Where the goal is, from what a policy sees: per task, ridge regressions of the probe's lateral position in
+    the goal frame [mm] (its negative is the direction the label slides) from the atlas-frame pose alone and with
+    the mean-pooled B-mode tokens, fitted on the on-skin frames of ``sources`` (at most ``per_task`` a task,
+    cross-validated in episode folds) and scored on the test root's picked on-skin frames."""
+    from vla.label_fit import ridge_fit, ridge_predict
+
+    rng = np.random.default_rng(seed)
+    test = list(roots)[-1]
+    tstore, ttokens, tinfo = roots[test]
+    trows = picks[test]
+    out = {k: np.full((len(trows), 2), np.nan) for k in ("atlas", "atlas+us")}
+    out.update({f"hold_{k}": np.full(len(trows), np.nan) for k in ("atlas", "atlas+us")})
+    features = lambda info, tokens, rows, us: np.hstack(  # noqa: E731
+        [info["atlas"][rows] * [1e3, 1e3, 1e3, 1, 1, 1], np.asarray(tokens["us_tokens"][np.sort(rows)].mean(1))]
+        if us else [info["atlas"][rows] * [1e3, 1e3, 1e3, 1, 1, 1]])
+    for task in np.unique(tinfo["task"][trows]):
+        parts = []
+        for root in sources:
+            _, tokens, info = roots[root]
+            rows = np.flatnonzero((info["task"] == task) & (info["bin"] > 0))
+            parts.append((root, rows))
+        total = sum(len(r) for _, r in parts)
+        if not total:
+            continue
+        keep = min(1.0, per_task / total)
+        parts = [(root, np.sort(rng.choice(r, min(len(r), max(1, int(round(len(r) * keep)))), replace=False)))
+                 for root, r in parts if len(r)]
+        mine = np.flatnonzero((tinfo["task"][trows] == task) & (tinfo["bin"][trows] > 0))
+        rows = trows[mine]  # sorted: picks are sorted
+        y = np.concatenate([roots[root][2]["goal"][r][:, :2] * 1e3 for root, r in parts])
+        folds = np.concatenate([roots[root][2]["episode"][r] % 5 for root, r in parts])  # no episode in two folds
+        holds = np.concatenate([roots[root][2]["holds"][r] for root, r in parts]).astype(float)
+        for name, us in (("atlas", False), ("atlas+us", True)):
+            x = np.concatenate([features(roots[root][2], roots[root][1], r, us) for root, r in parts])
+            test_x = features(tinfo, ttokens, rows, us)
+            out[name][mine] = ridge_predict(ridge_fit(x, y, folds), test_x)
+            out[f"hold_{name}"][mine] = ridge_predict(ridge_fit(x, holds[:, None], folds), test_x)[:, 0]
+    out["true"] = tinfo["goal"][trows][:, :2] * 1e3
+    return out
+
+
+def _cell(values: np.ndarray) -> str:
+    values = values[np.isfinite(values)]
+    return f"{np.mean(values):.3f}" if len(values) else "—"
+
+
+def _ratio(s: dict, key: str, m: np.ndarray) -> str:
+    """Mean chunk error ÷ mean label square of a component over the frames ``m``."""
+    label = np.mean(s[key.replace("chunk", "label_sq")][m])
+    return f"{np.mean(s[key][m]) / label:.2f}" if label > 1e-12 else "—"
+
+
+def _cells(info: dict, rows: np.ndarray):
+    """(task group, bin name, mask) of every non-empty cell of the picked frames."""
+    from vla.label_fit import BINS
+
+    for g, gname in enumerate(TASK_GROUPS):
+        for b, bname in enumerate(BINS):
+            m = (info["bin"][rows] == b) & ((info["task"][rows] == 5) == bool(g))
+            if m.any():
+                yield gname, bname, m
+
+
+def summary(models, roots, picks, scores, knn, probe=None) -> str:
+    """Markdown tables: the fit per model, root, task group and bin; the learnability of the last root; where
+    the goal is from the atlas pose and the B-mode tokens (``probe``, from :func:`us_probe`)."""
+    from vla.label_fit import SLIDE_MM, auc, direction_error_deg
+
+    lines = ["| model | frames of | trained on it | task | bin | n | label sq: all / lateral | chunk ÷ label: all / "
+             "lateral / depth / rotation | follow (median) | cos (mean) | slide where the label holds [mm, median] |",
+             "|" + "---|" * 11]
+    for (name, root), s in scores.items():
+        info, rows = roots[root][2], picks[root]
+        trained = "yes" if str(Path(root)) in trained_roots(models[name]) else "no"
+        for gname, bname, m in _cells(info, rows):
+            follow = s["follow"][m][np.isfinite(s["follow"][m])]
+            holds = m & (s["label_mm"] < SLIDE_MM)
+            held = f"{np.median(s['pred_mm'][holds]):.2f} ({int(holds.sum())})" if holds.any() else "—"
+            ratios = " / ".join(_ratio(s, k, m) for k in ("chunk", "chunk_lateral", "chunk_depth", "chunk_rotation"))
+            lines.append(f"| {name} | {root} | {trained} | {gname} | {bname} | {int(m.sum())} | "
+                         f"{_cell(s['label_sq'][m])} / {_cell(s['label_sq_lateral'][m])} | {ratios} | "
+                         f"{np.median(follow) if len(follow) else float('nan'):.2f} | {_cell(s['cos'][m])} | {held} |")
+    test_root = list(roots)[-1]
+    info, rows = roots[test_root][2], picks[test_root]
+    first = scores[(next(iter(models)), test_root)]
+    lines += ["", f"Learnability of {test_root}'s frames from those of {', '.join(knn['from'])} (nearest {knn['k']} "
+              "of the same task and contact state); lateral part, then all components (normalised units):", "",
+              "| task | bin | n | label holds | label slide [mm/chunk] | label sq: lateral / all | kNN, goal frame "
+              "(privileged) | kNN, atlas frame | " + " | ".join(f"{n}" for n in models) + " |",
+              "|" + "---|" * (8 + len(models))]
+    for gname, bname, m in _cells(info, rows):
+        pair = lambda a, b: f"{_cell(a[m])} / {_cell(b[m])}"  # noqa: E731
+        slide = first["label_mm"][m]
+        lines.append(f"| {gname} | {bname} | {int(m.sum())} | {np.mean(slide < SLIDE_MM):.0%} | "
+                     f"{np.median(slide):.2f} | {pair(first['label_sq_lateral'], first['label_sq'])} | "
+                     f"{pair(knn['goal_lateral'], knn['goal'])} | {pair(knn['atlas_lateral'], knn['atlas'])} | "
+                     + " | ".join(pair(scores[(n, test_root)]['chunk_lateral'], scores[(n, test_root)]['chunk'])
+                                  for n in models) + " |")
+    if probe is not None:
+        lines += ["", f"Where the goal is, from what the policy sees ({test_root}'s on-skin frames; ridge per task on "
+                  f"those of {', '.join(knn['from'])}): the probe's lateral position in the goal frame [mm]", "",
+                  "| task | bin | n | true distance [mm, median] | RMSE: atlas pose / + B-mode tokens [mm] | "
+                  "direction error: atlas pose / + B-mode tokens [deg, median] |", "|" + "---|" * 6]
+        for gname, bname, m in _cells(info, rows):
+            if bname == "approach":
+                continue
+            rmse = lambda k: np.sqrt(np.mean(np.sum((probe[k][m] - probe["true"][m]) ** 2, 1)))  # noqa: E731
+            angle = lambda k: np.nanmedian(direction_error_deg(probe[k][m], probe["true"][m]))  # noqa: E731
+            lines.append(f"| {gname} | {bname} | {int(m.sum())} | "
+                         f"{np.median(np.linalg.norm(probe['true'][m], axis=1)):.1f} | {rmse('atlas'):.1f} / "
+                         f"{rmse('atlas+us'):.1f} | {angle('atlas'):.0f} / {angle('atlas+us'):.0f} |")
+        lines += ["", "Hold or slide, on the skin within 20 mm of the goal (near and closing): how well the label's "
+                  "hold is told from the atlas pose / + the B-mode tokens (ridge scores, AUC), and how often each "
+                  "model's sampled chunk holds (slides under 0.5 mm) where the label holds / slides", "",
+                  "| task | n | label holds | AUC: atlas pose / + B-mode tokens | "
+                  + " | ".join(f"{n}: holds where label holds / slides" for n in models) + " |",
+                  "|" + "---|" * (4 + len(models))]
+        for g, gname in enumerate(TASK_GROUPS):
+            m = np.isin(info["bin"][rows], (1, 2)) & ((info["task"][rows] == 5) == bool(g))
+            if not m.any():
+                continue
+            label_holds = info["holds"][rows][m]
+            held = [scores[(n, test_root)]["pred_mm"][m] < SLIDE_MM for n in models]
+            lines.append(f"| {gname} | {int(m.sum())} | {label_holds.mean():.0%} | "
+                         f"{auc(probe['hold_atlas'][m], label_holds):.2f} / {auc(probe['hold_atlas+us'][m], label_holds):.2f} | "
+                         + " | ".join(f"{_share(h[label_holds])} / {_share(h[~label_holds])}" for h in held) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _share(values: np.ndarray) -> str:
+    return f"{np.mean(values):.0%}" if len(values) else "—"
+
+
+def parse(argv=None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", nargs="+", required=True, help="dataset roots; the last is the learnability test set")
+    p.add_argument("--encoders", nargs="+", required=True,
+                   help="frozen encoders folders (the same encoders) holding the roots' token caches")
+    p.add_argument("--knn-test", help="the learnability test root (default: the last --data root); the other "
+                   "roots' frames are its neighbours")
+    p.add_argument("--knn-from", nargs="+", help="the roots whose frames are the neighbours (default: every "
+                   "--data root but the test root)")
+    p.add_argument("--models", nargs="+", required=True, help="NAME=CHECKPOINT, one per model")
+    p.add_argument("--per-cell", type=int, default=150, help="frames per (state bin, task group) and root")
+    p.add_argument("--k", type=int, default=8, help="neighbours of the learnability half")
+    p.add_argument("--probe-frames", type=int, default=3000,
+                   help="on-skin training frames per task of the goal-position probe (0: no probe)")
+    p.add_argument("--atlas", default=str(ATLAS_JSON), help="atlas table with each triple's teacher target")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", required=True, help="output folder (frames.jsonl, summary.md)")
+    args = p.parse_args(argv)
+    if any("=" not in m for m in args.models):
+        p.error(f"--models takes NAME=CHECKPOINT entries, got {args.models}")
+    if args.per_cell < 1:
+        p.error(f"--per-cell must be >= 1, got {args.per_cell}")
+    return args
+
+
+def main(argv=None) -> int:
+    """Annotate, sample, score, write the frames and the tables."""
+    import torch
+
+    from vla.checkpoint import load_model
+
+    args = parse(argv)
+    torch.set_num_threads(args.threads)
+    c0 = time.process_time()
+    models = dict(m.split("=", 1) for m in args.models)
+    targets = teacher_targets(Path(args.atlas))
+    horizon = load_model(next(iter(models.values()))).config.horizon
+    same_encoders(args.encoders)
+    test = args.knn_test or args.data[-1]
+    if test not in args.data:
+        raise SystemExit(f"dagger_label_fit: --knn-test {test} is not one of --data {args.data}")
+    roots = {r: load_root(r, args.encoders, horizon, targets) for r in [*[d for d in args.data if d != test], test]}
+    picks = {r: sample_cells(info, args.per_cell, args.seed) for r, (_, _, info) in roots.items()}
+    scores = score_models(models, roots, picks, args.seed)
+    sources = args.knn_from or [r for r in roots if r != test]
+    if set(sources) - set(roots) or test in sources:
+        raise SystemExit(f"dagger_label_fit: --knn-from {sources} must be --data roots other than {test}")
+    knn = knn_table(roots, picks, load_model(next(iter(models.values()))).normalizer, args.k, sources)
+    knn["from"] = sources
+    probe = us_probe(roots, picks, sources, args.probe_frames, args.seed) if args.probe_frames else None
+    knn["k"] = args.k
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "frames.jsonl").open("w") as f:
+        for root, rows in picks.items():
+            info = roots[root][2]
+            for j, i in enumerate(rows):
+                line = {"root": root, "row": int(i), "task": int(info["task"][i]), "source": str(info["source"][i]),
+                        "success": bool(info["success"][i]), "bin": int(info["bin"][i]),
+                        "error_mm": round(float(info["error_mm"][i]), 2), "push_n": round(float(info["push"][i]), 3),
+                        **{f"{n}.{k}": _num(s[k][j]) for (n, r), s in scores.items() if r == root
+                           for k in ("flow", "chunk", "label_sq", "chunk_lateral", "label_sq_lateral", "follow",
+                                     "label_mm", "pred_mm")}}
+                if root == test:
+                    line.update({f"knn_{s}": _num(knn[s][j]) for s in ("goal", "atlas", "goal_lateral",
+                                                                         "atlas_lateral")})
+                f.write(json.dumps(line) + "\n")
+    text = summary(models, roots, picks, scores, knn, probe)
+    (out / "summary.md").write_text(text)
+    print(text)
+    print(f"cpu {time.process_time() - c0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
