@@ -76,7 +76,8 @@ def annotate(store, episodes: list[dict], targets) -> dict[str, np.ndarray]:
         T_torso = torso_in_base(row["lying_position"])
         T_goal = T_torso @ _target(targets, int(row["subject"]), row["body_type"], int(row["task_id"]))
         goal[rows] = poses_in(T_probe[rows], T_goal)
-        atlas[rows] = poses_in(T_probe[rows], T_torso @ atlas_plane(int(row["task_id"]), row["body_type"]).T_torso_probe)
+        T_atlas = atlas_plane(int(row["task_id"]), row["body_type"]).T_torso_probe
+        atlas[rows] = poses_in(T_probe[rows], T_torso @ T_atlas)
     push = -np.asarray(store.force)[:, 2].astype(float)
     error = goal_error_mm(goal)
     pick = lambda key: np.array([episodes[int(e)][key] for e in ep])  # noqa: E731
@@ -344,7 +345,8 @@ def probe_lines(models, roots, picks, scores, knn, probe) -> list[str]:
         label_holds = info["holds"][rows][m]
         held = [scores[(n, test_root)]["pred_mm"][m] < SLIDE_MM for n in models]
         lines.append(f"| {gname} | {int(m.sum())} | {label_holds.mean():.0%} | "
-                     f"{auc(probe['hold_atlas'][m], label_holds):.2f} / {auc(probe['hold_atlas+us'][m], label_holds):.2f} | "
+                     f"{auc(probe['hold_atlas'][m], label_holds):.2f} / "
+                     f"{auc(probe['hold_atlas+us'][m], label_holds):.2f} | "
                      + " | ".join(f"{_share(h[label_holds])} / {_share(h[~label_holds])}" for h in held) + " |")
     return lines
 
