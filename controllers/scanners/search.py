@@ -88,7 +88,8 @@ class PlaneSearchScanner(ScannerPhases):
         hilum: learned perception, task 5: where the quality's ROI is centred, ``atlas`` (the atlas landmark; the
             oracle's only one and the learned scanner's opt-out), ``located`` (the hilum located in the survey's
             frames, controllers.perception.hilum) or ``plane`` (located, the score less that hilum's distance from
-            the imaging plane / ``PLANE_SCALE_M``; the learned scanner's default, ``DEFAULT_LEARNED_HILUM``); with
+            the imaging plane / ``PLANE_SCALE_M``; the learned scanner's default, ``DEFAULT_LEARNED_HILUM``) or ``band``
+            (``plane`` with the distance counted beyond ``HILUM_BAND_M`` only; an experiment); with
             either, the survey goes on past a window that looks good while no hilum is located (``_survey_ends``)
             and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``; docs/control.md "Task 5
             with learned perception".
