@@ -10,8 +10,12 @@ same episode bit for bit; across machines only with the same kernels (``docs/twi
 already set in the environment wins.
 """
 
+import importlib.util
 import os
 import platform
+from pathlib import Path
+
+import pytest
 
 AVX2_KERNELS = {
     "OPENBLAS_CORETYPE": "Haswell",
@@ -24,3 +28,19 @@ AVX2_KERNELS = {
 if platform.machine() in ("x86_64", "AMD64"):
     for name, value in AVX2_KERNELS.items():
         os.environ.setdefault(name, value)
+
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def load_script():
+    """Import ``scripts/NAME.py`` as a module (scripts/ is no package): ``load_script("safety_press")``."""
+    return _load_script

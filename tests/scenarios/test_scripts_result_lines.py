@@ -1,21 +1,14 @@
 """The scripts' resumable JSON-lines results (scripts/result_lines.py): a run killed and resumed writes the bytes an
 uninterrupted run writes, and a fresh run starts the file empty."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-PATH = Path(__file__).resolve().parents[2] / "scripts" / "result_lines.py"
-
 
 @pytest.fixture(scope="module")
-def ResultLines():
-    spec = importlib.util.spec_from_file_location("result_lines", PATH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.ResultLines
+def ResultLines(load_script):
+    return load_script("result_lines").ResultLines
 
 
 def _run(ResultLines, path, units, resume, stop_after=None):

@@ -1,7 +1,6 @@
 """scripts/safety_held_validation.py refuses protocol subjects with the shared rule (scenarios.protocol.pools), before
 any episode runs or any result file is written."""
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -11,12 +10,9 @@ SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 
 
 @pytest.fixture
-def script(monkeypatch):
+def script(monkeypatch, load_script):
     monkeypatch.syspath_prepend(str(SCRIPTS))  # its sibling result_lines
-    spec = importlib.util.spec_from_file_location("safety_held_validation", SCRIPTS / "safety_held_validation.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    yield module
+    yield load_script("safety_held_validation")
     sys.modules.pop("result_lines", None)
 
 

@@ -1,9 +1,6 @@
 """Held-out offline scores (vla/heldout.py) and the capacity probe (scripts/capacity_probe.py): its split check and
 its token cache."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -17,13 +14,6 @@ from vla.train import TrainConfig, train
 
 SETTINGS = dict(batch_size=4, warmup_steps=2, save_every=100, device="cpu")
 
-
-def _probe_script():
-    path = Path(__file__).resolve().parents[2] / "scripts" / "capacity_probe.py"
-    spec = importlib.util.spec_from_file_location("capacity_probe", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_the_loop_with_averages_is_train_s_loop_and_scores_its_average(tmp_path, synthetic):
@@ -62,10 +52,10 @@ def test_held_out_scores_repeat_exactly_and_depend_on_the_weights(synthetic):
     assert other_draw["action"] != changed["action"]
 
 
-def test_the_split_refuses_shared_and_protocol_subjects():
+def test_the_split_refuses_shared_and_protocol_subjects(load_script):
     from scenarios.protocol.pools import SubjectPoolError
 
-    probe = _probe_script()
+    probe = load_script("capacity_probe")
     probe.check_split(range(20, 40), range(10, 20))  # training pool against validation pool: fine
     with pytest.raises(SubjectPoolError, match=r"subjects 15-16 are in both"):
         probe.check_split([0, 15, 16], range(10, 20))
@@ -75,8 +65,8 @@ def test_the_split_refuses_shared_and_protocol_subjects():
         probe.check_split([230], [10])
 
 
-def test_the_start_row_scores_held_out_and_training_frames_and_the_table_shows_missing_sets(synthetic):
-    probe = _probe_script()
+def test_the_start_row_scores_held_out_and_training_frames_and_the_table_shows_missing_sets(synthetic, load_script):
+    probe = load_script("capacity_probe")
     torch.manual_seed(0)
     model = VLAModel(get_config("forceu-vla-tiny"), compute_stats(synthetic))
     held, training = (fixed_batches(synthetic, rows, batch_size=4, seed=1) for rows in (range(4), range(8, 12)))
@@ -88,7 +78,7 @@ def test_the_start_row_scores_held_out_and_training_frames_and_the_table_shows_m
     assert "ema-0.9" in lines[0] and lines[2].endswith("| — |") and lines[3].count("—") == 1  # no training column
 
 
-def test_the_probe_caches_a_batch_at_a_time_the_tokens_of_decoding_every_frame(tmp_path, monkeypatch):
+def test_the_probe_caches_a_batch_at_a_time_the_tokens_of_decoding_every_frame(tmp_path, monkeypatch, load_script):
     """``frames_and_tokens`` streams a root's cache (``vla.token_stream``: no root decoded whole, the cache folder
     of ``forceu train --encoders``) and gives the frames and tokens of decoding every frame and encoding them."""
     import dataclasses
@@ -100,7 +90,7 @@ def test_the_probe_caches_a_batch_at_a_time_the_tokens_of_decoding_every_frame(t
     from vla.pretrain import load_encoders, load_frames, pretrain_encoders
     from vla.token_cache import ARRAY_FIELDS, cache_folder, cache_tokens, load_frame_cache
 
-    probe = _probe_script()
+    probe = load_script("capacity_probe")
     root, enc = tmp_path / "demos", tmp_path / "enc"
     collect(CollectConfig(out=root, source="synthetic:frames=40-45", subjects=(0, 1), tasks=(1,), repetitions=1,
                           workers=1, progress=False))

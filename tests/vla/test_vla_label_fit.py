@@ -1,9 +1,6 @@
 """The DAgger label-fit diagnostic (vla/label_fit.py, scripts/dagger_label_fit.py): state bins, the slide-following
 measure, per-frame errors consistent with the held-out scores, and the learnability test on the real labeller."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -129,16 +126,9 @@ def test_ridge_recovers_a_linear_map_and_directions_are_measured_in_degrees():
         pytest.approx([0.0, 90.0])
 
 
-def _script():
-    path = Path(__file__).resolve().parents[2] / "scripts" / "dagger_label_fit.py"
-    spec = importlib.util.spec_from_file_location("dagger_label_fit", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
-
-def test_the_script_samples_whole_chunks_per_cell_and_reads_what_a_run_trained_on(tmp_path):
-    script = _script()
+def test_the_script_samples_whole_chunks_per_cell_and_reads_what_a_run_trained_on(tmp_path, load_script):
+    script = load_script("dagger_label_fit")
     info = {"bin": np.array([0, 0, 1, 1, 3, 3, 3]), "task": np.array([1, 5, 1, 1, 5, 5, 5]),
             "whole": np.array([True, True, True, False, True, True, True])}
     picked = script.sample_cells(info, per_cell=2, seed=0)
