@@ -26,6 +26,9 @@ KIDNEY_CLASS, VESSEL_CLASS = 3, 4  # controllers.perception.classes.CLASSES
 ADJACENT_PX = 2  # a vessel pixel within this many pixels (8-neighbourhood steps) of the kidney's is at the hilum
 SEARCH_RADIUS_M = 0.04  # hilum points farther than this from the atlas hilum are ignored (subjects: 5-18 mm apart)
 MIN_POINTS = 20  # fewer hilum pixels over the sweeps than this: no estimate (the atlas hilum stays)
+# task 5's standard plane passes the hilum slid 0 or ±6 mm along the kidney's axis, whichever view the twin's window
+# shows best (twin.views.planes, _kidney_candidates); on training subjects 0-9 ±6 mm on 9 of 10
+SIDE_SLIDE_M = 0.006
 
 
 def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
@@ -105,3 +108,12 @@ def plane_distance(T_torso_probe: np.ndarray, point: np.ndarray) -> float:
     the probe's y axis): the criterion's offset term, taken to the located hilum instead of the subject's own."""
     T = np.asarray(T_torso_probe, float)
     return abs(float(T[:3, 1] @ (np.asarray(point, float) - T[:3, 3])))
+
+
+def side_points(point: np.ndarray, normal: np.ndarray, slide_m: float = SIDE_SLIDE_M) -> tuple[np.ndarray, np.ndarray]:
+    """The two points ``slide_m`` [m] either side of a located hilum along ``normal`` (the atlas plane's, nearly the
+    kidney's axis; made unit here), the minus side first: where the standard plane's target can lie."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    p = np.asarray(point, float)
+    return p - slide_m * n, p + slide_m * n

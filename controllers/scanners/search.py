@@ -46,13 +46,16 @@ MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radian
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
 # less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
-HILUMS = ("atlas", "located", "plane", "band")
+HILUMS = ("atlas", "located", "plane", "band", "side")
 # "band": as "plane", but the distance counts only beyond HILUM_BAND_M. The located hilum is where segmented vessels
 # leave the kidney's contour, and in this twin those pixels lie in a band to one side of the hilum, either side: still
 # sweeps of training subjects 0-9 (1-2 mm apart, three windows) put it 4.9-6.9 mm from the subject's hilum along the
 # plane's normal on 9 of 10 (0.5 mm on the tenth; docs/control.md), so "plane" pulled the plane that far off the hilum,
 # and the breath's ±3.75 mm took the view past the 8 mm tolerance for part of every breath
 HILUM_BAND_M = 0.006
+# "side": the locator finds the hilum itself (within 1.1 mm on those sweeps); the criterion's target is the hilum slid
+# 6 mm along the kidney's axis, to the side the twin's window shows best (twin.views.planes), so the plane term is taken
+# to the better-scoring of the two points hilum.SIDE_SLIDE_M either side along the atlas plane's normal (an experiment)
 # the learned scanner's default since 2026-12-24: on the stratified validation layout's first 16 task-5 episodes
 # (validation-pool subjects only) hybrid solved 15 with it against 12 with the atlas share, none lost
 # (docs/results/task5-learned-validation/); hilum=atlas is the opt-out, the score of before
@@ -89,7 +92,8 @@ class PlaneSearchScanner(ScannerPhases):
             oracle's only one and the learned scanner's opt-out), ``located`` (the hilum located in the survey's
             frames, controllers.perception.hilum) or ``plane`` (located, the score less that hilum's distance from
             the imaging plane / ``PLANE_SCALE_M``; the learned scanner's default, ``DEFAULT_LEARNED_HILUM``) or ``band``
-            (``plane`` with the distance counted beyond ``HILUM_BAND_M`` only; an experiment); with
+            (``plane`` with the distance counted beyond ``HILUM_BAND_M`` only; an experiment) or ``side`` (``plane``
+            to the better of two points ``hilum.SIDE_SLIDE_M`` either side of the located hilum; an experiment); with
             either, the survey goes on past a window that looks good while no hilum is located (``_survey_ends``)
             and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``; docs/control.md "Task 5
             with learned perception".
@@ -108,7 +112,7 @@ class PlaneSearchScanner(ScannerPhases):
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
         if hilum not in HILUMS or (hilum != "atlas" and perception != "learned"):
-            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located, plane and band with "
+            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located, plane, band and side with "
                              f"perception=learned only), got {hilum!r} with perception={perception!r}")
         self.hilum_mode = hilum
         self._configure_perception(perception, registration, segmentation)
@@ -179,14 +183,17 @@ class PlaneSearchScanner(ScannerPhases):
 
     def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> tuple[float, float]:
         """(share, the located hilum's distance [m] from the imaging plane) of a segmented frame; the distance is
-        NaN unless ``hilum=plane`` or ``band`` has located the hilum (the score is then the share alone)."""
+        NaN unless ``hilum=plane``, ``band`` or ``side`` has located the hilum (the score is then the share alone);
+        ``side``: the terms of the better-scoring of its two points (``hilum.side_points``)."""
         centre = self.hilum.point() if self.hilum is not None else None
-        share = float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre))
-        if centre is None or self.hilum_mode not in ("plane", "band"):
-            return share, math.nan
-        from controllers.perception.hilum import plane_distance
+        if centre is None or self.hilum_mode not in ("plane", "band", "side"):
+            return float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre)), math.nan
+        from controllers.perception.hilum import plane_distance, side_points
 
-        return share, plane_distance(T_torso_probe, centre)
+        points = side_points(centre, self._task_atlas[1][:3, 1]) if self.hilum_mode == "side" else (centre,)
+        terms = [(float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, p)),
+                  plane_distance(T_torso_probe, p)) for p in points]
+        return max(terms, key=lambda t: self._scored(*t))  # ties: the first
 
     def reset(self) -> None:
         """Start over: approach, then a fresh search."""

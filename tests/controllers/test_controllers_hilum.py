@@ -96,6 +96,38 @@ def test_the_band_score_counts_the_distance_beyond_the_locators_band_only():
     assert scanner._learned_terms(None, np.eye(4)) == (0.8, pytest.approx(0.015))
 
 
+def test_the_side_score_takes_the_better_of_two_points_either_side_of_the_located_hilum():
+    """``hilum=side``: the plane term to the point ``SIDE_SLIDE_M`` either side of the located hilum (along the atlas
+    plane's normal) whose score is the higher, the share taken round that point; a plane through the hilum itself
+    is ``SIDE_SLIDE_M`` off both (``plane`` would count it 0)."""
+    pytest.importorskip("torch")
+    from controllers.scanners import search as S
+
+    class BySide:  # the share round a point on the +y side is larger
+        def share(self, classes, task_id, T_atlas, T, centre=None):
+            return 0.9 if centre[1] > 0 else 0.6
+
+    scanner = S.PlaneSearchScanner(perception="learned", hilum="side")
+    scanner._image_quality, scanner._task_atlas = BySide(), (5, np.eye(4))  # the atlas normal: +y
+    scanner.hilum = HilumEstimate(np.zeros(3))
+    scanner.hilum._points, scanner.hilum.n_points = [np.tile([0.0, 0.0, 0.05], (H.MIN_POINTS, 1))], H.MIN_POINTS
+    slide = H.SIDE_SLIDE_M
+    assert scanner._learned_terms(None, np.eye(4)) == (0.9, pytest.approx(slide))
+    assert scanner._learned_share(None, np.eye(4)) == pytest.approx(0.9 - slide / S.PLANE_SCALE_M)
+    T = np.eye(4)
+    T[1, 3] = -slide  # through the minus point: 0.6 there beats 0.9 less 2 slides' term
+    assert scanner._learned_terms(None, T) == (0.6, pytest.approx(0.0))
+    T[1, 3] = slide
+    assert scanner._learned_terms(None, T) == (0.9, pytest.approx(0.0))
+    scanner.hilum_mode = "plane"
+    assert scanner._learned_terms(None, np.eye(4))[1] == pytest.approx(0.0)
+
+
+def test_side_points_lie_either_side_along_the_unit_normal():
+    minus, plus = H.side_points(np.array([0.01, 0.02, 0.03]), np.array([0.0, 0.0, 2.0]), 0.006)
+    assert np.allclose(minus, [0.01, 0.02, 0.024]) and np.allclose(plus, [0.01, 0.02, 0.036])
+
+
 def test_the_hilum_option_applies_to_learned_perception_only():
     from controllers.scanners.search import PlaneSearchScanner
 
@@ -103,6 +135,8 @@ def test_the_hilum_option_applies_to_learned_perception_only():
         PlaneSearchScanner(hilum="located")
     with pytest.raises(ValueError, match="hilum must be one of"):
         PlaneSearchScanner(hilum="plane")
+    with pytest.raises(ValueError, match="band and side with perception=learned only"):
+        PlaneSearchScanner(hilum="side")
     with pytest.raises(ValueError, match="hilum must be one of"):
         PlaneSearchScanner(perception="learned", hilum="nearest")
 
