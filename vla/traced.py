@@ -20,7 +20,7 @@ A trace is not done with at its first run: TorchScript's profiling executor runs
 ``torch._C._jit_get_num_profiled_runs()`` times (1) recording its tensors' types, and optimises it at the next run
 (30-130 ms of CPU for the checkpoints' prefixes: docs/control.md, "The safety supervisor"), which then
 returns the same values as the profiling run. :data:`READY_RUNS` is that count, and :meth:`_Traces.cold` names
-the layouts that have not had it yet (``VLAPolicy.warmup`` runs until none is).
+the layouts that have not had it yet (``VLAPolicy.warmup`` runs each trace that often, so none is left).
 """
 
 from __future__ import annotations

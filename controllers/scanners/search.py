@@ -47,6 +47,7 @@ PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; le
 # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
 # less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
 HILUMS = ("atlas", "located", "plane", "band", "side")
+PLANE_TERM_HILUMS = ("plane", "band", "side")  # the modes whose score has a plane term to the located hilum
 # "band": as "plane", but the distance counts only beyond HILUM_BAND_M. The located hilum is where segmented vessels
 # leave the kidney's contour, and in this twin those pixels lie in a band to one side of the hilum, either side: still
 # sweeps of training subjects 0-9 (1-2 mm apart, three windows) put it 4.9-6.9 mm from the subject's hilum along the
@@ -112,8 +113,10 @@ class PlaneSearchScanner(ScannerPhases):
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
         if hilum not in HILUMS or (hilum != "atlas" and perception != "learned"):
-            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} (located, plane, band and side with "
-                             f"perception=learned only), got {hilum!r} with perception={perception!r}")
+            learned_only = [h for h in HILUMS if h != "atlas"]
+            raise ValueError(f"hilum must be one of {', '.join(HILUMS)} ({', '.join(learned_only[:-1])} and "
+                             f"{learned_only[-1]} with perception=learned only), got {hilum!r} with "
+                             f"perception={perception!r}")
         self.hilum_mode = hilum
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
@@ -183,10 +186,10 @@ class PlaneSearchScanner(ScannerPhases):
 
     def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> tuple[float, float]:
         """(share, the located hilum's distance [m] from the imaging plane) of a segmented frame; the distance is
-        NaN unless ``hilum=plane``, ``band`` or ``side`` has located the hilum (the score is then the share alone);
+        NaN unless a mode of ``PLANE_TERM_HILUMS`` has located the hilum (the score is then the share alone);
         ``side``: the terms of the better-scoring of its two points (``hilum.side_points``)."""
         centre = self.hilum.point() if self.hilum is not None else None
-        if centre is None or self.hilum_mode not in ("plane", "band", "side"):
+        if centre is None or self.hilum_mode not in PLANE_TERM_HILUMS:
             return float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre)), math.nan
         from controllers.perception.hilum import plane_distance, side_points
 
@@ -368,8 +371,8 @@ class PlaneSearchScanner(ScannerPhases):
         the recorded ``visible_frac``): the runner records it per step beside the oracle's view terms
         (``scenarios.runner.belief``). ``scanner_score`` is what the search maximises (NaN where that call scored no
         frame: approach, contact, a transit between windows), ``scanner_share`` its share of the atlas's section,
-        ``scanner_hilum_distance_m`` the located hilum's distance from the imaging plane (NaN without one, or off
-        ``hilum=plane``), ``scanner_best`` the compass search's best score (-1 before it has one),
+        ``scanner_hilum_distance_m`` the located hilum's distance from the imaging plane (NaN without one, or in
+        a mode outside ``PLANE_TERM_HILUMS``), ``scanner_best`` the compass search's best score (-1 before it has one),
         ``scanner_survey_best`` the survey's best window's best-bin score, ``scanner_phase`` the index in
         ``BELIEF_PHASES`` and ``scanner_hilum_points`` the hilum pixels located so far."""
         if self._image_quality is None:

@@ -8,6 +8,7 @@ import pytest
 
 from scenarios.runner.belief import BeliefLog
 from scenarios.runner.episode import EpisodeSpec, run_episode
+from scenarios.sweep.engine import BELIEF_KEYS
 
 
 class _Believer:
@@ -63,6 +64,8 @@ def test_learned_scanner_records_its_score_per_step_without_changing_the_episode
     assert not any(k.startswith("scanner_") for k in without.series)
     for key, values in without.series.items():  # recording the belief changed nothing
         np.testing.assert_array_equal(with_belief.series[key], values, err_msg=key)
+    # a sweep record keeps exactly the keys the scanner states (scenarios.sweep.engine.BELIEF_KEYS)
+    assert {k for k in with_belief.series if k.startswith("scanner_")} == set(BELIEF_KEYS)
     n = with_belief.series["visible_frac"].size
     score, phase = with_belief.series["scanner_score"], with_belief.series["scanner_phase"]
     assert score.shape == phase.shape == (n,)
