@@ -25,7 +25,7 @@ import numpy as np
 from controllers.base import local_pose
 from controllers.perception.hilum import HilumEstimate, plane_distance, side_points
 from controllers.perception.segmenter import ImageQuality
-from controllers.scanners.search import PLANE_SCALE_M
+from controllers.scanners.search import learned_score
 from controllers.scanners.survey import survey_windows
 from scenarios.protocol.pools import refuse_protocol_subjects
 from twin.anatomy.subjects import make_subject
@@ -79,9 +79,10 @@ def locate(subject_id: int, iq: ImageQuality) -> dict:
 
 def _side_point(point: np.ndarray, T_atlas: np.ndarray, seen: list, iq: ImageQuality) -> np.ndarray:
     """Of ``hilum.side_points`` round the located hilum, the one whose best frame scores higher (the learned share
-    round it less its distance from the frame's plane / ``PLANE_SCALE_M``, as ``hilum=side`` scores a frame)."""
+    round it less its distance from the frame's plane / ``PLANE_SCALE_M`` (``search.learned_score``), as
+    ``hilum=side`` scores a frame)."""
     def best(p):
-        return max(iq.share(c, TASK, T_atlas, T, p) - plane_distance(T, p) / PLANE_SCALE_M for c, T in seen)
+        return max(learned_score(iq.share(c, TASK, T_atlas, T, p), plane_distance(T, p)) for c, T in seen)
 
     return max(side_points(point, T_atlas[:3, 1]), key=best)
 

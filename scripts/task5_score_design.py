@@ -19,6 +19,7 @@ Refuses protocol subjects (validation-pool design only).
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 import numpy as np
@@ -26,7 +27,7 @@ import numpy as np
 from controllers.base import local_pose
 from controllers.perception.hilum import HilumEstimate, plane_distance
 from controllers.perception.segmenter import ImageQuality
-from controllers.scanners.search import HILUM_BAND_M
+from controllers.scanners.search import learned_score
 from controllers.scanners.survey import survey_windows
 from scenarios.protocol.pools import refuse_protocol_subjects
 from twin.anatomy.subjects import make_subject
@@ -65,9 +66,9 @@ def views(subject_id: int, body: str, iq: ImageQuality) -> tuple[list[dict], np.
     for r in rows:
         r["atlas"] = iq.share(r["classes"], TASK, T_atlas, r["T"])
         r["located"] = iq.share(r["classes"], TASK, T_atlas, r["T"], hilum) if hilum is not None else r["atlas"]
-        r["plane"] = r["located"] - (plane_distance(r["T"], hilum) / 0.03 if hilum is not None else 0.0)
-        r["band"] = r["located"] - (max(0.0, plane_distance(r["T"], hilum) - HILUM_BAND_M) / 0.03
-                                    if hilum is not None else 0.0)
+        distance = plane_distance(r["T"], hilum) if hilum is not None else math.nan
+        r["plane"] = learned_score(r["located"], distance, "plane")
+        r["band"] = learned_score(r["located"], distance, "band")
         r["oracle"] = r["vis"]
     return rows, hilum
 

@@ -69,6 +69,17 @@ LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_
 BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell")  # view_belief's scanner_phase
 
 
+def learned_score(share: float, distance_m: float, hilum: str = "plane") -> float:
+    """The learned task-5 score of a view: its share, less the located hilum's distance [m] from the imaging plane /
+    ``PLANE_SCALE_M`` (``hilum="band"``: only the distance beyond ``HILUM_BAND_M``); the share alone where the
+    distance is NaN (no hilum located, or a mode outside ``PLANE_TERM_HILUMS``)."""
+    if math.isnan(distance_m):
+        return share
+    if hilum == "band":
+        return share - max(0.0, distance_m - HILUM_BAND_M) / PLANE_SCALE_M
+    return share - distance_m / PLANE_SCALE_M
+
+
 def goal_pose(T_atlas: np.ndarray, p: np.ndarray) -> np.ndarray:
     """T_torso_probe of search parameters p = (sy, fan, yaw, sx, rock) around the atlas pose."""
     return T_atlas @ local_pose(dx=p[3], dy=p[0], yaw=p[2], fan=p[1], rock=p[4])
@@ -167,22 +178,14 @@ class PlaneSearchScanner(ScannerPhases):
         self.frame = (classes, T_torso_probe)  # a sweep keeps it: the hilum's pixels, a rescore
         self._task_atlas = (int(obs[K.TASK_ID]), np.asarray(obs[K.ATLAS_PLANE], float))
         share, distance = self._learned_terms(classes, T_torso_probe)
-        score = self._scored(share, distance)
+        score = learned_score(share, distance, self.hilum_mode)
         self._view = (score, share, distance)
         return score
 
     def _learned_share(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> float:
         """The learned share of a segmented frame: round the located hilum (``plane``: less its distance from the
         imaging plane / ``PLANE_SCALE_M``) once the sweeps have located one, else round the atlas hilum."""
-        return self._scored(*self._learned_terms(classes, T_torso_probe))
-
-    def _scored(self, share: float, distance: float) -> float:
-        """The learned score from its terms: the share, less the plane term where there is a distance."""
-        if math.isnan(distance):
-            return share
-        if self.hilum_mode == "band":
-            return share - max(0.0, distance - HILUM_BAND_M) / PLANE_SCALE_M
-        return share - distance / PLANE_SCALE_M
+        return learned_score(*self._learned_terms(classes, T_torso_probe), self.hilum_mode)
 
     def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> tuple[float, float]:
         """(share, the located hilum's distance [m] from the imaging plane) of a segmented frame; the distance is
@@ -196,7 +199,7 @@ class PlaneSearchScanner(ScannerPhases):
         points = side_points(centre, self._task_atlas[1][:3, 1]) if self.hilum_mode == "side" else (centre,)
         terms = [(float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, p)),
                   plane_distance(T_torso_probe, p)) for p in points]
-        return max(terms, key=lambda t: self._scored(*t))  # ties: the first
+        return max(terms, key=lambda t: learned_score(*t, self.hilum_mode))  # ties: the first
 
     def reset(self) -> None:
         """Start over: approach, then a fresh search."""
