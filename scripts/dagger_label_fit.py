@@ -35,14 +35,11 @@ TASK_GROUPS = ("tasks 1-4", "task 5")
 
 
 def episode_table(root: Path) -> list[dict]:
-    """The episodes of a dataset root in episode order: subject, task, body type, lying position, success, source."""
-    import pyarrow.parquet as pq
+    """The episodes of a dataset root in episode order (subject, task, body type, lying position, success, source,
+    ...): ``scenarios.dataset.describe.episode_rows``, either layout, a damaged file named."""
+    from scenarios.dataset.describe import episode_rows
 
-    columns = ["episode_index", "subject", "task_id", "body_type", "lying_position", "success", "source"]
-    rows = []
-    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
-        rows += pq.read_table(path, columns=columns).to_pylist()
-    return sorted(rows, key=lambda r: r["episode_index"])
+    return episode_rows(root, json.loads((root / "meta" / "info.json").read_text()))
 
 
 def teacher_targets(path: Path) -> dict[tuple[int, str, int], np.ndarray]:

@@ -15,7 +15,6 @@ from vla.train import TrainConfig, train
 SETTINGS = dict(batch_size=4, warmup_steps=2, save_every=100, device="cpu")
 
 
-
 def test_the_loop_with_averages_is_train_s_loop_and_scores_its_average(tmp_path, synthetic):
     cfg = get_config("forceu-vla-tiny")
     reference = train(cfg, TrainConfig(steps=3, ema_decay=0.5, **SETTINGS), synthetic, tmp_path / "ref",

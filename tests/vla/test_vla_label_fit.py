@@ -126,7 +126,6 @@ def test_ridge_recovers_a_linear_map_and_directions_are_measured_in_degrees():
         pytest.approx([0.0, 90.0])
 
 
-
 def test_the_script_samples_whole_chunks_per_cell_and_reads_what_a_run_trained_on(tmp_path, load_script):
     script = load_script("dagger_label_fit")
     info = {"bin": np.array([0, 0, 1, 1, 3, 3, 3]), "task": np.array([1, 5, 1, 1, 5, 5, 5]),
