@@ -1,0 +1,192 @@
+"""Observable view features of recorded frames from the learned perception: the input the label fit says is missing.
+
+The label-fit diagnosis (``vla/label_fit.py``, issue 32) found task 5's on-skin DAgger label a function of the
+probe's pose in the labeller's goal frame (privileged) and not of its pose in the atlas frame. This module computes,
+per frame and causally within an episode (only the episode's frames so far), what a deployed policy could compute
+from its own observations with the project's learned perception (``controllers.perception``; the realistic
+scanner's ``hybrid?perception=learned`` reads the same), in the *estimated* registration
+(``controllers.perception.registration``, drawn from the episode seed):
+
+* ``share``: the segmented target section within the task's ROI round the located target (else the atlas
+  landmark) ÷ the atlas subject's section (``ImageQuality.share``); ``score``: what the learned scanner maximises
+  (task 5: ``controllers.scanners.search.learned_score``, the share less the located hilum's distance from the
+  imaging plane / 3 cm; tasks 1-4: the share);
+* ``target_frac``, ``target_x_mm``, ``target_depth_mm``: this frame's segmented target pixels (all, ÷ the atlas
+  section) and their centroid in the image plane (probe frame: x across, depth along the probe axis);
+* the **located target**: task 5 the hilum of ``controllers.perception.hilum.HilumEstimate`` (vessel pixels at
+  the kidney's contour, median over the frames so far), tasks 1-4 the mean of the target-section pixels seen so
+  far within ``SEARCH_RADIUS_M`` of the atlas landmark; ``located`` (0/1) and its position in the probe frame
+  (``located_{x,y,z}_mm``, the atlas landmark where none yet);
+* the best view so far: ``best_score``, ``score_below_best`` and the best frame's probe position in the current
+  probe frame (``best_{x,y,z}_mm``).
+
+:func:`located_frame` is the atlas plane moved by (located target − atlas landmark): the observable stand-in for
+the labeller's goal frame. Frames off the skin are not segmented (their B-mode is blank): their image terms are 0
+and the history carries on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.perception.hilum import SEARCH_RADIUS_M, HilumEstimate, pixel_points, plane_distance
+from twin.probe import DEFAULT_PROBE
+from twin.ultrasound.geometry import ImageGeometry
+
+VIEW_FEATURES = ("share", "score", "target_frac", "target_x_mm", "target_depth_mm", "located", "located_x_mm",
+                 "located_y_mm", "located_z_mm", "best_score", "score_below_best", "best_x_mm", "best_y_mm",
+                 "best_z_mm")
+MIN_TARGET_POINTS = 200  # tasks 1-4: fewer target pixels seen than this, no located target (the atlas landmark)
+
+
+def _in_probe(T_torso_probe: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """A torso-frame point [m] in the probe frame [mm]."""
+    T = np.asarray(T_torso_probe, float)
+    return 1e3 * ((np.asarray(point, float) - T[:3, 3]) @ T[:3, :3])
+
+
+class TargetEstimate:
+    """Tasks 1-4's located target: the running mean of the segmented target-section pixels' torso-frame points
+    within ``SEARCH_RADIUS_M`` of the atlas landmark (the analogue of task 5's hilum, for structures without one).
+
+    Args:
+        atlas_point: the atlas landmark (torso frame) [m].
+        min_points: fewer pixels than this: no estimate.
+    """
+
+    def __init__(self, atlas_point: np.ndarray, min_points: int = MIN_TARGET_POINTS):
+        self.atlas_point = np.asarray(atlas_point, float)
+        self.min_points, self.n_points, self._sum = int(min_points), 0, np.zeros(3)
+
+    def add(self, points: np.ndarray) -> int:
+        """Add one frame's target points (N, 3) [m, torso frame]; returns how many counted."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        pts = pts[np.linalg.norm(pts - self.atlas_point, axis=1) <= SEARCH_RADIUS_M]
+        self._sum += pts.sum(0)
+        self.n_points += len(pts)
+        return len(pts)
+
+    def point(self) -> np.ndarray | None:
+        """The mean point [m], or None with fewer than ``min_points``."""
+        return self._sum / self.n_points if self.n_points >= self.min_points else None
+
+
+class ViewTracker:
+    """The view features of one episode's frames, fed in order (causal: a frame's features use it and the
+    frames before it).
+
+    Args:
+        quality: a ``controllers.perception.segmenter.ImageQuality`` (its ``share``; its segmenter is not run here).
+        task_id: 1-5.
+        T_atlas: the atlas plane's T_torso_probe (one of ``twin.views.atlas_planes(task_id)``).
+        image_shape: (H, W) of the class images.
+    """
+
+    def __init__(self, quality, task_id: int, T_atlas: np.ndarray, image_shape: tuple[int, int]):
+        from controllers.perception.classes import task_classes
+        from controllers.perception.segmenter import atlas_for
+        from twin.views.planes import target_labels
+        from twin.views.quality import expected_section_px
+
+        self.quality, self.task_id, self.T_atlas = quality, int(task_id), np.asarray(T_atlas, float)
+        plane, subject = atlas_for(self.task_id, self.T_atlas)
+        self.atlas_point = np.asarray(plane.target_point, float)
+        self.classes = np.array(task_classes(target_labels(self.task_id)))
+        self.expected_px = expected_section_px(subject, self.task_id, tuple(image_shape))
+        self.geometry = ImageGeometry(DEFAULT_PROBE, tuple(image_shape))
+        self.estimate = HilumEstimate(self.atlas_point) if self.task_id == 5 else TargetEstimate(self.atlas_point)
+        self.best_score, self.best_position = -np.inf, None
+
+    def located(self) -> np.ndarray | None:
+        """The located target (torso frame, estimated registration) [m], or None."""
+        return self.estimate.point()
+
+    def step(self, classes: np.ndarray | None, T_torso_probe: np.ndarray) -> np.ndarray:
+        """The :data:`VIEW_FEATURES` of the next frame: its class image (None: not segmented, off the skin) and
+        the probe pose in the estimated torso frame."""
+        from controllers.scanners.search import learned_score
+
+        T = np.asarray(T_torso_probe, float)
+        share = score = frac = 0.0
+        centroid = np.zeros(2)
+        if classes is not None:
+            mask = np.isin(classes, self.classes)
+            rows, cols = np.nonzero(mask)
+            if len(rows):
+                local = _in_probe(T, pixel_points(self.geometry, rows, cols, T).mean(0))
+                centroid = local[[0, 2]]
+                frac = min(3.0, len(rows) / self.expected_px)
+            if self.task_id == 5:
+                self.estimate.add(classes, T)
+            elif len(rows):
+                self.estimate.add(pixel_points(self.geometry, rows[::4], cols[::4], T))  # every 4th: cost
+            centre = self.located()
+            share = float(self.quality.share(classes, self.task_id, self.T_atlas, T, centre))
+            distance = plane_distance(T, centre) if (centre is not None and self.task_id == 5) else float("nan")
+            score = learned_score(share, distance)
+            if score > self.best_score:
+                self.best_score, self.best_position = score, T[:3, 3].copy()
+        centre = self.located()
+        located = _in_probe(T, self.atlas_point if centre is None else centre)
+        best = _in_probe(T, self.best_position) if self.best_position is not None else np.zeros(3)
+        best_score = self.best_score if np.isfinite(self.best_score) else 0.0
+        return np.array([share, score, frac, *centroid, float(centre is not None), *located, best_score,
+                         best_score - score, *best])
+
+
+def located_frame(T_base_torso_est: np.ndarray, T_atlas: np.ndarray, atlas_point: np.ndarray,
+                  located: np.ndarray | None) -> np.ndarray:
+    """T_base of the located frame: the atlas plane moved by (located − atlas landmark) in the estimated torso
+    frame (the atlas frame itself where nothing is located)."""
+    shift = np.eye(4)
+    if located is not None:
+        shift[:3, 3] = np.asarray(located, float) - np.asarray(atlas_point, float)
+    return np.asarray(T_base_torso_est, float) @ shift @ np.asarray(T_atlas, float)
+
+
+def view_scales() -> np.ndarray:
+    """Per :data:`VIEW_FEATURES` the unit a nearest-neighbour search measures it in (shares in 0.1, positions in
+    5 mm, as ``vla.label_fit.pose_features``'s translation)."""
+    unit = {"share": 0.1, "score": 0.1, "target_frac": 0.1, "located": 1.0, "best_score": 0.1,
+            "score_below_best": 0.1}
+    return np.array([unit.get(name, 5.0) for name in VIEW_FEATURES])
+
+
+def registration_estimate(T_base_torso: np.ndarray, seed: int, T_atlas: np.ndarray) -> np.ndarray:
+    """T_base_torso as the learned scanner estimates it in the episode of ``seed`` (its registration error about
+    the atlas plane's skin point, as ``controllers.scanners.search.PlaneSearchScanner.torso_frame``)."""
+    from controllers.perception.registration import registration_error
+
+    return np.asarray(T_base_torso, float) @ registration_error(int(seed), scan_site=np.asarray(T_atlas)[:3, 3])
+
+
+def episode_features(segment, quality, bmodes, T_base_probe: np.ndarray, on_skin: np.ndarray, task_id: int,
+                     T_atlas: np.ndarray, T_base_torso_est: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The view features and located-frame poses of one episode's frames, in order.
+
+    Args:
+        segment: class image of a B-mode frame (``Segmenter.segment``).
+        quality: an ``ImageQuality``.
+        bmodes: the frames' B-mode images (H, W) uint8 in order (None for a frame left out: NaN rows).
+        T_base_probe: (n, 4, 4) probe poses; on_skin: (n,) bool, frames segmented (else off the skin).
+        task_id, T_atlas: the task and its atlas plane; T_base_torso_est: the estimated registration.
+
+    Returns:
+        (n, len(VIEW_FEATURES)) features and (n, 6) ``log(T_located⁻¹ T_base_probe)`` (:func:`located_frame`).
+    """
+    from twin.spec import pose_log
+
+    inv_torso = np.linalg.inv(T_base_torso_est)
+    features = np.full((len(T_base_probe), len(VIEW_FEATURES)), np.nan)
+    poses = np.full((len(T_base_probe), 6), np.nan)
+    tracker = None
+    for i, (image, T) in enumerate(zip(bmodes, T_base_probe)):
+        if image is None:
+            continue
+        image = np.asarray(image)
+        if tracker is None:
+            tracker = ViewTracker(quality, task_id, T_atlas, image.shape)
+        features[i] = tracker.step(segment(image) if on_skin[i] else None, inv_torso @ T)
+        T_loc = located_frame(T_base_torso_est, T_atlas, tracker.atlas_point, tracker.located())
+        poses[i] = pose_log(np.linalg.inv(T_loc) @ T)
+    return features, poses
