@@ -34,6 +34,7 @@ import numpy as np
 
 from controllers.scanners import keys as K
 from controllers.scanners.base import ScannerPhases, increments_towards, local_pose, normal_force, probe_pose
+from controllers.scanners.slides import SlideCheck
 from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
                                          better_window, survey_windows)
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
@@ -46,8 +47,8 @@ MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radian
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
 # less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
-HILUMS = ("atlas", "located", "plane", "band", "side")
-PLANE_TERM_HILUMS = ("plane", "band", "side")  # the modes whose score has a plane term to the located hilum
+HILUMS = ("atlas", "located", "plane", "band", "side", "slides")
+PLANE_TERM_HILUMS = ("plane", "band", "side", "slides")  # the modes whose score has a plane term to the located hilum
 # "band": as "plane", but the distance counts only beyond HILUM_BAND_M. The located hilum is where segmented vessels
 # leave the kidney's contour, and in this twin those pixels lie in a band to one side of the hilum, either side: still
 # sweeps of training subjects 0-9 (1-2 mm apart, three windows) put it 4.9-6.9 mm from the subject's hilum along the
@@ -57,6 +58,8 @@ HILUM_BAND_M = 0.006
 # "side": the locator finds the hilum itself (within 1.1 mm on those sweeps); the criterion's target is the hilum slid
 # 6 mm along the kidney's axis, to the side the twin's window shows best (twin.views.planes), so the plane term is taken
 # to the better-scoring of the two points hilum.SIDE_SLIDE_M either side along the atlas plane's normal (an experiment)
+# "slides": "plane", then, once the search settles, its plane and 6 mm either side each scored over a breath, the best
+# kept (controllers/scanners/slides.py; an experiment)
 # the learned scanner's default since 2026-12-24: on the stratified validation layout's first 16 task-5 episodes
 # (validation-pool subjects only) hybrid solved 15 with it against 12 with the atlas share, none lost
 # (docs/results/task5-learned-validation/); hilum=atlas is the opt-out, the score of before
@@ -66,7 +69,7 @@ REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error 
 # what the learned-perception scanner reads: no label image, no true plane, no truth-derived quality
 # (T_BASE_TORSO only through the registration error model, SEED only to draw that error)
 LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_ID, K.SEED)
-BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell")  # view_belief's scanner_phase
+BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell", "slides")  # view_belief's scanner_phase
 
 
 def learned_score(share: float, distance_m: float, hilum: str = "plane") -> float:
@@ -105,7 +108,9 @@ class PlaneSearchScanner(ScannerPhases):
             frames, controllers.perception.hilum) or ``plane`` (located, the score less that hilum's distance from
             the imaging plane / ``PLANE_SCALE_M``; the learned scanner's default, ``DEFAULT_LEARNED_HILUM``) or ``band``
             (``plane`` with the distance counted beyond ``HILUM_BAND_M`` only; an experiment) or ``side`` (``plane``
-            to the better of two points ``hilum.SIDE_SLIDE_M`` either side of the located hilum; an experiment); with
+            to the better of two points ``hilum.SIDE_SLIDE_M`` either side of the located hilum; an experiment) or
+            ``slides`` (``plane``, then a breath each at the settled plane and 6 mm either side, the best kept:
+            controllers.scanners.slides; an experiment); with
             either, the survey goes on past a window that looks good while no hilum is located (``_survey_ends``)
             and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``; docs/control.md "Task 5
             with learned perception".
@@ -192,6 +197,9 @@ class PlaneSearchScanner(ScannerPhases):
         NaN unless a mode of ``PLANE_TERM_HILUMS`` has located the hilum (the score is then the share alone);
         ``side``: the terms of the better-scoring of its two points (``hilum.side_points``)."""
         centre = self.hilum.point() if self.hilum is not None else None
+        if centre is not None and self.slide_shift_m:  # hilum=slides: the point moved with the plane it kept
+            normal = self._task_atlas[1][:3, 1]
+            centre = centre + self.slide_shift_m * normal / np.linalg.norm(normal)
         if centre is None or self.hilum_mode not in PLANE_TERM_HILUMS:
             return float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre)), math.nan
         from controllers.perception.hilum import plane_distance, side_points
@@ -217,6 +225,9 @@ class PlaneSearchScanner(ScannerPhases):
         self.transit = False  # moving to the next window: its sweep records nothing yet
         self.widening = False  # sweeping the chosen window over ±WIDE_SWEEP_M: the survey saw no hilum
         self.target_steps = 0  # steps spent on the survey's current move
+        self.slide_shift_m = 0.0  # hilum=slides: the plane-term point's shift along the atlas normal [m]
+        self.slide_check: SlideCheck | None = None  # hilum=slides: the check in progress
+        self.slides_done = False  # the check runs once an episode
         self._restart_search()
         self.evaluations = 0
 
@@ -249,8 +260,13 @@ class PlaneSearchScanner(ScannerPhases):
             self.step[self.axis] *= 0.5
             self.axis, self.sign, self.tried_other = (self.axis + 1) % 5, 1.0, False
         if np.all(self.step < MIN_STEP):
-            self.goto("dwell")
             self.candidate = self.p.copy()
+            if self.hilum_mode == "slides" and not self.slides_done and self.hilum is not None \
+                    and self.hilum.point() is not None:
+                self.slide_check, self.slides_done = SlideCheck(self.p.copy(), self.slide_shift_m), True
+                self.goto("slides")
+                return
+            self.goto("dwell")
             return
         while self.step[self.axis] < MIN_STEP[self.axis]:
             self.axis = (self.axis + 1) % 5
@@ -266,6 +282,9 @@ class PlaneSearchScanner(ScannerPhases):
 
     def _search_chunk(self, obs: dict[str, Any]) -> dict[str, Any]:
         T_now = probe_pose(obs)
+        if self.phase == "slides":
+            self.candidate = self.slide_check.candidate(self.limits[0])
+            self.slide_shift_m = self.slide_check.base_shift_m + self.slide_check.shifts_m[0]
         T_goal = self.torso_frame(obs) @ goal_pose(self.base_pose(obs), self.candidate)
         actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
                                                lateral=True)
@@ -276,12 +295,23 @@ class PlaneSearchScanner(ScannerPhases):
                 self.scores.append(quality)
             if len(self.scores) >= self.measure_steps:
                 self._next_candidate()
+        elif self.phase == "slides":
+            if self.slide_check.record(quality, lin < 0.0015 and ang < 0.02, self.settle_search):
+                self._slides_done()
         elif self.phase == "dwell":
             self.low_steps = self.low_steps + 1 if quality < self.regress_frac * self.best else 0
             if self.low_steps > 15:
                 self._restart_search()
                 self.goto("search")
         return self.keeper.apply(actions, normal_force(obs))
+
+    def _slides_done(self) -> None:
+        """Keep the plane the slide check scored best (``SlideCheck.choice``) and dwell there."""
+        shift, mean = self.slide_check.choice()
+        self.p = self.slide_check.candidate(self.limits[0], shift)
+        self.slide_shift_m = self.slide_check.base_shift_m + shift
+        self.candidate, self.best = self.p.copy(), mean
+        self.goto("dwell")
 
     def _sweep_chunk(self, obs: dict[str, Any]) -> dict[str, Any]:
         """Slide in elevation to each sweep end in turn, recording (offset, quality); then pick the best offset."""
