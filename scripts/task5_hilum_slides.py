@@ -12,7 +12,8 @@ frame scores best (``survey.better_window``'s order). The check's candidates, th
 scored as the scanner scores them (the point moved with the plane); ``SlideCheck.choice`` keeps one. A JSON line:
 the target's slide from the hilum landmark (``twin.views.planes``), per candidate the scanner's mean score and the
 oracle's view over the breath (the share of the breath the criterion accepts, ``acc``; visible share and offset
-[mm] at their worst and best), and the candidate kept. Truth (the oracle terms) is read for the record only.
+[mm] at their worst and best), the candidate kept, and the same for the plane through the located hilum itself in
+that window (``pinned``: where the plane term is zero). Truth (the oracle terms) is read for the record only.
 """
 
 from __future__ import annotations
@@ -104,12 +105,16 @@ def check(subject_id: int, iq: ImageQuality) -> dict:
     sim = UltrasoundSimulator(subject, DEFAULT_PROBE, DEFAULT_US_SIZE, BREATHING)
     point, window, dy = _settled(subject, sim, iq, atlas)
     rows = [_candidate(subject, sim, iq, atlas, window, dy, point, s) for s in SLIDE_SHIFTS_M]
+    pinned = None  # the plane through the located hilum itself (the plane term's zero) in the same window
+    if point is not None:
+        dy_hilum = float(window[:3, 1] @ (point - window[:3, 3])) / float(np.linalg.norm(window[:3, 1]))
+        pinned = {"dy_mm": round(1e3 * dy_hilum, 1), **_candidate(subject, sim, iq, atlas, window, dy_hilum, point, 0.0)}
     kept = SlideCheck(np.zeros(5), 0.0, shifts_m=[], means=[(r["shift_mm"], r["score"]) for r in rows]).choice()[0]
     marks = subject.anatomy.landmarks
     slide = float(marks["left_kidney_axis"] @ (standard_plane(subject, TASK).target_point - marks["left_hilum"]))
     return {"s": subject_id, "body": subject.body_type, "target_slide_mm": round(1e3 * slide),
             "located": point is not None, "settled_dy_mm": round(1e3 * dy, 1), "candidates": rows,
-            "kept_mm": kept, "cpu_s": round(time.process_time() - t0, 1)}
+            "kept_mm": kept, "pinned": pinned, "cpu_s": round(time.process_time() - t0, 1)}
 
 
 def main(argv: list[str]) -> None:
