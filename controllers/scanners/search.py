@@ -47,8 +47,8 @@ MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radian
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 # learned, task 5: the ROI round the atlas hilum or the one located in the sweeps; "plane": located, and the score
 # less the located hilum's distance from the imaging plane / PLANE_SCALE_M (a gradient where the share is capped)
-HILUMS = ("atlas", "located", "plane", "band", "side", "slides")
-PLANE_TERM_HILUMS = ("plane", "band", "side", "slides")  # the modes whose score has a plane term to the located hilum
+HILUMS = ("atlas", "located", "plane", "band", "side", "slides", "pin")
+PLANE_TERM_HILUMS = ("plane", "band", "side", "slides", "pin")  # the modes whose score has a plane term to the located hilum
 # "band": as "plane", but the distance counts only beyond HILUM_BAND_M. The located hilum is where segmented vessels
 # leave the kidney's contour, and in this twin those pixels lie in a band to one side of the hilum, either side: still
 # sweeps of training subjects 0-9 (1-2 mm apart, three windows) put it 4.9-6.9 mm from the subject's hilum along the
@@ -60,6 +60,9 @@ HILUM_BAND_M = 0.006
 # to the better-scoring of the two points hilum.SIDE_SLIDE_M either side along the atlas plane's normal (an experiment)
 # "slides": "plane", then, once the search settles, its plane and 6 mm either side each scored over a breath, the best
 # kept (controllers/scanners/slides.py; an experiment)
+# "pin": "plane" with the distance over PIN_SCALE_M, so the share cannot pull the plane off the located hilum: with the
+# target 0 or ±6 mm from it, the view then stays within 8 mm over most of a breath (an experiment)
+PIN_SCALE_M = 0.005
 # the learned scanner's default since 2026-12-24: on the stratified validation layout's first 16 task-5 episodes
 # (validation-pool subjects only) hybrid solved 15 with it against 12 with the atlas share, none lost
 # (docs/results/task5-learned-validation/); hilum=atlas is the opt-out, the score of before
@@ -75,9 +78,12 @@ BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell", "s
 def learned_score(share: float, distance_m: float, hilum: str = "plane") -> float:
     """The learned task-5 score of a view: its share, less the located hilum's distance [m] from the imaging plane /
     ``PLANE_SCALE_M`` (``hilum="band"``: only the distance beyond ``HILUM_BAND_M``); the share alone where the
-    distance is NaN (no hilum located, or a mode outside ``PLANE_TERM_HILUMS``)."""
+    distance is NaN (no hilum located, or a mode outside ``PLANE_TERM_HILUMS``); ``hilum="pin"``: the distance over
+    ``PIN_SCALE_M``."""
     if math.isnan(distance_m):
         return share
+    if hilum == "pin":
+        return share - distance_m / PIN_SCALE_M
     if hilum == "band":
         return share - max(0.0, distance_m - HILUM_BAND_M) / PLANE_SCALE_M
     return share - distance_m / PLANE_SCALE_M
@@ -110,7 +116,8 @@ class PlaneSearchScanner(ScannerPhases):
             (``plane`` with the distance counted beyond ``HILUM_BAND_M`` only; an experiment) or ``side`` (``plane``
             to the better of two points ``hilum.SIDE_SLIDE_M`` either side of the located hilum; an experiment) or
             ``slides`` (``plane``, then a breath each at the settled plane and 6 mm either side, the best kept:
-            controllers.scanners.slides; an experiment); with
+            controllers.scanners.slides; an experiment) or ``pin`` (``plane`` with the distance over ``PIN_SCALE_M``;
+            an experiment); with
             either, the survey goes on past a window that looks good while no hilum is located (``_survey_ends``)
             and, none located after it, sweeps the chosen window over ±``WIDE_SWEEP_M``; docs/control.md "Task 5
             with learned perception".

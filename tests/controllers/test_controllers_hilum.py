@@ -135,7 +135,7 @@ def test_the_hilum_option_applies_to_learned_perception_only():
         PlaneSearchScanner(hilum="located")
     with pytest.raises(ValueError, match="hilum must be one of"):
         PlaneSearchScanner(hilum="plane")
-    with pytest.raises(ValueError, match="band, side and slides with perception=learned only"):
+    with pytest.raises(ValueError, match="side, slides and pin with perception=learned only"):
         PlaneSearchScanner(hilum="side")
     with pytest.raises(ValueError, match="hilum must be one of"):
         PlaneSearchScanner(perception="learned", hilum="nearest")

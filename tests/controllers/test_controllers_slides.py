@@ -94,3 +94,11 @@ def test_no_check_without_the_mode_or_a_located_hilum(mode, located):
     scanner = _scanner(mode, located)
     scanner._next_candidate()
     assert scanner.phase == "dwell" and scanner.slide_check is None
+
+
+def test_the_pin_score_weighs_the_distance_over_its_own_scale():
+    from controllers.scanners.search import PIN_SCALE_M, PLANE_SCALE_M, learned_score
+
+    assert learned_score(0.8, 0.002, "pin") == pytest.approx(0.8 - 0.002 / PIN_SCALE_M)
+    assert learned_score(0.8, 0.002, "plane") == pytest.approx(0.8 - 0.002 / PLANE_SCALE_M)
+    assert learned_score(0.8, float("nan"), "pin") == 0.8
