@@ -26,6 +26,8 @@ def space(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
     or the atlas one with every view feature (``vla.view_features.view_scales``' units)."""
     from vla.view_features import VIEW_FEATURES, view_scales
 
+    if name not in KNN_SPACES:
+        raise ValueError(f"unknown feature space {name!r}; valid: {', '.join(KNN_SPACES)}")
     frame = name.split("+")[0]
     x = pose_features(info[frame][rows], info["push"][rows])
     if name == "located+score":
@@ -33,8 +35,6 @@ def space(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
         x = np.hstack([x, info["features"][rows][:, cols] / view_scales()[cols]])
     elif name == "atlas+view":
         x = np.hstack([x, info["features"][rows] / view_scales()])
-    elif name not in ("goal", "atlas", "located"):
-        raise ValueError(f"unknown feature space {name!r}; valid: {', '.join(KNN_SPACES)}")
     return x
 
 
