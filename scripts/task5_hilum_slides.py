@@ -108,7 +108,8 @@ def check(subject_id: int, iq: ImageQuality) -> dict:
     pinned = None  # the plane through the located hilum itself (the plane term's zero) in the same window
     if point is not None:
         dy_hilum = float(window[:3, 1] @ (point - window[:3, 3])) / float(np.linalg.norm(window[:3, 1]))
-        pinned = {"dy_mm": round(1e3 * dy_hilum, 1), **_candidate(subject, sim, iq, atlas, window, dy_hilum, point, 0.0)}
+        pinned = {"dy_mm": round(1e3 * dy_hilum, 1),
+                  **_candidate(subject, sim, iq, atlas, window, dy_hilum, point, 0.0)}
     kept = SlideCheck(np.zeros(5), 0.0, shifts_m=[], means=[(r["shift_mm"], r["score"]) for r in rows]).choice()[0]
     marks = subject.anatomy.landmarks
     slide = float(marks["left_kidney_axis"] @ (standard_plane(subject, TASK).target_point - marks["left_hilum"]))

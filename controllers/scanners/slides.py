@@ -1,4 +1,4 @@
-"""``hilum=slides``: the learned task-5 scanner's last look before it holds, one breath at its plane and 6 mm either side.
+"""``hilum=slides``: the learned task-5 scanner's last look before it holds, a breath at its plane and 6 mm either side.
 
 Task 5's target is the hilum slid 0 or ±6 mm along the kidney's axis, to whichever the twin's window shows best
 (``twin.views.planes``); the learned scanner locates the hilum itself (within ~1 mm, still) but not the slide, so the
