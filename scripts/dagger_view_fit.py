@@ -10,10 +10,11 @@ Every ``--stride``-th frame of each episode gets the view features of ``vla.view
 on its B-mode frame, in the episode's estimated registration, its history the episode's earlier strided frames);
 they are saved per root in ``OUT/features-*.npz`` (a rerun reuses them). Then, for each test root's strided
 frames, nearest neighbours (of the same task and contact state, among the ``--knn-from`` roots' strided frames:
-other episodes, and for the validation roots other subjects) predict the label in five spaces: the probe pose in
+other episodes, and for the validation roots other subjects) predict the label in six spaces: the probe pose in
 the goal frame (privileged), in the atlas frame, in the located frame (the atlas plane moved to the located
-target), located + the view score, atlas + every view feature. Ridge regressions (episode folds) tell the goal's
-position and the label's hold from the atlas pose, + view features, the located pose. Writes ``OUT/summary.md``.
+target), located + the view score, atlas + every view feature, and atlas + the goal's window angle
+(privileged). Ridge regressions (episode folds) tell the goal's position and the label's hold from the atlas
+pose, + view features, the located pose. Writes ``OUT/summary.md``.
 """
 
 from __future__ import annotations
@@ -151,6 +152,7 @@ def main(argv=None) -> int:
         store, _tokens, info = base.load_root(root, args.encoders, model.config.horizon, targets)
         info.update(cached_features(out, root, store, info, args.stride, args.limit_episodes))
         info["labels"] = _labels(model.normalizer, store)
+        info["window"] = window_angles(root, info, targets)
         roots[root] = info
     picks = {r: base.sample_cells({**roots[r], "whole": featured(roots[r])}, args.per_cell, args.seed)
              for r in args.test}
@@ -160,6 +162,22 @@ def main(argv=None) -> int:
     print(text)
     print(f"cpu {time.process_time() - c0:.0f} s")
     return 0
+
+
+def window_angles(root: str, info: dict, targets) -> np.ndarray:
+    """Per frame the rotation [deg] about the atlas plane's normal (the probe's y axis) of its episode's goal
+    from the atlas plane: task 5's approach angle about the kidney's axis, the acoustic window the twin chose
+    (``twin.views.planes._kidney_candidates``). Privileged: the diagnosis's "what the label is a function of"."""
+    from twin.spec import pose_log
+    from twin.views.planes import atlas_plane
+
+    out = np.zeros(len(info["episode"]))
+    for e, meta in enumerate(base.episode_table(Path(root))):
+        task = int(meta["task_id"])
+        T_atlas = atlas_plane(task, meta["body_type"]).T_torso_probe
+        T_goal = base._target(targets, int(meta["subject"]), meta["body_type"], task)
+        out[info["episode"] == e] = np.degrees(pose_log(np.linalg.inv(T_atlas) @ T_goal)[4])
+    return out
 
 
 def _labels(normalizer, store) -> np.ndarray:

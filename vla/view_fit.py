@@ -16,14 +16,16 @@ from vla.label_fit import BINS, COMPONENTS, auc, direction_error_deg, knn_errors
     ridge_predict
 
 GROUPS = ("tasks 1-4", "task 5")
-KNN_SPACES = ("goal", "atlas", "located", "located+score", "atlas+view")
-PROBE_SETS = ("atlas", "atlas+view", "located")
+KNN_SPACES = ("goal", "atlas", "located", "located+score", "atlas+view", "atlas+window")
+WINDOW_DEG = 3.0  # the unit of the goal's approach angle in a neighbour search (pose_features' rotation unit)
+PROBE_SETS = ("atlas", "atlas+view", "located", "atlas+window")
 
 
 def space(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
     """Nearest-neighbour features of ``rows`` in one of :data:`KNN_SPACES`: a pose (``vla.label_fit.pose_features``)
     in the goal, atlas or located frame, the located one with the view score and its drop below the best so far,
-    or the atlas one with every view feature (``vla.view_features.view_scales``' units)."""
+    the atlas one with every view feature (``vla.view_features.view_scales``' units), or the atlas one with the
+    goal's rotation about the atlas plane's normal (``window``, privileged: task 5's acoustic window)."""
     from vla.view_features import VIEW_FEATURES, view_scales
 
     if name not in KNN_SPACES:
@@ -35,11 +37,14 @@ def space(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
         x = np.hstack([x, info["features"][rows][:, cols] / view_scales()[cols]])
     elif name == "atlas+view":
         x = np.hstack([x, info["features"][rows] / view_scales()])
+    elif name == "atlas+window":
+        x = np.hstack([x, info["window"][rows, None] / WINDOW_DEG])
     return x
 
 
 def probe_x(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
-    """Ridge features of ``rows`` in one of :data:`PROBE_SETS` (poses in mm and rad, view features raw)."""
+    """Ridge features of ``rows`` in one of :data:`PROBE_SETS` (poses in mm and rad, view features raw, the
+    privileged window angle in degrees)."""
     scale = np.array([1e3, 1e3, 1e3, 1.0, 1.0, 1.0])
     if name == "atlas":
         return info["atlas"][rows] * scale
@@ -47,6 +52,8 @@ def probe_x(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
         return np.hstack([info["atlas"][rows] * scale, info["features"][rows]])
     if name == "located":
         return info["located"][rows] * scale
+    if name == "atlas+window":
+        return np.hstack([info["atlas"][rows] * scale, info["window"][rows, None]])
     raise ValueError(f"unknown probe set {name!r}; valid: {', '.join(PROBE_SETS)}")
 
 
@@ -139,8 +146,8 @@ def probe_lines(name: str, info: dict, rows: np.ndarray, probe: dict, knn: dict)
     """The goal-position table (ridge RMSE, direction error, how far the located frame is from the goal frame)
     and the hold table (AUC of ridge and kNN hold scores) of one test root."""
     lines = ["", f"#### {name}: where the goal is (ridge, on-skin frames) [mm]", "",
-             "| task | bin | n | distance (median) | located | located − goal (median) | RMSE: " + " / ".join(PROBE_SETS)
-             + " | direction error [deg, median]: " + " / ".join(PROBE_SETS) + " |", "|" + "---|" * 8]
+             "| task | bin | n | distance (median) | located | located − goal (median) | RMSE: "
+             + " / ".join(PROBE_SETS) + " | direction error [deg, median]: " + " / ".join(PROBE_SETS) + " |", "|" + "---|" * 8]
     for gname, bname, m in _cells(info, rows):
         if bname == "approach":
             continue

@@ -123,7 +123,8 @@ def _info(rng, n, episodes, label_of_share):
     pose = rng.normal(0, 0.01, (n, 6))
     return {"features": features, "labels": labels, "atlas": pose, "goal": pose.copy(), "located": pose.copy(),
             "push": np.full(n, 5.0), "task": np.full(n, 5), "bin": np.full(n, 3), "whole": np.ones(n, bool),
-            "holds": share > 0.5, "episode": rng.integers(0, episodes, n)}
+            "holds": share > 0.5, "episode": rng.integers(0, episodes, n),
+            "window": rng.choice([-40.0, 0.0, 40.0], n)}
 
 
 def test_knn_in_the_view_space_finds_a_label_that_is_a_function_of_the_view():
@@ -147,6 +148,7 @@ def test_unknown_feature_spaces_are_refused_and_the_view_spaces_widen_the_pose()
     assert space(info, rows, "atlas").shape == (5, 7)
     assert space(info, rows, "located+score").shape == (5, 9)
     assert space(info, rows, "atlas+view").shape == (5, 7 + len(VIEW_FEATURES))
+    assert space(info, rows, "atlas+window")[:, -1] == pytest.approx(info["window"] / 3.0)
     assert probe_x(info, rows, "atlas+view").shape == (5, 6 + len(VIEW_FEATURES))
     assert len(view_scales()) == len(VIEW_FEATURES)
     with pytest.raises(ValueError, match="valid"):
