@@ -41,6 +41,10 @@ def spread(rows: list[dict]) -> np.ndarray:
     return np.array(out)
 
 
+def _range(values: np.ndarray) -> str:
+    return f"{values.min():.1f} to {values.max():.1f}" if len(values) else "none"
+
+
 def main(argv=None) -> int:
     """Print the per-subject spread and its summary."""
     from scenarios.protocol.collection import parse_index_list
@@ -61,6 +65,11 @@ def main(argv=None) -> int:
         col = np.abs(s[:, j]) if j == 2 else s[:, j]
         q = np.percentile(col, [25, 50, 75, 90])
         print(f"{name}: |.| quartiles {q[0]:.1f} / {q[1]:.1f} / {q[2]:.1f}, 90th {q[3]:.1f}")
+    about = s[:, 2]
+    rest = np.abs(about) <= 20.0
+    print(f"rotation about the normal: {int((about > 20).sum())} above +20 deg (range {_range(about[about > 20])}), "
+          f"{int((about < -20).sum())} below -20 deg (range {_range(about[about < -20])}), the other "
+          f"{int(rest.sum())} within {np.abs(about[rest]).max() if rest.any() else float('nan'):.1f} deg")
     far = s[:, 0] > 20.0
     print(f"goal > 20 mm from the atlas origin: {far.sum()} of {len(s)}; their hilum shift median "
           f"{np.median(s[far, 3]) if far.any() else float('nan'):.1f} mm, |rotation about the normal| median "
