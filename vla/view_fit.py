@@ -172,6 +172,33 @@ def probe_lines(name: str, info: dict, rows: np.ndarray, probe: dict, knn: dict)
     return lines
 
 
+def landing_lines(roots: dict[str, dict], first_frames: int = 10, far_deg: float = 20.0) -> list[str]:
+    """Can the policy tell at landing that task 5's window is elsewhere? Per root, task 5's episodes: the mean
+    learned score over their first ``first_frames`` featured on-skin frames, and its AUC for a goal window more
+    than ``far_deg`` from the atlas plane's (a low score should mean "elsewhere": the AUC of the negated score)."""
+    from vla.view_features import VIEW_FEATURES
+
+    col = VIEW_FEATURES.index("score")
+    lines = ["", f"#### Task 5 at landing: the mean learned score of each episode's first {first_frames} featured "
+             f"on-skin frames against a goal window more than {far_deg:.0f} deg from the atlas's", "",
+             "| root | episodes | window elsewhere | score, window here / elsewhere (median) | AUC (low score: "
+             "elsewhere) |", "|---|---|---|---|---|"]
+    for name, info in roots.items():
+        scores, far = [], []
+        for e in np.unique(info["episode"][info["task"] == 5]):
+            rows = np.flatnonzero((info["episode"] == e) & (info["bin"] > 0) & np.isfinite(info["features"][:, col]))
+            if len(rows):
+                scores.append(info["features"][rows[:first_frames], col].mean())
+                far.append(abs(info["window"][rows[0]]) > far_deg)
+        if not scores:
+            continue
+        scores, far = np.array(scores), np.array(far)
+        medians = [f"{np.median(scores[m]):.2f}" if m.any() else "—" for m in (~far, far)]
+        lines.append(f"| {name} | {len(scores)} | {int(far.sum())} | {' / '.join(medians)} | "
+                     f"{auc(-scores, far):.2f} |")
+    return lines
+
+
 def fit_tables(roots: dict[str, dict], knn_from: Sequence[str], picks: dict[str, np.ndarray], k: int,
                per_task: int, seed: int) -> str:
     """Markdown: per test root of ``picks`` (its sampled featured frames), the kNN learnability, goal-position and
@@ -185,4 +212,5 @@ def fit_tables(roots: dict[str, dict], knn_from: Sequence[str], picks: dict[str,
         knn = knn_scores(train, info, rows, k)
         probe = ridge_probes(train, info, rows, per_task, seed)
         lines += knn_lines(name, info, rows, knn, sq) + probe_lines(name, info, rows, probe, knn) + [""]
+    lines += landing_lines(roots)
     return "\n".join(lines) + "\n"

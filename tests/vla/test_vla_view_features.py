@@ -155,3 +155,18 @@ def test_unknown_feature_spaces_are_refused_and_the_view_spaces_widen_the_pose()
         space(info, rows, "bmode")
     with pytest.raises(ValueError, match="valid"):
         probe_x(info, rows, "bmode")
+
+
+def test_the_landing_table_ranks_a_poor_first_view_as_a_window_elsewhere():
+    from vla.view_fit import landing_lines
+
+    n = 40
+    episode = np.repeat(np.arange(4), 10)
+    window = np.repeat([0.0, 40.0, 0.0, -40.0], 10)
+    features = np.zeros((n, len(VIEW_FEATURES)))
+    features[:, F["score"]] = np.repeat([0.8, 0.1, 0.7, 0.2], 10)  # the far windows land on a poor view
+    info = {"episode": episode, "task": np.full(n, 5), "bin": np.full(n, 3), "features": features,
+            "window": window}
+    row = landing_lines({"root": info})[-1]  # the last line: the one root's row
+    assert row.split("|")[2].strip() == "4" and row.split("|")[3].strip() == "2"
+    assert row.rstrip(" |").endswith("1.00")
