@@ -56,8 +56,10 @@ def test_the_tracker_locates_the_hilum_reads_the_share_and_keeps_the_best_view(q
     geo = ImageGeometry(DEFAULT_PROBE, SIZE)
     centre = 1e3 * geo.point(r0, c0)
     assert first[[F["target_x_mm"], F["target_depth_mm"]]] == pytest.approx(centre[[0, 2]], abs=1.5)
-    while tracker.located() is None:  # HilumEstimate needs MIN_POINTS hilum pixels
+    for _ in range(20):  # HilumEstimate needs MIN_POINTS hilum pixels
         last = tracker.step(classes, T)
+        if tracker.located() is not None:
+            break
     assert last[F["located"]] == 1.0
     local = 1e3 * (tracker.located() - T[:3, 3]) @ T[:3, :3]
     assert last[[F["located_x_mm"], F["located_y_mm"], F["located_z_mm"]]] == pytest.approx(local)
