@@ -6,6 +6,7 @@ name, so a command resolves its policy name once and every step after reuses it)
 
 * ``ws://host:port`` or ``wss://host:port`` — a remote openpi-protocol server (:class:`RemotePolicy`);
 * ``hybrid``, ``admittance``, ``expert`` — the classical scanners of ``controllers.scanners`` (imported lazily);
+  ``expert-survey``, the labeller with task 5's window survey (``controllers.survey_labeller``);
 * ``vla:PATH`` — ``vla.policy.VLAPolicy.from_checkpoint(PATH)`` (torch is imported only then);
 * an entry point name of the group ``forceu.policies`` (installed plug-ins);
 * ``package.module:Class`` — any importable class or factory.
@@ -46,6 +47,7 @@ BUILTINS: dict[str, str] = {
     "hybrid": "controllers.scanners.hybrid:HybridScanner",
     "admittance": "controllers.scanners.admittance:AdmittanceScanner",
     "expert": "controllers.scanners.labeller:MarkovLabeller",
+    "expert-survey": "controllers.survey_labeller:SurveyLabeller",  # task 5: window survey first (opt-in)
 }
 PATTERNS = ("vla:PATH", "module:Class", "ws://host:port")
 SETPOINT_KWARG = "force_setpoint_n"  # the constructor argument of the classical scanners' force set-point
