@@ -30,6 +30,7 @@ it too (a DAgger labeller is not reset by the runner). The survey's scores are r
 
 from __future__ import annotations
 
+import inspect
 import math
 from typing import Any
 
@@ -67,6 +68,11 @@ class SurveyLabeller(MarkovLabeller):
             raise ValueError(f"task5 must be one of {', '.join(TASK5_RULES)}, got {task5!r}")
         if int(dwell_steps) < 1:
             raise ValueError(f"dwell_steps must be >= 1, got {dwell_steps}")
+        markov = [p for p in inspect.signature(MarkovLabeller).parameters if p != "force_setpoint_n"]
+        unknown = sorted(set(kwargs) - set(markov))
+        if unknown:  # the registry cannot check **kwargs against a signature: name the valid options here
+            raise ValueError(f"unknown option(s) {', '.join(unknown)}; valid: force_setpoint_n, task5, dwell_steps, "
+                             f"segmentation, {', '.join(markov)}")
         super().__init__(force_setpoint_n, **kwargs)
         self.task5, self.dwell_steps = task5, int(dwell_steps)
         self._segmentation, self._image_quality = segmentation, None
