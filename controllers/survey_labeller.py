@@ -99,19 +99,18 @@ class SurveyLabeller(MarkovLabeller):
 
     def view_score(self, obs: dict[str, Any]) -> float:
         """The learned score of this frame: segmented B-mode, share of the atlas section round the atlas hilum
-        in the estimated registration (``search.LearnedSearchScanner.quality`` with ``hilum=atlas``)."""
-        from controllers.perception.registration import registration_error
-        from controllers.scanners.hilum_modes import learned_score
+        in the estimated registration (``search.PlaneSearchScanner.quality`` with ``perception=learned`` and
+        ``hilum=atlas``, whose score is the share alone)."""
+        from controllers.perception.registration import estimated_registration
 
         if self._image_quality is None:
             from controllers.perception.segmenter import ImageQuality, Segmenter
 
             self._image_quality = ImageQuality(Segmenter(self._segmentation))
         atlas = np.asarray(obs[K.ATLAS_PLANE], float)
-        T_est = np.asarray(obs[K.T_BASE_TORSO], float) @ registration_error(int(obs[K.SEED]), scan_site=atlas[:3, 3])
+        T_est = estimated_registration(obs[K.T_BASE_TORSO], int(obs[K.SEED]), atlas[:3, 3])
         classes = self._image_quality.segmenter.segment(obs[ULTRASOUND])
-        share = self._image_quality.share(classes, SURVEY_TASK, atlas, np.linalg.inv(T_est) @ probe_pose(obs))
-        return float(learned_score(share, math.nan, "atlas"))
+        return float(self._image_quality.share(classes, SURVEY_TASK, atlas, np.linalg.inv(T_est) @ probe_pose(obs)))
 
     def best_window(self) -> int:
         """The index of the best window scored, in the order visited (``survey.better_window``)."""

@@ -50,11 +50,12 @@ def root_features(root: str, store, info: dict, stride: int, limit_episodes: int
     episode in frame order; ``limit_episodes``: only the first episodes (a timing sample)."""
     import pyarrow.parquet as pq
 
+    from controllers.perception.registration import estimated_registration
     from controllers.perception.segmenter import ImageQuality, Segmenter
     from twin.spec import CONTACT_FORCE_N
     from twin.views.planes import atlas_plane
     from vla.label_fit import probe_poses, torso_in_base
-    from vla.view_features import VIEW_FEATURES, episode_features, registration_estimate
+    from vla.view_features import VIEW_FEATURES, episode_features
 
     episodes = base.episode_table(Path(root))
     ep = np.asarray(store.episode)
@@ -85,7 +86,7 @@ def root_features(root: str, store, info: dict, stride: int, limit_episodes: int
         meta = episodes[e]
         task = int(meta["task_id"])
         T_atlas = atlas_plane(task, meta["body_type"]).T_torso_probe
-        T_est = registration_estimate(torso_in_base(meta["lying_position"]), int(meta["seed"]), T_atlas)
+        T_est = estimated_registration(torso_in_base(meta["lying_position"]), int(meta["seed"]), T_atlas[:3, 3])
         bmodes = [_bmode(images[r]) if r in images else None for r in rows]
         features[rows], located[rows] = episode_features(segmenter.segment, quality, bmodes, T_probe[rows],
                                                          info["push"][rows] >= CONTACT_FORCE_N, task, T_atlas, T_est)

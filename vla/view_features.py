@@ -152,14 +152,6 @@ def view_scales() -> np.ndarray:
     return np.array([unit.get(name, 5.0) for name in VIEW_FEATURES])
 
 
-def registration_estimate(T_base_torso: np.ndarray, seed: int, T_atlas: np.ndarray) -> np.ndarray:
-    """T_base_torso as the learned scanner estimates it in the episode of ``seed`` (its registration error about
-    the atlas plane's skin point, as ``controllers.scanners.search.PlaneSearchScanner.torso_frame``)."""
-    from controllers.perception.registration import registration_error
-
-    return np.asarray(T_base_torso, float) @ registration_error(int(seed), scan_site=np.asarray(T_atlas)[:3, 3])
-
-
 def episode_features(segment, quality, bmodes, T_base_probe: np.ndarray, on_skin: np.ndarray, task_id: int,
                      T_atlas: np.ndarray, T_base_torso_est: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The view features and located-frame poses of one episode's frames, in order.
