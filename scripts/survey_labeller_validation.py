@@ -2,10 +2,10 @@
 
     python scripts/survey_labeller_validation.py 16 > logs/survey-labeller.jsonl
 
-The episodes are the first ``N`` task-5 episodes of ``scenarios.dataset.validation.validation_episodes(.,
-"stratified")`` (validation pool 10-19, 160-199; never a protocol subject), each run by ``expert`` (the Markov
+The episodes are the first ``N`` task-5 episodes of the stratified validation layout (``task5_validation_pair.
+task5_episodes``) (validation pool 10-19, 160-199; never a protocol subject), each run by ``expert`` (the Markov
 labeller) and ``expert-survey`` (``controllers.survey_labeller``) on the position controller, 90 s. One JSON line per
-episode and policy (success, time to success, the survey's window scores and choice, the goal's window angle),
+episode and policy (success, time to success, the survey's window scores and choice),
 then a paired summary line. Lines already in ``--resume FILE`` are skipped.
 """
 
@@ -18,21 +18,12 @@ import time
 
 import numpy as np
 
-from scenarios.dataset.validation import validation_episodes
 from scenarios.policies.registry import default_controller, make_policy
 from scenarios.runner.episode import run_episode
+from task5_validation_pair import task5_episodes
 from twin.world import process_world
 
 POLICIES = ("expert", "expert-survey")
-
-
-def task5_episodes(n: int) -> list:
-    """The first ``n`` task-5 episodes of the stratified validation layout."""
-    out, m = [], 4 * n
-    while len(out) < n:
-        out = [ep for ep in validation_episodes(m, "stratified") if int(ep.task) == 5][:n]
-        m *= 2
-    return out
 
 
 def _summary(rows: list[dict]) -> dict:
@@ -58,7 +49,7 @@ def main() -> None:
             rows = [json.loads(line) for line in f if line.startswith('{"i"')]
     done = {(r["i"], r["policy"]) for r in rows}
     policies = {name: make_policy(name) for name in POLICIES}
-    for i, ep in enumerate(task5_episodes(args.n)):
+    for i, (_, ep) in enumerate(task5_episodes(args.n)):  # i: the episode's place among the task-5 ones
         for name, policy in policies.items():
             if (i, name) in done:
                 continue
