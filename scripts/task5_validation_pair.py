@@ -1,8 +1,9 @@
 """Paired arms on the stratified validation layout's task-5 episodes: a JSON line per (episode, arm), resumable.
 
 The stratified layout (scenarios.dataset.validation, validation-pool subjects only; protocol subjects are refused)
-puts task 5 at episodes 0, 3, 6, 9, ...; this runs the first ``--episodes`` of them, every arm on an episode before
-the next episode, so a run stopped part way is still paired. Lines already in ``--out`` are skipped.
+puts task 5 at episodes 0, 3, 6, 9, ...; this runs ``--episodes`` of them from the first (or after the first ``--skip``:
+fresh episodes for a choice made on the earlier ones), every arm on an episode before the next episode, so a run
+stopped part way is still paired. Lines already in ``--out`` are skipped.
 
     python scripts/task5_validation_pair.py "hybrid?perception=learned&hilum=plane" \
         "hybrid?perception=learned&hilum=atlas" \
@@ -33,10 +34,12 @@ from scenarios.sweep.engine import BELIEF_KEYS
 from twin.world import process_world
 
 
-def task5_episodes(n: int) -> list[tuple[int, object]]:
-    """The first ``n`` task-5 episodes of the stratified layout, with their layout index."""
-    specs = validation_episodes(6 * n, "stratified")  # task 5 is two episodes in six
-    return [(i, s) for i, s in enumerate(specs) if s.task == 5][:n]
+def task5_episodes(n: int, skip: int = 0) -> list[tuple[int, object]]:
+    """``n`` task-5 episodes of the stratified layout after its first ``skip``, with their layout index."""
+    if n < 0 or skip < 0:
+        raise ValueError(f"episodes and skip must be >= 0, got {n} and {skip}")
+    specs = validation_episodes(3 * (n + skip), "stratified")  # task 5 is two episodes in six, from index 0
+    return [(i, s) for i, s in enumerate(specs) if s.task == 5][skip:skip + n]
 
 
 def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
@@ -95,10 +98,12 @@ def _save_series(folder: Path, arm: str, i: int, result) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("arms", nargs="+", help="policy names, run in turn on every episode")
-    ap.add_argument("--episodes", type=int, default=16, help="task-5 episodes of the layout (from its first)")
+    ap.add_argument("--episodes", type=int, default=16, help="task-5 episodes of the layout (from its first, or "
+                    "after --skip)")
+    ap.add_argument("--skip", type=int, default=0, help="leave out the layout's first SKIP task-5 episodes")
     ap.add_argument("--out", type=Path, required=True, help="JSON lines; lines already there are skipped")
     ap.add_argument("--indices", type=lambda v: {int(x) for x in v.split(",")}, default=None,
-                    help="only these layout indices (comma-separated), of the first --episodes")
+                    help="only these layout indices (comma-separated), of those --episodes and --skip pick")
     ap.add_argument("--series", type=Path, default=None, help="a folder for each episode's 15 Hz view terms "
                     "(and the learned scanner's own score of each view, scenarios.runner.belief)")
     ap.add_argument("--held-force", choices=("on", "off"), default=None,
@@ -107,7 +112,7 @@ def main() -> None:
     held = None if args.held_force is None else args.held_force == "on"
     lines = ResultLines(args.out, key=lambda r: (r["arm"], r["i"]))
     policies = {arm: make_policy(arm) for arm in args.arms}
-    for i, spec in task5_episodes(args.episodes):
+    for i, spec in task5_episodes(args.episodes, args.skip):
         spec = dataclasses.replace(spec, held_force=held)
         for arm, policy in policies.items():
             if (arm, i) in lines.done or (args.indices is not None and i not in args.indices):
