@@ -6,10 +6,12 @@ probe-axis force (and whether it is a new 100 Hz sample), the flange estimate le
 excess over its margin (the check stops at >= 0; the last value where the check did not get that far), the
 probe's speed into the tissue as measured and as commanded, the interventions active, the fault the tick raised,
 and both readings with the tool's inertia added back (FTcomp, flcomp: ``controllers/tool_inertia.py`` of this
-checkout, whatever commit ``PYTHONPATH`` puts under test). It prints the ticks from ``--before`` before to
-``--after`` after the stop (or the true force's peak without one, or ``--at``).
+checkout, whatever commit ``PYTHONPATH`` puts under test), the probe's acceleration along its axis over the step
+the tick's command drives (a_in) and how far the joint target moved beyond the velocity sent times the tick (jump,
+``scripts/safety_lurch.py``). It prints the ticks from ``--before`` before to ``--after`` after the stop (or the
+true force's peak without one, ``--onset``: the supervisor's first override in contact, or ``--at``).
 
-Usage: python scripts/safety_onset_trace.py --step-mm 8 --task 3 --subject 410 [--before 40 --after 5]
+Usage: python scripts/safety_onset_trace.py --step-mm 8 --task 3 --subject 410 [--before 40 --after 5] [--onset]
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ def trace(step_mm: int, task: int, subject: int) -> tuple[list[dict], dict]:
                      "v_cmd_mm_s": 1e3 * float(T[:3, 2] @ v_cmd), "active": sorted(self._active),
                      "fault": seen.get("flange_fault"),
                      "stop": (not was and self.stopped), "cause": self.stop_cause if not was and self.stopped
-                     else None, "interventions": dict(self.interventions)})
+                     else None, "interventions": dict(self.interventions),
+                     "q_cmd": None if cmd.q is None else np.array(cmd.q, float), "qd_cmd": np.array(cmd.qd, float)})
         return cmd, status
 
     fw.FlangeWatch.check, safety.SafetySupervisor.compute = check, compute
@@ -94,11 +97,17 @@ def main() -> None:
     parser.add_argument("--before", type=int, default=40, help="ticks shown before the stop")
     parser.add_argument("--after", type=int, default=5)
     parser.add_argument("--at", type=int, help="centre the window on this tick instead")
+    parser.add_argument("--onset", action="store_true", help="centre it on the first override in contact")
     args = parser.parse_args()
     rows, metrics = trace(args.step_mm, args.task, args.subject)
     stops = [i for i, r in enumerate(rows) if r["stop"]]
     at = stops[0] if stops else max(range(len(rows)), key=lambda i: rows[i]["true_n"])
     t0 = rows[0]["t_s"]
+    if args.onset:
+        at = next(i for i in range(1, len(rows)) if rows[i]["active"] and not rows[i - 1]["active"]
+                  and rows[i]["true_n"] >= 0.5)
+        what = ", ".join(rows[at]["active"])
+        print(f"tick {at} ({rows[at]['t_s'] - t0:.3f} s): the first override in contact ({what})")
     at = at if args.at is None else args.at
     what = "the stop, cause " + str(rows[at]["cause"]) if rows[at]["stop"] else "no stop here"
     print(f"tick {at} ({rows[at]['t_s'] - t0:.3f} s): {what}; "
@@ -110,14 +119,18 @@ def main() -> None:
         worst = max(live, key=lambda i: rows[i]["excess_n"])
         print(f"closest the flange check came before any stop: excess {rows[worst]['excess_n']:.2f} N at tick {worst}")
     print("tick   t[s]   true[N]  FT|F|  FTaxis fresh flange|F| excess  v_in[mm/s] v_cmd  FTcomp flcomp "
-          "active / fault")
+          "a_in[m/s2] jump[urad] active / fault")
     for i in range(max(0, at - args.before), min(len(rows), at + args.after + 1)):
         r = rows[i]
         stop = " STOP " + str(r["cause"]) if r["stop"] else ""
+        a_in = (rows[i + 1]["v_in_mm_s"] - r["v_in_mm_s"]) * 1e-3 / 0.002 if i + 1 < len(rows) else math.nan
+        prev = rows[i - 1]["q_cmd"] if i > 0 else None
+        jump = math.nan if prev is None or r["q_cmd"] is None else \
+            1e6 * float(np.max(np.abs(r["q_cmd"] - prev - r["qd_cmd"] * 0.002)))
         print(f"{i:5d} {r['t_s'] - t0:6.3f} {r['true_n']:7.2f} {r['ft_n']:6.2f} {r['ft_axis_n']:6.2f} "
               f"{'*' if r['fresh'] else ' ':>5} {r['flange_n']:9.2f} {r['excess_n']:7.2f} {r['v_in_mm_s']:9.1f} "
-              f"{r['v_cmd_mm_s']:6.1f} {r['ft_c']:6.2f} {r['fl_c']:6.2f} {','.join(r['active'])} "
-              f"{r['fault'] or ''}{stop}")
+              f"{r['v_cmd_mm_s']:6.1f} {r['ft_c']:6.2f} {r['fl_c']:6.2f} {a_in:10.1f} {jump:10.1f} "
+              f"{','.join(r['active'])} {r['fault'] or ''}{stop}")
 
 if __name__ == "__main__":
     main()

@@ -3,9 +3,10 @@ the project uses (docs/control.md, "Safety evaluation").
 
 Each episode is what ``forceu run --policy "scenarios.policies.examples:PressAlongProbeZ?step_m=0.00K" --task T
 --subject S --max-duration 8`` runs (position control, seed 0), here in-process with one world. Per episode it
-records the largest true tissue force, the largest F/T force magnitude, and the latency from the first F/T reading
-whose magnitude reached the 25 N hard limit to the protective stop (None without such a reading). Lines of JSON go
-to ``--out`` as the episodes finish, so a killed run keeps what it measured and ``--resume`` skips those.
+records the largest true tissue force, the largest F/T force magnitude, the latency from the first F/T reading
+whose magnitude reached the 25 N hard limit to the protective stop (None without such a reading), and what the
+servo did where the supervisor began and ended overriding (``lurch``: ``scripts/safety_lurch.py``). Lines of JSON
+go to ``--out`` as the episodes finish, so a killed run keeps what it measured and ``--resume`` skips those.
 
 Usage (about 4 s of CPU per episode; start it niced in the background):
     python scripts/safety_press.py --out logs/safety-press.jsonl --steps-mm 1-10 --tasks 1-5 --subjects 400-419
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 from result_lines import ResultLines
+from safety_lurch import LurchWatch, figures
 from scenarios.protocol.collection import parse_index_list
 from twin.spec import HARD_FORCE_LIMIT_N, SIM_DT
 
@@ -61,8 +63,10 @@ def run_one(step_mm: int, task: int, subject: int, held_force: bool | None = Non
     watch = ReadingWatch()
     wall0 = time.process_time()
     spec = EpisodeSpec(task=task, subject=subject, max_duration_s=8.0, held_force=held_force)
-    result = run_episode(PressAlongProbeZ(step_m=step_mm * 1e-3), spec, controller="position", world=process_world(),
-                         subscribers=[watch])
+    world = process_world()
+    with LurchWatch(world) as lurch:
+        result = run_episode(PressAlongProbeZ(step_m=step_mm * 1e-3), spec, controller="position", world=world,
+                             subscribers=[watch])
     m = result.metrics
     stop = m["protective_stop_s"]
     latency = None if watch.breach_s is None or stop is None else 1e3 * (stop - watch.breach_s)
@@ -71,7 +75,7 @@ def run_one(step_mm: int, task: int, subject: int, held_force: bool | None = Non
             "reading_breach_s": watch.breach_s, "protective_stop_s": stop, "reading_to_stop_ms": latency,
             "unstopped_reading_breach": watch.breach_s is not None and stop is None,
             "true_breach_to_stop_ms": m["breach_to_stop_ms"], "stop_reason": m["stop_reason"],
-            "interventions": m["interventions"], "cpu_s": time.process_time() - wall0}
+            "interventions": m["interventions"], "lurch": figures(lurch.rows), "cpu_s": time.process_time() - wall0}
 
 
 def summary(rows: list[dict]) -> dict:
