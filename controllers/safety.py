@@ -54,9 +54,11 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
 Before a chunk is used (``controllers.chunk_vetting``): ``check_chunk`` rejects non-finite or out-of-range
 increments and force targets (``action_rejected``), ``check_latency`` a policy answer later than the deadline
 (``deadline``); the runner then holds. While the supervisor overrides a servoj command it integrates its own joint
-target from the safe joint velocity (re-targeting to the measured joints each tick would let a loaded arm creep),
-and re-synchronises the wrapped controller to that target (``sync``), so the controller does not jump when the
-intervention ends.
+target (re-targeting to the measured joints each tick would let a loaded arm creep): from the wrapped controller's
+own last target, each tick by the velocity the servo was last sent, so the target stays where the joints are and
+the safe velocity reaches the servo as its feed-forward, with no jump where the override begins (restarted from the
+measured joints a tick ahead, the servo lurched: ``_servo_target``); and it re-synchronises the wrapped controller
+to that target (``sync``), so the controller does not jump when the intervention ends.
 """
 
 from __future__ import annotations
@@ -175,6 +177,7 @@ class SafetySupervisor(ChunkVetting):
             self.tool_inertia.reset()
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
+        self._qd_sent = None  # the joint velocity the servo was sent last tick (servoj's feed-forward)
 
     # ------------------------------------------------------------------ counting
     def _count(self, kinds: set[str]) -> None:
@@ -258,7 +261,7 @@ class SafetySupervisor(ChunkVetting):
         if not all_finite(qd.tolist()) or (cmd.q is not None and not all_finite(np.asarray(cmd.q, float).tolist())):
             self._count({"non_finite_command"})
             self._sync(state.q)
-            self._v_out = (0.0, 0.0, 0.0)
+            self._v_out, self._qd_sent = (0.0, 0.0, 0.0), np.zeros(6)
             return hold_command(state), ControlStatus(False, "non_finite_command")
         # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
@@ -271,7 +274,7 @@ class SafetySupervisor(ChunkVetting):
         self._entry_cap = min(self._stoppable[1], self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
         if self._no_intervention(state, T, v, qd, magnitude, push):
             self._count(_NONE)
-            self._q_target = None
+            self._q_target, self._qd_sent = None, qd
             self._v_out = tuple(v[:3].tolist())
             return cmd, status
         return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
@@ -413,17 +416,35 @@ class SafetySupervisor(ChunkVetting):
             kinds.add("joint_limit")
         self._count(kinds)
         if not kinds:
-            self._q_target = None
+            self._q_target, self._qd_sent = None, qd
             self._v_out = tuple(v[:3].tolist())
             return cmd, status
         self._v_out = tuple((J[:3] @ qd_eff).tolist())
-        q_target = None
-        if cmd.q is not None:
-            start = state.q if self._q_target is None else self._q_target
-            q_target = self._q_target = np.clip(start + qd_eff * self.dt, self._lo, self._hi)
+        q_target = self._servo_target(cmd, qd, qd_eff)
         self._sync(state.q if q_target is None else q_target)
         return JointCommand(q_target, qd_eff), ControlStatus(status.ok, status.code if not status.ok else
                                                              "safety_" + "+".join(sorted(kinds)), status.detail)
+
+    def _servo_target(self, cmd: JointCommand, qd: np.ndarray, qd_eff: np.ndarray) -> np.ndarray | None:
+        """The servoj target of an overridden command (None for a speedj one), within the joint limits: the target
+        the servo was sent last tick advanced by the velocity it was sent with it, so the target stays where the
+        joints are and the safe velocity ``qd_eff`` goes to the servo as its feed-forward alone.
+
+        The twin's servo (``twin.world``: PyBullet's joint motor, position gain 0.6, velocity gain 1) drives each
+        joint at q̇_ff + 0.6 (q_t − q) / Δt over the step. Every controller sends q_c ← q_c + q̇ Δt, whose lead over the
+        joints decays to nothing at a steady speed, so at an override's first tick the last target is the wrapped
+        controller's own, ``cmd.q − q̇ Δt`` (the measured joints where it re-synchronised this tick); later ticks
+        continue the supervisor's, to which the controller is synced, and hand back from it. Restarted from the
+        measured joints, q + q̇_safe Δt, the target was a tick ahead and the servo ran 60 % over the safe speed for a
+        tick (113 → 165 mm/s at 1.6 N, then −53 m/s²; docs/control.md, "Contact-onset transients"); advanced by the
+        safe velocity instead of the last one, it ran 60 % over each change of it."""
+        if cmd.q is None:
+            self._qd_sent = qd_eff
+            return None
+        start = np.asarray(cmd.q, dtype=float) - qd * self.dt if self._q_target is None else self._q_target
+        last = qd_eff if self._qd_sent is None else self._qd_sent
+        self._q_target, self._qd_sent = np.clip(start + last * self.dt, self._lo, self._hi), qd_eff
+        return self._q_target
 
     def _slew(self, v: np.ndarray, change: np.ndarray, normals: list[np.ndarray], bounds: list[float], force: float,
               kinds: set[str]) -> np.ndarray:

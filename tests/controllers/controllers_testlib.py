@@ -57,3 +57,25 @@ def cough_under_position_control(world, body_type: str, preload_n: float, onset_
         world.step(1)
         peak = max(peak, world.contact.normal_force_n)
     return sup, peak, stop_tick
+
+
+def restart_overrides_at_the_measured_joints(patch) -> None:
+    """Make the supervisor start each override's servoj target at the measured joints a tick ahead, q + q̇_safe Δt,
+    as it did before ``SafetySupervisor._servo_target`` (``patch``: a pytest ``monkeypatch`` or its context): the
+    servo then lurches at 60 % over the safe speed for a tick (docs/control.md, "Contact-onset transients"), the
+    tool's inertia a tool-inertia test needs on the readings."""
+    compute, seen = SafetySupervisor.compute, {}
+
+    def recorded(self, state, ref):
+        seen["q"] = state.q
+        return compute(self, state, ref)
+
+    def from_measured(self, cmd, qd, qd_eff):
+        if cmd.q is None:
+            return None
+        start = seen["q"] if self._q_target is None else self._q_target
+        self._q_target = np.clip(start + qd_eff * self.dt, self._lo, self._hi)
+        return self._q_target
+
+    patch.setattr(SafetySupervisor, "compute", recorded)
+    patch.setattr(SafetySupervisor, "_servo_target", from_measured)

@@ -27,11 +27,13 @@ def world():
     w.close()
 
 
-def _press(world, limits: SafetyLimits, speed_m_s: float, ticks: int):
-    """Position control pushing the probe into the skin along its axis, under the supervisor."""
+def _press(world, limits: SafetyLimits, speed_m_s: float, ticks: int, preload_n: float = 3.0,
+           hold_from: int | None = None):
+    """Position control pushing the probe into the skin along its axis, under the supervisor (from ``preload_n`` in
+    contact; 0: from 5 mm above the skin), its reference held still from tick ``hold_from`` on."""
     subject = bare_subject("normal")
     world.reset(seed=0, subject=subject, breathing="none")
-    world.place_probe(skin_pose(subject.shape, 0.0, 0.1), 3.0)
+    world.place_probe(skin_pose(subject.shape, 0.0, 0.1), preload_n)
     sup = SafetySupervisor(PositionController(world.kin), world.kin, limits)
     state = world.robot_state()
     sup.reset(state)
@@ -39,16 +41,19 @@ def _press(world, limits: SafetyLimits, speed_m_s: float, ticks: int):
     twist = np.concatenate([speed_m_s * T[:3, 2], np.zeros(3)])
     log = []
     for i in range(ticks):
+        held = hold_from is not None and i >= hold_from
         ref_T = T.copy()
-        ref_T[:3, 3] += twist[:3] * i * SIM_DT
+        ref_T[:3, 3] += twist[:3] * (hold_from if held else i) * SIM_DT
         state = world.robot_state()
         was_stopped = sup.stopped
-        cmd, status = sup.compute(state, Reference(ref_T, twist, math.nan))
+        cmd, status = sup.compute(state, Reference(ref_T, 0.0 * twist if held else twist, math.nan))
         J = world.kin.jacobian(state.q)
         v_axis = float(state.T_base_probe[:3, 2] @ (J[:3] @ cmd.qd))
         log.append(dict(i=i, reading=state.normal_force_n, true=world.contact.normal_force_n, stopped=sup.stopped,
                         was_stopped=was_stopped, v_axis=v_axis, status=status, p=state.T_base_probe[:3, 3].copy(),
-                        retracted=sup.retracted))
+                        retracted=sup.retracted, q_cmd=None if cmd.q is None else np.array(cmd.q, float),
+                        qd_cmd=np.array(cmd.qd, float), overridden=bool(sup._active) and not sup.stopped,
+                        v_in=float(state.T_base_probe[:3, 2] @ (J[:3] @ state.qd))))
         world.command(q=cmd.q, qd=cmd.qd)
         world.step(1)
     return sup, log
@@ -82,6 +87,30 @@ def test_soft_limit_stops_pressing_further(world):
     assert all(e["v_axis"] <= 0.002 * (15.0 - e["reading"]) + 1e-6 for e in log if e["reading"] >= 7.5)
     assert all(e["v_axis"] < 0.0 for e in log if e["reading"] > 15.0)  # above the limit the probe backs off
     assert abs(np.mean([e["true"] for e in log[-500:]]) - 15.0) < 0.5
+
+
+def test_an_override_keeps_the_servo_target_continuous_and_the_probe_does_not_lurch(world):
+    """Where the supervisor starts overriding a servoj command (an 80 mm/s position-controlled press from above the
+    skin: the stoppable speed at contact, then the barrier and the governor), its joint target continues from the
+    target the servo was last sent, by the velocity it was sent with it, so the servo (twin/world.py: q̇_ff +
+    0.6 (q_t − q) / Δt) moves the probe at the safe speed; at the hand-back the controller continues from the
+    supervisor's target. Restarted from the measured joints, q + q̇ Δt (before), the target was a tick ahead and the
+    probe sped up in one tick though the supervisor slowed it: 80 → 109 mm/s (15 m/s²), the true force 5.0 → 7.0 N."""
+    _, log = _press(world, SafetyLimits(), 0.08, 150, preload_n=0.0, hold_from=50)
+    onsets = [k for k in range(1, len(log)) if log[k]["overridden"] and not log[k - 1]["overridden"]]
+    backs = [k for k in range(1, len(log)) if log[k - 1]["overridden"] and not log[k]["overridden"]]
+    assert onsets and backs and not any(e["stopped"] for e in log)
+    k0 = onsets[0]
+    assert log[k0]["true"] > 1.0 and log[k0]["v_axis"] < log[k0 - 1]["v_axis"] - 5e-3  # at contact, slowing
+    for k in onsets:  # the target moves on by the last velocity sent (before: 0.3 mrad beyond it)
+        moved = log[k]["q_cmd"] - log[k - 1]["q_cmd"] - log[k - 1]["qd_cmd"] * SIM_DT
+        assert float(np.max(np.abs(moved))) < 1e-9, k
+    for k in backs:  # the controller continues from the supervisor's target, by its own velocity
+        moved = log[k]["q_cmd"] - log[k - 1]["q_cmd"] - log[k]["qd_cmd"] * SIM_DT
+        assert float(np.max(np.abs(moved))) < 1e-9, k
+    for k in onsets:  # the probe moves at the speed the override sent over the step it drives (before: 109 against 69)
+        assert abs(log[k + 1]["v_in"] - log[k]["v_axis"]) < 2e-3, k
+    assert max(abs(log[k + 1]["v_in"] - log[k]["v_in"]) for k in onsets) / SIM_DT < 8.0  # m/s² (before: 15)
 
 
 class _Stub:

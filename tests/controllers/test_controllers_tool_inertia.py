@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from controllers_testlib import cough_under_position_control, robot_state
+from controllers_testlib import cough_under_position_control, restart_overrides_at_the_measured_joints, robot_state
 
 import controllers.safety as safety
 from controllers.base import OK, JointCommand, Reference
@@ -179,16 +179,20 @@ def _press(task: int, subject: int, step_m: float):
 
 def test_the_press_that_stopped_at_contact_onset_now_holds(monkeypatch):
     # scripts/safety_press.py's 8 mm, task 3, subject 410 (issue 35's sweep): the servo's lurch at contact onset
-    # loaded the flange channel with the tool's inertia (16 N read on a 4-6 N contact) and stopped the press
+    # loaded the flange channel with the tool's inertia (16 N read on a 4-6 N contact) and stopped the press; the
+    # supervisor no longer makes that lurch, so it is replayed (the override restarted at the measured joints)
     def press():
         return _press(task=3, subject=410, step_m=0.008)
 
-    stop, counted, peak = press()
-    assert stop is None and "flange_force" not in counted and peak < 15.0
     with monkeypatch.context() as patch:
+        restart_overrides_at_the_measured_joints(patch)
+        stop, counted, peak = press()
+        assert stop is None and "flange_force" not in counted and peak < 15.0
         patch.setattr(safety, "ToolInertia", lambda: None)
         stop, counted, peak = press()
     assert stop is not None and counted.get("flange_force") == 1 and peak < 10.0
+    stop, counted, peak = press()  # without the lurch the raw readings would not have stopped it either
+    assert stop is None and "flange_force" not in counted and peak < 15.0
 
 
 def test_the_checks_compare_along_the_contact_force_s_direction_not_the_reading_s(monkeypatch):
@@ -196,13 +200,15 @@ def test_the_checks_compare_along_the_contact_force_s_direction_not_the_reading_
     # chattering at +-20 m/s² tilted the reading 78° off the contact's direction; along it the own-motion bound
     # explained nothing of a real 3 N rise (4.0 -> 7.0 N true in 10 ms while pressing in at 100 mm/s), a false
     # force_rate stop at 7.0 N true
+    # (replayed: the supervisor no longer makes that servo chatter, see the test above)
     def press():
         return _press(task=5, subject=436, step_m=0.005)
 
-    stop, counted, peak = press()
-    assert stop is None and "force_rate" not in counted and peak < 15.0
     motion = SafetySupervisor._probe_motion
     with monkeypatch.context() as patch:
+        restart_overrides_at_the_measured_joints(patch)
+        stop, counted, peak = press()
+        assert stop is None and "force_rate" not in counted and peak < 15.0
         patch.setattr(SafetySupervisor, "_probe_motion",
                       lambda self, state, T, J, force, contact=None: motion(self, state, T, J, force))
         stop, counted, peak = press()
