@@ -8,7 +8,10 @@ Model
 -----
 Indentation δ [m] is the depth of the probe face's deepest point below the skin: along the curved array, the
 face's support point along the inward skin normal; across the flat 20 mm elevation, the vertex of the parabola
-through the two edges and the centre line (exact for a locally quadric skin); twice, re-evaluating the normal. The normal force is an
+through the two edges and the centre line (exact for a locally quadric skin); up to three passes, re-evaluating the
+normal. Where those passes leave the arc's sector (the probe tilted past its half sector, or turned away from the
+skin) or do not settle, a scan of the whole arc decides (``ContactModel._arc_scan``; docs/twin.md, "The contact
+chatter"). The normal force is an
 exponential (Fung-type) elastic law with Hunt–Crossley damping:
 
     F_el(δ) = A (exp(B δ) − 1),           stiffness dF/dδ = B (A + F_el), rising with depth
@@ -26,7 +29,8 @@ obese) with stiffness 2.6 / 2.4 / 1.4 N/mm there.
 Simplifications (say so when you cite the twin): the force depends on the deepest indentation only — the growth
 of contact area with depth is folded into the exponential law, and tilting the probe at constant deepest
 indentation does not change the force; the tissue has no memory beyond the damping (no viscoelastic relaxation);
-the skin is a smooth analytic surface (twin/body.py), so ribs and organs do not change the local stiffness.
+the skin is a smooth analytic surface (twin/body.py), so ribs and organs do not change the local stiffness; only the
+face touches the skin (the housing and holder do not), which matters only past about 65° of tilt.
 """
 
 from __future__ import annotations
@@ -39,6 +43,15 @@ import numpy as np
 
 from twin.body import TorsoShape, distance_function
 from twin.probe import ConvexProbe
+
+
+# The deepest-point search's fallback where its passes leave the arc's sector or do not settle (ContactModel.deepest_point)
+ARC_SCAN_POINTS = 9  # 9.1° apart on the 73° sector: 8 mm of arc at the 50 mm radius
+GOLDEN_STEPS = 12  # the bracket of two grid steps shrinks to 0.006 of itself: 0.1° (0.1 mm of arc)
+# a normal still moving this much after the third pass (1e-4 settles): scanning at the flank leaves at most 6e-4
+# (hybrid, task 5, subjects 101 and 102; docs/twin.md "The contact chatter")
+UNSETTLED_STEP = 1e-3
+_INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 @dataclass(frozen=True)
@@ -126,42 +139,89 @@ class ContactModel:
             p_torso_probe: probe_tip position in the torso frame [m].
             normal_hint: the skin normal found at the previous tick; passes repeat (up to three) until the
                 normal moves by less than 1e-4 — in steady scanning a single pass.
+
+        Within 1 cm of the skin (this tick or the last), where the support direction falls outside the arc's sector (the probe tilted
+        more than the half sector from the skin normal, or pointing away from it) or the normal still moves by
+        more than ``UNSETTLED_STEP`` after the third pass, the passes can alternate between two answers on
+        successive ticks; then :meth:`_arc_scan` searches the whole arc (module docstring).
         """
         R = R_torso_probe if isinstance(R_torso_probe, tuple) else tuple(np.asarray(R_torso_probe, float).reshape(9))
         px, py, pz = p_torso_probe
-        dist = self._distance
         if normal_hint is None:
-            d, nx, ny, nz = dist(px, py, pz, wall_lift_m)
+            d, nx, ny, nz = self._distance(px, py, pz, wall_lift_m)
         else:
             nx, ny, nz = normal_hint
-        half_w, hs, r, arc = self._half_w, self._half_sector, self._radius, self._arc_support
-        ex, ey, ez = R[1], R[4], R[7]  # the probe's elevation axis (y) in the torso frame
+        hs, r, arc, across = self._half_sector, self._radius, self._arc_support, self._across
+        clamped = converged = False
         for _ in range(3):
             ux, uy, uz = nx, ny, nz
             # along the arc: the support point of the curved face along the inward normal (probe axes: Rᵀ(−n));
             # ConvexProbe.arc_support written out (the same operations)
             dx, dz = -(R[0] * nx + R[3] * ny + R[6] * nz), -(R[2] * nx + R[5] * ny + R[8] * nz)
             if arc is None:
-                th = min(hs, max(-hs, atan2(dx, dz) if (dx or dz) else 0.0))
+                a = atan2(dx, dz) if (dx or dz) else 0.0
+                th = min(hs, max(-hs, a))
+                clamped = clamped or th != a
                 lx, lz = r * sin(th), r * cos(th) - r
             else:  # a probe model with its own face
                 lx, lz = arc(dx, dz)
-            cx = R[0] * lx + R[2] * lz + px
-            cy = R[3] * lx + R[5] * lz + py
-            cz = R[6] * lx + R[8] * lz + pz
-            # across the flat elevation: a parabola through the two edges and the centre line, deepest point
-            dm = dist(cx - half_w * ex, cy - half_w * ey, cz - half_w * ez, wall_lift_m)[0]
-            d0 = dist(cx, cy, cz, wall_lift_m)[0]
-            dp = dist(cx + half_w * ex, cy + half_w * ey, cz + half_w * ez, wall_lift_m)[0]
-            curv = dp + dm - 2.0 * d0
-            if curv > 1e-12:
-                y = min(half_w, max(-half_w, -0.5 * half_w * (dp - dm) / curv))
-            else:
-                y = half_w if dp < dm else -half_w
-            qx, qy, qz = cx + y * ex, cy + y * ey, cz + y * ez
-            d, nx, ny, nz = dist(qx, qy, qz, wall_lift_m)
-            if abs(nx - ux) + abs(ny - uy) + abs(nz - uz) < 1e-4:
+            q, d, (nx, ny, nz) = across(R, px, py, pz, lx, lz, wall_lift_m)
+            step = abs(nx - ux) + abs(ny - uy) + abs(nz - uz)
+            if step < 1e-4:
+                converged = True
                 break
+        near = normal_hint is not None or d < 0.01  # the last tick's answer or this one's within 1 cm of the skin
+        if arc is None and near and (clamped or (not converged and step > UNSETTLED_STEP)):
+            return self._arc_scan(R, px, py, pz, wall_lift_m, (q, d, (nx, ny, nz)))
+        return q, d, (nx, ny, nz)
+
+    def _arc_scan(self, R, px, py, pz, wall_lift_m, best):
+        """The deepest of ``best`` (the passes' answer) and a scan of the arc: ``ARC_SCAN_POINTS`` angles from end
+        to end, then a golden-section search between the best one's neighbours (``GOLDEN_STEPS`` steps)."""
+        hs, r, across = self._half_sector, self._radius, self._across
+        step = 2.0 * hs / (ARC_SCAN_POINTS - 1)
+        grid, th_grid = None, 0.0
+        for k in range(ARC_SCAN_POINTS):
+            th = -hs + k * step
+            c = across(R, px, py, pz, r * sin(th), r * cos(th) - r, wall_lift_m)
+            if grid is None or c[1] < grid[1]:
+                grid, th_grid = c, th
+        a, b = max(-hs, th_grid - step), min(hs, th_grid + step)
+        t1, t2 = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
+        f1 = across(R, px, py, pz, r * sin(t1), r * cos(t1) - r, wall_lift_m)
+        f2 = across(R, px, py, pz, r * sin(t2), r * cos(t2) - r, wall_lift_m)
+        for _ in range(GOLDEN_STEPS):
+            if f1[1] < f2[1]:
+                b, t2, f2 = t2, t1, f1
+                t1 = b - _INV_PHI * (b - a)
+                f1 = across(R, px, py, pz, r * sin(t1), r * cos(t1) - r, wall_lift_m)
+            else:
+                a, t1, f1 = t1, t2, f2
+                t2 = a + _INV_PHI * (b - a)
+                f2 = across(R, px, py, pz, r * sin(t2), r * cos(t2) - r, wall_lift_m)
+        for c in (grid, f1, f2):
+            if c[1] < best[1]:
+                best = c
+        return best
+
+    def _across(self, R, px, py, pz, lx, lz, wall_lift_m):
+        """(point, signed distance, normal) of the deepest face point across the flat elevation at the arc point
+        (lx, 0, lz) of the probe frame: the vertex of a parabola through the two edges and the centre line."""
+        half_w, dist = self._half_w, self._distance
+        ex, ey, ez = R[1], R[4], R[7]  # the probe's elevation axis (y) in the torso frame
+        cx = R[0] * lx + R[2] * lz + px
+        cy = R[3] * lx + R[5] * lz + py
+        cz = R[6] * lx + R[8] * lz + pz
+        dm = dist(cx - half_w * ex, cy - half_w * ey, cz - half_w * ez, wall_lift_m)[0]
+        d0 = dist(cx, cy, cz, wall_lift_m)[0]
+        dp = dist(cx + half_w * ex, cy + half_w * ey, cz + half_w * ez, wall_lift_m)[0]
+        curv = dp + dm - 2.0 * d0
+        if curv > 1e-12:
+            y = min(half_w, max(-half_w, -0.5 * half_w * (dp - dm) / curv))
+        else:
+            y = half_w if dp < dm else -half_w
+        qx, qy, qz = cx + y * ex, cy + y * ey, cz + y * ez
+        d, nx, ny, nz = dist(qx, qy, qz, wall_lift_m)
         return (qx, qy, qz), d, (nx, ny, nz)
 
     def evaluate(self, R_torso_probe, p_torso_probe, v_torso_point: np.ndarray | None = None,

@@ -7,6 +7,8 @@ from twin.body import skin_pose
 from twin.contact import TISSUE_BY_BODY, ContactModel, bare_subject
 from twin.probe import DEFAULT_PROBE
 
+from contact_poses import random_touching_poses, true_indentation as _true_indentation
+
 
 def _model(body_type="normal"):
     s = bare_subject(body_type)
@@ -52,14 +54,6 @@ def test_force_smooth_monotonic_in_indentation():
     assert np.all(np.diff(stiffness[depths[:-1] > 1e-5]) > 0)  # stiffens with depth
 
 
-def _true_indentation(shape, T):
-    """Depth of the deepest face point by brute force over a dense grid of the face (the reference)."""
-    th = np.linspace(-DEFAULT_PROBE.half_sector, DEFAULT_PROBE.half_sector, 241)
-    pts = np.concatenate([DEFAULT_PROBE.face_points(th, y) for y in np.linspace(-0.01, 0.01, 21)])
-    d, _ = shape.signed_distance(pts @ T[:3, :3].T + T[:3, 3])
-    return -float(d.min())
-
-
 def _at_true_depth(shape, T, depth):
     """Translate T along the probe axis until the face's true deepest point is ``depth`` below the skin."""
     for _ in range(4):
@@ -99,3 +93,48 @@ def test_damping_resists_pressing_and_friction_opposes_sliding():
     assert friction[0] < 0  # against the motion along +x
     assert np.linalg.norm(friction) == pytest.approx(s.tissue.friction * sliding.normal_force_n, rel=0.01)
     assert sliding.normal_force_n == pytest.approx(5.0, abs=0.05)
+
+
+def _true_depth_lifted(shape, R, p, lift):
+    """The brute-force reference of ``_true_indentation`` at a pose (R, p) and a breathing lift."""
+    th = np.linspace(-DEFAULT_PROBE.half_sector, DEFAULT_PROBE.half_sector, 241)
+    pts = np.concatenate([DEFAULT_PROBE.face_points(th, y) for y in np.linspace(-0.01, 0.01, 21)])
+    d, _ = shape.signed_distance(pts @ np.asarray(R).T + np.asarray(p), lift)
+    return -float(d.min())
+
+
+# One tick of t4-slim-011 (subject 211, task 4, lying lower; π0.5 on the Python tick at f7fa885, 85.962 s): the
+# probe axis 119° from the inward skin normal, so only the arc's ends can touch; seeded with the last tick's normal
+# the search's passes alternated between the two ends and returned the one 8.5 mm above the skin, tick after tick
+# (docs/twin.md, "The contact chatter").
+_BISTABLE_R = (-0.3780947717241028, -0.45768845967757654, -0.804714618652393, 0.8499114093421685,
+               0.1729898075293963, -0.49771992401445175, 0.3670080923697839, -0.8721214367098827, 0.3235881020157916)
+_BISTABLE_P = (-0.04609225183725357, -0.10127782821655273, 0.15665014982223513)
+_BISTABLE_LIFT, _BISTABLE_HINT = 0.0013887788793620142, (-0.0, -0.35685290433528516, 0.9341605882649255)
+
+
+def test_search_beyond_the_sector_finds_the_deeper_arc_end():
+    from twin.anatomy.subjects import make_subject
+
+    s = make_subject(211, "slim")
+    m = ContactModel(s.shape, s.tissue, DEFAULT_PROBE, 0.002)
+    R = np.array(_BISTABLE_R).reshape(3, 3)
+    truth = _true_depth_lifted(s.shape, R, _BISTABLE_P, _BISTABLE_LIFT)
+    _, d, n = m.deepest_point(_BISTABLE_R, _BISTABLE_P, _BISTABLE_LIFT, _BISTABLE_HINT)
+    assert -d == pytest.approx(truth, abs=1e-4)  # the search had returned −8.47 mm against the true −0.76 mm
+    for _ in range(4):  # and it stays there, re-seeded with its own answer, tick after tick
+        _, d, n = m.deepest_point(_BISTABLE_R, _BISTABLE_P, _BISTABLE_LIFT, n)
+        assert -d == pytest.approx(truth, abs=1e-4)
+
+
+@pytest.mark.parametrize("body_type", ["slim", "obese"])
+def test_deepest_point_is_the_brute_forces_in_any_orientation_tick_after_tick(body_type):
+    """A still probe in 300 random orientations, evaluated four ticks running as the world does (each seeded by
+    the last): every tick's depth is the dense grid's within 0.2 mm. Before the arc scan, 5-7 % of such poses
+    alternated between two answers tick to tick, some in and out of contact."""
+    s, m = _model(body_type)
+    for T in random_touching_poses(s.shape, 300):
+        truth = _true_indentation(s.shape, T)
+        m.reset()
+        for _ in range(4):
+            assert m.evaluate(T[:3, :3], tuple(T[:3, 3])).indentation_m == pytest.approx(truth, abs=2e-4)

@@ -20,6 +20,8 @@ from twin.sensors import FTSensor, FTSensorConfig
 from twin.spec import SIM_DT
 from twin.world import ScannerWorld
 
+from contact_poses import random_touching_poses
+
 
 def test_tick_mode_reads_the_environment(monkeypatch):
     monkeypatch.delenv("FORCEU_TICK", raising=False)
@@ -103,6 +105,26 @@ def test_contact_kernel_equals_the_reference_on_a_recorded_sequence():
         np.testing.assert_allclose(out[6:9], ref.point, rtol=0, atol=1e-12)
         touched += ref.in_contact
     assert touched > 300  # the sequence is mostly in contact (friction and damping exercised)
+
+
+def test_contact_kernel_equals_the_reference_beyond_the_arc():
+    """Poses of every orientation (the deepest-point search's arc scan, ``ContactModel._arc_scan``), each
+    evaluated three ticks running: the kernel's state and answer are the reference's."""
+    subject = bare_subject("slim")
+    python = ContactModel(subject.shape, subject.tissue, DEFAULT_PROBE, SIM_DT)
+    s, t = subject.shape, subject.tissue
+    sh = np.array([s.bulge_x_m, s.bulge_sigma_m, s.half_width_m, s.half_depth_m, s.bulge_m, s.centre_height_m])
+    probe = np.array([python._half_w, python._half_sector, python._radius])
+    tissue = np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s])
+    zero = np.zeros(3)
+    for T in random_touching_poses(s, 100, seed=3):
+        python.reset()
+        st, out = np.zeros(5), np.zeros(12)
+        for _ in range(3):
+            ref = python.evaluate(T[:3, :3], tuple(T[:3, 3]), None, 0.001)
+            contact_tick(T[:3, :3].copy(), T[:3, 3].copy(), zero, zero, 0.001, sh, probe, tissue, SIM_DT, st, out)
+            assert out[1] == ref.indentation_m and tuple(out[9:12]) == ref.normal
+            assert out[2] == ref.normal_force_n
 
 
 def test_ft_kernel_equals_the_reference():

@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from twin.contact import _INV_PHI, ARC_SCAN_POINTS, GOLDEN_STEPS, UNSETTLED_STEP
+
 # ---------------------------------------------------------------------------------------------- rotations
 
 
@@ -171,29 +173,23 @@ def contact_tick(R, p, v, w, lift, sh, probe, tissue, dt, st, out):
         nx, ny, nz = st[2], st[3], st[4]
     else:
         d, nx, ny, nz = skin_distance(px, py, pz, lift, sh)
-    ex, ey, ez = R[0, 1], R[1, 1], R[2, 1]
-    qx = qy = qz = d = 0.0
+    qx = qy = qz = d = step = 0.0
+    clamped = converged = False
     for _ in range(3):
         ux, uy, uz = nx, ny, nz
         dx = -(R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz)
         dz = -(R[0, 2] * nx + R[1, 2] * ny + R[2, 2] * nz)
-        th = min(hs, max(-hs, math.atan2(dx, dz) if (dx != 0.0 or dz != 0.0) else 0.0))
-        lx, lz = r * math.sin(th), r * math.cos(th) - r
-        cx = R[0, 0] * lx + R[0, 2] * lz + px
-        cy = R[1, 0] * lx + R[1, 2] * lz + py
-        cz = R[2, 0] * lx + R[2, 2] * lz + pz
-        dm = skin_distance(cx - half_w * ex, cy - half_w * ey, cz - half_w * ez, lift, sh)[0]
-        d0 = skin_distance(cx, cy, cz, lift, sh)[0]
-        dp = skin_distance(cx + half_w * ex, cy + half_w * ey, cz + half_w * ez, lift, sh)[0]
-        curv = dp + dm - 2.0 * d0
-        if curv > 1e-12:
-            y = min(half_w, max(-half_w, -0.5 * half_w * (dp - dm) / curv))
-        else:
-            y = half_w if dp < dm else -half_w
-        qx, qy, qz = cx + y * ex, cy + y * ey, cz + y * ez
-        d, nx, ny, nz = skin_distance(qx, qy, qz, lift, sh)
-        if abs(nx - ux) + abs(ny - uy) + abs(nz - uz) < 1e-4:
+        a = math.atan2(dx, dz) if (dx != 0.0 or dz != 0.0) else 0.0
+        th = min(hs, max(-hs, a))
+        clamped = clamped or th != a
+        qx, qy, qz, d, nx, ny, nz = _across(R, px, py, pz, r * math.sin(th), r * math.cos(th) - r, half_w, lift, sh)
+        step = abs(nx - ux) + abs(ny - uy) + abs(nz - uz)
+        if step < 1e-4:
+            converged = True
             break
+    near = st[1] > 0.5 or d < 0.01  # ContactModel.deepest_point's fallback
+    if near and (clamped or (not converged and step > UNSETTLED_STEP)):
+        qx, qy, qz, d, nx, ny, nz = _arc_scan(R, px, py, pz, half_w, hs, r, lift, sh, (qx, qy, qz, d, nx, ny, nz))
     if d < 0.01:
         st[1], st[2], st[3], st[4] = 1.0, nx, ny, nz
     else:
@@ -208,6 +204,64 @@ def contact_tick(R, p, v, w, lift, sh, probe, tissue, dt, st, out):
     f_n = max(0.0, tissue[0] * math.expm1(tissue[1] * delta) * (1.0 + tissue[2] * rate))
     out[0], out[2] = 1.0, f_n
     _friction(f_n, qx - px, qy - py, qz - pz, nx, ny, nz, v, w, tissue, out)
+
+
+@njit(cache=True)
+def _across(R, px, py, pz, lx, lz, half_w, lift, sh):
+    """(point, d, normal) of the deepest face point across the elevation at the arc point (lx, 0, lz) of the
+    probe frame (``ContactModel._across``)."""
+    ex, ey, ez = R[0, 1], R[1, 1], R[2, 1]
+    cx = R[0, 0] * lx + R[0, 2] * lz + px
+    cy = R[1, 0] * lx + R[1, 2] * lz + py
+    cz = R[2, 0] * lx + R[2, 2] * lz + pz
+    dm = skin_distance(cx - half_w * ex, cy - half_w * ey, cz - half_w * ez, lift, sh)[0]
+    d0 = skin_distance(cx, cy, cz, lift, sh)[0]
+    dp = skin_distance(cx + half_w * ex, cy + half_w * ey, cz + half_w * ez, lift, sh)[0]
+    curv = dp + dm - 2.0 * d0
+    if curv > 1e-12:
+        y = min(half_w, max(-half_w, -0.5 * half_w * (dp - dm) / curv))
+    else:
+        y = half_w if dp < dm else -half_w
+    qx, qy, qz = cx + y * ex, cy + y * ey, cz + y * ez
+    d, nx, ny, nz = skin_distance(qx, qy, qz, lift, sh)
+    return qx, qy, qz, d, nx, ny, nz
+
+
+@njit(cache=True)
+def _at_angle(R, px, py, pz, th, half_w, r, lift, sh):
+    return _across(R, px, py, pz, r * math.sin(th), r * math.cos(th) - r, half_w, lift, sh)
+
+
+@njit(cache=True)
+def _arc_scan(R, px, py, pz, half_w, hs, r, lift, sh, best):
+    """``ContactModel._arc_scan``: the deepest of ``best`` and a grid-then-golden-section scan of the arc."""
+    step = 2.0 * hs / (ARC_SCAN_POINTS - 1)
+    grid, th_grid = _at_angle(R, px, py, pz, -hs, half_w, r, lift, sh), -hs
+    for k in range(1, ARC_SCAN_POINTS):
+        th = -hs + k * step
+        c = _at_angle(R, px, py, pz, th, half_w, r, lift, sh)
+        if c[3] < grid[3]:
+            grid, th_grid = c, th
+    a, b = max(-hs, th_grid - step), min(hs, th_grid + step)
+    t1, t2 = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
+    f1 = _at_angle(R, px, py, pz, t1, half_w, r, lift, sh)
+    f2 = _at_angle(R, px, py, pz, t2, half_w, r, lift, sh)
+    for _ in range(GOLDEN_STEPS):
+        if f1[3] < f2[3]:
+            b, t2, f2 = t2, t1, f1
+            t1 = b - _INV_PHI * (b - a)
+            f1 = _at_angle(R, px, py, pz, t1, half_w, r, lift, sh)
+        else:
+            a, t1, f1 = t1, t2, f2
+            t2 = a + _INV_PHI * (b - a)
+            f2 = _at_angle(R, px, py, pz, t2, half_w, r, lift, sh)
+    if grid[3] < best[3]:
+        best = grid
+    if f1[3] < best[3]:
+        best = f1
+    if f2[3] < best[3]:
+        best = f2
+    return best
 
 
 @njit(cache=True)
