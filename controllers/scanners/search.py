@@ -38,8 +38,8 @@ from controllers.scanners.breath_hold import DEFAULT_HOLD, BreathHold, check_hol
 from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_M, HILUMS,  # noqa: F401
                                              PIN_SCALE_M, PLANE_SCALE_M, PLANE_TERM_HILUMS, learned_score)
 from controllers.scanners.slides import SlideCheck
-from controllers.scanners.survey import (GOOD_WINDOW, MIN_GAIN, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS,
-                                         WIDE_SWEEP_M, better_window, check_window_gain, survey_windows)
+from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
+                                         better_window, check_window_gain, default_window_gain, survey_windows)
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
@@ -91,8 +91,8 @@ class PlaneSearchScanner(ScannerPhases):
             breath, its phase and rate fitted to the segmented kidney's shift in the image, the kidney's excursion a
             prior: controllers.scanners.breath_hold; an experiment, docs/results/task5-breath/).
         window_gain: task 5's survey: how much better a later window's best bin must score to replace an earlier
-            one (``survey.MIN_GAIN`` by default; 0 takes the best-scoring window; an experiment,
-            docs/results/task5-learned-diagnosis/).
+            one (default ``survey.default_window_gain``: ``MIN_GAIN`` = 0.05 for the oracle, 0 for
+            ``perception=learned``, which takes the best-scoring window; docs/results/task5-learned-diagnosis/).
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -103,7 +103,7 @@ class PlaneSearchScanner(ScannerPhases):
                  search_speed_rad_s: float = 0.25, settle_steps_search: int = 2, measure_steps: int = 3,
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
-                 hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float = MIN_GAIN):
+                 hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -114,7 +114,7 @@ class PlaneSearchScanner(ScannerPhases):
                              f"perception={perception!r}")
         self.hilum_mode = hilum
         self.breath = BreathHold() if check_hold(hold) == "breath" else None
-        self.window_gain = check_window_gain(window_gain)
+        self.window_gain = check_window_gain(default_window_gain(perception) if window_gain is None else window_gain)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)

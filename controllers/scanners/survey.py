@@ -13,7 +13,8 @@ as for every task; where its best elevation shows ``GOOD_WINDOW`` of the section
 episode as without the survey), else it orbits the probe about the atlas kidney's axis (at the hilum's level) by
 each of ``WINDOW_TURNS_RAD`` in turn (those a robot can hold clear of the bed), sweeps each over
 ±``SURVEY_SWEEP_M`` (the hilum lay up to 29 mm off the atlas plane), and goes on from the best window
-(``MIN_GAIN`` better than an earlier one to be taken). In whichever window, the compass search then keeps the
+(``MIN_GAIN`` better than an earlier one to be taken; the learned-perception scanner takes the best-scored,
+``LEARNED_WINDOW_GAIN``). In whichever window, the compass search then keeps the
 plane's tilt within ``SURVEY_LIMITS`` of the atlas's.
 """
 
@@ -29,7 +30,12 @@ SURVEY_SWEEP_M = 0.03  # each window's elevation sweep: ±3 cm (the hilum lay up
 GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the section (a bin's mean over the
 # breath) ends the survey: shadowed atlas windows showed at most 0.47-0.73 at any elevation, still (validation)
 TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
-MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better
+MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better (the oracle's share)
+# the learned score's (search.py, perception=learned) margin: the best-scored window is taken. Its window differences
+# on the stratified validation layout's failures were 0.023 and 0.034 (docs/results/task5-learned-diagnosis/), under
+# MIN_GAIN, which kept the atlas window where nothing was acceptable. A margin of 0 solved 3 more of the layout's first
+# 40 task-5 episodes for hybrid and 1 more for admittance, and on the next 40 (fresh) the same outcomes; none lost
+LEARNED_WINDOW_GAIN = 0.0
 # the learned scanner that locates the hilum (search.py, hilum=located|plane) sweeps the chosen window once more over
 # this half-range when no sweep of the survey showed it: hilum pixels appear only with the plane within ~5 mm of the
 # hilum, and on validation subject 15 (obese; its hilum 23 mm off the atlas plane) the atlas window's ±2 cm sweep came
@@ -82,11 +88,17 @@ def better_window(score: float, best_score: float, min_gain: float = MIN_GAIN) -
     return score > best_score + min_gain
 
 
+def default_window_gain(perception: str) -> float:
+    """The survey's margin a scanner takes unless named (``window_gain=``): ``LEARNED_WINDOW_GAIN`` for
+    ``perception="learned"``, else ``MIN_GAIN`` (the oracle scanners, as before)."""
+    return LEARNED_WINDOW_GAIN if perception == "learned" else MIN_GAIN
+
+
 def check_window_gain(window_gain: float) -> float:
     """``window_gain`` as float if a number in [0, 1] (how much better a later window must score to replace an
-    earlier one), else a ValueError naming the range and the default ``MIN_GAIN``."""
+    earlier one), else a ValueError naming the range and the defaults (``default_window_gain``)."""
     if isinstance(window_gain, bool) or not isinstance(window_gain, (int, float)) \
             or not 0.0 <= float(window_gain) <= 1.0:
-        raise ValueError(f"window_gain must be a number in [0, 1] (the default is survey.MIN_GAIN = {MIN_GAIN}), "
-                         f"got {window_gain!r}")
+        raise ValueError(f"window_gain must be a number in [0, 1] (the default is survey.MIN_GAIN = {MIN_GAIN} "
+                         f"for the oracle, {LEARNED_WINDOW_GAIN} for perception=learned), got {window_gain!r}")
     return float(window_gain)
