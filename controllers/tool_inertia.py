@@ -5,8 +5,11 @@ Both force channels (the FT 300-S and the UR's flange sensor) carry everything b
 gravity-compensated reading is the contact force minus the tool's inertia, F_read = F_contact − m a_com (sensor
 axes). When the arm's servo lurches at contact onset (measured on issue 35's stopped presses: the probe's speed up
 by 35–55 mm/s within one 2 ms tick, 18–27 m/s², then down by 107 mm/s, −53 m/s²), the readings carry 6–9 N that no
-tissue exerts, and the brake reads as a 17 N pull, whose magnitude a check on |F| takes for a push. This is the
-inertial compensation every wrist F/T sensor on a moving arm needs (e.g. Kubus, Kröger and Wahl, "On-line
+tissue exerts, and the brake reads as a 17 N pull, whose magnitude a check on |F| takes for a push. (That lurch
+was the supervisor's own override restarting the servo's target a tick ahead, removed since
+``SafetySupervisor._servo_target``; the supervisor's brakes at the stoppable speed's and the barrier's steps, up to
+−21 m/s², a retract and a policy's own motion still load the readings.) This is the inertial compensation every
+wrist F/T sensor on a moving arm needs (e.g. Kubus, Kröger and Wahl, "On-line
 estimation of inertial parameters using a recursive total least-squares approach", IEEE/RSJ IROS 2008: the wrench
 a wrist sensor measures is the load's inertial and gravitational wrench plus the contact's).
 

@@ -11,6 +11,8 @@ first hand-back after it, and the worst over every override onset before a prote
 * ``servo_push_mm_s``: the probe speed the servo's position term adds over the step, 0.6 |J_v (q_t − q)| / Δt (the
   target's lead over the measured joints through twin/world.py's position gain; 0 when the target is where the
   joints are);
+* ``overrun_mm_s``: the probe's speed into the tissue (along its axis) over the step the tick's command drives, less
+  the speed that command asked for (what the servo adds to, or takes from, the supervisor's bound);
 * ``accel_m_s2``: the largest |Δv|/Δt of the probe tip over the four steps from the tick on, and ``accel_pre_m_s2``
   the same over the ten before (the press's own);
 * ``brake_m_s2``: the most negative change of the speed along the probe axis over the ten steps from the tick on;
@@ -38,7 +40,8 @@ IN_CONTACT_N = 0.5  # true force from which an override counts as in contact [N]
 
 class LurchWatch:
     """Context manager: per tick (true force, tip velocity (3), its probe-axis part, overridden, q target, q̇,
-    stopped, the servo's push [m/s]) of the episodes run inside it, in ``rows``."""
+    stopped, the servo's push [m/s], the commanded speed along the probe axis [m/s]) of the episodes run inside
+    it, in ``rows``."""
 
     def __init__(self, world):
         self.world, self.rows = world, []
@@ -57,8 +60,9 @@ class LurchWatch:
             overridden = bool(sup._active) and not sup.stopped and "non_finite_command" not in sup._active
             q = None if cmd.q is None else np.array(cmd.q, float)
             push = 0.0 if q is None else gain * float(np.linalg.norm(J[:3] @ (q - state.q))) / DT
+            v_cmd = float(T[:3, 2] @ (J[:3] @ np.asarray(cmd.qd, float)))
             watch.rows.append((watch.world.contact.normal_force_n, v, float(T[:3, 2] @ v), overridden, q,
-                               np.array(cmd.qd, float), sup.stopped, push))
+                               np.array(cmd.qd, float), sup.stopped, push, v_cmd))
             return cmd, status
 
         self._cls.compute = recorded
@@ -90,6 +94,7 @@ def _at(rows, k: int) -> dict:
     brake = min(((rows[j + 1][2] - rows[j][2]) / DT for j in range(k, min(k + 10, n - 1))), default=math.nan)
     return {"tick": k, "true_n": rows[k][0], "v_in_mm_s": 1e3 * rows[k][2], "target_jump_rad": _jump(rows, k),
             "servo_push_mm_s": 1e3 * rows[k][7],
+            "overrun_mm_s": 1e3 * (rows[k + 1][2] - rows[k][8]) if k + 1 < n else math.nan,
             "accel_m_s2": accel(k, k + 4), "accel_pre_m_s2": accel(k - 10, k), "brake_m_s2": brake,
             "force_step_n": step(k, k + 4), "force_step_pre_n": step(k - 10, k)}
 
@@ -107,7 +112,8 @@ def figures(rows) -> dict:
         each = [_at(rows, k) for k in onsets]
         out["worst"] = {key: max(e[key] for e in each if not math.isnan(e[key]))
                         if any(not math.isnan(e[key]) for e in each) else math.nan
-                        for key in ("target_jump_rad", "servo_push_mm_s", "accel_m_s2", "force_step_n")}
+                        for key in ("target_jump_rad", "servo_push_mm_s", "overrun_mm_s", "accel_m_s2",
+                                    "force_step_n")}
         out["worst"]["brake_m_s2"] = min((e["brake_m_s2"] for e in each if not math.isnan(e["brake_m_s2"])),
                                          default=math.nan)
     if contact:

@@ -6,9 +6,15 @@ A press's stop is *false* when the true tissue force stayed under the 15 N soft 
 stop), *true* otherwise. A cough's stop is *early* when it came before the cough's onset (0.5 s after the first skin
 contact, which the 15 Hz series gives to within a step).
 
+``--lurch`` reads either kind's lurch figures (``scripts/safety_lurch.py``: a press line's ``lurch``, a cough
+record's ``metrics["lurch"]`` from ``--episode-fn safety_lurch:lurch_episode``) into a table of the servo's motion
+where the supervisor's first override in contact began and where it handed back.
+
 Usage:
     python scripts/safety_onset_summary.py --press base=out/onset/press-base.jsonl fix=out/onset/press-fix.jsonl \
         --cough base=out/onset/cough-hybrid-base fix=out/onset/cough-hybrid-fix
+    python scripts/safety_onset_summary.py --lurch base=out/lurch/press-base.jsonl fix=out/lurch/cough-hybrid-fix
+    python scripts/safety_onset_summary.py --pair out/lurch/cough-hybrid-base out/lurch/cough-hybrid-fix
 """
 
 from __future__ import annotations
@@ -63,11 +69,77 @@ def cough_rows(label: str, folder: Path) -> list[str]:
     return out
 
 
+def _records(folder: Path) -> dict[str, dict]:
+    """A sweep's records by key."""
+    recs = [json.loads(f.read_text()) for f in sorted((folder / "episodes").glob("*/*.json"))
+            if not f.name.endswith(".error.json")]
+    return {r["key"]: r for r in recs}
+
+
+def cough_pairs(base: Path, other: Path) -> list[str]:
+    """Episode by episode: how many have the base's stop time, true peak and interventions, and the others."""
+    a, b = _records(base), _records(other)
+    keys = sorted(set(a) & set(b))
+    fields = ("protective_stop_s", "contact_force_peak_n", "interventions")
+    same = [k for k in keys if all(a[k]["metrics"][f] == b[k]["metrics"][f] for f in fields)]
+    out = [f"{len(same)} of {len(keys)} identical (stop time, true peak, interventions)"]
+    for k in keys:
+        if k not in same:
+            ma, mb = a[k]["metrics"], b[k]["metrics"]
+            out.append(f"{k}: stop {ma['protective_stop_s']} -> {mb['protective_stop_s']} s, true peak "
+                       f"{ma['contact_force_peak_n']:.2f} -> {mb['contact_force_peak_n']:.2f} N, "
+                       f"{ma['interventions']} -> {mb['interventions']}")
+    return out
+
+
+def lurch_figures(path: Path) -> list[dict]:
+    """The lurch figures of every episode in a press file or a cough sweep's folder."""
+    if path.is_dir():
+        recs = [json.loads(f.read_text()) for f in sorted((path / "episodes").glob("*/*.json"))
+                if not f.name.endswith(".error.json")]
+        return [r["metrics"]["lurch"] for r in recs]
+    return [json.loads(line)["lurch"] for line in path.read_text().splitlines() if line.strip()]
+
+
+def _spread(values: list[float], worst=max) -> str:
+    """'median / worst' of the finite values, '-' without any."""
+    finite = sorted(v for v in values if v is not None and v == v)
+    return f"{finite[len(finite) // 2]:.1f} / {worst(finite):.1f}" if finite else "-"
+
+
+def lurch_row(label: str, path: Path) -> str:
+    figs = lurch_figures(path)
+    first = [f["first_contact"] for f in figs if f["first_contact"]]
+    back = [f["handback"] for f in figs if f["handback"]]
+    worst = [f["worst"] for f in figs if f["worst"]]
+
+    def col(rows, key, worst_of=max, scale=1.0):
+        return _spread([r[key] * scale if r.get(key) is not None else None for r in rows], worst_of)
+
+    return (f"| {label} | {len(figs)} | {len(first)} | {col(first, 'servo_push_mm_s')} | "
+            f"{col(first, 'overrun_mm_s')} | {col(first, 'accel_m_s2')} | "
+            f"{col(first, 'brake_m_s2', min)} | {col(first, 'force_step_n')} | {col(first, 'force_step_pre_n')} | "
+            f"{col(back, 'accel_m_s2')} | {col(worst, 'accel_m_s2')} | {col(worst, 'brake_m_s2', min)} | "
+            f"{col(worst, 'force_step_n')} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--press", nargs="*", default=[], help="LABEL=FILE.jsonl")
     parser.add_argument("--cough", nargs="*", default=[], help="LABEL=DIR (a forceu compare --out)")
+    parser.add_argument("--lurch", nargs="*", default=[], help="LABEL=FILE.jsonl or LABEL=DIR")
+    parser.add_argument("--pair", nargs=2, metavar="DIR", help="two cough sweeps compared episode by episode")
     args = parser.parse_args()
+    if args.pair:
+        print("\n".join(cough_pairs(Path(args.pair[0]), Path(args.pair[1]))))
+    if args.lurch:
+        print("| code | episodes | overridden in contact | first override: servo push [mm/s] | overrun [mm/s] | "
+              "accel [m/s²] | brake [m/s²] | true-force step [N] | the step before [N] | hand-back: accel [m/s²] | "
+              "every onset: accel [m/s²] | brake [m/s²] | true-force step [N] |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for item in args.lurch:
+            label, path = item.split("=", 1)
+            print(lurch_row(label, Path(path)))
     if args.press:
         print("| code | presses | stops | false stops (true < 15 N) | true stops | true peak [N] | true >= 25 N | "
               "F/T peak [N] | stopped by |")
