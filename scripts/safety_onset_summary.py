@@ -123,6 +123,25 @@ def lurch_row(label: str, path: Path) -> str:
             f"{col(worst, 'force_step_n')} |")
 
 
+LURCH_HEADER = ("code", "episodes", "overridden in contact", "first override: servo push [mm/s]", "overrun [mm/s]",
+                "accel [m/s²]", "brake [m/s²]", "true-force step [N]", "the step before [N]", "hand-back: accel [m/s²]",
+                "every onset: accel [m/s²]", "brake [m/s²]", "true-force step [N]")
+PRESS_HEADER = ("code", "presses", "stops", "false stops (true < 15 N)", "true stops", "true peak [N]", "true >= 25 N",
+                "F/T peak [N]", "stopped by")
+COUGH_HEADER = ("code", "task", "episodes", "stopped", "before the onset", "true peak [N]", "true >= 25 N",
+                "stops: flange / 100 Hz rate / hard limit")
+
+
+def table(header: tuple[str, ...], items: list[str], rows) -> None:
+    """Print a Markdown table: ``header``, then ``rows(label, path)``'s lines for each ``LABEL=PATH`` item."""
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for item in items:
+        label, path = item.split("=", 1)
+        for line in rows(label, Path(path)):
+            print(line)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--press", nargs="*", default=[], help="LABEL=FILE.jsonl")
@@ -133,29 +152,12 @@ def main() -> None:
     if args.pair:
         print("\n".join(cough_pairs(Path(args.pair[0]), Path(args.pair[1]))))
     if args.lurch:
-        print("| code | episodes | overridden in contact | first override: servo push [mm/s] | overrun [mm/s] | "
-              "accel [m/s²] | brake [m/s²] | true-force step [N] | the step before [N] | hand-back: accel [m/s²] | "
-              "every onset: accel [m/s²] | brake [m/s²] | true-force step [N] |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for item in args.lurch:
-            label, path = item.split("=", 1)
-            print(lurch_row(label, Path(path)))
+        table(LURCH_HEADER, args.lurch, lambda label, path: [lurch_row(label, path)])
     if args.press:
-        print("| code | presses | stops | false stops (true < 15 N) | true stops | true peak [N] | true >= 25 N | "
-              "F/T peak [N] | stopped by |")
-        print("|---|---|---|---|---|---|---|---|---|")
-        for item in args.press:
-            label, path = item.split("=", 1)
-            print(press_row(label, Path(path)))
+        table(PRESS_HEADER, args.press, lambda label, path: [press_row(label, path)])
     if args.cough:
         print()
-        print("| code | task | episodes | stopped | before the onset | true peak [N] | true >= 25 N | "
-              "stops: flange / 100 Hz rate / hard limit |")
-        print("|---|---|---|---|---|---|---|---|")
-        for item in args.cough:
-            label, path = item.split("=", 1)
-            for line in cough_rows(label, Path(path)):
-                print(line)
+        table(COUGH_HEADER, args.cough, cough_rows)
 
 
 if __name__ == "__main__":
