@@ -19,9 +19,14 @@ import math
 import numpy as np
 
 
-def cough_peak(world, body_type: str, preload_n: float, onset_tick: int, ticks: int = 300,
-               flange: bool = True) -> tuple[float, float]:
-    """(true force peak [N], stop delay after the onset [ms], NaN without a stop) of one held cough."""
+def held_cough(world, body_type: str, preload_n: float, onset_tick: int, ticks: int = 300, limits=None,
+               inertia: bool = True):
+    """The probe held still at ``preload_n`` on position control (what a motion-commanding policy does) against
+    ``body_type``'s bare tissue, then the body rises 5 mm in 50 ms from ``onset_tick`` on
+    (``scenarios.runner.faults.COUGH``); the F/T samples at ticks 0, 5, 10, ... of the world's clock; ``limits``: the
+    supervisor's (default ``SafetyLimits()``); ``inertia=False``: its force checks on the raw readings (no
+    ``controllers.tool_inertia`` compensation). Returns (the supervisor, the true force's peak [N], the stop's tick
+    or None). The control tests' held cough too (``tests/controllers/controllers_testlib.py``)."""
     from controllers.base import Reference
     from controllers.position import PositionController
     from controllers.safety import SafetyLimits, SafetySupervisor
@@ -33,25 +38,37 @@ def cough_peak(world, body_type: str, preload_n: float, onset_tick: int, ticks: 
     subject = bare_subject(body_type)
     world.reset(seed=0, subject=subject, breathing="none")
     world.place_probe(skin_pose(subject.shape, 0.0, 0.1), preload_n)
-    # the held-force governor off: the table is the governor's derivation, a cough on the force as held
-    limits = SafetyLimits(held=None) if flange else SafetyLimits(flange=None, held=None)
-    sup = SafetySupervisor(PositionController(world.kin), world.kin, limits)
+    sup = SafetySupervisor(PositionController(world.kin), world.kin, limits or SafetyLimits())
+    if not inertia:
+        sup.tool_inertia = None
     state = world.robot_state()
     sup.reset(state)
     T = state.T_base_probe.copy()
-    cough, lift, peak, delay = PatientCough(), 0.0, 0.0, math.nan
+    cough, lift, peak, stop_tick = PatientCough(), 0.0, 0.0, None
     for i in range(ticks):
         target = cough._profile((i - onset_tick) * SIM_DT) if i >= onset_tick else 0.0
         if target != lift:
             world.shift_patient(0.0, 0.0, target - lift)
             lift = target
         cmd, _ = sup.compute(world.robot_state(), Reference(T, np.zeros(6), math.nan))
-        if sup.stopped and math.isnan(delay):
-            delay = (i - onset_tick) * SIM_DT * 1e3
+        if sup.stopped and stop_tick is None:
+            stop_tick = i
         world.command(q=cmd.q, qd=cmd.qd)
         world.step(1)
         peak = max(peak, world.contact.normal_force_n)
-    return peak, delay
+    return sup, peak, stop_tick
+
+
+def cough_peak(world, body_type: str, preload_n: float, onset_tick: int, ticks: int = 300,
+               flange: bool = True) -> tuple[float, float]:
+    """(true force peak [N], stop delay after the onset [ms], NaN without a stop) of one held cough."""
+    from controllers.safety import SafetyLimits
+    from twin.spec import SIM_DT
+
+    # the held-force governor off: the table is the governor's derivation, a cough on the force as held
+    limits = SafetyLimits(held=None) if flange else SafetyLimits(flange=None, held=None)
+    _, peak, stop_tick = held_cough(world, body_type, preload_n, onset_tick, ticks, limits)
+    return peak, math.nan if stop_tick is None else (stop_tick - onset_tick) * SIM_DT * 1e3
 
 
 def main() -> None:
