@@ -79,6 +79,7 @@ from controllers.safety_limits import (FORCE_RATE_NOISE_SIGMAS, SHOULDER_HEIGHT_
                                        SafetyLimits, Workspace)  # re-exported: where callers import them from
 from controllers.tool_inertia import ToolInertia, compensated
 from controllers.tool_inertia import magnitude as tool_magnitude
+from twin.fast import compiled
 from twin.kinematics import RobotKinematics
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, SIM_DT
 
@@ -114,16 +115,37 @@ class SafetySupervisor(ChunkVetting):
         self.protective_stops = 0
         self.stopped = self.retracted = False
         self.stop_cause: str | None = None  # "force" or the F/T fault that stopped the arm
-        self.ft_monitor = FTMonitor()
-        self.flange_watch = FlangeWatch(self.limits.flange or FlangeLimits(), self.limits.tissue)
+        self._compiled = compiled()  # the checks' kernels where they apply (controllers/fast_safety.py), at reset
+        self._fast = None
+        self._ft_monitor = FTMonitor()
+        self._flange_watch = FlangeWatch(self.limits.flange or FlangeLimits(), self.limits.tissue)
         # the tool's inertial load, added back to both readings before the force checks (None: the raw readings)
-        self.tool_inertia: ToolInertia | None = ToolInertia()
-        self.held = None if self.limits.held is None else HeldForceGovernor(self.limits.held, dt_s, force_setpoint_n)
+        self._tool_inertia: ToolInertia | None = ToolInertia()
+        self._held = None if self.limits.held is None else HeldForceGovernor(self.limits.held, dt_s, force_setpoint_n)
         install = getattr(controller, "set_force_ceiling", None)  # the force loops keep |F| under the governor
         if install is not None:
             held = self.limits.held
             install(None if held is None else ForceCeiling(held.loop_level_at(force_setpoint_n), dt_s,
                                                            held.loop_share_hz, self.limits.touch_force_n))
+
+    def _synced(self, name: str):
+        if self._fast is not None:  # the compiled checks hold the state: write it back before it is read
+            from controllers.fast_safety import sync_python
+            sync_python(self)
+        return getattr(self, name)
+
+    def _setter(name: str):
+        return lambda self, value: setattr(self, name, value)
+
+    ft_monitor = property(lambda self: self._synced("_ft_monitor"), _setter("_ft_monitor"),
+                          doc="The F/T health monitor (``controllers.ft_monitor.FTMonitor``).")
+    flange_watch = property(lambda self: self._synced("_flange_watch"), _setter("_flange_watch"),
+                            doc="The flange channel's check (``controllers.flange_watch.FlangeWatch``).")
+    tool_inertia = property(lambda self: self._synced("_tool_inertia"), _setter("_tool_inertia"),
+                            doc="The tool's inertial load added back to both readings (None: the raw readings).")
+    held = property(lambda self: self._synced("_held"), _setter("_held"),
+                    doc="The held-force governor (``controllers.held_force``), or None.")
+    del _setter
 
     @property
     def workspace(self) -> Workspace | None:
@@ -135,6 +157,7 @@ class SafetySupervisor(ChunkVetting):
         self._workspace = box
         self._box = None if box is None else (np.asarray(box.lower, float).tolist(),
                                               np.asarray(box.upper, float).tolist())
+        self._box_arr = np.zeros(7) if box is None else np.array([*self._box[0], *self._box[1], 1.0])
 
     @property
     def force_setpoint_n(self) -> float:
@@ -167,17 +190,21 @@ class SafetySupervisor(ChunkVetting):
         self._v_out: tuple | None = None  # the probe's linear velocity as last commanded [m/s]
         self._held_bound = None  # the held-force governor's entry bound this tick [m/s], None: not acting
         self._held_pressed = False  # the last tick's command pressed against it
-        if self.held is not None:
-            self.held.reset()
-        self.ft_monitor.reset()
-        self.flange_watch.reset()
+        if self._held is not None:
+            self._held.reset()
+        self._ft_monitor.reset()
+        self._flange_watch.reset()
         self._ft_raw = None  # the last FT 300-S sample's force, as read [N]
         self._ft_contact = None  # that sample with the tool's inertia over its step added back [N]
-        if self.tool_inertia is not None:
-            self.tool_inertia.reset()
+        if self._tool_inertia is not None:
+            self._tool_inertia.reset()
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
         self._qd_sent = None  # the joint velocity the servo was sent last tick (servoj's feed-forward)
+        self._fast = None
+        if self._compiled:
+            from controllers.fast_safety import FastChecks, eligible
+            self._fast = FastChecks(self) if eligible(self, REFERENCE_CHECKS) else None
 
     # ------------------------------------------------------------------ counting
     def _count(self, kinds: set[str]) -> None:
@@ -208,10 +235,12 @@ class SafetySupervisor(ChunkVetting):
         """(the fault this tick's force checks find, or None; the contact-force magnitude they judge [N]): the F/T
         monitor, the 100 Hz body-push test and the flange channel, on the readings with the tool's inertia added
         back (``controllers.tool_inertia``) where the supervisor has it, else on the raw readings."""
+        if self._fast is not None:  # compiled (controllers.fast_safety.force_checks)
+            return self._fast.force_checks(self, state, T, J)
         lim = self.limits
-        fault = self.ft_monitor.check(state.wrench) if lim.ft_monitor else None
-        fresh = self.ft_monitor.fresh
-        inertia = self.tool_inertia
+        fault = self._ft_monitor.check(state.wrench) if lim.ft_monitor else None
+        fresh = self._ft_monitor.fresh
+        inertia = self._tool_inertia
         if inertia is not None:  # the contact force the readings show once the tool's own inertia is added back
             inertia.update(T, J @ np.asarray(state.qd, dtype=float))
             w = state.wrench
@@ -229,8 +258,8 @@ class SafetySupervisor(ChunkVetting):
         if fault is None and lim.ft_monitor and lim.flange is not None and flange is not None:
             if inertia is not None:  # the flange reading is one tick late: the step before the one just ended
                 flange = compensated(flange, inertia.load_n(1))
-            fault = self.flange_watch.check(flange, ft_contact, fresh,
-                                            self.ft_monitor.force_noise_sigma_n(), self._tick,
+            fault = self._flange_watch.check(flange, ft_contact, fresh,
+                                            self._ft_monitor.force_noise_sigma_n(), self._tick,
                                             lambda: self._probe_motion(state, T, J, contact, direction))
         return fault, contact
 
@@ -266,18 +295,29 @@ class SafetySupervisor(ChunkVetting):
         # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
         v = J @ qd
-        push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
-        self._held_bound = None if self.held is None else self._held_entry(magnitude, push, T)
-        self._held_pressed = False
-        if magnitude != self._stoppable[0]:  # the reading is held between 100 Hz samples: solve once per sample
-            self._stoppable = (magnitude, lim.tissue.stoppable_speed_m_s(magnitude))
-        self._entry_cap = min(self._stoppable[1], self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
-        if self._no_intervention(state, T, v, qd, magnitude, push):
+        push, alone = self._decide(state, T, J, v, qd, magnitude)
+        if alone:
             self._count(_NONE)
             self._q_target, self._qd_sent = None, qd
             self._v_out = tuple(v[:3].tolist())
             return cmd, status
         return self._filter(state, cmd, status, T, J, qd, v, magnitude, push)
+
+    def _decide(self, state, T: np.ndarray, J: np.ndarray, v: np.ndarray, qd: np.ndarray,
+                magnitude: float) -> tuple[np.ndarray | None, bool]:
+        """(the push direction from ``touch_force_n`` on, else None; whether :meth:`_filter` would leave the command
+        alone): the governor's bound, the stoppable speed's recovery and :meth:`_no_intervention` (compiled where the
+        kernels apply: ``controllers.fast_safety.decision``)."""
+        if self._fast is not None:
+            return self._fast.decision(self, state, T, J, v, qd, magnitude)
+        lim = self.limits
+        push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
+        self._held_bound = None if self._held is None else self._held_entry(magnitude, push, T)
+        self._held_pressed = False
+        if magnitude != self._stoppable[0]:  # the reading is held between 100 Hz samples: solve once per sample
+            self._stoppable = (magnitude, lim.tissue.stoppable_speed_m_s(magnitude))
+        self._entry_cap = min(self._stoppable[1], self._entry_cap + lim.entry_recovery_m_s2 * self.dt)
+        return push, self._no_intervention(state, T, v, qd, magnitude, push)
 
     def _held_entry(self, force: float, push: np.ndarray | None, T: np.ndarray) -> float | None:
         """This tick's held-force bound [m/s] along the push (the axis where there is none), or None: the
@@ -285,7 +325,7 @@ class SafetySupervisor(ChunkVetting):
         A press reaching the ramp between two 100 Hz samples (1.5 N a sample at 45 mm/s) met a back-off at once:
         the probe braked from 40 mm/s in a tick, the tool's inertia read on the flange sensor as 25.7 N over the
         contact's 7.4 N, a false ``flange_force`` stop (5 of 10 fast presses, evaluation subjects 500-504)."""
-        bound = self.held.update(force, self._held_pressed)
+        bound = self._held.update(force, self._held_pressed)
         if bound is None or self._v_out is None or force < self.limits.touch_force_n:
             return bound
         n = T[:3, 2] if push is None else push
@@ -332,7 +372,7 @@ class SafetySupervisor(ChunkVetting):
         speed0, speed = float(into @ v0), float(into @ v)
         own = lim.tissue.own_force_change_n(force, float(into @ (p - p0)), max(speed0, speed), speed - speed0)
         rate = (force - force0 - own) / ((self._tick - tick0) * self.dt)
-        noise = FORCE_RATE_NOISE_SIGMAS * self.ft_monitor.force_rate_noise_n_per_s()
+        noise = FORCE_RATE_NOISE_SIGMAS * self._ft_monitor.force_rate_noise_n_per_s()
         return rate >= max(lim.force_rate_stop_n_per_s, noise)
 
     def _no_intervention(self, state, T: np.ndarray, v: np.ndarray, qd: np.ndarray, force: float,
@@ -465,3 +505,11 @@ class SafetySupervisor(ChunkVetting):
         sync = getattr(self.controller, "sync", None)
         if sync is not None:
             sync(q)
+
+
+# the checks as this module defines them, taken at import (before any test's patch or script's subclass): the
+# compiled checks (controllers/fast_safety.py) run only where these are what a supervisor would call
+REFERENCE_CHECKS = {**{name: getattr(SafetySupervisor, name) for name in (
+    "_force_checks", "_body_pushes", "_probe_motion", "_held_entry", "_entry_bound", "_no_intervention", "_decide")},
+    "FTMonitor.check": FTMonitor.check, "FlangeWatch.check": FlangeWatch.check,
+    "ToolInertia.update": ToolInertia.update, "HeldForceGovernor.update": HeldForceGovernor.update}
