@@ -220,16 +220,30 @@ class SafetySupervisor(ChunkVetting):
 
     # ------------------------------------------------------------------ the tick
     def _retract(self, state, T: np.ndarray, J: np.ndarray) -> JointCommand:
-        """The stop's retract along the probe axis, at the speed the stop chose, until ``retract_distance_m``."""
+        """The stop's retract along ``_stop_out`` (:meth:`_outward`), at the speed the stop chose, until
+        ``retract_distance_m``."""
         if not self.retracted:
-            moved = float(self._stop_axis @ (self._stop_point - T[:3, 3]))
+            moved = float(self._stop_out @ (T[:3, 3] - self._stop_point))
             if moved >= self.limits.retract_distance_m:
                 self.retracted, self._hold_q = True, state.q.copy()
         if self.retracted:
             return JointCommand(self._hold_q.copy(), np.zeros(6))
         twist = np.zeros(6)
-        twist[:3] = -self._retract_speed * T[:3, 2]
+        twist[:3] = self._retract_speed * self._stop_out
         return JointCommand(None, damped_joint_velocity(J, twist))
+
+    def _outward(self, state, T: np.ndarray, contact: float) -> np.ndarray:
+        """The unit direction (base_link) a stop retracts in: at a force stop in contact (``contact``, the force
+        the checks judged, ≥ ``touch_force_n``) against the direction the probe presses the tissue — the contact
+        force, with the tool's inertia added back where the supervisor has it —, else back along the probe axis
+        (an F/T fault: the reading is not trusted). Back along the axis alone drove a probe turned 118-124° from
+        the skin normal (its axis pointing away from the body) 14 mm into the tissue, 10 -> 159 N in 100 ms
+        (admittance, paper protocol t3-obese-007; docs/control.md, "The retract's direction")."""
+        if self.stop_cause != "force" or contact < self.limits.touch_force_n:
+            return -T[:3, 2]
+        inertia = self.tool_inertia  # (written back from the compiled checks first, where they run)
+        force = self._ft_contact if inertia is not None and self._ft_contact is not None else None
+        return -push_direction(state, T, force)
 
     def _force_checks(self, state, T: np.ndarray, J: np.ndarray, magnitude: float) -> tuple[str | None, float]:
         """(the fault this tick's force checks find, or None; the contact-force magnitude they judge [N]): the F/T
@@ -272,8 +286,8 @@ class SafetySupervisor(ChunkVetting):
         fault, contact = self._force_checks(state, T, J, magnitude)
         if not self.stopped and (contact >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1
-            self._stop_point, self._stop_axis = T[:3, 3].copy(), T[:3, 2].copy()
             self.stop_cause = "force" if fault in (None, "force_rate", "flange_force") else fault
+            self._stop_point, self._stop_out = T[:3, 3].copy(), self._outward(state, T, contact)
             # a force stop gets out of the way at once and at full speed: a body that rises into the probe (a cough,
             # up to 0.16 m/s) outran the 13 cm/s of a retract that scaled with the force above the soft limit, and a
             # retract that slowed with the force let it catch up and press again (25 -> 12 -> 29 N)

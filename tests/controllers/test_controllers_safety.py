@@ -182,6 +182,24 @@ def test_a_tilted_contact_stops_on_the_force_magnitude(kin):
     assert not sup.stopped
 
 
+@pytest.mark.parametrize("axial_n,lateral_n", [(20.0, 15.0), (-10.0, 24.0)])
+def test_a_force_stop_retracts_out_of_the_tissue_along_the_contact_force(kin, axial_n, lateral_n):
+    """The retract leaves along the contact force, not back along the probe axis: on a contact 37° off the axis
+    both go out of the tissue; on a probe pressed from behind its face (axis 113° from the push, as an admittance
+    episode turned one) back along the axis goes in — it drove a probe 14 mm into the tissue, 159 N."""
+    state = robot_state(kin, HOME_Q, force_n=axial_n, lateral_n=(lateral_n, 0.0))
+    sup = SafetySupervisor(_Stub(np.zeros(6)), kin, SafetyLimits(ft_monitor=False))
+    sup.reset(state)
+    cmd, status = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
+    assert status.code == "protective_stop"
+    T, J = kin.forward_and_jacobian(HOME_Q)
+    v = J[:3] @ cmd.qd
+    outward = T[:3, :3] @ state.wrench[:3] / np.linalg.norm(state.wrench[:3])  # the tissue's push on the tool
+    assert float(v @ outward) / np.linalg.norm(v) > 0.999
+    assert np.linalg.norm(v) == pytest.approx(sup.limits.probe_speed_m_s, rel=5e-3)  # damped least squares
+    assert (float(-T[:3, 2] @ outward) > 0) == (axial_n > 0)  # back along the axis: out only when pressed in front
+
+
 def test_the_soft_barrier_bounds_the_speed_into_a_tilted_contact(kin):
     """Above half the soft limit, neither the probe axis nor the direction the probe presses the tissue in (from
     the F/T force) may be entered faster than the barrier allows, whatever direction the command takes."""
