@@ -59,6 +59,11 @@ own last target, each tick by the velocity the servo was last sent, so the targe
 the safe velocity reaches the servo as its feed-forward, with no jump where the override begins (restarted from the
 measured joints a tick ahead, the servo lurched: ``_servo_target``); and it re-synchronises the wrapped controller
 to that target (``sync``), so the controller does not jump when the intervention ends.
+
+With ``FORCEU_TICK=compiled`` (the default; ``twin.fast``) step 1's checks, the governor's bound, the stoppable
+speed's recovery and the decision that a command needs no change run as numba kernels (``controllers.fast_safety``),
+bit for bit this module's Python, which ``FORCEU_TICK=python`` runs and a supervisor with a replaced or disabled
+check falls back to; a command the supervisor changes (``_filter``) is changed in Python on both paths.
 """
 
 from __future__ import annotations
