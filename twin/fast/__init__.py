@@ -7,7 +7,9 @@ smoother's sampling as numba kernels (``twin.fast.kernels``, ``controllers.fast`
 twin and the controllers as written in Python: the reference the kernels are tested against. The compiled path is
 not bit identical to the reference: it equals it within the tolerances of ``tests/twin/test_twin_fast.py`` and
 ``tests/controllers/test_controllers_fast.py``, and its episodes the reference's by issue 33's equivalence rule.
-The safety supervisor stays in Python on both paths.
+The safety supervisor's per-tick checks (the F/T monitor, the tool-inertia compensation, the body-push and flange
+tests, the held-force governor, the stoppable speed and the no-intervention decision) are compiled too
+(``controllers.fast_safety``, bit for bit the reference's); its command correction and retract stay Python.
 
 The mode is read when a world, controller or smoother is built, so a sweep's workers (which inherit the
 environment) all run the same path.
