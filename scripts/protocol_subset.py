@@ -13,7 +13,8 @@ recorded whole sweep:
 
 A re-run skips the episodes already recorded; ``--dry-run`` lists the episodes and stops; ``--ids`` runs named
 episode ids only (comma-separated, e.g. to re-run a few recorded ones bit for bit), ``--tasks`` some tasks only
-(to alternate two stacks task by task, so that an interrupted pair of runs still pairs).
+(to alternate two stacks task by task, so that an interrupted pair of runs still pairs); ``--set FIELD=VALUE``
+replaces a protocol field first, as ``forceu compare --set`` does (the same plans as that sweep).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import time
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # one thread, as a sweep's worker
     os.environ.setdefault(_var, "1")
 
+from scenarios.commands.compare import _parse_pairs as parse_pairs
 from scenarios.protocol import get_scenario
 from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, execute, natural_controller
 from scenarios.sweep.store import SweepStore
@@ -60,13 +62,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--offset", type=int, default=0, help="which trial of each k (0 .. every-1)")
     parser.add_argument("--ids", help="comma-separated episode ids (instead of --every)")
     parser.add_argument("--tasks", help="comma-separated tasks (default: the protocol's)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+                        help="replace a protocol field before its plans are made, as forceu compare --set (e.g. "
+                             "--set 'tasks=[5]': that protocol's own plans, whose start directions differ from "
+                             "--tasks 5's); repeatable")
     parser.add_argument("--out", required=True)
     parser.add_argument("--dry-run", action="store_true")
     args = parser.parse_args(argv)
     try:
         if args.every < 1 or not 0 <= args.offset < args.every:
             raise ForceuError(f"--every {args.every} --offset {args.offset}: valid: every >= 1, 0 <= offset < every")
-        plans = select_plans(get_scenario(args.protocol).expand(), args.every, args.offset,
+        scenario = get_scenario(args.protocol, **parse_pairs(args.overrides, "--set"))
+        plans = select_plans(scenario.expand(), args.every, args.offset,
                              None if args.ids is None else {s.strip() for s in args.ids.split(",") if s.strip()},
                              None if args.tasks is None else _tasks(args.tasks))
         arms = [Arm(p, natural_controller(p)) for p in args.policies]

@@ -82,13 +82,19 @@ def _recorded_contact_inputs(ticks: int = 400):
     return rows
 
 
-def test_contact_kernel_equals_the_reference_on_a_recorded_sequence():
-    subject = bare_subject("normal")
+def _contact_pair(body_type: str):
+    """The Python contact model of a bare subject and the kernel's constant arrays (skin, probe, tissue) for it."""
+    subject = bare_subject(body_type)
     python = ContactModel(subject.shape, subject.tissue, DEFAULT_PROBE, SIM_DT)
     s, t = subject.shape, subject.tissue
     sh = np.array([s.bulge_x_m, s.bulge_sigma_m, s.half_width_m, s.half_depth_m, s.bulge_m, s.centre_height_m])
     probe = np.array([python._half_w, python._half_sector, python._radius])
     tissue = np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s])
+    return python, sh, probe, tissue
+
+
+def test_contact_kernel_equals_the_reference_on_a_recorded_sequence():
+    python, sh, probe, tissue = _contact_pair("normal")
     st, out, touched = np.zeros(5), np.zeros(12), 0
     for R9, p, v, w, lift in _recorded_contact_inputs():
         ref = python.evaluate(R9, p, None, lift)
@@ -110,14 +116,9 @@ def test_contact_kernel_equals_the_reference_on_a_recorded_sequence():
 def test_contact_kernel_equals_the_reference_beyond_the_arc():
     """Poses of every orientation (the deepest-point search's arc scan, ``ContactModel._arc_scan``), each
     evaluated three ticks running: the kernel's state and answer are the reference's."""
-    subject = bare_subject("slim")
-    python = ContactModel(subject.shape, subject.tissue, DEFAULT_PROBE, SIM_DT)
-    s, t = subject.shape, subject.tissue
-    sh = np.array([s.bulge_x_m, s.bulge_sigma_m, s.half_width_m, s.half_depth_m, s.bulge_m, s.centre_height_m])
-    probe = np.array([python._half_w, python._half_sector, python._radius])
-    tissue = np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s])
+    python, sh, probe, tissue = _contact_pair("slim")
     zero = np.zeros(3)
-    for T in random_touching_poses(s, 100, seed=3):
+    for T in random_touching_poses(python.shape, 100, seed=3):
         python.reset()
         st, out = np.zeros(5), np.zeros(12)
         for _ in range(3):
