@@ -246,8 +246,9 @@ class SafetySupervisor(ChunkVetting):
         (admittance, paper protocol t3-obese-007; docs/control.md, "The retract's direction")."""
         if self.stop_cause != "force" or contact < self.limits.touch_force_n:
             return -T[:3, 2]
-        inertia = self.tool_inertia  # (written back from the compiled checks first, where they run)
-        force = self._ft_contact if inertia is not None and self._ft_contact is not None else None
+        # the last sample with the tool's inertia added back (written back from the compiled checks where they
+        # run); without the compensation, or before a sample, the reading itself
+        force = self._synced("_ft_contact") if self._tool_inertia is not None else None
         return -push_direction(state, T, force)
 
     def _force_checks(self, state, T: np.ndarray, J: np.ndarray, magnitude: float) -> tuple[str | None, float]:

@@ -69,12 +69,11 @@ def sweep(shape):
 
 
 def bench(models: dict, kernels: dict) -> dict:
+    from twin.fast.world import contact_arrays
+
     s = bare_subject("normal")
     sh, t, rows = s.shape, s.tissue, sweep(s.shape)
-    arrays = (np.array([sh.bulge_x_m, sh.bulge_sigma_m, sh.half_width_m, sh.half_depth_m, sh.bulge_m,
-                        sh.centre_height_m]),
-              np.array([0.5 * DEFAULT_PROBE.width_m, DEFAULT_PROBE.half_sector, DEFAULT_PROBE.radius_m]),
-              np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s]))
+    arrays = contact_arrays(ContactModel(sh, t, DEFAULT_PROBE, 0.002))
     zero, best = np.zeros(3), {}
     for _ in range(9):
         for name, cls in models.items():

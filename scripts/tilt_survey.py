@@ -38,11 +38,11 @@ class TiltWatch:
             out = compute(sup, state, ref)
             contact = watch.world.contact
             if contact.in_contact:
-                z = sup.kin.forward(state.q)[:3, 2]
-                n = np.asarray(contact.normal, float)
+                T = sup.kin.forward(state.q)
+                z, n = T[:3, 2], np.asarray(contact.normal, float)
                 push = None
                 if contact_force_magnitude(state) >= sup.limits.touch_force_n:
-                    push = _deg(float(z @ push_direction(state, sup.kin.forward(state.q))))
+                    push = _deg(float(z @ push_direction(state, T)))
                 watch.rows.append((_deg(float(-(z @ n))), push))
             return out
 

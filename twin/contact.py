@@ -140,10 +140,10 @@ class ContactModel:
             normal_hint: the skin normal found at the previous tick; passes repeat (up to three) until the
                 normal moves by less than 1e-4 — in steady scanning a single pass.
 
-        Within 1 cm of the skin (this tick or the last), where the support direction falls outside the arc's sector (the probe tilted
-        more than the half sector from the skin normal, or pointing away from it) or the normal still moves by
-        more than ``UNSETTLED_STEP`` after the third pass, the passes can alternate between two answers on
-        successive ticks; then :meth:`_arc_scan` searches the whole arc (module docstring).
+        Within 1 cm of the skin (this tick or the last), where the support direction falls outside the arc's
+        sector (the probe tilted more than the half sector from the skin normal, or pointing away from it) or the
+        normal still moves by more than ``UNSETTLED_STEP`` after the third pass, the passes can alternate between
+        two answers on successive ticks; then :meth:`_arc_scan` searches the whole arc (module docstring).
         """
         R = R_torso_probe if isinstance(R_torso_probe, tuple) else tuple(np.asarray(R_torso_probe, float).reshape(9))
         px, py, pz = p_torso_probe
@@ -179,26 +179,29 @@ class ContactModel:
         """The deepest of ``best`` (the passes' answer) and a scan of the arc: ``ARC_SCAN_POINTS`` angles from end
         to end, then a golden-section search between the best one's neighbours (``GOLDEN_STEPS`` steps)."""
         hs, r, across = self._half_sector, self._radius, self._across
+
+        def at(th):
+            return across(R, px, py, pz, r * sin(th), r * cos(th) - r, wall_lift_m)
+
         step = 2.0 * hs / (ARC_SCAN_POINTS - 1)
         grid, th_grid = None, 0.0
         for k in range(ARC_SCAN_POINTS):
             th = -hs + k * step
-            c = across(R, px, py, pz, r * sin(th), r * cos(th) - r, wall_lift_m)
+            c = at(th)
             if grid is None or c[1] < grid[1]:
                 grid, th_grid = c, th
         a, b = max(-hs, th_grid - step), min(hs, th_grid + step)
         t1, t2 = b - _INV_PHI * (b - a), a + _INV_PHI * (b - a)
-        f1 = across(R, px, py, pz, r * sin(t1), r * cos(t1) - r, wall_lift_m)
-        f2 = across(R, px, py, pz, r * sin(t2), r * cos(t2) - r, wall_lift_m)
+        f1, f2 = at(t1), at(t2)
         for _ in range(GOLDEN_STEPS):
             if f1[1] < f2[1]:
                 b, t2, f2 = t2, t1, f1
                 t1 = b - _INV_PHI * (b - a)
-                f1 = across(R, px, py, pz, r * sin(t1), r * cos(t1) - r, wall_lift_m)
+                f1 = at(t1)
             else:
                 a, t1, f1 = t1, t2, f2
                 t2 = a + _INV_PHI * (b - a)
-                f2 = across(R, px, py, pz, r * sin(t2), r * cos(t2) - r, wall_lift_m)
+                f2 = at(t2)
         for c in (grid, f1, f2):
             if c[1] < best[1]:
                 best = c

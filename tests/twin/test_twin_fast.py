@@ -15,6 +15,7 @@ from twin.body import skin_pose
 from twin.contact import ContactModel, bare_subject
 from twin.fast import TickModeError, tick_mode
 from twin.fast.kernels import contact_tick, exp3, ft_sample, jexp3, log3, spd_solve6
+from twin.fast.world import contact_arrays
 from twin.probe import DEFAULT_PROBE
 from twin.sensors import FTSensor, FTSensorConfig
 from twin.spec import SIM_DT
@@ -86,11 +87,7 @@ def _contact_pair(body_type: str):
     """The Python contact model of a bare subject and the kernel's constant arrays (skin, probe, tissue) for it."""
     subject = bare_subject(body_type)
     python = ContactModel(subject.shape, subject.tissue, DEFAULT_PROBE, SIM_DT)
-    s, t = subject.shape, subject.tissue
-    sh = np.array([s.bulge_x_m, s.bulge_sigma_m, s.half_width_m, s.half_depth_m, s.bulge_m, s.centre_height_m])
-    probe = np.array([python._half_w, python._half_sector, python._radius])
-    tissue = np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s])
-    return python, sh, probe, tissue
+    return (python, *contact_arrays(python))
 
 
 def test_contact_kernel_equals_the_reference_on_a_recorded_sequence():

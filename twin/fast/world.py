@@ -33,6 +33,16 @@ def refresh_link_transform(robot: int, link: int, c: int) -> None:
     pb.getLinkState(robot, link, computeForwardKinematics=1, physicsClientId=c)
 
 
+def contact_arrays(cm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A ``ContactModel``'s constants as ``twin.fast.kernels.contact_tick`` takes them: the skin's (bulge_x,
+    bulge_sigma, half_width, half_depth, bulge, centre_height), the probe's (half width, half sector, radius) and
+    the tissue's (A, B, c, μ, v_s)."""
+    s, t = cm.shape, cm.tissue
+    return (np.array([s.bulge_x_m, s.bulge_sigma_m, s.half_width_m, s.half_depth_m, s.bulge_m, s.centre_height_m]),
+            np.array([cm._half_w, cm._half_sector, cm._radius]),
+            np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s]))
+
+
 class FastTick:
     """The compiled tick of one world (its constants; the per-episode ones are looked up from the world)."""
 
@@ -60,11 +70,7 @@ class FastTick:
         if not isinstance(cm.shape, TorsoShape) or type(cm.probe).arc_support is not ConvexProbe.arc_support:
             self._sh = None
             return False
-        s, t = cm.shape, cm.tissue
-        self._sh = np.array([s.bulge_x_m, s.bulge_sigma_m, s.half_width_m, s.half_depth_m, s.bulge_m,
-                             s.centre_height_m])
-        self._probe = np.array([cm._half_w, cm._half_sector, cm._radius])
-        self._tissue = np.array([t.scale_n, t.rate_per_m, t.damping_s_per_m, t.friction, t.slip_speed_m_s])
+        self._sh, self._probe, self._tissue = contact_arrays(cm)
         return True
 
     def contact_tick(self, robot: int, tip: int, c: int) -> None:
