@@ -13,11 +13,14 @@ Per tick, in order (each intervention is counted by kind, as events — a condit
    of these force tests reads the contact force: each reading with the tool's own inertia over the physics step it
    reflects added back (``controllers.tool_inertia``: m a of the 0.32 kg tool from the joint states; the servo's
    lurch at contact onset read 12-16 N on a 4-7 N contact and stopped presses for nothing), and the own-motion
-   bounds run along that contact force's direction → latched
-   at this very tick: the command becomes a retract
-   along the probe axis (−z of probe_tip), at ``probe_speed`` from the start for a force stop (a rising body, a
-   cough at up to 16 cm/s, must not outrun it) and at ``retract_speed`` after an F/T fault, until the probe is
-   ``retract_distance`` away from where it stopped, then a hold. Only ``reset`` clears it.
+   bounds run along that contact force's direction; or, in contact (``touch_force_n``), the probe axis turned
+   more than ``max_tilt`` (90°) from the direction the probe presses the tissue (``probe_tilt``: the tissue
+   presses the probe from behind its face, where a real probe's housing would touch) → latched at this very tick:
+   the command becomes a retract — out of the tissue along the contact force for a force or tilt stop in contact,
+   back along the probe axis (−z of probe_tip) after an F/T fault or below ``touch_force_n`` —, at ``probe_speed``
+   from the start for a force stop (a rising body, a cough at up to 16 cm/s, must not outrun it) and at
+   ``retract_speed`` after a tilt stop or an F/T fault, until the probe is ``retract_distance`` away from where it
+   stopped, then a hold. Only ``reset`` clears it.
 2. **Non-finite command** (``non_finite_command``) → hold.
 3. **Entry into the tissue**, along the probe axis and, from ``touch_force_n`` on, along the direction the probe
    presses the tissue (minus the F/T force, which on a tilted contact leans away from the probe axis): at most
@@ -119,7 +122,7 @@ class SafetySupervisor(ChunkVetting):
         self._active: set[str] = set()
         self.protective_stops = 0
         self.stopped = self.retracted = False
-        self.stop_cause: str | None = None  # "force" or the F/T fault that stopped the arm
+        self.stop_cause: str | None = None  # "force", "tilt" or the F/T fault that stopped the arm
         self._compiled = compiled()  # the checks' kernels where they apply (controllers/fast_safety.py), at reset
         self._fast = None
         self._ft_monitor = FTMonitor()
@@ -187,6 +190,8 @@ class SafetySupervisor(ChunkVetting):
         self.protective_stops = 0
         self.stopped = self.retracted = False
         self.stop_cause = None
+        tilt = self.limits.max_tilt_rad
+        self._cos_tilt = None if tilt is None else math.cos(tilt)
         self._retract_speed = 0.0
         self._tick = 0
         self._entry_cap = math.inf  # the stoppable speed as the supervisor lets it recover [m/s]
@@ -244,12 +249,22 @@ class SafetySupervisor(ChunkVetting):
         (an F/T fault: the reading is not trusted). Back along the axis alone drove a probe turned 118-124° from
         the skin normal (its axis pointing away from the body) 14 mm into the tissue, 10 -> 159 N in 100 ms
         (admittance, paper protocol t3-obese-007; docs/control.md, "The retract's direction")."""
-        if self.stop_cause != "force" or contact < self.limits.touch_force_n:
+        if self.stop_cause not in ("force", "tilt") or contact < self.limits.touch_force_n:
             return -T[:3, 2]
         # the last sample with the tool's inertia added back (written back from the compiled checks where they
         # run); without the compensation, or before a sample, the reading itself
         force = self._synced("_ft_contact") if self._tool_inertia is not None else None
         return -push_direction(state, T, force)
+
+    def _tilted(self, state, contact: float) -> bool:
+        """Whether the probe axis is turned more than ``max_tilt_rad`` from the direction the probe presses the
+        tissue: minus the contact force the checks judged (``contact`` its magnitude), in the sensor's axes, which
+        are the probe_tip's (``controllers.barrier.push_direction``), so the axis is z and cos(tilt) = -F_z / |F|."""
+        if self._fast is not None:  # the compiled checks' contact force (controllers.fast_safety.force_pre)
+            fz = float(self._fast.pre[5])
+        else:
+            fz = float(self._ft_contact[2] if self._tool_inertia is not None else state.wrench[2])
+        return -fz < self._cos_tilt * contact
 
     def _force_checks(self, state, T: np.ndarray, J: np.ndarray, magnitude: float) -> tuple[str | None, float]:
         """(the fault this tick's force checks find, or None; the contact-force magnitude they judge [N]): the F/T
@@ -290,9 +305,13 @@ class SafetySupervisor(ChunkVetting):
         magnitude = contact_force_magnitude(state)
         self._tick += 1
         fault, contact = self._force_checks(state, T, J, magnitude)
+        if (fault is None and not self.stopped and self._cos_tilt is not None and lim.touch_force_n <= contact
+                < lim.hard_force_n and self._tilted(state, contact)):
+            fault = "probe_tilt"
         if not self.stopped and (contact >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1
-            self.stop_cause = "force" if fault in (None, "force_rate", "flange_force") else fault
+            self.stop_cause = ("force" if fault in (None, "force_rate", "flange_force")
+                               else "tilt" if fault == "probe_tilt" else fault)
             self._stop_point, self._stop_out = T[:3, 3].copy(), self._outward(state, T, contact)
             # a force stop gets out of the way at once and at full speed: a body that rises into the probe (a cough,
             # up to 0.16 m/s) outran the 13 cm/s of a retract that scaled with the force above the soft limit, and a

@@ -60,6 +60,12 @@ class SafetyLimits:
     # "held_force": false): safety wins over the 5 N probe-axis hold on oblique windows; the hybrid and admittance
     # loops keep |F| under it (controllers.held_force.ForceCeiling), so on task 3 they hold 3.5-4.1 N on the axis
     held: HeldForceLimits | None = HeldForceLimits()
+    # in contact (|F| >= touch_force_n) the probe axis may turn at most this far from the direction it presses the
+    # tissue, else a protective stop (``probe_tilt``; None: off). Past 90 deg the tissue presses the probe from
+    # behind its face, where a real probe's housing, not its face, is on the skin and the twin's face-only contact
+    # model no longer holds (docs/twin.md, "The contact chatter"); ordinary scans stay within 57-67 deg of the push
+    # (docs/results/tilt-survey/), the two defects that reached it were at 118-124 deg (docs/control.md, "The tilt bound")
+    max_tilt_rad: float | None = math.pi / 2
 
     def __post_init__(self):
         check_gain("soft_force_n", self.soft_force_n, 0.5, self.hard_force_n)
@@ -70,6 +76,8 @@ class SafetyLimits:
         for name in ("retract_distance_m", "retract_speed_m_s", "probe_speed_m_s", "max_step_m", "max_step_rad",
                      "entry_recovery_m_s2", "contact_accel_m_s2"):
             check_gain(name, getattr(self, name), 1e-6)
+        if self.max_tilt_rad is not None:
+            check_gain("max_tilt_rad", self.max_tilt_rad, 1e-3, math.pi)
 
 
 class Workspace(NamedTuple):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from controllers_testlib import cough_under_position_control, robot_state
 
-from controllers.base import OK, JointCommand, Reference, damped_joint_velocity
+from controllers.base import OK, InvalidGain, JointCommand, Reference, damped_joint_velocity
 from controllers.held_force import HeldForceLimits
 from controllers.position import PositionController
 from controllers.safety import SafetyLimits, SafetySupervisor, Workspace
@@ -198,6 +198,37 @@ def test_a_force_stop_retracts_out_of_the_tissue_along_the_contact_force(kin, ax
     assert float(v @ outward) / np.linalg.norm(v) > 0.999
     assert np.linalg.norm(v) == pytest.approx(sup.limits.probe_speed_m_s, rel=5e-3)  # damped least squares
     assert (float(-T[:3, 2] @ outward) > 0) == (axial_n > 0)  # back along the axis: out only when pressed in front
+
+
+@pytest.mark.parametrize("mode", ["compiled", "python"])
+def test_a_probe_pressed_from_behind_its_face_stops_and_retracts_out(kin, monkeypatch, mode):
+    """In contact, the probe axis turned past 90° from the direction it presses the tissue (a policy turned one
+    118-124° from the skin normal, docs/control.md, "The tilt bound") is a protective stop, ``probe_tilt``, that
+    retracts out along the contact force at the F/T-fault retract's speed; 80° and a bound switched off are not."""
+    monkeypatch.setenv("FORCEU_TICK", mode)
+
+    def first_tick(axial_n, lateral_n, limits=None):
+        state = robot_state(kin, HOME_Q, force_n=axial_n, lateral_n=(lateral_n, 0.0))
+        sup = SafetySupervisor(_Stub(np.zeros(6)), kin, limits or SafetyLimits())
+        sup.reset(state)
+        assert (sup._fast is not None) == (mode == "compiled")
+        cmd, status = sup.compute(state, Reference(state.T_base_probe, np.zeros(6), math.nan))
+        return state, sup, cmd, status
+
+    state, sup, cmd, status = first_tick(-1.0, 5.0)  # 101° from the axis, 5.1 N
+    assert status.code == "protective_stop" and sup.stop_cause == "tilt"
+    assert sup.interventions == {"probe_tilt": 1, "protective_stop": 1}
+    T, J = kin.forward_and_jacobian(HOME_Q)
+    v = J[:3] @ cmd.qd
+    outward = T[:3, :3] @ state.wrench[:3] / np.linalg.norm(state.wrench[:3])
+    assert float(v @ outward) / np.linalg.norm(v) > 0.999
+    assert np.linalg.norm(v) == pytest.approx(sup.limits.retract_speed_m_s, rel=5e-3)
+    for axial_n, lateral_n, limits in ((0.9, 5.0, None), (-1.0, 5.0, SafetyLimits(max_tilt_rad=None)),
+                                       (-0.5, 0.4, None)):  # 80°; the bound off; 101° below the touch force
+        _, sup, _, status = first_tick(axial_n, lateral_n, limits)
+        assert not sup.stopped and status.code != "protective_stop"
+    with pytest.raises(InvalidGain, match="max_tilt_rad"):
+        SafetyLimits(max_tilt_rad=4.0)
 
 
 def test_the_soft_barrier_bounds_the_speed_into_a_tilted_contact(kin):
