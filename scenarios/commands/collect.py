@@ -5,6 +5,7 @@ Examples::
     forceu collect --out data/forceu-vla-data                 # the paper's 450 episodes, v3.0 layout
     forceu collect --out data/small --episodes 3 --workers 1
     forceu collect --out data/openpi --format v2.1            # the layout openpi's pinned LeRobot reads
+    forceu collect --out data/survey --tasks 5 --labeller expert-survey   # task 5's surveying labeller
 
 Run the same command again after an interruption: it finishes the missing episodes and consolidates.
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from controllers.scanners.labeller import HOLD_RULES, TARGETS
 from scenarios.dataset.features import FORMATS
-from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S, labeller_name
+from scenarios.dataset.sources import DEFAULT_MAX_DURATION_S, labeller_name, parse_labeller
 from scenarios.protocol.collection import PAPER_REPETITIONS, parse_index_list
 from twin.tasks import TASKS
 
@@ -50,18 +51,33 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", choices=TARGETS, default="standard",
                         help="where the labeller slides on the skin: standard (the subject's standard plane, the "
                         "default) or nearest (task 5: the clear window nearest the atlas; an experiment, docs/vla.md)")
+    parser.add_argument("--labeller", default="expert", metavar="NAME",
+                        help="who demonstrates: expert (the Markov labeller, the default) or expert-survey (task 5: "
+                        "the window survey first, controllers/survey_labeller.py), with its options as a query, "
+                        "e.g. 'expert-survey?task5=truth' or 'expert-survey?dwell_steps=10'")
     # Not for users: tests and writer timing swap the episode source (see scenarios.dataset.sources).
     parser.add_argument("--source", default="expert", help=argparse.SUPPRESS)
 
 
 def _source(args: argparse.Namespace) -> str:
     """The episode source: the labeller with the hold rule and target asked for (``--source`` swaps it in
-    tests)."""
-    name = labeller_name(args.hold, args.target)
+    tests).
+
+    Raises:
+        UsageError: an unknown labeller or option (the message lists the valid ones).
+    """
+    from scenarios.dataset.errors import SourceError
+    from twin.errors import UsageError
+
+    try:
+        name = labeller_name(args.hold, args.target, **parse_labeller(getattr(args, "labeller", "expert")))
+    except SourceError as exc:
+        raise UsageError(f"--labeller {args.labeller}: {exc}") from None
     if name == "expert":
         return args.source
     if args.source != "expert":
-        raise SystemExit("--hold and --target apply to the expert demonstrations, not to --source " + args.source)
+        raise SystemExit("--hold, --target and --labeller apply to the expert demonstrations, not to --source "
+                         + args.source)
     return name
 
 
@@ -78,12 +94,13 @@ def main(args: argparse.Namespace) -> int:
     check_int("--repetitions", args.repetitions, 1)
     check_int("--workers", args.workers, 1)
     check_int("--seed", args.seed, 0)
+    source = _source(args)
     check_output_dir("--out", args.out)
     config = CollectConfig(
         out=args.out, subjects=tuple(parse_index_list(args.subjects, what="subject")),
         tasks=tuple(parse_index_list(args.tasks, tuple(TASKS), what="task")),
         repetitions=args.repetitions, episodes=args.episodes, workers=max(1, args.workers), fmt=args.fmt,
-        source=_source(args), base_seed=args.seed, max_attempts=args.max_attempts,
+        source=source, base_seed=args.seed, max_attempts=args.max_attempts,
         max_duration_s=args.max_duration,
         keep_staging=args.keep_staging, progress=not args.no_progress and not args.json)
     summary = collect(config)

@@ -81,6 +81,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="the labeller's hold rule (as forceu collect --hold): view or breath")
     parser.add_argument("--target", choices=TARGETS, default="standard",
                         help="the labeller's slide target (as forceu collect --target): standard or nearest")
+    parser.add_argument("--labeller", default="expert", metavar="NAME",
+                        help="who labels (as forceu collect --labeller): expert (Markov) or expert-survey (task 5's "
+                        "window survey, replayed along each learner episode; not with --beta or --dart-episodes)")
     parser.add_argument("--us-history", action="store_true",
                         help="the retrained models also see the previous chunk request's B-mode frame (forceu train "
                              "--us-history; a learner without it is the first round's starting weights)")
@@ -94,9 +97,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _round_source(args: argparse.Namespace, learner: Path, k: int) -> str:
     """The collection source of round ``k``: the learner acts (β-mixed), the labeller (its options) labels."""
-    from scenarios.dataset.sources import labeller_options
+    from scenarios.dataset.sources import labeller_options, parse_labeller
 
-    options = labeller_options(args.hold, args.target)
+    options = labeller_options(args.hold, args.target, **parse_labeller(getattr(args, "labeller", "expert")))
     beta = args.beta ** k if args.beta else 0.0
     return f"dagger:{learner}?round={k}" + (f"&beta={beta:g}" if beta else "") + ("&" + options if options else "")
 
@@ -178,6 +181,21 @@ def _train(argv: list[str], out_run: Path) -> tuple[int, list[dict]]:
     return 0, [{"step": v["step"], "success": v["success"]} for v in validation]
 
 
+def _check_labeller(args: argparse.Namespace) -> None:
+    """Refuse an unknown labeller or option, and a labeller with memory where it would also act (β, DART)."""
+    from scenarios.dataset.errors import SourceError
+    from scenarios.dataset.sources import has_memory, parse_labeller
+    from twin.errors import UsageError
+
+    try:
+        labeller = parse_labeller(args.labeller)
+    except SourceError as exc:
+        raise UsageError(f"--labeller {args.labeller}: {exc}") from None
+    if has_memory(**labeller) and (args.beta or args.dart_episodes):
+        raise UsageError(f"--labeller {args.labeller} has memory (its survey): it labels the learner's episodes "
+                         "only, not with --beta or --dart-episodes")
+
+
 def _check_args(args: argparse.Namespace) -> None:
     """Refuse bad numbers before anything runs (UsageError naming the flag)."""
     from twin.errors import UsageError
@@ -193,6 +211,7 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--dagger-share {args.dagger_share:g}: the rounds' share of each batch must lie in [0, 1]")
     from scenarios.commands.checks import check_duration, check_int, check_number
 
+    _check_labeller(args)
     check_duration("--max-duration", args.max_duration)  # NaN and inf too, as forceu run and collect
     check_int("--workers", args.workers, 1)
     check_int("--batch-size", args.batch_size, 1)

@@ -8,6 +8,15 @@ succeeded within ``max_duration_s`` fails. Names:
   it commanded. ``expert?hold=RULE&target=TARGET``: its options (``LABELLER_OPTIONS``), e.g. ``target=window``,
   task 5's acceptable acoustic window nearest the atlas plane (``controllers.scanners.task5_windows``); the DAgger
   and DART sources take the same two options.
+* ``expert-survey`` (``expert-survey?task5=RULE&dwell_steps=N&hold=RULE&target=TARGET``): the same with task 5's
+  surveying labeller (``controllers.survey_labeller``: the atlas window, then the orbited ones, scored with the
+  learned score, then the best one seen, then the Markov convergence; ``task5=truth`` gives the Markov labels).
+  ``dagger:CHECKPOINT?labeller=expert-survey`` (and its ``task5``, ``dwell_steps``) makes it the DAgger labeller:
+  it is reset at each episode and labels the learner's states in order, so its survey advances on the learner's
+  own frames (a window counts as visited when the learner's probe is on it, or after ``MOVE_STEPS`` steps of the
+  labeller's slide towards it wherever the probe is, and is scored from the learner's B-mode frames there), the
+  labeller replayed along the learner's episode. A labeller with memory is refused with ``beta`` > 0 and in DART,
+  where the acting and the labelling copies would each advance a survey of their own.
 * ``dagger:CHECKPOINT`` (also ``dagger:CHECKPOINT?round=K``): the learner of a VLA checkpoint acts on its own
   controller, the labeller labels every state it visits (DAgger); every attempt is kept, successful or not.
   ``&beta=B``: each chunk is the labeller's with probability B, else the learner's (the β-mixture of Ross et al.
@@ -33,7 +42,7 @@ from scenarios.protocol.collection import PlanEntry
 from twin import spec
 from twin.io import load_attr
 
-BUILTIN_SOURCES = ("expert", "dagger:CHECKPOINT", "dart", "synthetic")
+BUILTIN_SOURCES = ("expert", "expert-survey", "dagger:CHECKPOINT", "dart", "synthetic")
 
 
 @dataclass
@@ -82,14 +91,42 @@ def _cached_policy(name: str) -> Any:
 
 
 LABELLER_OPTIONS = ("hold", "target")  # MarkovLabeller's options a source name may carry
+LABELLERS = ("expert", "expert-survey")  # the labellers a source may name (scenarios.policies.registry)
+SURVEY_OPTIONS = ("task5", "dwell_steps")  # expert-survey's own options (controllers.survey_labeller)
 
 
-def labeller_options(hold: str = "view", target: str = "standard") -> str:
-    """The Markov labeller's options other than the defaults as a query, e.g. ``hold=breath&target=nearest``
-    (empty for the default labeller); the form both ``expert?…`` and ``dagger:CKPT?round=K&…`` carry.
+def _survey_options(labeller: str, survey: dict[str, Any]) -> list[tuple[str, str]]:
+    """``expert-survey``'s options other than the defaults as (key, value) pairs, checked."""
+    if labeller not in LABELLERS:
+        raise SourceError(f"unknown labeller {labeller!r}; valid: {', '.join(LABELLERS)}")
+    unknown = sorted(set(survey) - set(SURVEY_OPTIONS))
+    if unknown or (survey and labeller != "expert-survey"):
+        valid = ", ".join(SURVEY_OPTIONS) if labeller == "expert-survey" else "none (they are expert-survey's)"
+        raise SourceError(f"labeller {labeller} takes no option(s) {', '.join(unknown or sorted(survey))}; "
+                          f"valid: hold, target and {valid}")
+    from controllers.survey_labeller import DWELL_STEPS, TASK5_RULES
+
+    task5, dwell = str(survey.get("task5", TASK5_RULES[0])), survey.get("dwell_steps", DWELL_STEPS)
+    if task5 not in TASK5_RULES:
+        raise SourceError(f"unknown expert-survey task5 rule {task5!r}; valid: {', '.join(TASK5_RULES)}")
+    try:
+        dwell_ok = int(str(dwell)) >= 1
+    except ValueError:
+        dwell_ok = False
+    if not dwell_ok:
+        raise SourceError(f"expert-survey dwell_steps must be an integer >= 1, got {dwell!r}")
+    return [(k, str(v)) for k, v, default in (("task5", task5, TASK5_RULES[0]), ("dwell_steps", int(str(dwell)),
+                                                                              DWELL_STEPS)) if v != default]
+
+
+def labeller_options(hold: str = "view", target: str = "standard", labeller: str = "expert", **survey: Any) -> str:
+    """The labeller's options other than the defaults as a query, e.g. ``hold=breath&target=nearest``
+    (empty for the default labeller); the form both ``expert?…`` and ``dagger:CKPT?round=K&…`` carry. With
+    ``labeller="expert-survey"`` it starts ``labeller=expert-survey`` and carries the survey's options (``task5``,
+    ``dwell_steps``; the form of ``dagger:…`` and ``dart?…``).
 
     Raises:
-        SourceError: an unknown hold rule or target (the message lists the valid ones).
+        SourceError: an unknown labeller, hold rule, target or survey option (the message lists the valid ones).
     """
     from controllers.scanners.labeller import HOLD_RULES, TARGETS
 
@@ -97,21 +134,55 @@ def labeller_options(hold: str = "view", target: str = "standard") -> str:
         raise SourceError(f"unknown labeller hold rule {hold!r}; valid: {', '.join(HOLD_RULES)}")
     if target not in TARGETS:
         raise SourceError(f"unknown labeller target {target!r}; valid: {', '.join(TARGETS)}")
-    return "&".join(f"{k}={v}" for k, v, default in (("hold", hold, "view"), ("target", target, "standard"))
-                    if v != default)
+    pairs = [(k, v) for k, v, default in (("hold", hold, "view"), ("target", target, "standard")) if v != default]
+    pairs += _survey_options(labeller, survey)
+    head = [("labeller", labeller)] if labeller != "expert" else []
+    return "&".join(f"{k}={v}" for k, v in head + pairs)
 
 
-def labeller_name(hold: str = "view", target: str = "standard") -> str:
-    """The policy name of the Markov labeller with hold rule ``hold`` and slide target ``target``
-    (``controllers.scanners.labeller``)."""
-    options = labeller_options(hold, target)
-    return "expert" + ("?" + options if options else "")
+def labeller_name(hold: str = "view", target: str = "standard", labeller: str = "expert", **survey: Any) -> str:
+    """The policy name of the labeller (``expert``: the Markov labeller of ``controllers.scanners.labeller``;
+    ``expert-survey``: ``controllers.survey_labeller``) with hold rule ``hold``, slide target ``target`` and the
+    survey's options, e.g. ``expert-survey?task5=truth``."""
+    options = labeller_options(hold, target, labeller, **survey).removeprefix(f"labeller={labeller}")
+    return labeller + ("?" + options.lstrip("&") if options else "")
+
+
+def has_memory(labeller: str = "expert", **survey: Any) -> bool:
+    """Whether the labeller's label depends on the episode so far (the survey labeller on task 5)."""
+    return labeller == "expert-survey" and str(survey.get("task5", "survey")) != "truth"
+
+
+def parse_labeller(text: str) -> dict[str, Any]:
+    """``expert``, ``expert-survey`` or ``expert-survey?task5=RULE&dwell_steps=N`` as the keyword arguments of
+    :func:`labeller_name` (``labeller`` and the survey's options; the hold rule and target are their own flags).
+
+    Raises:
+        SourceError: an unknown labeller or option, or a hold rule / target in the query.
+    """
+    name, _, query = str(text).strip().partition("?")
+    options = _parse_options(query.replace("&", ","))
+    if set(options) & set(LABELLER_OPTIONS):
+        raise SourceError(f"labeller {text!r}: give the hold rule and target as their own options (--hold, "
+                          "--target), not in the labeller's name")
+    labeller_options(labeller=name, **options)  # refuses an unknown labeller or option now
+    return {"labeller": name, **options}
+
+
+def _labeller_kwargs(options: dict[str, str]) -> dict[str, Any]:
+    """The labeller's keyword arguments of a source's options (``labeller``, ``hold``, ``target``, the survey's),
+    checked."""
+    kwargs = {k: options[k] for k in ("labeller", *LABELLER_OPTIONS, *SURVEY_OPTIONS) if k in options}
+    labeller_options(**kwargs)
+    return kwargs
 
 
 def expert_source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S,
-                  hold: str = "view", target: str = "standard") -> SourceEpisode:
-    """Record one demonstration of the Markov labeller on the controller it names (position control)."""
-    policy = _cached_policy(labeller_name(hold, target))
+                  hold: str = "view", target: str = "standard", labeller: str = "expert",
+                  **survey: Any) -> SourceEpisode:
+    """Record one demonstration of the labeller (``expert``: Markov, ``expert-survey``: task 5's survey first) on
+    the controller it names (position control)."""
+    policy = _cached_policy(labeller_name(hold, target, labeller, **survey))
     return _record(policy, entry, seed, max_duration_s, labeller=None, source="expert")
 
 
@@ -129,17 +200,24 @@ def episode_source(name: str) -> tuple[int, str]:
 
 
 def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view",
-                  target: str = "standard", beta: float = 0.0) -> EpisodeSource:
+                  target: str = "standard", beta: float = 0.0, labeller: str = "expert",
+                  **survey: Any) -> EpisodeSource:
     """A DAgger source: the checkpoint's policy acts (each chunk the labeller's with probability ``beta``), the
-    labeller labels each visited state; all attempts kept."""
+    labeller labels each visited state; all attempts kept. A labeller with memory (``expert-survey``) is reset
+    at each episode and advances on the learner's states (the module docstring); it is refused with ``beta`` > 0.
+    """
     from scenarios.dataset.mixing import LabellerMixture, check_share
 
-    name = labeller_name(hold, target)
+    name = labeller_name(hold, target, labeller, **survey)
     beta = check_share(beta, "beta")
+    if beta > 0 and has_memory(labeller, **survey):
+        raise SourceError(f"beta={beta:g} with {name}: a labeller with memory cannot both act in the mixture and "
+                          "label every frame (its survey would advance twice a step); use beta=0")
 
     def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
         learner = _cached_policy(f"vla:{checkpoint}")
         labeller = _cached_policy(name)
+        labeller.reset()  # the runner resets the acting policy only; the survey starts afresh with the episode
         actor = LabellerMixture(learner, labeller, beta, seed) if beta > 0 else learner
         kind = "mix" if beta > 0 else "dagger"
         episode = _record(actor, entry, seed, max_duration_s, labeller=labeller, source=f"{kind}-{round_index}")
@@ -151,12 +229,15 @@ def dagger_source(checkpoint: str, round_index: int = 1, hold: str = "view",
 
 
 def dart_source(round_index: int = 1, sigma_mm: float = 1.0, sigma_deg: float = 0.5, hold: str = "view",
-                target: str = "standard") -> EpisodeSource:
+                target: str = "standard", labeller: str = "expert", **survey: Any) -> EpisodeSource:
     """A DART source: the labeller acts with noise injected into its executed steps, its clean labels are
-    recorded; all attempts kept."""
+    recorded; all attempts kept. A labeller with memory is refused (the acting and the labelling copy would
+    each advance a survey)."""
     from scenarios.dataset.mixing import NoisyActions
 
-    name = labeller_name(hold, target)
+    name = labeller_name(hold, target, labeller, **survey)
+    if has_memory(labeller, **survey):
+        raise SourceError(f"DART with {name}: a labeller with memory cannot both act and label every frame")
     NoisyActions.check(sigma_mm, sigma_deg)
 
     def source(entry: PlanEntry, seed: int, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> SourceEpisode:
@@ -251,31 +332,35 @@ def resolve_source(name: str) -> EpisodeSource:
     head, _, rest = name.partition(":")
     if head == "expert" and not rest:
         return expert_source
-    if head.startswith("expert?") and not rest:  # expert?hold=breath&target=nearest
-        options = _parse_options(head[len("expert?"):].replace("&", ","))
-        if set(options) - set(LABELLER_OPTIONS):
+    labeller, _, query = head.partition("?")
+    if labeller in LABELLERS and not rest:  # expert?hold=breath&target=nearest, expert-survey?task5=truth
+        options = _parse_options(query.replace("&", ","))
+        allowed = (*LABELLER_OPTIONS, *(SURVEY_OPTIONS if labeller == "expert-survey" else ()))
+        if set(options) - set(allowed):
             from controllers.scanners.labeller import HOLD_RULES, TARGETS
 
-            raise SourceError(f"bad expert source {name!r}; write expert or expert?hold=RULE&target=TARGET "
-                              f"(RULE: {', '.join(HOLD_RULES)}; TARGET: {', '.join(TARGETS)})")
-        labeller_name(**options)  # an unknown rule or target is refused now, not at the first episode
-        return functools.partial(expert_source, **options)
+            raise SourceError(f"bad {labeller} source {name!r}; write {labeller} or {labeller}?"
+                              + "&".join(f"{k}={k.upper()}" for k in allowed)
+                              + f" (HOLD: {', '.join(HOLD_RULES)}; TARGET: {', '.join(TARGETS)})")
+        # an unknown rule, target or survey option is refused now, not at the first episode
+        named = {"labeller": labeller} if labeller != "expert" else {}
+        return functools.partial(expert_source, **_labeller_kwargs({**options, **named}))
     if head == "dagger":
         path, _, query = rest.partition("?")
         options = _parse_options(query.replace("&", ","))
-        if not path or set(options) - {"round", "beta", *LABELLER_OPTIONS}:
-            raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or "
-                              "dagger:CHECKPOINT?round=K (&beta=B&hold=RULE&target=TARGET)")
-        return dagger_source(path, _number(options, "round", 1, int, "DAgger source"), options.get("hold", "view"),
-                             options.get("target", "standard"),  # it refuses an unknown rule or target
-                             _number(options, "beta", 0.0, float, "DAgger source"))
+        if not path or set(options) - {"round", "beta", "labeller", *LABELLER_OPTIONS, *SURVEY_OPTIONS}:
+            raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or dagger:CHECKPOINT?round=K "
+                              "(&beta=B&hold=RULE&target=TARGET&labeller=expert-survey&task5=RULE&dwell_steps=N)")
+        return dagger_source(path, _number(options, "round", 1, int, "DAgger source"),
+                             beta=_number(options, "beta", 0.0, float, "DAgger source"),
+                             **_labeller_kwargs(options))  # it refuses an unknown labeller, rule or target
     if head.startswith("dart") and head[4:5] in ("", "?") and not rest:  # dart?round=K&sigma_mm=S&sigma_deg=A
         options = _parse_options(head[5:].replace("&", ","))
-        if set(options) - {"round", "sigma_mm", "sigma_deg", *LABELLER_OPTIONS}:
+        if set(options) - {"round", "sigma_mm", "sigma_deg", "labeller", *LABELLER_OPTIONS, *SURVEY_OPTIONS}:
             raise SourceError(f"bad DART source {name!r}; write dart?round=K&sigma_mm=S&sigma_deg=A")
         numbers = [_number(options, key, default, kind, "DART source")
                    for key, default, kind in (("round", 1, int), ("sigma_mm", 1.0, float), ("sigma_deg", 0.5, float))]
-        return dart_source(*numbers, options.get("hold", "view"), options.get("target", "standard"))
+        return dart_source(*numbers, **_labeller_kwargs(options))
     if head == "synthetic":
         from scenarios.dataset.synthetic import SyntheticSource
 
