@@ -124,6 +124,16 @@ class VLAPolicy:
         return self.config.controller
 
     @property
+    def required_keys(self) -> tuple[str, ...] | None:
+        """The observation keys the model reads (``twin.spec``'s policy attribute): every key but the B-mode image
+        for a checkpoint without ultrasound (``config.ultrasound == "none"``: the pi0 / pi0.5 baselines, whose prefix
+        never reads it), so the runner does not form that image for them; None (every key) otherwise. A request
+        without the image gets a blank one (``_check``), which such a model ignores: the same actions bit for bit."""
+        if self.config.ultrasound == "none" and not self.config.us_history:
+            return tuple(k for k in spec.OBS_KEYS if k != spec.ULTRASOUND)
+        return None
+
+    @property
     def replan_steps(self) -> int:
         """Executed steps of a chunk before the next inference (the checkpoint's config unless overridden)."""
         return self._replan_steps
@@ -193,6 +203,8 @@ class VLAPolicy:
     def _check(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The public observation, checked against this checkpoint's spec (SpecError otherwise)."""
         obs = spec.public_observation(obs)
+        if spec.ULTRASOUND not in obs and self.required_keys is not None:  # a model that never reads it
+            obs[spec.ULTRASOUND] = np.zeros(tuple(self.config.us_size), np.uint8)
         spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
         return obs
 

@@ -24,6 +24,7 @@ SECTIONS = {
     "episode": ("scenarios.runner.bench", "bench_episodes"),
     "stacks": ("scenarios.runner.stacks_bench", "bench_stacks"),  # FORCEU_TICK python vs compiled
     "lockstep": ("scenarios.runner.lockstep_bench", "bench_lockstep"),  # N VLA episodes single vs lockstep
+    "sweep": ("scenarios.sweep.bench", "bench_sweep"),  # a worker's VLA episodes: kept policy vs built per episode
 }
 
 

@@ -9,8 +9,8 @@ CPU time of this thread each way, their ratio (the gain), the real-time factors,
 whether the two ways' episodes agree (success, timesteps; the batched forward differs in the last bits, so mean
 forces agree to a tolerance, reported), and the one-off costs lockstep adds per worker: building the N - 1 extra
 worlds and the batch-size traces (``VLAPolicy.warmup``), with the memory the worlds take. Besides: the CPU time of
-building the policy (load, traces), which a one-at-a-time sweep pays for every episode (``run_twin_episode`` builds
-a fresh policy) and a lockstep unit once for its 2N episodes.
+building the policy (load, traces), which a sweep worker pays once per checkpoint (``scenarios.sweep.policy_cache``;
+before it, once per episode; ``forceu bench --only sweep`` times a sweep's episodes both ways).
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """Sweeps: every (policy, episode) of a protocol, in a local process pool or on Ray, resumable, reproducible.
 
 * **Determinism.** An episode is a pure function of its job (policy name, controller, EpisodePlan with its seed,
-  options): each episode builds a fresh policy and world and seeds Python's, NumPy's and (if loaded) torch's
-  global generators from the plan's seed, so records do not depend on which process ran them or in which
-  order — a parallel or Ray sweep writes the same records as a serial one.
+  options): each episode starts from a reset world and policy (the worker's one world; a policy built for it, or
+  the worker's kept ``vla:`` checkpoint, ``scenarios.sweep.policy_cache``) and seeds Python's, NumPy's and (if
+  loaded) torch's global generators from the plan's seed, so records do not depend on which process ran them or in
+  which order — a parallel or Ray sweep writes the same records as a serial one.
 * **Processes.** The one pool of ``scenarios.sweep.pool`` (spawn processes or Ray; its docstring says why).
 * **Records.** Only the driver writes: each finished episode's record is written atomically as it arrives
   (``scenarios.sweep.store``). A resumed sweep skips recorded episodes and re-runs only those that never
@@ -25,7 +26,7 @@ from functools import partial
 from typing import Any, Callable, Iterator
 
 from controllers import CONTROLLERS as _CONTROLLER_TABLE
-from scenarios.policies.registry import default_controller, episode_setpoint, make_policy, resolve
+from scenarios.policies.registry import default_controller, episode_setpoint, resolve
 from scenarios.protocol import EpisodePlan, Scenario
 from scenarios.provenance import code_version
 from scenarios.runner.log import episode_force_stats
@@ -149,22 +150,26 @@ def make_jobs(scenario: Scenario, arms: list[Arm], options: dict[str, Any] | Non
 
 # ---------------------------------------------------------------------- episode functions
 def run_twin_episode(job: EpisodeJob) -> dict[str, Any]:
-    """The default episode function: the twin's runner with a freshly built policy, which holds the episode's
-    force set-point (``registry.episode_setpoint``: the protocol's, else the policy name's, else 5 N)."""
+    """The default episode function: the twin's runner with the arm's policy, which holds the episode's force
+    set-point (``registry.episode_setpoint``: the protocol's, else the policy name's, else 5 N). The policy is built
+    for the episode, except a ``vla:`` checkpoint's, which the worker builds once and the runner resets
+    (``scenarios.sweep.policy_cache``: the same episode bit for bit)."""
     import dataclasses
 
     from scenarios.runner.episode import run_episode  # PyBullet: imported in the worker
+    from scenarios.sweep.policy_cache import episode_policy
     from twin.world import process_world
 
     name = resolve(job.policy)  # read once, for the set-point and the policy
     kwargs, setpoint_n = episode_setpoint(name, job.plan.force_setpoint_n)  # the episode's one set-point
-    policy = make_policy(name, **kwargs)
+    policy, kept = episode_policy(name, kwargs)
     episode = dataclasses.replace(job.plan.to_episode_spec(), force_setpoint_n=setpoint_n)
     try:
         result = run_episode(policy, episode, controller=job.controller, record=False,
                              world=process_world())  # one world per worker, reset between episodes
     finally:
-        close_policy(policy)
+        if not kept:
+            close_policy(policy)
     series = getattr(result, "series", None) or {}
     return {"success": bool(result.success), "metrics": dict(result.metrics),
             "series": {k: series[k] for k in SERIES_KEYS if k in series}}

@@ -24,8 +24,9 @@ from functools import partial
 from typing import Any, Iterator
 
 from scenarios.policies.batch import batchable
-from scenarios.policies.registry import episode_setpoint, make_policy, resolve
+from scenarios.policies.registry import episode_setpoint, resolve
 from scenarios.runner.lockstep import check_lockstep
+from scenarios.sweep.policy_cache import episode_policy
 from scenarios.sweep.pool import map_jobs
 from scenarios.sweep.store import canonical_episode_fn
 from twin.spec import close_policy
@@ -88,7 +89,7 @@ def execute_unit(unit: list, fn: Any, lockstep: int) -> list[dict[str, Any]]:
         _seed_globals(first.plan.seed)
         name = resolve(first.policy)
         kwargs, setpoint_n = episode_setpoint(name, first.plan.force_setpoint_n)  # one set-point per unit
-        policy = make_policy(name, **kwargs)
+        policy, kept = episode_policy(name, kwargs)  # a vla: checkpoint: the worker's, built once
     except Exception as exc:  # noqa: BLE001 - every episode of the unit reports it
         return [_error(job, fn_name, exc, time.perf_counter() - t0) for job in unit]
     episodes = [dataclasses.replace(job.plan.to_episode_spec(), force_setpoint_n=setpoint_n) for job in unit]
@@ -102,7 +103,8 @@ def execute_unit(unit: list, fn: Any, lockstep: int) -> list[dict[str, Any]]:
             record = episode_record(job, fn_name, _outcome(outcome), float(outcome.metrics.get("wall_s", 0.0)))
             records.append({**record, "lockstep": int(lockstep)})
     finally:
-        close_policy(policy)
+        if not kept:
+            close_policy(policy)
     return records
 
 
