@@ -8,7 +8,11 @@ features from the learned perception (issue 32; ``vla/view_features.py``). A dia
 
 Every ``--stride``-th frame of each episode gets the view features of ``vla.view_features`` (the learned segmenter
 on its B-mode frame, in the episode's estimated registration, its history the episode's earlier strided frames);
-they are saved per root in ``OUT/features-*.npz`` (a rerun reuses them). Then, for each test root's strided
+they are saved per root in ``OUT/features-*.npz`` (a rerun reuses them), with task 5's score history
+(``vla.view_features.ScoreHistory``: the survey's score per approach-angle window visited, the visit's length,
+the best view's angle), the ``atlas+history`` space (the atlas pose, the history and the best view's position).
+Without ``--encoders`` the roots are read without a token cache (their numeric columns only; the fit uses no
+tokens), e.g. the survey labeller's demonstrations (``scripts/survey_label_fit.sh``). Then, for each test root's strided
 frames, nearest neighbours (of the same task and contact state, among the ``--knn-from`` roots' strided frames:
 other episodes, and for the validation roots other subjects) predict the label in six spaces: the probe pose in
 the goal frame (privileged), in the atlas frame, in the located frame (the atlas plane moved to the located
@@ -55,7 +59,7 @@ def root_features(root: str, store, info: dict, stride: int, limit_episodes: int
     from twin.spec import CONTACT_FORCE_N
     from twin.views.planes import atlas_plane
     from vla.label_fit import probe_poses, torso_in_base
-    from vla.view_features import VIEW_FEATURES, episode_features
+    from vla.view_features import HISTORY_FEATURES, VIEW_FEATURES, episode_features
 
     episodes = base.episode_table(Path(root))
     ep = np.asarray(store.episode)
@@ -79,6 +83,7 @@ def root_features(root: str, store, info: dict, stride: int, limit_episodes: int
     T_probe = probe_poses(np.asarray(store.state))
     features = np.full((len(ep), len(VIEW_FEATURES)), np.nan)
     located = np.full((len(ep), 6), np.nan)
+    history = np.full((len(ep), len(HISTORY_FEATURES)), np.nan)
     for e in sorted(first):
         rows = np.flatnonzero(ep == e)
         if not wanted[rows].any():
@@ -88,9 +93,10 @@ def root_features(root: str, store, info: dict, stride: int, limit_episodes: int
         T_atlas = atlas_plane(task, meta["body_type"]).T_torso_probe
         T_est = estimated_registration(torso_in_base(meta["lying_position"]), int(meta["seed"]), T_atlas[:3, 3])
         bmodes = [_bmode(images[r]) if r in images else None for r in rows]
-        features[rows], located[rows] = episode_features(segmenter.segment, quality, bmodes, T_probe[rows],
-                                                         info["push"][rows] >= CONTACT_FORCE_N, task, T_atlas, T_est)
-    return {"features": features, "located": located}
+        features[rows], located[rows], history[rows] = episode_features(
+            segmenter.segment, quality, bmodes, T_probe[rows], info["push"][rows] >= CONTACT_FORCE_N, task, T_atlas,
+            T_est, history=True)
+    return {"features": features, "located": located, "history": history}
 
 
 def cached_features(out: Path, root: str, store, info: dict, stride: int, limit: int | None) -> dict:
@@ -99,7 +105,7 @@ def cached_features(out: Path, root: str, store, info: dict, stride: int, limit:
     path = out / f"features-{name}-s{stride}{'' if limit is None else f'-e{limit}'}.npz"
     if path.is_file():
         saved = dict(np.load(path))
-        if len(saved["features"]) == len(store.episode):
+        if len(saved["features"]) == len(store.episode) and "history" in saved:
             return saved
     c0 = time.process_time()
     result = root_features(root, store, info, stride, limit)
@@ -115,7 +121,8 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--data", nargs="+", required=True, help="dataset roots (every --knn-from and --test root)")
     p.add_argument("--knn-from", nargs="+", required=True, help="roots whose frames are the neighbours")
     p.add_argument("--test", nargs="+", required=True, help="roots whose frames are predicted")
-    p.add_argument("--encoders", nargs="+", required=True, help="encoders folders holding the roots' token caches")
+    p.add_argument("--encoders", nargs="*", default=[],
+                   help="encoders folders holding the roots' token caches (none: read the roots without tokens)")
     p.add_argument("--normalizer", required=True, help="checkpoint whose action normaliser scales the labels")
     p.add_argument("--stride", type=int, default=3, help="every STRIDE-th frame of an episode is featured")
     p.add_argument("--limit-episodes", type=int, help="only each root's first episodes (a timing sample)")
@@ -150,7 +157,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     roots = {}
     for root in args.data:
-        store, _tokens, info = base.load_root(root, args.encoders, model.config.horizon, targets)
+        store, info = load_root(root, args.encoders, model.config.horizon, targets)
         info.update(cached_features(out, root, store, info, args.stride, args.limit_episodes))
         info["labels"] = _labels(model.normalizer, store)
         info["window"] = window_angles(root, info, targets)
@@ -163,6 +170,38 @@ def main(argv=None) -> int:
     print(text)
     print(f"cpu {time.process_time() - c0:.0f} s")
     return 0
+
+
+class NumericStore:
+    """A root's numeric columns as the fit reads them (``state``, ``force``, ``actions`` (n, H, 6),
+    ``action_is_pad``, ``stage``, ``episode``): ``vla.pretrain.FrameStore`` without images or tokens."""
+
+    def __init__(self, root: str, horizon: int):
+        from vla.lerobot_loader import LeRobotFrames
+
+        frames = LeRobotFrames(Path(root), horizon=horizon, image_cache_mb=0)
+        self.state, self.force, self.stage = frames.state, frames.force, frames.stage
+        end = np.asarray(frames._frame_end)
+        self.episode = np.searchsorted(np.unique(end), end)
+        steps = np.arange(len(end))[:, None] + np.arange(horizon)[None, :]
+        self.action_is_pad = steps >= end[:, None]
+        self.actions = np.where(self.action_is_pad[..., None], 0.0,
+                                frames.actions[np.minimum(steps, len(end) - 1)]).astype(np.float32)
+
+
+def load_root(root: str, encoders: list[str], horizon: int, targets) -> tuple:
+    """(store, annotations) of a root: from its token cache under ``encoders`` (``dagger_label_fit.load_root``),
+    or, with none given, from its numeric columns (:class:`NumericStore`)."""
+    if encoders:
+        store, _tokens, info = base.load_root(root, encoders, horizon, targets)
+        return store, info
+    from vla.label_fit import SLIDE_MM, lateral_follow
+
+    store = NumericStore(root, horizon)
+    info = base.annotate(store, base.episode_table(Path(root)), targets)
+    info["whole"] = ~store.action_is_pad.any(1)
+    info["holds"] = lateral_follow(store.actions, store.actions, ~store.action_is_pad)["label_mm"] < SLIDE_MM
+    return store, info
 
 
 def window_angles(root: str, info: dict, targets) -> np.ndarray:

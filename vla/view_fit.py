@@ -2,8 +2,10 @@
 from what the learned perception computes, on other episodes and other subjects? A diagnostic.
 
 Input per root: the annotations of ``scripts/dagger_label_fit.py``'s ``load_root`` (task, bin, push, the pose in
-the goal and atlas frames, the label's hold, episode) with ``features`` and ``located`` of
-``vla.view_features`` (NaN on frames not featured) and ``labels`` (the normalised chunks).
+the goal and atlas frames, the label's hold, episode) with ``features``, ``located`` and ``history`` of
+``vla.view_features`` (NaN on frames not featured) and ``labels`` (the normalised chunks). ``atlas+history`` is
+the atlas pose with task 5's score history (``vla.view_features.ScoreHistory``) and the best view's position in the
+probe frame: what a policy would need to follow the surveying labeller (``controllers.survey_labeller``).
 """
 
 from __future__ import annotations
@@ -16,17 +18,19 @@ from vla.label_fit import BINS, COMPONENTS, auc, direction_error_deg, knn_errors
     ridge_predict
 
 GROUPS = ("tasks 1-4", "task 5")
-KNN_SPACES = ("goal", "atlas", "located", "located+score", "atlas+view", "atlas+window")
+KNN_SPACES = ("goal", "atlas", "located", "located+score", "atlas+view", "atlas+history", "atlas+window")
 WINDOW_DEG = 3.0  # the unit of the goal's approach angle in a neighbour search (pose_features' rotation unit)
-PROBE_SETS = ("atlas", "atlas+view", "located", "atlas+window")
+PROBE_SETS = ("atlas", "atlas+view", "located", "atlas+history", "atlas+window")
+BEST_POSITION = ("best_x_mm", "best_y_mm", "best_z_mm")  # the best view's position, beside the history
 
 
 def space(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
     """Nearest-neighbour features of ``rows`` in one of :data:`KNN_SPACES`: a pose (``vla.label_fit.pose_features``)
     in the goal, atlas or located frame, the located one with the view score and its drop below the best so far,
-    the atlas one with every view feature (``vla.view_features.view_scales``' units), or the atlas one with the
-    goal's rotation about the atlas plane's normal (``window``, privileged: task 5's acoustic window)."""
-    from vla.view_features import VIEW_FEATURES, view_scales
+    the atlas one with every view feature (``vla.view_features.view_scales``' units), the atlas one with task 5's
+    score history and the best view's position (``history``), or the atlas one with the goal's rotation about the
+    atlas plane's normal (``window``, privileged: task 5's acoustic window)."""
+    from vla.view_features import VIEW_FEATURES, history_scales, view_scales
 
     if name not in KNN_SPACES:
         raise ValueError(f"unknown feature space {name!r}; valid: {', '.join(KNN_SPACES)}")
@@ -37,6 +41,10 @@ def space(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
         x = np.hstack([x, info["features"][rows][:, cols] / view_scales()[cols]])
     elif name == "atlas+view":
         x = np.hstack([x, info["features"][rows] / view_scales()])
+    elif name == "atlas+history":
+        cols = [VIEW_FEATURES.index(c) for c in BEST_POSITION]
+        best = info["features"][rows][:, cols] / view_scales()[cols]
+        x = np.hstack([x, info["history"][rows] / history_scales(), best])
     elif name == "atlas+window":
         x = np.hstack([x, info["window"][rows, None] / WINDOW_DEG])
     return x
@@ -52,14 +60,20 @@ def probe_x(info: dict, rows: np.ndarray, name: str) -> np.ndarray:
         return np.hstack([info["atlas"][rows] * scale, info["features"][rows]])
     if name == "located":
         return info["located"][rows] * scale
+    if name == "atlas+history":
+        from vla.view_features import VIEW_FEATURES
+
+        cols = [VIEW_FEATURES.index(c) for c in BEST_POSITION]
+        return np.hstack([info["atlas"][rows] * scale, info["history"][rows], info["features"][rows][:, cols]])
     if name == "atlas+window":
         return np.hstack([info["atlas"][rows] * scale, info["window"][rows, None]])
     raise ValueError(f"unknown probe set {name!r}; valid: {', '.join(PROBE_SETS)}")
 
 
 def featured(info: dict) -> np.ndarray:
-    """Frames with a whole label chunk and view features."""
-    return info["whole"] & np.isfinite(info["features"]).all(1)
+    """Frames with a whole label chunk and view features (and the history, where the root has it)."""
+    ok = info["whole"] & np.isfinite(info["features"]).all(1)
+    return ok & np.isfinite(info["history"]).all(1) if "history" in info else ok
 
 
 def knn_group(info: dict, rows: np.ndarray) -> np.ndarray:
@@ -89,12 +103,15 @@ def knn_scores(train: Sequence[dict], test: dict, rows: np.ndarray, k: int) -> d
 
 
 def ridge_probes(train: Sequence[dict], test: dict, rows: np.ndarray, per_task: int, seed: int) -> dict:
-    """Per task and :data:`PROBE_SETS`, ridge predictions of the goal-frame lateral position [mm] (``NAME``) and
-    of the label's hold (``hold_NAME``) on the test ``rows`` on the skin, fitted on at most ``per_task`` on-skin
+    """Per task and :data:`PROBE_SETS`, ridge predictions of the goal-frame lateral position [mm] (``NAME``), of
+    the label's hold (``hold_NAME``) and of its lateral chunk (``label_NAME``) on the test ``rows`` on the skin, fitted on at most ``per_task`` on-skin
     frames of ``train`` a task (episode folds)."""
     rng = np.random.default_rng(seed)
+    lateral = COMPONENTS["lateral"]
+    width = int(np.prod(test["labels"][rows[:1]][..., lateral].shape[1:]))
     out = {k: np.full((len(rows), 2), np.nan) for k in PROBE_SETS}
     out.update({f"hold_{k}": np.full(len(rows), np.nan) for k in PROBE_SETS})
+    out.update({f"label_{k}": np.full((len(rows), width), np.nan) for k in PROBE_SETS})
     for task in np.unique(test["task"][rows]):
         parts = [(i, np.flatnonzero(featured(i) & (i["task"] == task) & (i["bin"] > 0))) for i in train]
         total = sum(len(r) for _, r in parts)
@@ -107,11 +124,13 @@ def ridge_probes(train: Sequence[dict], test: dict, rows: np.ndarray, per_task: 
         y = np.concatenate([i["goal"][r][:, :2] * 1e3 for i, r in parts])
         folds = np.concatenate([i["episode"][r] % 5 for i, r in parts])
         holds = np.concatenate([i["holds"][r] for i, r in parts]).astype(float)[:, None]
+        labels = np.concatenate([i["labels"][r][..., lateral].reshape(len(r), -1) for i, r in parts])
         for name in PROBE_SETS:
             x = np.concatenate([probe_x(i, r, name) for i, r in parts])
             tx = probe_x(test, rows[mine], name)
             out[name][mine] = ridge_predict(ridge_fit(x, y, folds), tx)
             out[f"hold_{name}"][mine] = ridge_predict(ridge_fit(x, holds, folds), tx)[:, 0]
+            out[f"label_{name}"][mine] = ridge_predict(ridge_fit(x, labels, folds), tx)
     out["true"] = test["goal"][rows][:, :2] * 1e3
     return out
 
@@ -172,6 +191,20 @@ def probe_lines(name: str, info: dict, rows: np.ndarray, probe: dict, knn: dict)
     return lines
 
 
+def ridge_label_lines(name: str, info: dict, rows: np.ndarray, probe: dict) -> list[str]:
+    """The ridge label table of one test root: the on-skin lateral label's squared error ÷ its mean square."""
+    labels = info["labels"][rows][..., COMPONENTS["lateral"]].reshape(len(rows), -1)
+    sq = (labels ** 2).mean(1)
+    lines = ["", f"#### {name}: ridge error of the lateral label ÷ its mean square (on-skin frames)", "",
+             "| task | bin | n | " + " | ".join(PROBE_SETS) + " |", "|" + "---|" * (3 + len(PROBE_SETS))]
+    for gname, bname, m in _cells(info, rows):
+        if bname == "approach":
+            continue
+        cells = [_ratio(((probe[f"label_{s}"][m] - labels[m]) ** 2).mean(1), sq[m]) for s in PROBE_SETS]
+        lines.append(f"| {gname} | {bname} | {int(m.sum())} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def landing_lines(roots: dict[str, dict], first_frames: int = 10, far_deg: float = 20.0) -> list[str]:
     """Can the policy tell at landing that task 5's window is elsewhere? Per root, task 5's episodes: the mean
     learned score over their first ``first_frames`` featured on-skin frames, and its AUC for a goal window more
@@ -211,6 +244,7 @@ def fit_tables(roots: dict[str, dict], knn_from: Sequence[str], picks: dict[str,
         sq = {"all": (labels ** 2).mean((1, 2)), "lateral": (labels[..., COMPONENTS["lateral"]] ** 2).mean((1, 2))}
         knn = knn_scores(train, info, rows, k)
         probe = ridge_probes(train, info, rows, per_task, seed)
-        lines += knn_lines(name, info, rows, knn, sq) + probe_lines(name, info, rows, probe, knn) + [""]
+        lines += knn_lines(name, info, rows, knn, sq) + probe_lines(name, info, rows, probe, knn)
+        lines += ridge_label_lines(name, info, rows, probe) + [""]
     lines += landing_lines(roots)
     return "\n".join(lines) + "\n"

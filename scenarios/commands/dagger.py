@@ -3,7 +3,9 @@
 Each round: the current learner (a VLA run's best, else latest, checkpoint) scans training subjects on the
 controller its checkpoint names, each episode as long as the evaluation's (``--max-duration``, 90 s) or until it
 succeeds; the Markov labeller (``controllers.scanners.labeller``) labels every state it visits, the drifted ones
-included (privileged keys go to the labeller, never to the network). The round's episodes are drawn with weights
+included (privileged keys go to the labeller, never to the network); ``--labeller expert-survey`` makes task 5's
+surveying labeller (``controllers.survey_labeller``) the labeller, reset at each episode and replayed along the
+learner's states (its survey advances on the learner's own frames; ``scenarios.dataset.sources``). The round's episodes are drawn with weights
 towards what fails on the validation pool (``--oversample``, ``scenarios.dataset.dagger_plan``), optionally with
 the labeller playing a share of the chunks (``--beta``) and with the labeller's own noisy episodes beside them
 (``--dart-episodes``). Each round's frames stay in their own LeRobot dataset (``OUT/round-K``, and

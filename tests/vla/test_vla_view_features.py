@@ -9,12 +9,13 @@ from controllers.perception.segmenter import ImageQuality, Segmenter
 from twin.probe import DEFAULT_PROBE
 from twin.ultrasound.geometry import ImageGeometry
 from twin.views.planes import atlas_plane
-from vla.view_features import (VIEW_FEATURES, TargetEstimate, ViewTracker, episode_features, located_frame,
-                               view_scales)
-from vla.view_fit import KNN_SPACES, knn_scores, probe_x, space
+from vla.view_features import (HISTORY_FEATURES, VIEW_FEATURES, ScoreHistory, TargetEstimate, ViewTracker,
+                               approach_angle_deg, episode_features, history_scales, located_frame, view_scales)
+from vla.view_fit import KNN_SPACES, PROBE_SETS, knn_scores, probe_x, space
 
 SIZE = (128, 128)
 F = {name: i for i, name in enumerate(VIEW_FEATURES)}
+H = {name: i for i, name in enumerate(HISTORY_FEATURES)}
 
 
 @pytest.fixture(scope="module")
@@ -124,6 +125,7 @@ def _info(rng, n, episodes, label_of_share):
     labels[..., 0] = label_of_share(share)[:, None]
     pose = rng.normal(0, 0.01, (n, 6))
     return {"features": features, "labels": labels, "atlas": pose, "goal": pose.copy(), "located": pose.copy(),
+            "history": rng.normal(0, 1, (n, len(HISTORY_FEATURES))),
             "push": np.full(n, 5.0), "task": np.full(n, 5), "bin": np.full(n, 3), "whole": np.ones(n, bool),
             "holds": share > 0.5, "episode": rng.integers(0, episodes, n),
             "window": rng.choice([-40.0, 0.0, 40.0], n)}
@@ -152,6 +154,9 @@ def test_unknown_feature_spaces_are_refused_and_the_view_spaces_widen_the_pose()
     assert space(info, rows, "atlas+view").shape == (5, 7 + len(VIEW_FEATURES))
     assert space(info, rows, "atlas+window")[:, -1] == pytest.approx(info["window"] / 3.0)
     assert probe_x(info, rows, "atlas+view").shape == (5, 6 + len(VIEW_FEATURES))
+    assert space(info, rows, "atlas+history").shape == (5, 7 + len(HISTORY_FEATURES) + 3)  # + the best view
+    assert probe_x(info, rows, "atlas+history").shape == (5, 6 + len(HISTORY_FEATURES) + 3)
+    assert len(history_scales()) == len(HISTORY_FEATURES)
     assert len(view_scales()) == len(VIEW_FEATURES)
     with pytest.raises(ValueError, match="valid"):
         space(info, rows, "bmode")
@@ -172,3 +177,66 @@ def test_the_landing_table_ranks_a_poor_first_view_as_a_window_elsewhere():
     row = landing_lines({"root": info})[-1]  # the last line: the one root's row
     assert row.split("|")[2].strip() == "4" and row.split("|")[3].strip() == "2"
     assert row.rstrip(" |").endswith("1.00")
+
+
+def _orbited(T_atlas, deg):
+    """The atlas plane rotated by ``deg`` about its own y axis (the history's approach angle)."""
+    import pinocchio as pin
+
+    T = T_atlas.copy()
+    T[:3, :3] = T_atlas[:3, :3] @ pin.exp3(np.array([0.0, np.radians(deg), 0.0]))
+    return T
+
+
+def test_the_score_history_keeps_each_windows_mean_score_the_visit_and_the_best_views_angle():
+    T_atlas = atlas_plane(5, "obese").T_torso_probe
+    assert approach_angle_deg(T_atlas, _orbited(T_atlas, -38.0)) == pytest.approx(-38.0)
+    history = ScoreHistory(T_atlas)
+    assert history.step(None, T_atlas) == pytest.approx(np.zeros(len(HISTORY_FEATURES)))  # off the skin: nothing
+    for score in (0.2, 0.4):
+        out = history.step(score, _orbited(T_atlas, 1.0))
+    assert out[H["hist_score_0"]] == pytest.approx(0.3) and out[H["hist_seen_0"]] == 1.0
+    assert out[H["hist_seen_m40"]] == out[H["hist_seen_p40"]] == 0.0 and out[H["hist_visit_frames"]] == 2
+    out = history.step(0.5, _orbited(T_atlas, 20.0))  # between the windows: no bin, the visit ends
+    assert out[H["hist_visit_frames"]] == 0 and out[H["hist_seen_p40"]] == 0.0
+    for score in (0.9, 0.7, 0.8):
+        out = history.step(score, _orbited(T_atlas, -39.0))
+    assert out[H["hist_score_m40"]] == pytest.approx(0.8) and out[H["hist_visit_frames"]] == 3
+    assert out[H["hist_score_0"]] == pytest.approx(0.3)  # the atlas window's score is remembered
+    assert out[H["hist_best_angle_deg"]] == pytest.approx(-39.0)
+    out = history.step(0.1, _orbited(T_atlas, 0.0))  # back on the atlas window: a new visit
+    assert out[H["hist_visit_frames"]] == 1 and out[H["hist_score_0"]] == pytest.approx(0.7 / 3)
+
+
+def test_episode_features_give_the_history_of_task_5_in_the_same_rows(quality):
+    plane = atlas_plane(5, "normal")
+    T_atlas = plane.T_torso_probe
+    images = [_kidney_frame(T_atlas, plane.target_point)[0] for _ in range(4)] + [None]
+    poses = np.array([T_atlas] * 5)
+    seg = lambda image: image  # noqa: E731
+    features, _, past = episode_features(seg, quality, images, poses, np.ones(5, bool), 5, T_atlas, np.eye(4),
+                                         history=True)
+    share = quality.share(images[0], 5, T_atlas, T_atlas)  # the survey labeller's score: round the atlas hilum
+    assert share > 0 and past[3, H["hist_score_0"]] == pytest.approx(share)
+    assert past[3, H["hist_visit_frames"]] == 4 and np.isnan(past[4]).all() and np.isnan(features[4]).all()
+    assert len(episode_features(seg, quality, images, poses, np.ones(5, bool), 5, T_atlas, np.eye(4))) == 2
+
+
+def test_the_ridge_label_fit_tells_a_label_of_the_history_from_the_history_only():
+    from vla.view_fit import ridge_label_lines, ridge_probes
+
+    rng = np.random.default_rng(2)
+
+    def info(n, episodes):
+        out = _info(rng, n, episodes, lambda s: s)
+        out["labels"][..., 0] = out["history"][:, H["hist_score_0"], None]  # the label: the atlas window's score
+        return out
+
+    train, test = info(2000, 40), info(200, 5)
+    rows = np.arange(200)
+    probe = ridge_probes([train], test, rows, per_task=2000, seed=0)
+    assert probe["label_atlas+history"].shape == (200, 20)
+    lines = ridge_label_lines("test", test, rows, probe)
+    cells = [c.strip() for c in lines[-1].strip("|").split("|")]
+    ratios = dict(zip(("task", "bin", "n", *PROBE_SETS), cells))
+    assert float(ratios["atlas+history"]) < 0.1 < 0.8 < float(ratios["atlas"])
