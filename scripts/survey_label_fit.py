@@ -92,22 +92,32 @@ def episodes(root: str) -> dict[str, dict]:
     return out
 
 
-def episode_lines(arms: dict[str, tuple[list[str], list[str]]], far: dict[int, float]) -> list[str]:
-    """Per root: episodes, successes, time to success (median, and where the goal window lies > 20° from the
-    atlas), wall time; the first arm's roots paired with the others' of the same position by plan entry."""
-    lines = ["| root | episodes | success | time to success, median [s]: all / goal window near / far | wall [s] |",
-             "|---|---|---|---|---|"]
+def turned(info: dict, far_deg: float = 15.0) -> dict[int, bool]:
+    """Per episode, whether its probe turned more than ``far_deg`` about the atlas plane's y axis on the skin
+    (the survey went past the atlas window)."""
+    on_skin = info["bin"] > 0
+    return {int(e): bool((np.abs(np.degrees(info["atlas"][(info["episode"] == e) & on_skin, 4])) > far_deg).any())
+            for e in np.unique(info["episode"])}
+
+
+def episode_lines(arms: dict[str, tuple[list[str], list[str]]], infos: dict[str, dict]) -> list[str]:
+    """Per root: episodes, successes, time to success (median: all, where the goal window lies within / more than
+    20° from the atlas's), the episodes that turned past the atlas window, wall time of the attempts."""
+    lines = ["| root | episodes | success | time to success, median [s]: all / goal window near / far | turned past "
+             "the atlas window | wall [s] |", "|---|---|---|---|---|---|"]
     for name, (train, tests) in arms.items():
         for root in [*train, *tests]:
-            eps = episodes(root)
+            eps, info = episodes(root), infos[root]
             if not eps:
                 continue
+            far = {int(s): abs(float(a)) > 20.0 for s, a in zip(info["subject"], info["window"])}
             ok = [e for e in eps.values() if e["success"]]
-            times = [[e["duration_s"] for e in ok if cond(abs(far.get(e["subject"], 0.0)) > 20.0)]
-                     for cond in (lambda x: True, lambda x: not x, lambda x: x)]
+            times = [[e["duration_s"] for e in ok if keep(far.get(e["subject"], False))]
+                     for keep in (lambda x: True, lambda x: not x, lambda x: x)]
             med = " / ".join(f"{np.median(t):.1f}" if t else "—" for t in times)
             wall = sum(e["wall_s"] for e in eps.values())
-            lines.append(f"| {name}: {root} | {len(eps)} | {len(ok)} | {med} | {wall:.0f} |")
+            lines.append(f"| {name}: {root} | {len(eps)} ({sum(far.values())} far) | {len(ok)} | {med} | "
+                         f"{sum(turned(info).values())} | {wall:.0f} |")
     return lines
 
 
@@ -165,10 +175,9 @@ def main(argv=None) -> int:
     for name, (train, tests) in args.arms.items():
         text, compact[name] = fit_arm(infos, train, tests, args.per_cell, args.k, args.probe_frames, args.seed)
         (out / f"{name}.md").write_text(text)
-    far = {int(s): float(a) for r in roots for s, a in zip(infos[r]["subject"], infos[r]["window"])}
     command = f"`python scripts/survey_label_fit.py {' '.join(sys.argv[1:] if argv is None else argv)}`"
     text = "\n".join([command, "", "Task 5, lateral error ÷ the label's mean square (test roots: other subjects)", "",
-                      *compact_lines(compact), "", "Episodes", "", *episode_lines(args.arms, far), ""])
+                      *compact_lines(compact), "", "Episodes", "", *episode_lines(args.arms, infos), ""])
     (out / "summary.md").write_text(text)
     (out / "summary.json").write_text(json.dumps({a: {f"{r}|{b}": c for (r, b), c in cells.items()}
                                                   for a, cells in compact.items()}, indent=1))
