@@ -40,6 +40,7 @@ from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_
 from controllers.scanners.slides import SlideCheck
 from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
                                          better_window, check_window_gain, default_window_gain, survey_windows)
+from controllers.scanners.shadow_gate import SHADOW_GATE, check_shadow, dark_mask, default_shadow, frame_ratio
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
@@ -93,6 +94,9 @@ class PlaneSearchScanner(ScannerPhases):
         window_gain: task 5's survey: how much better a later window's best bin must score to replace an earlier
             one (default ``survey.default_window_gain``: ``MIN_GAIN`` = 0.05 for the oracle, 0 for
             ``perception=learned``, which takes the best-scoring window; docs/results/task5-learned-diagnosis/).
+        shadow: learned perception, task 5: ``gate`` (the survey goes on past a window whose best bin scores
+            ``GOOD_WINDOW`` while a shadow hides part of the section there: controllers.scanners.shadow_gate) or
+            ``off`` (as before); default ``shadow_gate.default_shadow``.
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -103,7 +107,8 @@ class PlaneSearchScanner(ScannerPhases):
                  search_speed_rad_s: float = 0.25, settle_steps_search: int = 2, measure_steps: int = 3,
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
-                 hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None):
+                 hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
+                 shadow: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -115,6 +120,7 @@ class PlaneSearchScanner(ScannerPhases):
         self.hilum_mode = hilum
         self.breath = BreathHold() if check_hold(hold) == "breath" else None
         self.window_gain = check_window_gain(default_window_gain(perception) if window_gain is None else window_gain)
+        self.shadow = check_shadow(default_shadow(perception) if shadow is None else shadow, perception)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
@@ -198,6 +204,8 @@ class PlaneSearchScanner(ScannerPhases):
         self.hilum = None  # learned perception, task 5: the hilum located in the sweeps' frames (HilumEstimate)
         self.frame = None  # learned perception: the last (class image, estimated T_torso_probe) scored
         self.swept: list[tuple] = []  # the survey's windows swept so far: (base, samples, frames)
+        self.swept_dark: list[list] = []  # shadow=gate: each swept window's frames' dark masks (shadow.dark_mask)
+        self.shadow_holds = 0  # shadow=gate: windows the gate did not let end the survey
         self.base: np.ndarray | None = None  # T_torso_probe the search parameters are about (None: the atlas)
         self.windows: list[np.ndarray] = []  # task 5: the windows still to survey (controllers.scanners.survey)
         self.surveying = False
@@ -226,6 +234,7 @@ class PlaneSearchScanner(ScannerPhases):
         self.sweep_targets = [-self.sweep_m, self.sweep_m] if self.sweep_m > 0 else []
         self.sweep_samples: list[tuple[float, float]] = []  # (elevation offset from the atlas [m], quality)
         self.sweep_frames: list = []  # learned perception: each sample's frame (a rescore with the hilum)
+        self.sweep_dark = []  # shadow=gate: each sample's dark mask
 
     # ------------------------------------------------------------------ the compass search
     def _next_candidate(self) -> None:
@@ -313,6 +322,8 @@ class PlaneSearchScanner(ScannerPhases):
         if not self.transit:
             self.sweep_samples.append((offset, self.quality(obs)))
             self.sweep_frames.append(self.frame)
+            if self.shadow == "gate" and self.hilum is not None:
+                self.sweep_dark.append(dark_mask(obs[ULTRASOUND]))
             if self.hilum is not None:
                 self.hilum.add(*self.frame)
         target = np.zeros(5)
@@ -338,11 +349,12 @@ class PlaneSearchScanner(ScannerPhases):
         offset, score = self._best_sweep_bin(self.sweep_samples, self.sweep_frames)
         if self.surveying:  # task 5: keep the best window so far, then sweep the next or go on from the best
             self.swept.append((self.base, self.sweep_samples, self.sweep_frames))
+            self.swept_dark.append(self.sweep_dark)
             self.surveyed = self._best_window()
             if self.windows and not self._survey_ends():
                 self.base, self.transit = self.windows.pop(0), True
                 self.sweep_targets, self.sweep_samples = [-SURVEY_SWEEP_M, SURVEY_SWEEP_M], []
-                self.sweep_frames = []
+                self.sweep_frames, self.sweep_dark = [], []
                 return
             _, offset, self.base = self.surveyed
             self.surveying = False
@@ -367,7 +379,23 @@ class PlaneSearchScanner(ScannerPhases):
         (``_learned_share``: the score of ``hilum=atlas``)."""
         if self.surveyed[0] < GOOD_WINDOW:
             return False
+        if self.shadow == "gate" and self.hilum is not None and self._best_bin_ratio() < SHADOW_GATE:
+            self.shadow_holds += 1
+            return False
         return self.hilum is None or self.hilum.point() is not None
+
+    def _best_bin_ratio(self) -> float:
+        """shadow=gate: the mean over the survey's best bin's frames of the share of the segmented section in view
+        that no shadow hides (``shadow_gate.frame_ratio``, its ROI round the hilum located so far)."""
+        _, offset, base = self.surveyed
+        k = next(i for i, entry in enumerate(self.swept) if entry[0] is base)
+        _, samples, frames = self.swept[k]
+        centre = self.hilum.point() if self.hilum is not None else None
+        b = int(np.round(offset / SWEEP_BIN_M))
+        ratios = [frame_ratio(c, T, dark, *self._task_atlas, centre)
+                  for (y, _), (c, T), dark in zip(samples, frames, self.swept_dark[k])
+                  if int(np.round(y / SWEEP_BIN_M)) == b]
+        return float(np.mean(ratios)) if ratios else 1.0
 
     def _best_window(self) -> tuple[float, float, np.ndarray | None]:
         """(best-bin quality, its offset, base) of the best window swept, in the order swept (``better_window``);
