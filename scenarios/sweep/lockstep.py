@@ -69,8 +69,12 @@ def lockstep_units(jobs: list, lockstep: int, fn: Any) -> list[list]:
 
 def iter_unit_results(jobs: list, fn: Any, lockstep: int, workers: int = 1, backend: str = "local",
                       address: str | None = None) -> Iterator[dict[str, Any]]:
-    """Records of ``jobs`` in completion order, their lockstep units on the one pool (``scenarios.sweep.pool``)."""
+    """Records of ``jobs`` in completion order, their lockstep units on the one pool (``scenarios.sweep.pool``):
+    the units of several episodes first (each in the sweep's order), then the single episodes, so that the pool's last
+    jobs are short ones rather than a unit whose records all wait for its slowest episode (the last unit of an arm
+    holds its task-5 episodes, the VLA arms' longest). Records do not depend on the order (``engine``'s docstring)."""
     units = lockstep_units(jobs, lockstep, fn)
+    units = [u for u in units if len(u) > 1] + [u for u in units if len(u) == 1]
     for records in map_jobs(partial(execute_unit, fn=fn, lockstep=lockstep), units, workers, backend, address):
         yield from records
 

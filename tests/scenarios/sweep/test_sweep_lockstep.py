@@ -68,3 +68,17 @@ def test_a_bad_lockstep_is_refused_before_anything_is_written(tmp_path, bad):
         run_sweep(tmp_path / "s", get_scenario("quick", tasks=[1]), [Arm("hybrid", "hybrid")], lockstep=bad,
                   progress=False)
     assert not (tmp_path / "s").exists()
+
+
+def test_units_of_several_episodes_go_to_the_pool_before_the_single_episodes(monkeypatch):
+    import scenarios.sweep.lockstep as L
+
+    arms = [Arm("hybrid", "hybrid"), Arm(BATCH, "hybrid")]
+    jobs = make_jobs(get_scenario("quick", tasks=[1, 2], trials_per_body_type=2), arms)  # episode-major: mixed
+    seen = []
+    monkeypatch.setattr(L, "map_jobs", lambda fn, units, *args: (seen.extend(units), iter(()))[1])
+    assert list(L.iter_unit_results(jobs, TWIN, 2)) == []
+    sizes = [len(u) for u in seen]
+    assert sizes == sorted(sizes, reverse=True) and sizes[0] == 2 * UNIT_ROUNDS and sizes[-1] == 1
+    assert sorted(j.key for u in seen for j in u) == sorted(j.key for j in jobs)
+    assert [j.key for u in seen if len(u) == 1 for j in u] == [j.key for j in jobs if j.arm.policy == "hybrid"]
