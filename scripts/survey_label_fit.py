@@ -34,6 +34,48 @@ import dagger_view_fit as view  # noqa: E402
 
 COMPACT_KNN = ("goal", "atlas", "atlas+view", "atlas+history", "atlas+window")
 COMPACT_RIDGE = ("atlas", "atlas+view", "atlas+history")
+LANDING_MM, LANDING_DEG = 5.0, 5.0  # on the skin this close to the atlas plane: at the landing, where the labels part
+FAR_DEG = 20.0  # a goal window this far round from the atlas plane's lies elsewhere
+
+
+def landing_rows(info: dict) -> dict[str, np.ndarray]:
+    """Task 5's featured on-skin frames at the atlas landing (within ``LANDING_MM`` and ``LANDING_DEG`` of the
+    atlas plane), all and split by where the goal window lies (within / beyond ``FAR_DEG``)."""
+    from vla.view_fit import featured
+
+    near = (np.linalg.norm(info["atlas"][:, :2], axis=1) * 1e3 < LANDING_MM) & \
+        (np.degrees(np.linalg.norm(info["atlas"][:, 3:], axis=1)) < LANDING_DEG)
+    rows = featured(info) & near & (info["task"] == 5) & (info["bin"] > 0)
+    far = np.abs(info["window"]) > FAR_DEG
+    return {"landing": np.flatnonzero(rows), "landing, window here": np.flatnonzero(rows & ~far),
+            "landing, window elsewhere": np.flatnonzero(rows & far)}
+
+
+def ratios(pool: list[dict], info: dict, rows: np.ndarray, k: int, per_task: int, seed: int,
+           cells: dict[str, np.ndarray]) -> dict[str, dict]:
+    """Per named cell (a boolean mask over ``rows``): frames, the lateral label's mean square and hold share, and
+    the kNN and ridge lateral errors ÷ that mean square in the compact spaces."""
+    from vla.label_fit import COMPONENTS
+    from vla.view_fit import knn_scores, ridge_probes
+
+    if not len(rows):
+        return {}
+    knn = knn_scores(pool, info, rows, k)
+    probe = ridge_probes(pool, info, rows, per_task, seed)
+    lateral = info["labels"][rows][..., COMPONENTS["lateral"]].reshape(len(rows), -1)
+    sq = (lateral ** 2).mean(1)
+    out = {}
+    for name, m in cells.items():
+        if not m.any():
+            continue
+        cell = {"n": int(m.sum()), "episodes": int(len(np.unique(info["episode"][rows][m]))),
+                "label_sq": float(np.mean(sq[m])), "holds": float(np.mean(info["holds"][rows][m]))}
+        cell.update({f"knn:{s}": float(np.mean(knn[f"{s}_lateral"][m]) / np.mean(sq[m])) for s in COMPACT_KNN})
+        if name != "approach":
+            cell.update({f"ridge:{s}": float(np.nanmean(((probe[f"label_{s}"][m] - lateral[m]) ** 2).mean(1))
+                                             / np.mean(sq[m])) for s in COMPACT_RIDGE})
+        out[name] = cell
+    return out
 
 
 def load(roots: list[str], out: Path, stride: int, normalizer, horizon: int, targets) -> dict[str, dict]:
@@ -65,18 +107,12 @@ def fit_arm(infos: dict, train: list[str], tests: list[str], per_cell: int, k: i
         probe = ridge_probes(pool, info, rows, per_task, seed)
         lines += knn_lines(name, info, rows, knn, sq) + probe_lines(name, info, rows, probe, knn)
         lines += ridge_label_lines(name, info, rows, probe) + [""]
-        lateral = labels[..., COMPONENTS["lateral"]].reshape(len(rows), -1)
-        for b, bname in enumerate(BINS):
-            m = (info["bin"][rows] == b) & (info["task"][rows] == 5)
-            if not m.any():
-                continue
-            mean_sq = float(np.mean(sq["lateral"][m]))
-            cell = {"n": int(m.sum()), "label_sq": mean_sq, "holds": float(np.mean(info["holds"][rows][m]))}
-            cell.update({f"knn:{s}": float(np.mean(knn[f"{s}_lateral"][m]) / mean_sq) for s in COMPACT_KNN})
-            if bname != "approach":
-                cell.update({f"ridge:{s}": float(np.nanmean(((probe[f"label_{s}"][m] - lateral[m]) ** 2).mean(1))
-                                                 / np.mean((lateral[m] ** 2).mean(1))) for s in COMPACT_RIDGE})
-            compact[(name, bname)] = cell
+        bins = {bname: (info["bin"][rows] == b) & (info["task"][rows] == 5) for b, bname in enumerate(BINS)}
+        cells = ratios(pool, info, rows, k, per_task, seed, bins)
+        landing = landing_rows(info)
+        every = landing["landing"]
+        cells.update(ratios(pool, info, every, k, per_task, seed, {n: np.isin(every, r) for n, r in landing.items()}))
+        compact.update({(name, cell): value for cell, value in cells.items()})
     return "\n".join(lines) + "\n", compact
 
 
@@ -124,12 +160,13 @@ def episode_lines(arms: dict[str, tuple[list[str], list[str]]], infos: dict[str,
 def compact_lines(compact: dict[str, dict]) -> list[str]:
     """Task 5's lateral ratios, every arm and test root side by side."""
     head = ["kNN " + s for s in COMPACT_KNN] + ["ridge " + s for s in COMPACT_RIDGE]
-    lines = ["| arm: test root | bin | n | label sq | label holds | " + " | ".join(head) + " |",
+    lines = ["| arm: test root | frames | n (episodes) | label sq | label holds | " + " | ".join(head) + " |",
              "|" + "---|" * (5 + len(head))]
     for arm, cells in compact.items():
         for (root, bname), c in cells.items():
             values = [c.get(f"knn:{s}") for s in COMPACT_KNN] + [c.get(f"ridge:{s}") for s in COMPACT_RIDGE]
-            lines.append(f"| {arm}: {root} | {bname} | {c['n']} | {c['label_sq']:.3f} | {c['holds']:.0%} | "
+            lines.append(f"| {arm}: {root} | {bname} | {c['n']} ({c['episodes']}) | {c['label_sq']:.3f} | "
+                         f"{c['holds']:.0%} | "
                          + " | ".join("—" if v is None else f"{v:.2f}" for v in values) + " |")
     return lines
 
