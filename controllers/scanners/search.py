@@ -38,8 +38,9 @@ from controllers.scanners.breath_hold import DEFAULT_HOLD, BreathHold, check_hol
 from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_M, HILUMS,  # noqa: F401
                                              PIN_SCALE_M, PLANE_SCALE_M, PLANE_TERM_HILUMS, learned_score)
 from controllers.scanners.slides import SlideCheck
-from controllers.scanners.survey import (GOOD_WINDOW, SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
-                                         better_window, check_window_gain, default_window_gain, survey_windows)
+from controllers.scanners.survey import (SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
+                                         better_window, check_good_window, check_window_gain, default_good_window,
+                                         default_window_gain, survey_windows)
 from controllers.scanners.shadow_gate import SHADOW_GATE, check_shadow, dark_mask, default_shadow, frame_ratio
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
@@ -94,6 +95,8 @@ class PlaneSearchScanner(ScannerPhases):
         window_gain: task 5's survey: how much better a later window's best bin must score to replace an earlier
             one (default ``survey.default_window_gain``: ``MIN_GAIN`` = 0.05 for the oracle, 0 for
             ``perception=learned``, which takes the best-scoring window; docs/results/task5-learned-diagnosis/).
+        good_window: task 5's survey: the best-bin score that ends it (default ``survey.default_good_window``:
+            ``GOOD_WINDOW`` = 0.75 for the oracle, ``LEARNED_GOOD_WINDOW`` for ``perception=learned``).
         shadow: learned perception, task 5: ``gate`` (the survey goes on past a window whose best bin scores
             ``GOOD_WINDOW`` while a shadow hides part of the section there: controllers.scanners.shadow_gate) or
             ``off`` (as before); default ``shadow_gate.default_shadow``.
@@ -108,7 +111,7 @@ class PlaneSearchScanner(ScannerPhases):
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
-                 shadow: str | None = None):
+                 shadow: str | None = None, good_window: float | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -120,6 +123,7 @@ class PlaneSearchScanner(ScannerPhases):
         self.hilum_mode = hilum
         self.breath = BreathHold() if check_hold(hold) == "breath" else None
         self.window_gain = check_window_gain(default_window_gain(perception) if window_gain is None else window_gain)
+        self.good_window = check_good_window(default_good_window(perception) if good_window is None else good_window)
         self.shadow = check_shadow(default_shadow(perception) if shadow is None else shadow, perception)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
@@ -369,7 +373,7 @@ class PlaneSearchScanner(ScannerPhases):
         self.goto("search")
 
     def _survey_ends(self) -> bool:
-        """Whether the survey stops at the windows swept so far: the best shows ``GOOD_WINDOW`` of the section and,
+        """Whether the survey stops at the windows swept so far: the best shows ``good_window`` of the section and,
         where the learned scanner locates the hilum, the sweeps have located it. A thin estimate (under
         ``hilum.MIN_POINTS`` hilum pixels: no frame showed the vessels leaving the kidney, a rib shadowed the hilum
         or it lay beyond the sweep) leaves only the share round the atlas hilum, capped at 1 where the oracle saw a
@@ -377,7 +381,7 @@ class PlaneSearchScanner(ScannerPhases):
         swept and the estimate still thin, the chosen window is swept once more over ±``WIDE_SWEEP_M``
         (``_sweep_done``); where that shows no hilum either, the score stays the share round the atlas hilum
         (``_learned_share``: the score of ``hilum=atlas``)."""
-        if self.surveyed[0] < GOOD_WINDOW:
+        if self.surveyed[0] < self.good_window:
             return False
         if self.shadow == "gate" and self.hilum is not None and self._best_bin_ratio() < SHADOW_GATE:
             self.shadow_holds += 1

@@ -29,6 +29,13 @@ WINDOW_TURNS_RAD = (math.radians(40.0), math.radians(-40.0))  # the windows trie
 SURVEY_SWEEP_M = 0.03  # each window's elevation sweep: ±3 cm (the hilum lay up to 29 mm off the atlas plane)
 GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the section (a bin's mean over the
 # breath) ends the survey: shadowed atlas windows showed at most 0.47-0.73 at any elevation, still (validation)
+# the learned score's (search.py, perception=learned) level for the same: its share divides the segmented kidney by the
+# atlas subject's section, and the subject's own section was 1.1-1.5 times that on most validation subjects (still views
+# of 70 validation pairs, scripts/task5_shadow_design.py), so a part-shadowed window reads 0.75-1.00 of the section and
+# ended the survey (every test-set failure swept that one window). With 0.8 (``?good_window=0.8``) the window the search
+# starts in has an acceptable best view on 61 of the 70 pairs against 59 at 0.75 (15 and 167 obese gained, none lost, 5
+# more surveys); the default stays GOOD_WINDOW until measured in closed loop
+LEARNED_GOOD_WINDOW = GOOD_WINDOW
 TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
 MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better (the oracle's share)
 # the learned score's (search.py, perception=learned) margin: the best-scored window is taken. Its window differences
@@ -92,6 +99,21 @@ def default_window_gain(perception: str) -> float:
     """The survey's margin a scanner takes unless named (``window_gain=``): ``LEARNED_WINDOW_GAIN`` for
     ``perception="learned"``, else ``MIN_GAIN`` (the oracle scanners, as before)."""
     return LEARNED_WINDOW_GAIN if perception == "learned" else MIN_GAIN
+
+
+def default_good_window(perception: str) -> float:
+    """The best-bin score that ends the survey unless named (``good_window=``): ``LEARNED_GOOD_WINDOW`` for
+    ``perception="learned"``, else ``GOOD_WINDOW`` (the oracle scanners, as before)."""
+    return LEARNED_GOOD_WINDOW if perception == "learned" else GOOD_WINDOW
+
+
+def check_good_window(good_window: float) -> float:
+    """``good_window`` as float if a number in [0, 1], else a ValueError naming the range and the defaults."""
+    if isinstance(good_window, bool) or not isinstance(good_window, (int, float)) \
+            or not 0.0 <= float(good_window) <= 1.0:
+        raise ValueError(f"good_window must be a number in [0, 1] (the default is survey.GOOD_WINDOW = {GOOD_WINDOW} "
+                         f"for the oracle, {LEARNED_GOOD_WINDOW} for perception=learned), got {good_window!r}")
+    return float(good_window)
 
 
 def check_window_gain(window_gain: float) -> float:
