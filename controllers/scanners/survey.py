@@ -32,10 +32,11 @@ GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the sect
 # the learned score's (search.py, perception=learned) level for the same: its share divides the segmented kidney by the
 # atlas subject's section, and the subject's own section was 1.1-1.5 times that on most validation subjects (still views
 # of 70 validation pairs, scripts/task5_shadow_design.py), so a part-shadowed window reads 0.75-1.00 of the section and
-# ended the survey (every test-set failure swept that one window). With 0.8 (``?good_window=0.8``) the window the search
-# starts in has an acceptable best view on 61 of the 70 pairs against 59 at 0.75 (15 and 167 obese gained, none lost, 5
-# more surveys); the default stays GOOD_WINDOW until measured in closed loop
-LEARNED_GOOD_WINDOW = GOOD_WINDOW
+# ended the survey (every test-set failure swept that one window). At 0.8 the window the search starts in has an
+# acceptable best view on 61 of the 70 pairs against 59 at 0.75 (15 and 167 obese gained, none lost, 5 more surveys); in
+# closed loop (the stratified layout's first 40 task-5 episodes, both learned scanners) every episode ends as at 0.75,
+# at the same step (docs/results/validation-task5-learned-v3/); ?good_window=0.75 gives the former learned default
+LEARNED_GOOD_WINDOW = 0.8
 TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
 MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better (the oracle's share)
 # the learned score's (search.py, perception=learned) margin: the best-scored window is taken. Its window differences

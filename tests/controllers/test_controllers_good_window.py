@@ -16,6 +16,10 @@ def test_the_defaults():
     assert make_policy("admittance").good_window == GOOD_WINDOW and default_good_window("oracle") == GOOD_WINDOW
     assert default_good_window("learned") == LEARNED_GOOD_WINDOW
     assert make_policy("hybrid?good_window=0.8").good_window == 0.8
+    assert LEARNED_GOOD_WINDOW == 0.8
+    pytest.importorskip("torch")
+    assert make_policy("hybrid?perception=learned").good_window == LEARNED_GOOD_WINDOW
+    assert make_policy("admittance?perception=learned&good_window=0.75").good_window == GOOD_WINDOW
 
 
 @pytest.mark.parametrize("bad", [-0.1, 1.2, float("nan"), "high", True])
