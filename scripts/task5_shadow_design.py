@@ -8,7 +8,9 @@ simulator's visible / anatomical kidney round the subject's hilum) and its estim
 segmentation (``ratio``, ``controllers.perception.shadow.visible_ratio``). Printed: the calibration of ``share`` and
 ``min(share, ratio)`` against ``vis`` on the views near the plane (offset <= 8 mm, angle <= 10°: there the visible
 share decides the criterion), and per pair the view each score ranks first (the share less the located hilum's
-distance / 3 cm) with the oracle's verdict there.
+distance / 3 cm) with the oracle's verdict there. Last, the survey's stop after the atlas window as the scanner decides
+it (``survey_stop``): for each level of ``good_window`` and of the shadow gate, in how many pairs the window the search
+starts in has an acceptable best-scored view (``settle_ok``), and how many pairs survey past the atlas window.
 """
 
 from __future__ import annotations
@@ -64,14 +66,36 @@ def confusion(rows: list[dict], key: str) -> dict:
     return out
 
 
+def survey_stop(pairs: dict[str, list[dict]], good_window: float, gate: float) -> tuple[int, int, list[str]]:
+    """(pairs whose search window's best view is acceptable, pairs that survey, the pairs where it is not): the atlas
+    window (w = 0) ends the survey where its best score reaches ``good_window`` and that view's ``ratio`` reaches
+    ``gate``; else the best-scored window is taken (ties: the earlier)."""
+    ok, surveys, bad = 0, 0, []
+    for name, rows in pairs.items():
+        score = [learned_score(r["share"], r["distance"]) for r in rows]
+        atlas = max((i for i, r in enumerate(rows) if r["w"] == 0), key=lambda i: score[i])
+        stop = score[atlas] >= good_window and rows[atlas]["ratio"] >= gate
+        windows = sorted({r["w"] for r in rows})
+        best = {w: max(score[i] for i, r in enumerate(rows) if r["w"] == w) for w in windows}
+        chosen = 0 if stop else max(windows, key=lambda w: (best[w], -w))
+        views = [i for i, r in enumerate(rows) if r["w"] == chosen]
+        first = max(views, key=lambda i: (round(score[i], 6), -abs(rows[i]["dy"])))
+        surveys += not stop
+        ok += rows[first]["ok"]
+        if not rows[first]["ok"]:
+            bad.append(name)
+    return ok, surveys, bad
+
+
 def main(paths: list[str]) -> None:
     iq = ImageQuality()
     geometry = ImageGeometry(DEFAULT_PROBE, (128, 128))
-    every, firsts = [], {"share": 0, "new": 0, "any_ok": 0}
+    every, firsts, pairs = [], {"share": 0, "new": 0, "any_ok": 0}, {}
     for path in paths:
         d = np.load(path)
         rows = [view_terms(d, i, iq, geometry) for i in range(len(d["vis"]))]
         every += rows
+        pairs[path.rsplit("/", 1)[-1][6:-4]] = rows
         line = {"pair": path.rsplit("/", 1)[-1][6:-4], "any_ok": any(r["ok"] for r in rows)}
         firsts["any_ok"] += line["any_ok"]
         for key in ("share", "new"):
@@ -85,6 +109,11 @@ def main(paths: list[str]) -> None:
                       "share": confusion(every, "share"), "min(share, ratio)": confusion(every, "new"),
                       "ratio_vs_true_mae": round(float(np.mean([abs(r["ratio"] - r["true_ratio"]) for r in near])),
                                                  3)}))
+    for good_window in (0.75, 0.8, 0.85, 0.9):
+        for gate in (0.0, 0.8):
+            ok, surveys, bad = survey_stop(pairs, good_window, gate)
+            print(json.dumps({"good_window": good_window, "gate": gate, "settle_ok": ok, "surveys": surveys,
+                              "pairs": len(pairs), "not_ok": bad}))
 
 
 if __name__ == "__main__":
