@@ -30,6 +30,9 @@ CLASSICAL_SCANNERS = ("hybrid", "admittance")  # the expert knows the true plane
 # the same scanners with perception from the image (learned segmentation, registration error; docs/control.md):
 # in the default comparison when torch is installed, so the report shows what perfect perception is worth
 REALISTIC_SCANNERS = ("hybrid?perception=learned", "admittance?perception=learned")
+# a batchable arm's episodes run this many together per worker, one forward for all (docs/twin.md, "The main
+# job's CPU": the policy's forward about halved at 4 on the CPU; the paper protocol's VLA success by issue 33's rule)
+DEFAULT_LOCKSTEP = 4
 
 
 def default_scanners() -> list[str]:
@@ -65,10 +68,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="episodes in parallel (default: the number of CPUs)")
     parser.add_argument("--backend", choices=BACKENDS, default="local",
                         help="local process pool (default) or ray")
-    parser.add_argument("--lockstep", metavar="N", default="1",
+    parser.add_argument("--lockstep", metavar="N", default=str(DEFAULT_LOCKSTEP),
                         help="run N episodes of a VLA (or batch-capable plug-in) arm together in each worker, one "
-                             "policy forward for all N; their records match one-at-a-time runs to float tolerance, "
-                             "not bit for bit (docs/twin.md, 'Batched policy calls'); default 1")
+                             f"policy forward for all N (default {DEFAULT_LOCKSTEP}; 1: one at a time); their records "
+                             "match one-at-a-time runs to float tolerance, not bit for bit, and the success rates by "
+                             "issue 33's rule (docs/twin.md, 'The main job's CPU')")
     parser.add_argument("--address", help="Ray address of an existing cluster (e.g. auto, ray://head:10001); "
                                            "without it --backend ray starts a local Ray with --workers CPUs")
     parser.add_argument("--out", metavar="DIR", help="output directory (required unless --dry-run)")
