@@ -14,7 +14,10 @@ recorded whole sweep:
 A re-run skips the episodes already recorded; ``--dry-run`` lists the episodes and stops; ``--ids`` runs named
 episode ids only (comma-separated, e.g. to re-run a few recorded ones bit for bit), ``--tasks`` some tasks only
 (to alternate two stacks task by task, so that an interrupted pair of runs still pairs); ``--set FIELD=VALUE``
-replaces a protocol field first, as ``forceu compare --set`` does (the same plans as that sweep).
+replaces a protocol field first, as ``forceu compare --set`` does (the same plans as that sweep). ``--lockstep N``
+runs a batchable (VLA) arm's episodes N to a policy forward, as ``forceu compare`` does by default (N = 4): a VLA
+record of such a sweep says ``"lockstep": 4`` and is re-run bit for bit only with ``--lockstep 4`` (its bits are a
+function of its seed and N, docs/twin.md, "Batched policy calls"); the default 1 runs every episode alone.
 """
 
 from __future__ import annotations
@@ -29,7 +32,10 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # o
 
 from scenarios.commands.compare import _parse_pairs as parse_pairs
 from scenarios.protocol import get_scenario
-from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, execute, natural_controller
+from scenarios.policies.batch import batchable
+from scenarios.runner.lockstep import check_lockstep
+from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, natural_controller
+from scenarios.sweep.lockstep import execute_unit, lockstep_units
 from scenarios.sweep.store import SweepStore
 from twin.errors import ForceuError
 
@@ -66,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="replace a protocol field before its plans are made, as forceu compare --set (e.g. "
                              "--set 'tasks=[5]': that protocol's own plans, whose start directions differ from "
                              "--tasks 5's); repeatable")
+    parser.add_argument("--lockstep", type=int, default=1, metavar="N",
+                        help="a batchable (VLA) arm's episodes N to a forward, each alone padded to N (default 1: "
+                             "one at a time); pass a record's \"lockstep\" to re-run it bit for bit")
     parser.add_argument("--out", required=True)
     parser.add_argument("--dry-run", action="store_true")
     args = parser.parse_args(argv)
@@ -77,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
                              None if args.ids is None else {s.strip() for s in args.ids.split(",") if s.strip()},
                              None if args.tasks is None else _tasks(args.tasks))
         arms = [Arm(p, natural_controller(p)) for p in args.policies]
+        check_lockstep(args.lockstep)
     except ForceuError as exc:
         print(f"protocol_subset: error: {exc}", file=sys.stderr)
         return 2
@@ -91,11 +101,13 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(j.key for j in todo))
             return 0
         t0 = time.process_time()
-        for job in todo:
-            record = execute(job, DEFAULT_EPISODE_FN)
-            (store.write_error if "error" in record else store.write_record)(record)
-            print(f"{job.key} success={record.get('success')} steps={record.get('metrics', {}).get('timesteps')} "
-                  f"wall={record['wall_s']:.1f}s cpu_total={time.process_time() - t0:.0f}s", flush=True)
+        for unit in lockstep_units(todo, args.lockstep, DEFAULT_EPISODE_FN):
+            pad = args.lockstep > 1 and batchable(unit[0].policy) and unit[0].plan.fault is None
+            for record in execute_unit(unit, DEFAULT_EPISODE_FN, args.lockstep, pad=pad):
+                (store.write_error if "error" in record else store.write_record)(record)
+                print(f"{record['key']} success={record.get('success')} "
+                      f"steps={record.get('metrics', {}).get('timesteps')} lockstep={record.get('lockstep', 1)} "
+                      f"wall={record['wall_s']:.1f}s cpu_total={time.process_time() - t0:.0f}s", flush=True)
     finally:
         store.unlock()
     return 0

@@ -79,12 +79,14 @@ def iter_unit_results(jobs: list, fn: Any, lockstep: int, workers: int = 1, back
         yield from records
 
 
-def execute_unit(unit: list, fn: Any, lockstep: int) -> list[dict[str, Any]]:
+def execute_unit(unit: list, fn: Any, lockstep: int, pad: bool = False) -> list[dict[str, Any]]:
     """The records (or error records) of a unit's episodes, in the order they ended; never raises for an
-    episode's exception."""
+    episode's exception. A unit of one runs alone (N = 1), as the sweep's single jobs do, unless ``pad``: then in
+    lockstep ``lockstep`` with the idle slots filled, which is how a record that says ``"lockstep": N`` is re-run
+    bit for bit on its own (an episode is a function of its seed and N; scripts/protocol_subset.py --lockstep)."""
     from scenarios.sweep.engine import _seed_globals, episode_fn_name, episode_record, execute
 
-    if len(unit) == 1:
+    if len(unit) == 1 and not pad:
         return [execute(unit[0], fn)]
     from scenarios.runner.lockstep import iter_lockstep
 

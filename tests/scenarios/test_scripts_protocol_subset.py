@@ -23,3 +23,28 @@ def test_a_bad_set_is_refused_with_the_valid_fields(load_script, capsys, tmp_pat
     assert "unknown field" in capsys.readouterr().err
     assert script.main(["--set", "tasks", "--policies", "hybrid", "--out", out, "--dry-run"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_lockstep_runs_a_single_batchable_episode_padded_to_n(load_script, capsys, tmp_path):
+    """``--lockstep N`` runs even one named episode of a batchable arm in lockstep N (the idle slot padded), so a
+    record of a ``forceu compare`` sweep that says ``"lockstep": N`` can be re-run on its own; the default runs it
+    alone; a classical arm is never batched; a bad N is refused by name."""
+    import json
+
+    script = load_script("protocol_subset")
+    batch = "scenarios.policies.examples:PressAlongProbeZBatch?step_m=0.003"
+    common = ["--protocol", "quick", "--set", "max_duration_s=1.0", "--ids", "t2-slim-000", "--policies", batch,
+              "hybrid"]
+
+    def records(out):
+        return {r["policy"]: r for r in (json.loads(p.read_text()) for p in (tmp_path / out).rglob("*.json"))
+                if "policy" in r}
+
+    assert script.main([*common, "--lockstep", "2", "--out", str(tmp_path / "n2")]) == 0
+    assert script.main([*common, "--out", str(tmp_path / "n1")]) == 0
+    padded, alone = records("n2"), records("n1")
+    assert padded[batch]["lockstep"] == 2 and "lockstep" not in padded["hybrid"]
+    assert "lockstep" not in alone[batch] and "lockstep" not in alone["hybrid"]
+    assert "lockstep=2" in capsys.readouterr().out
+    assert script.main([*common, "--lockstep", "0", "--out", str(tmp_path / "bad")]) == 2
+    assert "lockstep" in capsys.readouterr().err
