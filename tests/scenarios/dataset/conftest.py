@@ -51,21 +51,6 @@ def v3_copy(v3_dataset, tmp_path) -> Path:
     return target
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    """An untrained ``forceu-vla-tiny`` checkpoint (seed 0): a learner for the DAgger tests."""
-    import torch
-
-    from vla.checkpoint import save_checkpoint
-    from vla.config import get_config
-    from vla.model import VLAModel
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
-    return path
-
-
 @pytest.fixture
 def tiny_dagger_inputs(tmp_path, tiny_checkpoint):
     """What ``forceu dagger`` starts from, in ``tmp_path``: a synthetic demonstration set (``demos``), a run whose one

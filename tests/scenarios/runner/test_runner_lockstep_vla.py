@@ -8,29 +8,18 @@ from scenarios.policies.registry import make_policy  # noqa: E402
 from scenarios.runner import lockstep_bench  # noqa: E402
 from scenarios.runner.episode import EpisodeSpec, run_episode  # noqa: E402
 from scenarios.runner.lockstep import run_lockstep  # noqa: E402
-from vla.checkpoint import save_checkpoint  # noqa: E402
-from vla.config import get_config  # noqa: E402
-from vla.model import VLAModel  # noqa: E402
 
 EPISODES = [EpisodeSpec(task=2, subject=101, seed=1, max_duration_s=0.8),
             EpisodeSpec(task=2, subject=102, seed=2, max_duration_s=1.2, start_direction=5),
             EpisodeSpec(task=4, subject=103, seed=3, max_duration_s=0.6)]
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ck") / "tiny"
-    save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
-    return path
-
-
 def _same(result):
     return {k: v for k, v in result.metrics.items() if "latency" not in k and "wall" not in k}
 
 
-def test_vla_lockstep_episodes_match_separate_runs_and_do_not_depend_on_their_neighbours(checkpoint):
-    policy = make_policy(f"vla:{checkpoint}")
+def test_vla_lockstep_episodes_match_separate_runs_and_do_not_depend_on_their_neighbours(tiny_checkpoint):
+    policy = make_policy(f"vla:{tiny_checkpoint}")
     separate = [run_episode(policy, e) for e in EPISODES]
     together = run_lockstep(policy, EPISODES, lockstep=3)
     for alone, batched in zip(separate, together):
@@ -47,9 +36,9 @@ def test_vla_lockstep_episodes_match_separate_runs_and_do_not_depend_on_their_ne
     assert [_same(r) for r in run_lockstep(policy, EPISODES[:2], lockstep=1)] == [_same(r) for r in separate[:2]]
 
 
-def test_the_bench_section_runs_both_ways_and_reports_the_gain(checkpoint, monkeypatch):
+def test_the_bench_section_runs_both_ways_and_reports_the_gain(tiny_checkpoint, monkeypatch):
     monkeypatch.setattr(lockstep_bench, "EPISODE", dict(task=2, seed=7, max_duration_s=0.5))
-    out = lockstep_bench.bench_lockstep(vla=str(checkpoint), sizes=(2,), rounds=2)
+    out = lockstep_bench.bench_lockstep(vla=str(tiny_checkpoint), sizes=(2,), rounds=2)
     detail = out["n2_detail"]
     assert detail["episodes"] == 2 and detail["same_success"] and detail["sim_s_single"] > 0
     assert detail["batched_calls"] < detail["policy_calls_single"]

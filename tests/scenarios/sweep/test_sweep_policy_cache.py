@@ -12,25 +12,14 @@ from scenarios.protocol import get_scenario  # noqa: E402
 from scenarios.sweep import policy_cache  # noqa: E402
 from scenarios.sweep.engine import Arm, EpisodeJob, execute  # noqa: E402
 from scenarios.sweep.lockstep import execute_unit  # noqa: E402
-from vla.checkpoint import save_checkpoint  # noqa: E402
-from vla.config import get_config  # noqa: E402
-from vla.model import VLAModel  # noqa: E402
 
 TIMES = ("wall_s", "policy_latency_ms")
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ck") / "tiny"
-    save_checkpoint(path, VLAModel(get_config("forceu-vla-tiny")))
-    return path
-
-
-def _jobs(checkpoint):
+def _jobs(tiny_checkpoint):
     scenario = get_scenario("quick", tasks=[2, 4], subjects={"slim": [101], "obese": [103]},
                             trials_per_body_type=1, max_duration_s=1.0)
-    arm = Arm(f"vla:{checkpoint}", "position")
+    arm = Arm(f"vla:{tiny_checkpoint}", "position")
     return [EpisodeJob(arm, plan) for plan in scenario.expand()]
 
 
@@ -40,8 +29,8 @@ def _physics(record):
             "metrics": {k: v for k, v in record["metrics"].items() if k not in TIMES}}
 
 
-def test_kept_policy_gives_the_records_of_a_fresh_one(checkpoint):
-    jobs = _jobs(checkpoint)
+def test_kept_policy_gives_the_records_of_a_fresh_one(tiny_checkpoint):
+    jobs = _jobs(tiny_checkpoint)
     fresh = []
     for job in jobs:  # a policy built for every episode: what a worker did before the cache
         policy_cache.forget()
@@ -58,27 +47,27 @@ def test_kept_policy_gives_the_records_of_a_fresh_one(checkpoint):
     policy_cache.forget()
 
 
-def test_a_rewritten_checkpoint_or_other_arguments_build_again(checkpoint):
+def test_a_rewritten_checkpoint_or_other_arguments_build_again(tiny_checkpoint):
     policy_cache.forget()
-    name = resolve(f"vla:{checkpoint}")
+    name = resolve(f"vla:{tiny_checkpoint}")
     a, kept = policy_cache.episode_policy(name, {})
     assert kept and policy_cache.episode_policy(name, {})[0] is a
-    assert policy_cache.episode_policy(resolve(f"vla:{checkpoint}?noise_scale=0.5"), {})[0] is not a
-    weights = checkpoint / "model.safetensors"
+    assert policy_cache.episode_policy(resolve(f"vla:{tiny_checkpoint}?noise_scale=0.5"), {})[0] is not a
+    weights = tiny_checkpoint / "model.safetensors"
     st = weights.stat()
     os.utime(weights, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # re-written in place
     assert policy_cache.episode_policy(name, {})[0] is not a
     # a wrapper with an episode's own state is built for every episode, and never kept
-    retry = resolve(f"vla:{checkpoint}?retry=3")
+    retry = resolve(f"vla:{tiny_checkpoint}?retry=3")
     one, kept = policy_cache.episode_policy(retry, {})
     assert not kept and policy_cache.episode_policy(retry, {})[0] is not one
     policy_cache.forget()
 
 
-def test_at_most_max_policies_are_kept(checkpoint, monkeypatch):
+def test_at_most_max_policies_are_kept(tiny_checkpoint, monkeypatch):
     policy_cache.forget()
     monkeypatch.setattr(policy_cache, "MAX_POLICIES", 2)
     for scale in (0.1, 0.2, 0.3):
-        policy_cache.episode_policy(resolve(f"vla:{checkpoint}?noise_scale={scale}"), {})
+        policy_cache.episode_policy(resolve(f"vla:{tiny_checkpoint}?noise_scale={scale}"), {})
     assert len(policy_cache._KEPT) == 2
     policy_cache.forget()
