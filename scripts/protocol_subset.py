@@ -15,7 +15,7 @@ A re-run skips the episodes already recorded; ``--dry-run`` lists the episodes a
 episode ids only (comma-separated, e.g. to re-run a few recorded ones bit for bit), ``--tasks`` some tasks only
 (to alternate two stacks task by task, so that an interrupted pair of runs still pairs); ``--set FIELD=VALUE``
 replaces a protocol field first, as ``forceu compare --set`` does (the same plans as that sweep). ``--lockstep N``
-runs a batchable (VLA) arm's episodes N to a policy forward, as ``forceu compare`` does by default (N = 4): a VLA
+runs a batchable (VLA) arm's episodes N to a policy forward, as ``forceu compare --lockstep N`` does: a VLA
 record of such a sweep says ``"lockstep": 4`` and is re-run bit for bit only with ``--lockstep 4`` (its bits are a
 function of its seed and N, docs/twin.md, "Batched policy calls"); the default 1 runs every episode alone.
 """

@@ -30,9 +30,11 @@ CLASSICAL_SCANNERS = ("hybrid", "admittance")  # the expert knows the true plane
 # the same scanners with perception from the image (learned segmentation, registration error; docs/control.md):
 # in the default comparison when torch is installed, so the report shows what perfect perception is worth
 REALISTIC_SCANNERS = ("hybrid?perception=learned", "admittance?perception=learned")
-# a batchable arm's episodes run this many together per worker, one forward for all (docs/twin.md, "The main
-# job's CPU": the policy's forward about halved at 4 on the CPU; the paper protocol's VLA success by issue 33's rule)
-DEFAULT_LOCKSTEP = 4
+# a batchable arm's episodes run this many together per worker, one forward for all: 1, one at a time, so that a
+# sweep's record is the episode `forceu run` gives bit for bit. 4 halves the policy's forward on the CPU and met
+# issue 33's rule on the paper protocol, but bought x1.05 of CPU over whole VLA episodes of the quick protocol,
+# side by side (docs/twin.md, "The main job's CPU"): opt-in
+DEFAULT_LOCKSTEP = 1
 
 
 def default_scanners() -> list[str]:
@@ -70,9 +72,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="local process pool (default) or ray")
     parser.add_argument("--lockstep", metavar="N", default=str(DEFAULT_LOCKSTEP),
                         help="run N episodes of a VLA (or batch-capable plug-in) arm together in each worker, one "
-                             f"policy forward for all N (default {DEFAULT_LOCKSTEP}; 1: one at a time); their records "
-                             "match one-at-a-time runs to float tolerance, not bit for bit, and the success rates by "
-                             "issue 33's rule (docs/twin.md, 'The main job's CPU')")
+                             f"policy forward for all N (default {DEFAULT_LOCKSTEP}: one at a time; 4 is the size that pays "
+                             "on the CPU); their records match one-at-a-time runs to float tolerance, not bit for bit, "
+                             "and the success rates by issue 33's rule (docs/twin.md, 'The main job's CPU')")
     parser.add_argument("--address", help="Ray address of an existing cluster (e.g. auto, ray://head:10001); "
                                            "without it --backend ray starts a local Ray with --workers CPUs")
     parser.add_argument("--out", metavar="DIR", help="output directory (required unless --dry-run)")

@@ -92,8 +92,8 @@ def test_an_unwritable_out_is_a_clear_error(tmp_path, capsys):
     assert "is not a folder" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("extra, expected", [([], 4), (["--lockstep", "1"], 1), (["--lockstep", "2"], 2)])
-def test_the_sweep_runs_batchable_arms_four_together_unless_told(tmp_path, monkeypatch, extra, expected):
+@pytest.mark.parametrize("extra, expected", [([], 1), (["--lockstep", "4"], 4), (["--lockstep", "2"], 2)])
+def test_the_sweep_runs_batchable_arms_one_at_a_time_unless_told(tmp_path, monkeypatch, extra, expected):
     from scenarios.commands.compare import DEFAULT_LOCKSTEP
     from scenarios.sweep import engine
 
@@ -108,4 +108,4 @@ def test_the_sweep_runs_batchable_arms_four_together_unless_told(tmp_path, monke
     monkeypatch.setattr(engine, "run_sweep", capture)
     with pytest.raises(Stop):
         main(["compare", "--out", str(tmp_path / "out"), "--policies", "hybrid", *SYNTHETIC, *extra])
-    assert DEFAULT_LOCKSTEP == 4 and seen["lockstep"] == expected
+    assert DEFAULT_LOCKSTEP == 1 and seen["lockstep"] == expected
