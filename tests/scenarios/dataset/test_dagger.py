@@ -2,23 +2,15 @@
 
 import numpy as np
 import pytest
+from dataset_testlib import Spy
 
 from controllers.scanners import keys as K
 from controllers.scanners.labeller import MarkovLabeller
 from twin import spec
 
 
-class SpyLabeller(MarkovLabeller):
+class SpyLabeller(Spy, MarkovLabeller):
     """The labeller, remembering the (privileged) observations it labelled and its labels."""
-
-    def __init__(self):
-        super().__init__()
-        self.seen = []
-
-    def label(self, obs):
-        chunk = super().label(obs)
-        self.seen.append((obs, chunk))
-        return chunk
 
 
 def test_dagger_episode_labels_every_visited_state_with_the_labeller(tiny_checkpoint):

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from dataset_testlib import Spy
 
 from controllers.scanners.labeller import MarkovLabeller
 from scenarios.dataset.dagger_plan import entry_weight, oversampled_plan, parse_oversample, plan_shares
@@ -13,17 +14,8 @@ from scenarios.dataset.errors import PlanError
 from twin import spec
 
 
-class SpyLabeller(MarkovLabeller):
-    """The labeller, remembering the time of each observation it labelled and its label."""
-
-    def __init__(self):
-        super().__init__()
-        self.labels = []
-
-    def label(self, obs):
-        chunk = super().label(obs)
-        self.labels.append(chunk[0].astype(np.float32))
-        return chunk
+class SpyLabeller(Spy, MarkovLabeller):
+    """The labeller, remembering each observation it labelled and its label."""
 
 
 def test_the_time_limits_follow_the_evaluation():
@@ -55,9 +47,9 @@ def test_a_dagger_episode_is_labelled_past_the_old_20_s_cut(tiny_checkpoint):
         del sources._POLICY_CACHE["expert"]
     assert episode.kept and not episode.success and episode.metrics["stop_reason"] == "time_limit"
     late = [i for i, f in enumerate(episode.frames) if f["timestamp"] > 20.0]
-    assert len(late) >= 8 and len(episode.frames) == len(spy.labels) >= 300  # every visited state, the late too
+    assert len(late) >= 8 and len(episode.frames) == len(spy.seen) >= 300  # every visited state, the late too
     for i in late:
-        np.testing.assert_array_equal(episode.frames[i][spec.ACTION], spy.labels[i])
+        np.testing.assert_array_equal(episode.frames[i][spec.ACTION], spy.seen[i][1][0].astype(np.float32))
 
 
 def test_the_oversampled_plan_weights_what_fails_on_validation():

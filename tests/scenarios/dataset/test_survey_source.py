@@ -5,6 +5,7 @@ import argparse
 
 import numpy as np
 import pytest
+from dataset_testlib import Spy
 
 from controllers.survey_labeller import SurveyLabeller
 from scenarios.dataset import sources
@@ -84,17 +85,8 @@ def test_the_expert_survey_source_records_a_demonstration_of_the_survey_labeller
     assert isinstance(policy, SurveyLabeller) and policy.task5 == "truth"
 
 
-class SpySurvey(SurveyLabeller):
+class SpySurvey(Spy, SurveyLabeller):
     """The survey labeller, remembering the observations it labelled and its labels."""
-
-    def __init__(self):
-        super().__init__()
-        self.seen = []
-
-    def label(self, obs):
-        chunk = super().label(obs)
-        self.seen.append((obs, chunk))
-        return chunk
 
 
 def test_dagger_replays_the_survey_along_the_learner_episode_from_a_fresh_start(tiny_checkpoint):
