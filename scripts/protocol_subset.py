@@ -32,10 +32,9 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # o
 
 from scenarios.commands.compare import _parse_pairs as parse_pairs
 from scenarios.protocol import get_scenario
-from scenarios.policies.batch import batchable
 from scenarios.runner.lockstep import check_lockstep
 from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, natural_controller
-from scenarios.sweep.lockstep import execute_unit, lockstep_units
+from scenarios.sweep.lockstep import execute_unit, lockstep_units, runs_batched
 from scenarios.sweep.store import SweepStore
 from twin.errors import ForceuError
 
@@ -102,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         t0 = time.process_time()
         for unit in lockstep_units(todo, args.lockstep, DEFAULT_EPISODE_FN):
-            pad = args.lockstep > 1 and batchable(unit[0].policy) and unit[0].plan.fault is None
+            pad = args.lockstep > 1 and runs_batched(unit[0])
             for record in execute_unit(unit, DEFAULT_EPISODE_FN, args.lockstep, pad=pad):
                 (store.write_error if "error" in record else store.write_record)(record)
                 print(f"{record['key']} success={record.get('success')} "

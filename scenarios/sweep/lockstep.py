@@ -40,6 +40,16 @@ def _is_twin_episode_fn(fn: Any) -> bool:
     return canonical_episode_fn(episode_fn_name(fn)) in (DEFAULT_EPISODE_FN, "scenarios.sweep.engine:run_twin_episode")
 
 
+def runs_batched(job, able: dict[str, bool] | None = None) -> bool:
+    """Whether ``job`` runs in lockstep when the sweep asks for it: a batchable policy and no fault (``able``:
+    policy name -> batchable, a cache the caller keeps)."""
+    if able is None:
+        able = {}
+    if job.policy not in able:
+        able[job.policy] = batchable(job.policy)
+    return able[job.policy] and job.plan.fault is None
+
+
 def lockstep_units(jobs: list, lockstep: int, fn: Any) -> list[list]:
     """The jobs as the pool's units: lists of up to ``UNIT_ROUNDS * lockstep`` jobs to run in lockstep, or of one.
 
@@ -53,9 +63,7 @@ def lockstep_units(jobs: list, lockstep: int, fn: Any) -> list[list]:
     groups: dict[tuple, list] = {}
     units: list[list] = []
     for job in jobs:
-        if job.policy not in able:
-            able[job.policy] = batchable(job.policy)
-        if not able[job.policy] or job.plan.fault is not None:
+        if not runs_batched(job, able):
             units.append([job])
             continue
         key = (job.arm, job.plan.force_setpoint_n, json.dumps(job.options, sort_keys=True, default=str))
