@@ -39,8 +39,8 @@ from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_
                                              PIN_SCALE_M, PLANE_SCALE_M, PLANE_TERM_HILUMS, learned_score)
 from controllers.scanners.slides import SlideCheck
 from controllers.scanners.survey import (SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
-                                         better_window, check_good_window, check_window_gain, default_good_window,
-                                         default_window_gain, survey_windows)
+                                         better_window, check_good_window, check_share, check_window_gain,
+                                         default_good_window, default_share, default_window_gain, survey_windows)
 from controllers.scanners.shadow_gate import SHADOW_GATE, check_shadow, dark_mask, default_shadow, frame_ratio
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
@@ -100,6 +100,10 @@ class PlaneSearchScanner(ScannerPhases):
         shadow: learned perception, task 5: ``gate`` (the survey goes on past a window whose best bin scores
             ``GOOD_WINDOW`` while a shadow hides part of the section there: controllers.scanners.shadow_gate) or
             ``off`` (as before); default ``shadow_gate.default_shadow``.
+        share: learned perception, task 5: the share the survey scores its windows and bins by, ``atlas`` (the search's
+            own score, over the atlas subject's section) or ``own`` (over the subject's own section, estimated from the
+            segmented kidney's depth: controllers.perception.own_section; ``good_window`` then defaults to
+            ``GOOD_WINDOW``); default ``survey.default_share``. The compass search and the dwell score as before.
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -111,7 +115,7 @@ class PlaneSearchScanner(ScannerPhases):
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
-                 shadow: str | None = None, good_window: float | None = None):
+                 shadow: str | None = None, good_window: float | None = None, share: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -123,7 +127,9 @@ class PlaneSearchScanner(ScannerPhases):
         self.hilum_mode = hilum
         self.breath = BreathHold() if check_hold(hold) == "breath" else None
         self.window_gain = check_window_gain(default_window_gain(perception) if window_gain is None else window_gain)
-        self.good_window = check_good_window(default_good_window(perception) if good_window is None else good_window)
+        self.share = check_share(default_share(perception) if share is None else share, perception)
+        self.good_window = check_good_window(default_good_window(perception, self.share) if good_window is None
+                                             else good_window)
         self.shadow = check_shadow(default_shadow(perception) if shadow is None else shadow, perception)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
@@ -183,20 +189,25 @@ class PlaneSearchScanner(ScannerPhases):
         imaging plane / ``PLANE_SCALE_M``) once the sweeps have located one, else round the atlas hilum."""
         return learned_score(*self._learned_terms(classes, T_torso_probe), self.hilum_mode)
 
-    def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray) -> tuple[float, float]:
+    def _learned_terms(self, classes: np.ndarray, T_torso_probe: np.ndarray, own: bool = False) -> tuple[float, float]:
         """(share, the located hilum's distance [m] from the imaging plane) of a segmented frame; the distance is
         NaN unless a mode of ``PLANE_TERM_HILUMS`` has located the hilum (the score is then the share alone);
-        ``side``: the terms of the better-scoring of its two points (``hilum.side_points``)."""
+        ``side``: the terms of the better-scoring of its two points (``hilum.side_points``). ``own``: the share of the
+        subject's own section (``own_section.own_share``) instead of the atlas's."""
+        if own:
+            from controllers.perception.own_section import own_share as share_of
+        else:
+            share_of = self._image_quality.share
         centre = self.hilum.point() if self.hilum is not None else None
         if centre is not None and self.slide_shift_m:  # hilum=slides: the point moved with the plane it kept
             normal = self._task_atlas[1][:3, 1]
             centre = centre + self.slide_shift_m * normal / np.linalg.norm(normal)
         if centre is None or self.hilum_mode not in PLANE_TERM_HILUMS:
-            return float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, centre)), math.nan
+            return float(share_of(classes, *self._task_atlas, T_torso_probe, centre)), math.nan
         from controllers.perception.hilum import plane_distance, side_points
 
         points = side_points(centre, self._task_atlas[1][:3, 1]) if self.hilum_mode == "side" else (centre,)
-        terms = [(float(self._image_quality.share(classes, *self._task_atlas, T_torso_probe, p)),
+        terms = [(float(share_of(classes, *self._task_atlas, T_torso_probe, p)),
                   plane_distance(T_torso_probe, p)) for p in points]
         return max(terms, key=lambda t: learned_score(*t, self.hilum_mode))  # ties: the first
 
@@ -414,7 +425,10 @@ class PlaneSearchScanner(ScannerPhases):
     def _best_sweep_bin(self, samples: list, frames: list) -> tuple[float, float]:
         """(centre, mean quality) of the bin of elevation offsets with the highest mean quality over a sweep
         (learned, task 5: each frame rescored round the hilum located so far)."""
-        if self.hilum is not None and self.hilum.point() is not None:
+        if self.surveying and self.share == "own":  # the survey's windows and bins by the share of the own section
+            samples = [(y, learned_score(*self._learned_terms(c, T, own=True), self.hilum_mode))
+                       for (y, _), (c, T) in zip(samples, frames)]
+        elif self.hilum is not None and self.hilum.point() is not None:
             samples = [(y, self._learned_share(c, T)) for (y, _), (c, T) in zip(samples, frames)]
         y, q = np.array(samples).T
         bins = np.round(y / SWEEP_BIN_M).astype(int)

@@ -37,6 +37,12 @@ GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the sect
 # closed loop (the stratified layout's first 40 task-5 episodes, both learned scanners) every episode ends as at 0.75,
 # at the same step (docs/results/validation-task5-learned-v3/); ?good_window=0.75 gives the former learned default
 LEARNED_GOOD_WINDOW = 0.8
+# the learned survey's share (search.py, perception=learned, share=): "atlas" divides the segmented kidney by the atlas
+# subject's expected section in pixels (segmenter.ImageQuality.share); "own" scores the survey's windows and bins by
+# the segmented section's area over the subject's own section's, estimated from the atlas's area placed at the depth
+# the subject's kidney is seen (controllers.perception.own_section), and ends it at GOOD_WINDOW like the oracle's share
+SHARES = ("atlas", "own")
+DEFAULT_LEARNED_SHARE = "atlas"
 TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
 MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better (the oracle's share)
 # the learned score's (search.py, perception=learned) margin: the best-scored window is taken. Its window differences
@@ -102,10 +108,25 @@ def default_window_gain(perception: str) -> float:
     return LEARNED_WINDOW_GAIN if perception == "learned" else MIN_GAIN
 
 
-def default_good_window(perception: str) -> float:
+def default_good_window(perception: str, share: str = "atlas") -> float:
     """The best-bin score that ends the survey unless named (``good_window=``): ``LEARNED_GOOD_WINDOW`` for
-    ``perception="learned"``, else ``GOOD_WINDOW`` (the oracle scanners, as before)."""
-    return LEARNED_GOOD_WINDOW if perception == "learned" else GOOD_WINDOW
+    ``perception="learned"`` with the atlas share, else ``GOOD_WINDOW`` (the oracle scanners, as before, and the
+    learned ones with ``share="own"``, whose share estimates the oracle's)."""
+    return LEARNED_GOOD_WINDOW if perception == "learned" and share == "atlas" else GOOD_WINDOW
+
+
+def default_share(perception: str) -> str:
+    """The survey's share unless named (``share=``): ``DEFAULT_LEARNED_SHARE`` for ``perception="learned"``, ``atlas``
+    for the oracle (whose share is the simulator's, of the subject's own section, whatever the name)."""
+    return DEFAULT_LEARNED_SHARE if perception == "learned" else "atlas"
+
+
+def check_share(share: str, perception: str) -> str:
+    """``share`` if one of ``SHARES`` (``own`` with ``perception="learned"`` only), else a ValueError naming them."""
+    if share not in SHARES or (share == "own" and perception != "learned"):
+        raise ValueError(f"share must be one of {', '.join(SHARES)} (own with perception=learned only), got {share!r} "
+                         f"with perception={perception!r}")
+    return share
 
 
 def check_good_window(good_window: float) -> float:
