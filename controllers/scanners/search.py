@@ -33,22 +33,20 @@ from typing import Any
 import numpy as np
 
 from controllers.scanners import keys as K
-from controllers.scanners.base import ScannerPhases, increments_towards, local_pose, normal_force, probe_pose
+from controllers.scanners.base import ScannerPhases, increments_towards, normal_force, probe_pose
 from controllers.scanners.breath_hold import DEFAULT_HOLD, BreathHold, check_hold
 from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_M, HILUMS,  # noqa: F401
                                              PIN_SCALE_M, PLANE_SCALE_M, PLANE_TERM_HILUMS, learned_score)
 from controllers.scanners.slides import SlideCheck
-from controllers.scanners.survey import (SURVEY_LIMITS, SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M,
-                                         better_window, check_good_window, check_share, check_window_gain,
+from controllers.scanners.sweeps import MAX_OFFSET, SWEEP_BIN_M, SweepSurvey, goal_pose  # noqa: F401
+from controllers.scanners.survey import (SURVEY_LIMITS, check_good_window, check_share, check_window_gain,
                                          default_good_window, default_share, default_window_gain, survey_windows)
-from controllers.scanners.shadow_gate import SHADOW_GATE, check_shadow, dark_mask, default_shadow, frame_ratio
+from controllers.scanners.shadow_gate import check_shadow, default_shadow
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
-SWEEP_BIN_M = 0.003
 INITIAL_STEP = np.array([0.003, np.radians(5.0), np.radians(6.0), 0.008, np.radians(5.0)])
 MIN_STEP = np.array([0.001, np.radians(1.25), np.radians(1.5), 0.002, np.radians(1.25)])
-MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radians(25.0)])
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error of controllers.perception.registration
 # what the learned-perception scanner reads: no label image, no true plane, no truth-derived quality
@@ -57,12 +55,7 @@ LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_
 BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell", "slides")  # view_belief's scanner_phase
 
 
-def goal_pose(T_atlas: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """T_torso_probe of search parameters p = (sy, fan, yaw, sx, rock) around the atlas pose."""
-    return T_atlas @ local_pose(dx=p[3], dy=p[0], yaw=p[2], fan=p[1], rock=p[4])
-
-
-class PlaneSearchScanner(ScannerPhases):
+class PlaneSearchScanner(SweepSurvey, ScannerPhases):
     """Approach → contact → sweep → compass search of the plane quality → dwell (see the module docstring).
 
     Args:
@@ -327,114 +320,6 @@ class PlaneSearchScanner(ScannerPhases):
         self.slide_shift_m = self.slide_check.base_shift_m + shift
         self.candidate, self.best = self.p.copy(), mean
         self.goto("dwell")
-
-    def _sweep_chunk(self, obs: dict[str, Any]) -> dict[str, Any]:
-        """Slide in elevation to each sweep end in turn, recording (offset, quality); then pick the best offset."""
-        T_now = probe_pose(obs)
-        T_base_torso = self.torso_frame(obs)
-        T_atlas = self.base_pose(obs)
-        offset = float((np.linalg.inv(T_base_torso @ T_atlas) @ T_now)[1, 3])
-        if not self.transit:
-            self.sweep_samples.append((offset, self.quality(obs)))
-            self.sweep_frames.append(self.frame)
-            if self.shadow == "gate" and self.hilum is not None:
-                self.sweep_dark.append(dark_mask(obs[ULTRASOUND]))
-            if self.hilum is not None:
-                self.hilum.add(*self.frame)
-        target = np.zeros(5)
-        target[0] = 0.0 if self.transit else self.sweep_targets[0]
-        T_goal = T_base_torso @ goal_pose(T_atlas, target)
-        actions, lin, ang = increments_towards(T_now, T_goal, self.horizon, self.search_speed, self.search_rad,
-                                               lateral=True)
-        self.target_steps += 1
-        gives_up = self.target_steps > TARGET_STEPS and (self.base is not None or self.widening)
-        if (lin < 0.0015 and ang < 0.02) or gives_up:
-            self.target_steps = 0
-            if self.transit:
-                self.transit = False
-            else:
-                self.sweep_targets.pop(0)
-            if not self.sweep_targets:
-                self._sweep_done()
-        return self.keeper.apply(actions, normal_force(obs))
-
-    def _sweep_done(self) -> None:
-        """After a sweep: the next window of the survey, or the search from the best elevation (of the best
-        window)."""
-        offset, score = self._best_sweep_bin(self.sweep_samples, self.sweep_frames)
-        if self.surveying:  # task 5: keep the best window so far, then sweep the next or go on from the best
-            self.swept.append((self.base, self.sweep_samples, self.sweep_frames))
-            self.swept_dark.append(self.sweep_dark)
-            self.surveyed = self._best_window()
-            if self.windows and not self._survey_ends():
-                self.base, self.transit = self.windows.pop(0), True
-                self.sweep_targets, self.sweep_samples = [-SURVEY_SWEEP_M, SURVEY_SWEEP_M], []
-                self.sweep_frames, self.sweep_dark = [], []
-                return
-            _, offset, self.base = self.surveyed
-            self.surveying = False
-            if self.hilum is not None and self.hilum.point() is None:  # no sweep showed the hilum: sweep wider
-                self.widening, self.transit = True, True
-                self.sweep_targets, self.sweep_samples, self.sweep_frames = [-WIDE_SWEEP_M, WIDE_SWEEP_M], [], []
-                return
-        self.widening = False
-        self.p = np.zeros(5)
-        self.p[0] = offset
-        self.candidate = self.p.copy()
-        self.goto("search")
-
-    def _survey_ends(self) -> bool:
-        """Whether the survey stops at the windows swept so far: the best shows ``good_window`` of the section and,
-        where the learned scanner locates the hilum, the sweeps have located it. A thin estimate (under
-        ``hilum.MIN_POINTS`` hilum pixels: no frame showed the vessels leaving the kidney, a rib shadowed the hilum
-        or it lay beyond the sweep) leaves only the share round the atlas hilum, capped at 1 where the oracle saw a
-        third of the section (validation subjects 11 and 15), so the next window is swept too. With every window
-        swept and the estimate still thin, the chosen window is swept once more over ±``WIDE_SWEEP_M``
-        (``_sweep_done``); where that shows no hilum either, the score stays the share round the atlas hilum
-        (``_learned_share``: the score of ``hilum=atlas``)."""
-        if self.surveyed[0] < self.good_window:
-            return False
-        if self.shadow == "gate" and self.hilum is not None and self._best_bin_ratio() < SHADOW_GATE:
-            self.shadow_holds += 1
-            return False
-        return self.hilum is None or self.hilum.point() is not None
-
-    def _best_bin_ratio(self) -> float:
-        """shadow=gate: the mean over the survey's best bin's frames of the share of the segmented section in view
-        that no shadow hides (``shadow_gate.frame_ratio``, its ROI round the hilum located so far)."""
-        _, offset, base = self.surveyed
-        k = next(i for i, entry in enumerate(self.swept) if entry[0] is base)
-        _, samples, frames = self.swept[k]
-        centre = self.hilum.point() if self.hilum is not None else None
-        b = int(np.round(offset / SWEEP_BIN_M))
-        ratios = [frame_ratio(c, T, dark, *self._task_atlas, centre)
-                  for (y, _), (c, T), dark in zip(samples, frames, self.swept_dark[k])
-                  if int(np.round(y / SWEEP_BIN_M)) == b]
-        return float(np.mean(ratios)) if ratios else 1.0
-
-    def _best_window(self) -> tuple[float, float, np.ndarray | None]:
-        """(best-bin quality, its offset, base) of the best window swept, in the order swept (``better_window``);
-        the learned scanner rescores each with the hilum located so far."""
-        best: tuple[float, float, np.ndarray | None] = (-1.0, 0.0, None)
-        for base, samples, frames in self.swept:
-            offset, score = self._best_sweep_bin(samples, frames)
-            if best[0] < 0.0 or better_window(score, best[0], self.window_gain):
-                best = (score, offset, base)
-        return best
-
-    def _best_sweep_bin(self, samples: list, frames: list) -> tuple[float, float]:
-        """(centre, mean quality) of the bin of elevation offsets with the highest mean quality over a sweep
-        (learned, task 5: each frame rescored round the hilum located so far)."""
-        if self.surveying and self.share == "own":  # the survey's windows and bins by the share of the own section
-            samples = [(y, learned_score(*self._learned_terms(c, T, own=True), self.hilum_mode))
-                       for (y, _), (c, T) in zip(samples, frames)]
-        elif self.hilum is not None and self.hilum.point() is not None:
-            samples = [(y, self._learned_share(c, T)) for (y, _), (c, T) in zip(samples, frames)]
-        y, q = np.array(samples).T
-        bins = np.round(y / SWEEP_BIN_M).astype(int)
-        means = {b: float(q[bins == b].mean()) for b in np.unique(bins)}
-        best = max(means, key=lambda b: (means[b], -abs(b)))  # ties: the bin nearest the atlas
-        return float(np.clip(best * SWEEP_BIN_M, -MAX_OFFSET[0], MAX_OFFSET[0])), means[best]
 
     def view_belief(self) -> dict[str, float] | None:
         """What the learned scanner believed about the frame of its last call (None for the oracle's, whose score is
