@@ -14,6 +14,14 @@ frame's offset from the reference and F_ext the measured contact force on the pr
   a slope) the admittance alone holds the error D·v_skin (1.4–1.8 N in task 3's hold), the integral removes it;
 * z otherwise: a stiff spring to the reference (position control with compliance).
 
+**Losing contact.** Out of contact (the filtered force under half of ``contact_on``) the integral keeps no
+retreat: a negative k_i ∫ is emptied at once (``ForceIntegral.drop_retreat``), a positive one is kept. The
+integral may hold up to the retract speed (50 mm/s) out of the tissue, more than the admittance's own approach
+(F_target / D, at most ``approach_speed_m_s``, 20 mm/s); frozen out of contact, as the integral is, a retreat
+wound up against a capped target on an oblique window (the governor's ceiling, ``ForceCeiling``) carried the
+probe away from the skin at 27 mm/s for as long as the chunks asked for force, and the scanner never touched again
+(validation subject 169, task 3, lying lower: docs/control.md, "The admittance's lost contact").
+
 Then ẋ_d = ẋ_c + K_t · e(T_c, T) tracks the compliant frame T_c, and the QP (``controllers.qp``) turns ẋ_d into
 q̇. An infeasible QP (e.g. a joint beyond its limit cannot come back within the speed limit) or a solver error
 gives a hold and the status ``infeasible`` (the compliant frame is stopped), never an exception.
@@ -173,8 +181,11 @@ class AdmittanceController:
         """k_i ∫(F_d − F) dt [m/s] after this tick (``controllers.base.ForceIntegral``, as in the hybrid)."""
         error, integral = target_n - force_n, self.integrator
         integral.target_rate(target_n)
+        in_contact = force_n > 0.5 * self.contact_on
+        if not in_contact:  # losing contact: no retreat left in the integral (module docstring)
+            integral.drop_retreat()
         out = self.w_z + integral.speed
-        integral.integrate(error, force_n > 0.5 * self.contact_on,
+        integral.integrate(error, in_contact,
                            (out >= self.v_in and error > 0) or (out <= -self.v_out and error < 0))
         return integral.speed
 

@@ -218,6 +218,12 @@ class ForceIntegral:
         self.integral = 0.0
         self._last_target = math.nan
 
+    def drop_retreat(self) -> None:
+        """Empty an integral that pulls out of the tissue (``integral < 0``): called by a loop out of contact,
+        where no surface is left for it to track (``controllers.admittance``: "Losing contact")."""
+        if self.integral < 0.0:
+            self.integral = 0.0
+
     @property
     def speed(self) -> float:
         """k_i ∫(F_d − F) dt [m/s]."""

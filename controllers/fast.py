@@ -214,8 +214,11 @@ def admittance_tick(T, J, q, Tr, twist_ref, ref_force, measured_n, wx, wy, p, st
         st[11] = _clamp(w, -v_out, v_in)
         error = target + f[2]  # target − force_n with force_n = −f_z
         _target_rate(st, target, dt)
+        in_contact = -f[2] > 0.5 * contact_on
+        if not in_contact and st[2] < 0.0:  # ForceIntegral.drop_retreat
+            st[2] = 0.0
         out = st[11] + ki * st[2]
-        _integrate(st, error, -f[2] > 0.5 * contact_on, (out >= v_in and error > 0) or (out <= -v_out and error < 0),
+        _integrate(st, error, in_contact, (out >= v_in and error > 0) or (out <= -v_out and error < 0),
                    ki, band, hold_s, v_in, v_out, dt)
         ed[2] = _clamp(st[11] + ki * st[2], -v_out, v_in) - v_ref_z
     else:
