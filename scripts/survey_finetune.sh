@@ -4,7 +4,9 @@
 # subjects only, token caching with the shipped model's frozen encoders, a fine-tune from the shipped weights.
 # Every stage resumes (collect from its staging files, caching from its last batch, training with --resume).
 #
-#   bash scripts/survey_finetune.sh data|cache|train      (from a clean worktree; MAIN=/work/main by default)
+#   bash scripts/survey_finetune.sh data|data2|cache|train  (from a clean worktree of HEAD; MAIN=/work/main by default)
+#   bash scripts/survey_finetune.sh paired                   (from a clean worktree of 33c1bb0, PYTHONPATH=it: the
+#       shipped model's stratified selection record was made there; the candidate runs there on chosen episodes)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
 PY=${PY:-$MAIN/.venv/bin/python}
@@ -17,14 +19,19 @@ cli() { "${T[@]}" nice -n 10 "$PY" -m scenarios.cli "$@"; }
 T14=0,4,8,21,28,35,41,49,53,58,63,68,73,78,83,88,93,98,106,116
 # Task 5: survey demonstrations on 24 training subjects not in data/survey-train, and the shipped learner's own
 # 90 s episodes on 16 more, every visited state labelled by the survey labeller (a DAgger round in miniature).
+# A second batch of each: survey demonstrations on 28 of 65-99 (none in data/survey-train), learner episodes on 16 more.
 S5=104-127
 L5=128-143
-ROOTS=("$MAIN/data/s32-markov-t14" "$MAIN/data/survey-train" "$MAIN/data/s32-survey-t5"
+S5B=65-68,70-72,74-77,79-82,84-87,89-92,94-97,99
+L5B=27,28,30,35,40,41,43,44,49,51,52,53,54,56,57,58
+# (data2's learner batch was stopped after 2 of its 16 episodes when the machine's load rose, 2026-12-25 00:44, and
+#  is not trained on; the same command resumes it)
+ROOTS=("$MAIN/data/s32-markov-t14" "$MAIN/data/survey-train" "$MAIN/data/s32-survey-t5" "$MAIN/data/s32-survey-t5b"
        "$MAIN/data/lf-survey-train" "$MAIN/data/s32-lf-survey-t5")
 ENC=$MAIN/runs/s32-enc
 RUN=$MAIN/runs/s32-survey-ft
 STEPS=${STEPS:-800}
-SHARES=${SHARES:-0.35,0.17,0.13,0.15,0.20}
+SHARES=${SHARES:-}   # train: one weight per root, in ROOTS order
 
 case "${1:-}" in
   data)
@@ -35,15 +42,33 @@ case "${1:-}" in
     cli collect --out "$MAIN/data/s32-lf-survey-t5" --subjects $L5 --tasks 5 --repetitions 1 --workers 1 \
         --source "dagger:$CK?round=1&labeller=expert-survey" --max-duration 90 --max-attempts 1 --no-progress
     ;;
+  data2)
+    cli collect --out "$MAIN/data/s32-survey-t5b" --subjects $S5B --tasks 5 --repetitions 1 --workers 1 \
+        --labeller expert-survey --max-duration 60 --max-attempts 1 --no-progress
+    cli collect --out "$MAIN/data/s32-lf-survey-t5b" --subjects $L5B --tasks 5 --repetitions 1 --workers 1 \
+        --source "dagger:$CK?round=1&labeller=expert-survey" --max-duration 90 --max-attempts 1 --no-progress
+    ;;
   cache)
     cli train --config forceu-vla --data "${ROOTS[@]}" --encoders "$ENC" --encoders-from $CK --prepare-only \
         --threads 1 --no-progress
     ;;
   train)
+    [ -n "$SHARES" ] || { echo "set SHARES, one weight per root" >&2; exit 2; }
     resume=(); [ -d "$RUN/checkpoints" ] && resume=(--resume)
     cli train --config forceu-vla --data "${ROOTS[@]}" --encoders "$ENC" --init-from $CK --out "$RUN" \
         --steps "$STEPS" --batch-size 64 --warmup-steps 100 --ema-decay 0.99 --data-shares "$SHARES" \
         --save-every 200 --threads 1 --no-progress "${resume[@]}"
     ;;
-  *) echo "usage: $0 data|cache|train" >&2; exit 2 ;;
+  paired)
+    REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
+    OUT=$MAIN/out/s32-survey-ft
+    pair() { FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$MAIN/scripts/survey_finetune_paired.py" "$1" \
+        --record "$REC" --record-code 33c1bb0 --indices "$2" --out "$OUT/$3"; }
+    # the record reproduces on this tree (two short task-5 successes of the shipped model)
+    pair vla:$CK 48,54 shipped-check.jsonl
+    # the candidate: the first 30 task-5 episodes, the first 20 of tasks 1-4, then the other 37 task-5 episodes
+    pair "vla:$RUN/checkpoints/$(printf %08d "$STEPS")" \
+        0-87:3,1,2,4,5,7,8,10,11,13,14,16,17,19,20,22,23,25,26,28,29,90-198:3 paired.jsonl
+    ;;
+  *) echo "usage: $0 data|data2|cache|train|paired" >&2; exit 2 ;;
 esac
