@@ -11,7 +11,8 @@ segmented section over the subject's true expected section. Printed: on the view
 angle <= 10°) how many each share puts >= 0.6 with the oracle < 0.6 (over) and the reverse (under), the mean error;
 then the survey's stop as the scanner decides it (``survey_stop``: the atlas window ends the survey where its best
 view, scored less the located hilum's distance / 3 cm, reaches the level, else the best-scored window is taken; is
-the best-scored view of the window the search starts in acceptable?). Refuses protocol subjects.
+the best-scored view of the window the search starts in acceptable?), the stop with the hilum located from the atlas
+window's frames alone, as the scanner has it then. Refuses protocol subjects.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.perception.hilum import plane_distance
+from controllers.perception.hilum import HilumEstimate, plane_distance
 from controllers.perception.own_section import own_share, section_area_m2
 from controllers.perception.segmenter import ImageQuality, atlas_for
 from controllers.scanners.hilum_modes import learned_score
@@ -51,9 +52,14 @@ def pair_rows(path: str, iq: ImageQuality) -> tuple[dict, list[dict]]:
     sid, body = Path(path).stem[6:].split("-")
     subject = make_subject(int(sid), body)
     plane, atlas_subject = atlas_for(TASK, d["T_atlas"])
-    own_px, atlas_px = expected_section_px(subject, TASK, (128, 128)), expected_section_px(atlas_subject, TASK, (128, 128))
+    own_px = expected_section_px(subject, TASK, (128, 128))
+    atlas_px = expected_section_px(atlas_subject, TASK, (128, 128))
     hilum = None if np.isnan(d["hilum"]).any() else d["hilum"]
     centre = plane.target_point if hilum is None else hilum
+    first = HilumEstimate(plane.target_point)  # located from the atlas window's frames alone: the survey's stop
+    for i in np.nonzero(d["w"] == 0)[0]:
+        first.add(d["classes"][i], d["T"][i])
+    hilum0 = first.point()
     rows = []
     for i in range(len(d["vis"])):
         classes, T = d["classes"][i], d["T"][i]
@@ -65,8 +71,16 @@ def pair_rows(path: str, iq: ImageQuality) -> tuple[dict, list[dict]]:
                "true_own": min(1.0, np.count_nonzero(seg) / own_px)}
         for scale in SCALES:
             row[f"own{scale}"] = own_share(classes, TASK, d["T_atlas"], T, hilum, scale)
+        if row["w"] == 0:  # as the scanner scores them when it decides whether the survey stops
+            row["located_w0"] = hilum0 is not None  # the survey ends only once the hilum is located (search.py)
+            row["distance_w0"] = math.nan if hilum0 is None else plane_distance(T, hilum0)
+            row["atlas_w0"] = float(iq.share(classes, TASK, d["T_atlas"], T, hilum0))
+            row["true_own_w0"] = row["true_own"]
+            for scale in SCALES:
+                row[f"own{scale}_w0"] = own_share(classes, TASK, d["T_atlas"], T, hilum0, scale)
         rows.append(row)
-    return {"pair": f"{sid}-{body}", "px_ratio": own_px / atlas_px, "section": _section_ratios(subject, atlas_subject)}, rows
+    info = {"pair": f"{sid}-{body}", "px_ratio": own_px / atlas_px, "section": _section_ratios(subject, atlas_subject)}
+    return info, rows
 
 
 def _section_ratios(subject, atlas_subject) -> dict:
@@ -95,23 +109,30 @@ def calibration(rows: list[dict], key: str) -> dict:
 
 
 def survey_stop(pairs: dict[str, list[dict]], key: str, level: float) -> tuple[int, int, list[str]]:
-    """(pairs whose search window's best-scored view is acceptable, pairs that survey, the pairs where it is not)."""
+    """(pairs whose search window's best-scored view is acceptable, pairs that survey, the pairs where it is not); the
+    stop after the atlas window is decided with the hilum located from its frames alone, the choice among the windows
+    with the hilum located from all of them."""
     ok, surveys, bad = 0, 0, []
     for name, rows in pairs.items():
+        atlas = max(learned_score(r[f"{key}_w0"], r["distance_w0"]) for r in rows if r["w"] == 0)
         score = [learned_score(r[key], r["distance"]) for r in rows]
         windows = sorted({r["w"] for r in rows})
         best = {w: max(score[i] for i, r in enumerate(rows) if r["w"] == w) for w in windows}
-        chosen = 0 if best[0] >= level else max(windows, key=lambda w: (best[w], -w))
+        stops = atlas >= level and rows[0]["located_w0"]
+        chosen = 0 if stops else max(windows, key=lambda w: (best[w], -w))
+        if stops:  # the search starts from the atlas window's best view as scored then
+            score = [learned_score(r[f"{key}_w0"], r["distance_w0"]) if r["w"] == 0 else -1.0 for r in rows]
         views = [i for i, r in enumerate(rows) if r["w"] == chosen]
         first = max(views, key=lambda i: (round(score[i], 6), -abs(rows[i]["dy"])))
-        surveys += int(best[0] < level)
+        surveys += int(not stops)
         ok += int(rows[first]["ok"])
         bad += [] if rows[first]["ok"] else [name]
     return ok, surveys, bad
 
 
 def main(paths: list[str]) -> None:
-    refuse_protocol_subjects([int(Path(p).stem[6:].split("-")[0]) for p in paths], "scripts/task5_own_section_design.py")
+    subjects = [int(Path(p).stem[6:].split("-")[0]) for p in paths]
+    refuse_protocol_subjects(subjects, "scripts/task5_own_section_design.py")
     iq = ImageQuality()
     every, pairs = [], {}
     for path in paths:

@@ -55,7 +55,7 @@ def _line(arm: str, i: int, spec, policy, result, cpu_s: float) -> dict:
             "off_end_mm": round(float(1e3 * series["offset_err_m"][-1]), 1),
             "off_best_mm": None if best is None else round(1e3 * best, 1),
             "acceptable_steps": view.get("acceptable_steps"),
-            "windows_swept": len(getattr(policy, "swept", ())), "shadow_holds": getattr(policy, "shadow_holds", None),
+            "windows_swept": len(getattr(policy, "swept", ())),
             "hilum_points": getattr(getattr(policy, "hilum", None), "n_points", None),
             "phases": list(getattr(policy, "history", ())), **_hilum_error(policy, spec)}
 

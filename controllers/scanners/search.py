@@ -41,7 +41,6 @@ from controllers.scanners.slides import SlideCheck
 from controllers.scanners.sweeps import MAX_OFFSET, SWEEP_BIN_M, SweepSurvey, goal_pose  # noqa: F401
 from controllers.scanners.survey import (SURVEY_LIMITS, check_good_window, check_share, check_window_gain,
                                          default_good_window, default_share, default_window_gain, survey_windows)
-from controllers.scanners.shadow_gate import check_shadow, default_shadow
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
@@ -90,9 +89,6 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
             ``perception=learned``, which takes the best-scoring window; docs/results/task5-learned-diagnosis/).
         good_window: task 5's survey: the best-bin score that ends it (default ``survey.default_good_window``:
             ``GOOD_WINDOW`` = 0.75 for the oracle, ``LEARNED_GOOD_WINDOW`` for ``perception=learned``).
-        shadow: learned perception, task 5: ``gate`` (the survey goes on past a window whose best bin scores
-            ``GOOD_WINDOW`` while a shadow hides part of the section there: controllers.scanners.shadow_gate) or
-            ``off`` (as before); default ``shadow_gate.default_shadow``.
         share: learned perception, task 5: the share the survey scores its windows and bins by, ``atlas`` (the search's
             own score, over the atlas subject's section) or ``own`` (over the subject's own section, estimated from the
             segmented kidney's depth: controllers.perception.own_section; ``good_window`` then defaults to
@@ -108,7 +104,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
-                 shadow: str | None = None, good_window: float | None = None, share: str | None = None):
+                 good_window: float | None = None, share: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -123,7 +119,6 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.share = check_share(default_share(perception) if share is None else share, perception)
         self.good_window = check_good_window(default_good_window(perception, self.share) if good_window is None
                                              else good_window)
-        self.shadow = check_shadow(default_shadow(perception) if shadow is None else shadow, perception)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
@@ -212,8 +207,6 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.hilum = None  # learned perception, task 5: the hilum located in the sweeps' frames (HilumEstimate)
         self.frame = None  # learned perception: the last (class image, estimated T_torso_probe) scored
         self.swept: list[tuple] = []  # the survey's windows swept so far: (base, samples, frames)
-        self.swept_dark: list[list] = []  # shadow=gate: each swept window's frames' dark masks (shadow.dark_mask)
-        self.shadow_holds = 0  # shadow=gate: windows the gate did not let end the survey
         self.base: np.ndarray | None = None  # T_torso_probe the search parameters are about (None: the atlas)
         self.windows: list[np.ndarray] = []  # task 5: the windows still to survey (controllers.scanners.survey)
         self.surveying = False
@@ -242,7 +235,6 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.sweep_targets = [-self.sweep_m, self.sweep_m] if self.sweep_m > 0 else []
         self.sweep_samples: list[tuple[float, float]] = []  # (elevation offset from the atlas [m], quality)
         self.sweep_frames: list = []  # learned perception: each sample's frame (a rescore with the hilum)
-        self.sweep_dark = []  # shadow=gate: each sample's dark mask
 
     # ------------------------------------------------------------------ the compass search
     def _next_candidate(self) -> None:

@@ -30,12 +30,13 @@ SURVEY_SWEEP_M = 0.03  # each window's elevation sweep: ±3 cm (the hilum lay up
 GOOD_WINDOW = 0.75  # a window whose best elevation shows this share of the section (a bin's mean over the
 # breath) ends the survey: shadowed atlas windows showed at most 0.47-0.73 at any elevation, still (validation)
 # the learned score's (search.py, perception=learned) level for the same: its share divides the segmented kidney by the
-# atlas subject's section, and the subject's own section was 1.1-1.5 times that on most validation subjects (still views
-# of 70 validation pairs, scripts/task5_shadow_design.py), so a part-shadowed window reads 0.75-1.00 of the section and
-# ended the survey (every test-set failure swept that one window). At 0.8 the window the search starts in has an
-# acceptable best view on 61 of the 70 pairs against 59 at 0.75 (15 and 167 obese gained, none lost, 5 more surveys); in
-# closed loop (the stratified layout's first 40 task-5 episodes, both learned scanners) every episode ends as at 0.75,
-# at the same step (docs/results/validation-task5-learned-v3/); ?good_window=0.75 gives the former learned default
+# atlas subject's section, and the subject's own section was 1.1-1.5 times that on most validation subjects (still
+# views of 70 validation pairs, scripts/task5_shadow_design.py at 703938f), so a part-shadowed window reads 0.75-1.00
+# of the section and ended the survey (every test-set failure swept that one window). At 0.8 the window the search
+# starts in has an acceptable best view on 61 of the 70 pairs against 59 at 0.75 (15 and 167 obese gained, none lost,
+# 5 more surveys); in closed loop (the stratified layout's first 40 task-5 episodes, both learned scanners) every
+# episode ends as at 0.75, at the same step (docs/results/validation-task5-learned-v3/); ?good_window=0.75 gives the
+# former learned default
 LEARNED_GOOD_WINDOW = 0.8
 # the learned survey's share (search.py, perception=learned, share=): "atlas" divides the segmented kidney by the atlas
 # subject's expected section in pixels (segmenter.ImageQuality.share); "own" scores the survey's windows and bins by

@@ -17,9 +17,7 @@ import numpy as np
 
 from controllers.scanners.base import increments_towards, local_pose, normal_force, probe_pose
 from controllers.scanners.hilum_modes import learned_score
-from controllers.scanners.shadow_gate import SHADOW_GATE, dark_mask, frame_ratio
 from controllers.scanners.survey import SURVEY_SWEEP_M, TARGET_STEPS, WIDE_SWEEP_M, better_window
-from twin.spec import ULTRASOUND
 
 SWEEP_BIN_M = 0.003
 MAX_OFFSET = np.array([0.03, np.radians(25.0), np.radians(30.0), 0.04, np.radians(25.0)])
@@ -42,8 +40,6 @@ class SweepSurvey:
         if not self.transit:
             self.sweep_samples.append((offset, self.quality(obs)))
             self.sweep_frames.append(self.frame)
-            if self.shadow == "gate" and self.hilum is not None:
-                self.sweep_dark.append(dark_mask(obs[ULTRASOUND]))
             if self.hilum is not None:
                 self.hilum.add(*self.frame)
         target = np.zeros(5)
@@ -69,12 +65,10 @@ class SweepSurvey:
         offset, score = self._best_sweep_bin(self.sweep_samples, self.sweep_frames)
         if self.surveying:  # task 5: keep the best window so far, then sweep the next or go on from the best
             self.swept.append((self.base, self.sweep_samples, self.sweep_frames))
-            self.swept_dark.append(self.sweep_dark)
             self.surveyed = self._best_window()
             if self.windows and not self._survey_ends():
                 self.base, self.transit = self.windows.pop(0), True
-                self.sweep_targets, self.sweep_samples = [-SURVEY_SWEEP_M, SURVEY_SWEEP_M], []
-                self.sweep_frames, self.sweep_dark = [], []
+                self.sweep_targets, self.sweep_samples, self.sweep_frames = [-SURVEY_SWEEP_M, SURVEY_SWEEP_M], [], []
                 return
             _, offset, self.base = self.surveyed
             self.surveying = False
@@ -99,23 +93,7 @@ class SweepSurvey:
         (``_learned_share``: the score of ``hilum=atlas``)."""
         if self.surveyed[0] < self.good_window:
             return False
-        if self.shadow == "gate" and self.hilum is not None and self._best_bin_ratio() < SHADOW_GATE:
-            self.shadow_holds += 1
-            return False
         return self.hilum is None or self.hilum.point() is not None
-
-    def _best_bin_ratio(self) -> float:
-        """shadow=gate: the mean over the survey's best bin's frames of the share of the segmented section in view
-        that no shadow hides (``shadow_gate.frame_ratio``, its ROI round the hilum located so far)."""
-        _, offset, base = self.surveyed
-        k = next(i for i, entry in enumerate(self.swept) if entry[0] is base)
-        _, samples, frames = self.swept[k]
-        centre = self.hilum.point() if self.hilum is not None else None
-        b = int(np.round(offset / SWEEP_BIN_M))
-        ratios = [frame_ratio(c, T, dark, *self._task_atlas, centre)
-                  for (y, _), (c, T), dark in zip(samples, frames, self.swept_dark[k])
-                  if int(np.round(y / SWEEP_BIN_M)) == b]
-        return float(np.mean(ratios)) if ratios else 1.0
 
     def _best_window(self) -> tuple[float, float, np.ndarray | None]:
         """(best-bin quality, its offset, base) of the best window swept, in the order swept (``better_window``);
