@@ -92,7 +92,9 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         share: learned perception, task 5: the share the survey scores its windows and bins by, ``atlas`` (the search's
             own score, over the atlas subject's section) or ``own`` (over the subject's own section, estimated from the
             segmented kidney's depth: controllers.perception.own_section; ``good_window`` then defaults to
-            ``GOOD_WINDOW``); default ``survey.default_share``. The compass search and the dwell score as before.
+            ``GOOD_WINDOW``) or ``own_stop`` (windows and bins ranked by the atlas share, the survey ending where the
+            window it would choose shows ``good_window`` of the own section); default ``survey.default_share``. The
+            compass search and the dwell score as before.
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """

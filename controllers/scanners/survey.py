@@ -42,7 +42,9 @@ LEARNED_GOOD_WINDOW = 0.8
 # subject's expected section in pixels (segmenter.ImageQuality.share); "own" scores the survey's windows and bins by
 # the segmented section's area over the subject's own section's, estimated from the atlas's area placed at the depth
 # the subject's kidney is seen (controllers.perception.own_section), and ends it at GOOD_WINDOW like the oracle's share
-SHARES = ("atlas", "own")
+# "own_stop": the survey ranks its windows and bins by the atlas share, as "atlas", and ends where the window it would
+# choose shows GOOD_WINDOW of the subject's own section (the one-window stops on part-shadowed sections)
+SHARES = ("atlas", "own", "own_stop")
 DEFAULT_LEARNED_SHARE = "atlas"
 TARGET_STEPS = 150  # a survey move not done in 10 s (15 Hz steps; a window the arm cannot reach) is given up
 MIN_GAIN = 0.05  # another window replaces an earlier one only when this much better (the oracle's share)
@@ -112,7 +114,7 @@ def default_window_gain(perception: str) -> float:
 def default_good_window(perception: str, share: str = "atlas") -> float:
     """The best-bin score that ends the survey unless named (``good_window=``): ``LEARNED_GOOD_WINDOW`` for
     ``perception="learned"`` with the atlas share, else ``GOOD_WINDOW`` (the oracle scanners, as before, and the
-    learned ones with ``share="own"``, whose share estimates the oracle's)."""
+    learned ones with ``share="own"`` or ``"own_stop"``, whose share estimates the oracle's)."""
     return LEARNED_GOOD_WINDOW if perception == "learned" and share == "atlas" else GOOD_WINDOW
 
 
@@ -123,10 +125,11 @@ def default_share(perception: str) -> str:
 
 
 def check_share(share: str, perception: str) -> str:
-    """``share`` if one of ``SHARES`` (``own`` with ``perception="learned"`` only), else a ValueError naming them."""
-    if share not in SHARES or (share == "own" and perception != "learned"):
-        raise ValueError(f"share must be one of {', '.join(SHARES)} (own with perception=learned only), got {share!r} "
-                         f"with perception={perception!r}")
+    """``share`` if one of ``SHARES`` (all but ``atlas`` with ``perception="learned"`` only), else a ValueError naming
+    them."""
+    if share not in SHARES or (share != "atlas" and perception != "learned"):
+        raise ValueError(f"share must be one of {', '.join(SHARES)} (own and own_stop with perception=learned only), "
+                         f"got {share!r} with perception={perception!r}")
     return share
 
 

@@ -91,9 +91,16 @@ class SweepSurvey:
         swept and the estimate still thin, the chosen window is swept once more over ±``WIDE_SWEEP_M``
         (``_sweep_done``); where that shows no hilum either, the score stays the share round the atlas hilum
         (``_learned_share``: the score of ``hilum=atlas``)."""
-        if self.surveyed[0] < self.good_window:
+        score = self._own_window_score() if self.share == "own_stop" else self.surveyed[0]
+        if score < self.good_window:
             return False
         return self.hilum is None or self.hilum.point() is not None
+
+    def _own_window_score(self) -> float:
+        """``share=own_stop``: the best-bin score of the window the survey would choose (``surveyed``, ranked by the
+        search's share), each frame scored by the share of the subject's own section."""
+        _, samples, frames = next(entry for entry in self.swept if entry[0] is self.surveyed[2])
+        return self._best_sweep_bin(samples, frames, own=True)[1]
 
     def _best_window(self) -> tuple[float, float, np.ndarray | None]:
         """(best-bin quality, its offset, base) of the best window swept, in the order swept (``better_window``);
@@ -105,10 +112,11 @@ class SweepSurvey:
                 best = (score, offset, base)
         return best
 
-    def _best_sweep_bin(self, samples: list, frames: list) -> tuple[float, float]:
+    def _best_sweep_bin(self, samples: list, frames: list, own: bool | None = None) -> tuple[float, float]:
         """(centre, mean quality) of the bin of elevation offsets with the highest mean quality over a sweep
         (learned, task 5: each frame rescored round the hilum located so far)."""
-        if self.surveying and self.share == "own":  # the survey's windows and bins by the share of the own section
+        own = self.surveying and self.share == "own" if own is None else own
+        if own:  # the survey's windows and bins by the share of the own section
             samples = [(y, learned_score(*self._learned_terms(c, T, own=True), self.hilum_mode))
                        for (y, _), (c, T) in zip(samples, frames)]
         elif self.hilum is not None and self.hilum.point() is not None:

@@ -1,5 +1,6 @@
 """The learned task-5 share of the subject's own section (controllers.perception.own_section), the ``share=`` option
-(controllers.scanners.survey.check_share) and the survey scoring its windows with it (controllers.scanners.search)."""
+(controllers.scanners.survey.check_share) and the survey scoring its windows or its stop with it
+(controllers.scanners.sweeps)."""
 
 from __future__ import annotations
 
@@ -80,16 +81,17 @@ def test_the_option_is_parsed_and_refused_with_the_valid_values_named():
     from scenarios.policies.registry import make_policy
 
     assert default_share("oracle") == "atlas" and HybridScanner().share == "atlas"
-    with pytest.raises(ValueError, match="share must be one of atlas, own"):
+    with pytest.raises(ValueError, match="share must be one of atlas, own, own_stop"):
         check_share("own", "oracle")
-    with pytest.raises(ValueError, match="share must be one of atlas, own"):
+    with pytest.raises(ValueError, match="share must be one of atlas, own, own_stop"):
         check_share("subject", "learned")
     pytest.importorskip("torch")
     own = make_policy("hybrid?perception=learned&share=own")
     assert own.share == "own" and own.good_window == GOOD_WINDOW
+    assert make_policy("admittance?perception=learned&share=own_stop").good_window == GOOD_WINDOW
     assert make_policy("admittance?perception=learned&share=atlas").good_window == LEARNED_GOOD_WINDOW
     assert make_policy("hybrid?perception=learned&share=own&good_window=0.9").good_window == 0.9
-    with pytest.raises(Exception, match="share must be one of atlas, own"):
+    with pytest.raises(Exception, match="share must be one of atlas, own, own_stop"):
         make_policy("hybrid?share=own")
 
 
@@ -122,3 +124,7 @@ def test_the_survey_scores_a_part_shadowed_window_by_the_own_share(atlas_area, m
     assert own._survey_ends() is False  # the next window is swept
     atlas = _surveyed("atlas", shadowed)
     assert atlas.surveyed[0] == pytest.approx(0.95) and atlas._survey_ends() is True
+    stop = _surveyed("own_stop", shadowed)  # ranked by the atlas share, stopped by the own share
+    assert stop.surveyed[0] == pytest.approx(0.95) and stop._survey_ends() is False
+    clear = _surveyed("own_stop", _section(0.07, a_m=0.03, b_m=0.02))  # the whole of a large section: it ends
+    assert clear._survey_ends() is True
