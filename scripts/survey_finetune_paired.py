@@ -93,6 +93,11 @@ def summary(rows: list[dict]) -> dict[str, Any]:
             for name, g in groups.items() if g}
 
 
+def _p(p: float | None) -> str:
+    """The exact McNemar p, or 1 where no episode is discordant (the test's None)."""
+    return "1 (no discordant episode)" if p is None else f"{p:.4g}"
+
+
 def table(rows: list[dict], summ: dict) -> str:
     """Markdown: the per-case table, then the totals."""
     mark = {True: "yes", False: "no"}
@@ -102,7 +107,7 @@ def table(rows: list[dict], summ: dict) -> str:
             f"{mark[r['candidate']]} | {r['previous_duration_s']:.1f} | {r['candidate_duration_s']:.1f} |" for r in rows]
     out += ["", "| episodes | n | candidate | shipped | gains | losses | exact McNemar p |", "|---|---|---|---|---|---|---|"]
     out += [f"| {k} | {d['episodes']} | {d['candidate_successes']} | {d['previous_successes']} | {d['gains']} | "
-            f"{d['losses']} | {d['mcnemar_p']:.4g} |" for k, d in summ.items()]
+            f"{d['losses']} | {_p(d['mcnemar_p'])} |" for k, d in summ.items()]
     return "\n".join(out)
 
 

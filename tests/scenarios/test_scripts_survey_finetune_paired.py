@@ -50,3 +50,8 @@ def test_the_table_pairs_each_episode_with_the_record(paired):
     assert summ["all"]["candidate_successes"] == 6 and summ["all"]["previous_successes"] == 2
     text = paired.table(rows, summ)
     assert "| 1 | 1 | 11 | higher | obese | yes | no |" in text and "| task 5 | 5 | 5 | 0 | 5 | 0 |" in text
+
+
+def test_a_table_without_discordant_episodes_says_so(paired):
+    rows = paired.paired_rows(_record([True], [5]), [_line(0, True)], "vla:c", "abc1234")
+    assert "| task 5 | 1 | 1 | 1 | 0 | 0 | 1 (no discordant episode) |" in paired.table(rows, paired.summary(rows))
