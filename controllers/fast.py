@@ -142,9 +142,12 @@ def hybrid_tick(T, J, q, Tr, twist_ref, ref_force, measured_n, p, st, q_cmd, has
         target = ref_force if has_target else setpoint
         error = target - force
         rate = _target_rate(st, target, dt)
+        in_contact = force > 0.5 * contact_on
+        if not in_contact and st[2] < 0.0:  # ForceIntegral.drop_retreat
+            st[2] = 0.0
         unsat = kp_f * error + ki * st[2] + rate / k_nom
         sat_same = (unsat > v_in and error > 0) or (unsat < -v_out and error < 0)
-        _integrate(st, error, force > 0.5 * contact_on, sat_same, ki, band, hold_s, v_in, v_out, dt)
+        _integrate(st, error, in_contact, sat_same, ki, band, hold_s, v_in, v_out, dt)
         local[2] = _clamp(unsat, -v_out, v_in)
     base = np.empty(6)
     _rv(R, local, 0, base, 0, False)

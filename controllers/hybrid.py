@@ -11,7 +11,9 @@ k̂; it saturates at ``approach_speed`` into the tissue and ``retract_speed`` ou
 integrator (``controllers.base.ForceIntegral``) only runs in contact, within ``integration_band_n`` of the target,
 not within ``integration_hold_s`` of a move of the target (so a set-point step is taken by the P term and the
 feed-forward alone) and while the output is not saturated in the direction of the error; it is clamped to the
-output range. The velocity-level loop on a tissue of stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the
+output range. Out of contact a retreat in it is emptied (``ForceIntegral.drop_retreat``): frozen at its bound
+(5 cm/s out) it outweighs the proportional approach at a capped target (3 N: 2.4 cm/s in) and the probe drifts
+off the skin for good (docs/control.md, "The admittance's lost contact"). The velocity-level loop on a tissue of stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the
 normal tissue, 2.4 N/mm). The tissue's Hunt–Crossley damping c feeds the commanded speed straight into the force
 (∂F/∂v = F·c), a loop of gain k_p·F·c closed through the sensor delay; the force low-pass (8 Hz) keeps it stable
 up to the hard limit (measured: k_p = 0.006 with a 25 Hz filter rings at 14 N, 0.008 with 8 Hz does not).
@@ -134,6 +136,8 @@ class HybridForceController:
         """The PI + feed-forward probe-axis speed [m/s] (positive into the tissue), updating the integrator."""
         error = target_n - force_n
         rate = self.integrator.target_rate(target_n)
+        if not in_contact:  # losing contact: no retreat left in the integral (docs/control.md)
+            self.integrator.drop_retreat()
         unsat = self.kp_f * error + self.integrator.speed + rate / self.k_nominal
         v = min(self.v_in, max(-self.v_out, unsat))
         saturated_same_way = (unsat > self.v_in and error > 0) or (unsat < -self.v_out and error < 0)
