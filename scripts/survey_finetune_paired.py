@@ -93,6 +93,16 @@ def summary(rows: list[dict]) -> dict[str, Any]:
             for name, g in groups.items() if g}
 
 
+def context(rows: list[dict], others: dict[str, dict]) -> str:
+    """Markdown: what other recorded models (same layout, same code) solved of the same episodes, per group."""
+    groups = {"all": rows, "task 5": [r for r in rows if r["task"] == 5],
+              "tasks 1-4": [r for r in rows if r["task"] != 5]}
+    out = ["| episodes | n | " + " | ".join(others) + " |", "|---|---|" + "---|" * len(others)]
+    out += [f"| {k} | {len(g)} | " + " | ".join(str(sum(bool(rec["outcomes"][r["index"]]) for r in g))
+                                           for rec in others.values()) + " |" for k, g in groups.items() if g]
+    return "\n".join(out)
+
+
 def _p(p: float | None) -> str:
     """The exact McNemar p, or 1 where no episode is discordant (the test's None)."""
     return "1 (no discordant episode)" if p is None else f"{p:.4g}"
@@ -138,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record-code", required=True, help="the commit that record was made at (the tree's)")
     parser.add_argument("--out", required=True, help="JSON lines, appended (resumable)")
     parser.add_argument("--table", action="store_true", help="run nothing: the paired table on what is finished")
+    parser.add_argument("--context", nargs="*", default=[], metavar="NAME=RECORD",
+                        help="other models' outcome files of the same layout and code, counted on the same episodes")
     parser.add_argument("--allow-dirty", action="store_true")
     args = parser.parse_args(argv)
     import scenarios
@@ -153,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
         run(args.policy, parse_indices(args.indices), out, code, layout, n)
     rows = paired_rows(record, read_lines(out), args.policy, code)
     print(table(rows, summary(rows)))
+    if args.context:
+        others = {name: json.loads(Path(file).read_text()) for name, _, file in (c.partition("=") for c in args.context)}
+        print("\n" + context(rows, others))
     return 0
 
 

@@ -50,6 +50,8 @@ def test_the_table_pairs_each_episode_with_the_record(paired):
     assert summ["all"]["candidate_successes"] == 6 and summ["all"]["previous_successes"] == 2
     text = paired.table(rows, summ)
     assert "| 1 | 1 | 11 | higher | obese | yes | no |" in text and "| task 5 | 5 | 5 | 0 | 5 | 0 |" in text
+    other = _record([True, True, True, False, False, False, True, True], [5, 1, 5, 5, 2, 5, 5, 3])
+    assert "| task 5 | 5 | 3 |" in paired.context(rows, {"round 1": other})
 
 
 def test_a_table_without_discordant_episodes_says_so(paired):
