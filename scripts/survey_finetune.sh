@@ -70,5 +70,11 @@ case "${1:-}" in
     pair "vla:$RUN/checkpoints/$(printf %08d "$STEPS")" \
         0-87:3,1,2,4,5,7,8,10,11,13,14,16,17,19,20,22,23,25,26,28,29,90-198:3 paired.jsonl
     ;;
-  *) echo "usage: $0 data|data2|cache|train|paired" >&2; exit 2 ;;
+  paired200)  # then the layout's other tasks 1-4 episodes, in order: the whole 200 (what is finished is skipped)
+    REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
+    FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$MAIN/scripts/survey_finetune_paired.py" \
+        "vla:$RUN/checkpoints/$(printf %08d "$STEPS")" --record "$REC" --record-code 33c1bb0 --indices 0-199 \
+        --out "$MAIN/out/s32-survey-ft/paired.jsonl"
+    ;;
+  *) echo "usage: $0 data|data2|cache|train|paired|paired200" >&2; exit 2 ;;
 esac
