@@ -9,8 +9,9 @@ The learned share (``segmenter.ImageQuality.share``) divides the segmented kidne
   the convex array's centre covers ``r·dr·dθ`` of the plane: the same kidney lying deeper covers fewer pixels. The
   atlas's section lies at its own depth, the subject's elsewhere (the atlas/subject radius ratio 0.81-1.18 there);
 * **the cut**: in this twin the kidney's width varies by 6 % (1 SD) and its thickness not at all, but the standard
-  plane passes the hilum or 6 mm to either side of it, whichever view is best (``twin.views.planes``): through the
-  hilum the section (ROI applied) is about 1.3 times the physical area it has 6 mm off, where every atlas's lies.
+  plane passes the hilum or 6 mm to either side of it, whichever view is best (``twin.views.planes``): where it
+  passes the hilum (23 of the 70 pairs) the section (ROI applied) has 1.26-1.37 times the atlas's area, where it lies
+  6 mm off (47 pairs, and every atlas's) 0.86-1.16 times.
 
 The first is seen in the image; the second is not (which cut the twin calls standard is its own choice). So the own
 share counts the segmented section's *area* in the plane (each pixel its ``r·dr·dθ``, the section's depth as
@@ -28,10 +29,11 @@ from twin.probe import DEFAULT_PROBE
 from twin.ultrasound.geometry import ImageGeometry
 from twin.views.planes import target_labels, target_section_mask
 
-# the subject's section area / the atlas's: 0.97-1.07 where the twin's standard plane lies 6 mm off the hilum (as every
-# atlas's), 1.26-1.37 where it passes the hilum, on the 70 validation pairs. 1.1 balanced the near-plane views the own
-# share over- and under-counts against the oracle's 0.6 (16 and 15 of 832, against 69 and 55 for the atlas share;
-# scripts/task5_own_section_design.py, docs/results/validation-task5-learned-v4/)
+# the subject's section area / the atlas's: 0.86-1.16 where the twin's standard plane lies 6 mm off the hilum (as every
+# atlas's), 1.26-1.37 where it passes the hilum, on the 70 validation pairs. Of the 832 near-plane views there (offset
+# <= 8 mm, angle <= 10 deg) 1.1 over-counts 47 and under-counts 58 against the oracle's 0.6 (the atlas share 69 and 55;
+# 1.0: 78 and 51, 1.2: 28 and 86): the scale that balances them (scripts/task5_own_section_design.py,
+# docs/results/validation-task5-learned-v4/)
 OWN_SECTION_SCALE = 1.1
 
 
