@@ -45,6 +45,7 @@ from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
 INITIAL_STEP = np.array([0.003, np.radians(5.0), np.radians(6.0), 0.008, np.radians(5.0)])
+MAX_RETRIES, RETRY_STEP_SCALE = 2, 2.0  # a converged search whose best view fails the task widens its steps again
 MIN_STEP = np.array([0.001, np.radians(1.25), np.radians(1.5), 0.002, np.radians(1.25)])
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error of controllers.perception.registration
@@ -126,6 +127,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
         self.settle_search, self.measure_steps = int(settle_steps_search), int(measure_steps)
         self.regress_frac = float(regress_frac)
+        self.retry_below = 0.6 if perception == "oracle" else None
         super().__init__(force_setpoint_n, approach_speed_m_s=approach_speed_m_s)
 
     def _configure_perception(self, perception: str, registration: str | None, segmentation: str | None) -> None:
@@ -234,6 +236,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.scores: list[float] = []
         self.wait = 0
         self.low_steps = 0
+        self.retries = 0
         self.sweep_targets = [-self.sweep_m, self.sweep_m] if self.sweep_m > 0 else []
         self.sweep_samples: list[tuple[float, float]] = []  # (elevation offset from the atlas [m], quality)
         self.sweep_frames: list = []  # learned perception: each sample's frame (a rescore with the hilum)
@@ -253,6 +256,11 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         else:
             self.step[self.axis] *= 0.5
             self.axis, self.sign, self.tried_other = (self.axis + 1) % 5, 1.0, False
+        if np.all(self.step < MIN_STEP) and self.retry_below is not None and self.best < self.retry_below \
+                and self.retries < MAX_RETRIES:  # converged on a view that fails the task: widen and go on
+            self.retries += 1
+            self.step = RETRY_STEP_SCALE * INITIAL_STEP
+            self.axis, self.sign, self.tried_other = 0, 1.0, False
         if np.all(self.step < MIN_STEP):
             self.candidate = self.p.copy()
             if self.hilum_mode == "slides" and not self.slides_done and self.hilum is not None \
