@@ -45,7 +45,9 @@ from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
 INITIAL_STEP = np.array([0.003, np.radians(5.0), np.radians(6.0), 0.008, np.radians(5.0)])
-MAX_RETRIES, RETRY_STEP_SCALE = 2, 2.0  # a converged search whose best view fails the task widens its steps again
+# a converged oracle search whose best view scores under the tasks' visible share (RETRY_BELOW, twin.tasks) widens its steps
+# again, at most MAX_RETRIES times (docs/control.md, "A search that converges short of the task")
+MAX_RETRIES, RETRY_STEP_SCALE, RETRY_BELOW = 2, 2.0, 0.6
 MIN_STEP = np.array([0.001, np.radians(1.25), np.radians(1.5), 0.002, np.radians(1.25)])
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error of controllers.perception.registration
@@ -127,7 +129,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
         self.settle_search, self.measure_steps = int(settle_steps_search), int(measure_steps)
         self.regress_frac = float(regress_frac)
-        self.retry_below = 0.6 if perception == "oracle" else None
+        self.retry_below = RETRY_BELOW if perception == "oracle" else None  # the learned score: another scale
         super().__init__(force_setpoint_n, approach_speed_m_s=approach_speed_m_s)
 
     def _configure_perception(self, perception: str, registration: str | None, segmentation: str | None) -> None:
