@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from twin.io import read_json_lines
+
 FIELDS = ("duration_s", "force_peak_n", "force_in_band_frac")
 
 
@@ -53,15 +55,7 @@ def tree_code(tree: Path) -> str:
 
 def read_lines(path: Path) -> list[dict]:
     """The finished episodes of ``--out`` (a line cut by a kill is skipped)."""
-    if not path.is_file():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return rows
+    return read_json_lines(path)
 
 
 def pending(indices: list[int], lines: list[dict], policy: str, code: str, layout: str, n: int) -> list[int]:

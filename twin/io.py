@@ -1,4 +1,4 @@
-"""The project's three small I/O helpers, used everywhere instead of local copies.
+"""The project's small I/O helpers, used everywhere instead of local copies.
 
 * :func:`load_attr` resolves a ``module:attr`` name (policies, episode functions, episode sources, bench sections).
 * :func:`json_safe` turns NumPy values and nested containers into plain JSON types (non-finite floats become
@@ -6,6 +6,7 @@
 * :func:`atomic_write_bytes` / :func:`atomic_write_text` / :func:`atomic_write_json` write through a temporary
   file in the same folder, ``fsync`` it and ``os.replace`` it into place, so a kill at any moment leaves either the
   old file or the whole new one.
+* :func:`read_json_lines` reads an append-only JSON-lines file that a killed run may have cut mid-line.
 """
 
 from __future__ import annotations
@@ -103,3 +104,18 @@ def atomic_write_json(path: str | Path, data: Any, indent: int | None = None, co
     else:
         text = json.dumps(json_safe(data), indent=indent, ensure_ascii=False, allow_nan=False) + "\n"
     atomic_write_text(path, text)
+
+
+def read_json_lines(path: str | Path) -> list:
+    """The rows of an append-only JSON-lines file (a resumable run's results): [] for a missing file; a line cut by
+    a kill (not valid JSON) is skipped."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows

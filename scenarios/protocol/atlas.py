@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Iterable, NamedTuple
 
 from twin.errors import ForceuError
+from twin.io import read_json_lines
 
 ATLAS_TABLE = Path(__file__).resolve().parent / "atlas.csv"  # the shipped protocols' triples
 COLUMNS = ("subject", "body_type", "task", "standard_ok", "standard_visible", "standard_angle_deg",
@@ -90,12 +91,7 @@ def read_rows(path: Path) -> dict[tuple[int, str, int], dict[str, Any]]:
             rows = [dict(r, standard_ok=r["standard_ok"] == "True", acceptable=r["acceptable"] == "True")
                     for r in reader]
     else:
-        rows = []
-        for line in path.read_text().splitlines():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
+        rows = read_json_lines(path)
     return {key_of(r): r for r in rows}
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from twin.errors import ForceuError
-from twin.io import atomic_write_json, atomic_write_text, json_safe, load_attr
+from twin.io import atomic_write_json, atomic_write_text, json_safe, load_attr, read_json_lines
 
 
 class Custom(ForceuError, ValueError):
@@ -45,3 +45,10 @@ def test_atomic_write_replaces_whole_files_and_leaves_no_temporary(tmp_path):
     atomic_write_text(path, "done")
     assert path.read_text() == "done"
     assert [p.name for p in path.parent.iterdir()] == ["x.json"]
+
+
+def test_json_lines_skip_a_line_cut_by_a_kill(tmp_path):
+    path = tmp_path / "run.jsonl"
+    assert read_json_lines(path) == []  # not written yet
+    path.write_text('{"index": 0}\n{"index": 1}\n{"ind')
+    assert read_json_lines(path) == [{"index": 0}, {"index": 1}]
