@@ -13,8 +13,8 @@ not within ``integration_hold_s`` of a move of the target (so a set-point step i
 feed-forward alone) and while the output is not saturated in the direction of the error; it is clamped to the
 output range. Out of contact a retreat in it is emptied (``ForceIntegral.drop_retreat``): frozen at its bound
 (5 cm/s out) it outweighs the proportional approach at a capped target (3 N: 2.4 cm/s in) and the probe drifts
-off the skin for good (docs/control.md, "The admittance's lost contact"). The velocity-level loop on a tissue of stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the
-normal tissue, 2.4 N/mm). The tissue's Hunt–Crossley damping c feeds the commanded speed straight into the force
+off the skin for good (docs/control.md, "The admittance's lost contact"). The velocity-level loop on a tissue of
+stiffness k has bandwidth k·k_p (≈ 19 rad/s at 5 N on the normal tissue, 2.4 N/mm). The tissue's Hunt–Crossley damping c feeds the commanded speed straight into the force
 (∂F/∂v = F·c), a loop of gain k_p·F·c closed through the sensor delay; the force low-pass (8 Hz) keeps it stable
 up to the hard limit (measured: k_p = 0.006 with a 25 Hz filter rings at 14 N, 0.008 with 8 Hz does not).
 

@@ -42,12 +42,13 @@ from controllers.scanners.sweeps import MAX_OFFSET, SWEEP_BIN_M, SweepSurvey, go
 from controllers.scanners.survey import (SURVEY_LIMITS, check_good_window, check_share, check_window_gain,
                                          default_good_window, default_share, default_window_gain, survey_windows)
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
+from twin.tasks import Tolerance
 
 PARAMS = ("sy", "fan", "yaw", "sx", "rock")
 INITIAL_STEP = np.array([0.003, np.radians(5.0), np.radians(6.0), 0.008, np.radians(5.0)])
-# a converged oracle search whose best view scores under the tasks' visible share (RETRY_BELOW, twin.tasks) widens its steps
-# again, at most MAX_RETRIES times (docs/control.md, "A search that converges short of the task")
-MAX_RETRIES, RETRY_STEP_SCALE, RETRY_BELOW = 2, 2.0, 0.6
+# a converged oracle search whose best view scores under the tasks' visible share (RETRY_BELOW, the success rule's
+# own) widens its steps again, at most MAX_RETRIES times (docs/control.md, "A search that converges short of the task")
+MAX_RETRIES, RETRY_STEP_SCALE, RETRY_BELOW = 2, 2.0, Tolerance.visible_frac
 MIN_STEP = np.array([0.001, np.radians(1.25), np.radians(1.5), 0.002, np.radians(1.25)])
 PERCEPTIONS = ("oracle", "learned")  # oracle: the simulator's plane quality; learned: segmentation of the B-mode
 REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error of controllers.perception.registration
