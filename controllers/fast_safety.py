@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from controllers import ft_monitor as _ftm
-from controllers.fast_safety_kernels import decide, force_post, force_pre, stoppable_speed  # noqa: F401 (re-export)
+from controllers.fast_safety_decide import decide, stoppable_speed  # noqa: F401 (re-export)
+from controllers.fast_safety_kernels import force_post, force_pre
 from controllers.fast_safety_layout import (C_CONTACT, C_HAS, C_RAW, FAULTS, F_ABS_D2, F_EXCESS, F_HAS_PREV, F_HAS_STEP,
                                             F_NS, F_OFF, F_OFFN, F_PREV, F_S, F_STEP, H_ENG, H_INT, I_N, I_V, L_FORCE,
                                             L_HAS, L_P, L_TICK, L_V, M_ABS_D2, M_CHANGES, M_FRESH, M_HAS_LAST,

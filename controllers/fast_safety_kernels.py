@@ -7,7 +7,7 @@ Three calls a tick replace the Python of ``controllers.safety.SafetySupervisor.c
   readings with it added back, the contact-force magnitude;
 * :func:`force_post` — the 100 Hz body-push test (``SafetySupervisor._body_pushes``) and the flange channel's check
   (``controllers.flange_watch.FlangeWatch.check``);
-* :func:`decide` — the held-force governor's bound (``HeldForceGovernor.update``, ``SafetySupervisor._held_entry``),
+* ``decide`` (in ``controllers.fast_safety_decide``) — the held-force governor's bound (``HeldForceGovernor.update``, ``SafetySupervisor._held_entry``),
   the stoppable speed (``TissueBound.stoppable_speed_m_s``) and its recovery, and the no-intervention decision
   (``SafetySupervisor._no_intervention``).
 
@@ -32,16 +32,13 @@ from numba import njit
 from controllers import ft_monitor as _ftm
 from controllers.flange_watch import _ABS_TO_SIGMA
 from controllers.fast_safety_layout import (C_CONTACT, C_HAS, C_RAW, F_ABS_D2, F_EXCESS, F_HAS_PREV, F_HAS_STEP, F_NS,
-                                            F_OFF, F_OFFN, F_PREV, F_S, F_STEP, H_ENG, H_INT, I_N, I_V, L_FORCE, L_HAS,
-                                            L_P, L_TICK, L_V, M_ABS_D2, M_CHANGES, M_FRESH, M_HAS_LAST, M_HAS_STEP,
-                                            M_LAST, M_NS, M_S, M_SAME_ALL, M_SAME_AXIS, M_STEP, M_TICK, P_ACCEL, P_DAMP,
-                                            P_DT, P_FLIM, P_FL_ALLOW, P_FL_AVG, P_FL_FROM, P_FL_HARD, P_FL_LIVE,
-                                            P_FL_MIN, P_FL_NOISE, P_FL_OFFS, P_FL_SIGMAS, P_FL_TOUCH, P_HAS_HELD,
-                                            P_H_APPROACH, P_H_BACKOFF, P_H_INTEGRAL, P_H_LIMIT, P_H_MAXB, P_H_RAMP,
-                                            P_H_RELEASE, P_JOINT_SPEED, P_KB, P_KRATE, P_MASS, P_PROBE_SPEED, P_R,
-                                            P_RATE_FROM, P_RATE_STOP, P_REACH, P_REACT, P_RECOVERY, P_SCALE, P_SOFT,
-                                            P_TOUCH, S_CAP, S_MAG, S_SPEED)
-from controllers.safety_limits import FORCE_RATE_NOISE_SIGMAS, SHOULDER_HEIGHT_M, UR7E_REACH_M
+                                            F_OFF, F_OFFN, F_PREV, F_S, F_STEP, I_N, I_V, L_FORCE, L_HAS, L_P, L_TICK,
+                                            L_V, M_ABS_D2, M_CHANGES, M_FRESH, M_HAS_LAST, M_HAS_STEP, M_LAST, M_NS,
+                                            M_S, M_SAME_ALL, M_SAME_AXIS, M_STEP, M_TICK, P_DAMP, P_DT, P_FL_ALLOW,
+                                            P_FL_AVG, P_FL_FROM, P_FL_HARD, P_FL_LIVE, P_FL_MIN, P_FL_NOISE, P_FL_OFFS,
+                                            P_FL_SIGMAS, P_FL_TOUCH, P_KRATE, P_MASS, P_R, P_RATE_FROM, P_RATE_STOP,
+                                            P_SCALE, P_TOUCH)
+from controllers.safety_limits import FORCE_RATE_NOISE_SIGMAS
 from twin.spec import SIM_DT
 
 
@@ -299,117 +296,3 @@ def force_post(T, tw, Rc, fault, fresh, contact, pre, has_flange, tick, s, p):
         if _flange_check(s, p, float(tick), pre[6:9], pre[3:6], fresh, sigma, pos, vel, into):
             fault = 5
     return fault
-
-
-@njit(cache=True)
-def _held_update(s, p, force, pressing):
-    """``HeldForceGovernor.update``: (whether it acts, its bound [m/s])."""
-    excess = force - p[P_H_LIMIT]
-    engaged = excess >= -(p[P_H_RELEASE] if s[H_ENG] > 0.5 else p[P_H_RAMP])
-    s[H_ENG] = 1.0 if engaged else 0.0
-    if not engaged:
-        s[H_INT] = 0.0
-        return False, 0.0
-    if excess > 0.0:
-        base, low = _pmax(0.0, s[H_INT]), 0.0
-    else:
-        base, low = s[H_INT], -p[P_H_MAXB] if pressing else _pmin(0.0, s[H_INT])
-    s[H_INT] = _pmin(p[P_H_MAXB], _pmax(low, base + p[P_H_INTEGRAL] * excess * p[P_DT]))
-    gain = p[P_H_APPROACH] if excess <= 0.0 else p[P_H_BACKOFF]
-    return True, _pmax(-p[P_H_MAXB], -(gain * excess + s[H_INT]))
-
-
-@njit(cache=True)
-def stoppable_speed(p, force):
-    """``TissueBound.stoppable_speed_m_s``."""
-    f = _pmax(force, 0.0)
-    room = p[P_FLIM] - f
-    if room <= 0.0:
-        return 0.0
-    scale, c = p[P_SCALE], p[P_DAMP]
-    a = p[P_KRATE] * (scale + _pmax(f, 0.0)) * p[P_REACT]
-    b = a + f * c
-    v = 2.0 * room / (b + math.sqrt(b * b + 4.0 * a * c * room))
-    k = p[P_KRATE] * p[P_REACT]
-    for _ in range(6):
-        grown = (scale + f) * math.exp(k * v)
-        excess = (grown - scale) * (1.0 + c * v) - p[P_FLIM]
-        v -= excess / (k * grown * (1.0 + c * v) + (grown - scale) * c)
-    return _pmax(v, 0.0)
-
-
-@njit(cache=True)
-def _entry_bound(s, p, force, held, has_bound, bound):
-    """``SafetySupervisor._entry_bound``'s speed."""
-    allowed = s[S_CAP]
-    if force >= 0.5 * p[P_SOFT]:
-        barrier = _pmax(-0.01, p[P_KB] * (p[P_SOFT] - force))
-        if barrier <= allowed:
-            allowed = barrier
-    if held and has_bound and bound < allowed:
-        allowed = bound
-    return allowed
-
-
-@njit(cache=True)
-def _governor(s, p, force, has_push, push, T, v_out, pressed):
-    """``SafetySupervisor._held_entry``: (whether a bound acts, the bound [m/s])."""
-    if p[P_HAS_HELD] < 0.5:
-        return False, 0.0
-    acts, bound = _held_update(s, p, force, pressed)
-    if not acts or v_out[0] < 0.5 or force < p[P_TOUCH]:
-        return acts, bound
-    n = push if has_push else T[:3, 2].copy()
-    last = n[0] * v_out[1] + n[1] * v_out[2] + n[2] * v_out[3]
-    return True, _pmax(bound, last - p[P_ACCEL] * p[P_DT])
-
-
-@njit(cache=True)
-def _left_alone(s, p, T, v, qd, q, force, has_push, push, v_out, has_bound, bound, box, lo, hi):
-    """``SafetySupervisor._no_intervention``."""
-    dt = p[P_DT]
-    v0, v1, v2 = v[0], v[1], v[2]
-    if v_out[0] > 0.5 and force >= p[P_TOUCH]:
-        d0, d1, d2 = v0 - v_out[1], v1 - v_out[2], v2 - v_out[3]
-        step = p[P_ACCEL] * dt
-        if d0 * d0 + d1 * d1 + d2 * d2 > step * step:
-            return False
-    if T[0, 2] * v0 + T[1, 2] * v1 + T[2, 2] * v2 > _entry_bound(s, p, force, not has_push, has_bound, bound):
-        return False
-    if has_push and push[0] * v0 + push[1] * v1 + push[2] * v2 > _entry_bound(s, p, force, True, has_bound, bound):
-        return False
-    n0, n1, n2 = T[0, 3] + v0 * dt, T[1, 3] + v1 * dt, T[2, 3] + v2 * dt
-    if box[6] > 0.5 and not (box[0] <= n0 <= box[3] and box[1] <= n1 <= box[4] and box[2] <= n2 <= box[5]):
-        return False
-    r2 = n2 - SHOULDER_HEIGHT_M
-    if math.sqrt(n0 * n0 + n1 * n1 + r2 * r2) > UR7E_REACH_M - p[P_REACH]:
-        return False
-    if math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) > p[P_PROBE_SPEED]:
-        return False
-    top = abs(qd[0])
-    for i in range(1, 6):
-        top = _pmax(top, abs(qd[i]))
-    if top / p[P_JOINT_SPEED] > 1.0:
-        return False
-    for i in range(6):
-        x = q[i] + qd[i] * dt
-        if not (lo[i] <= x <= hi[i]):
-            return False
-    return True
-
-
-@njit(cache=True)
-def decide(s, p, T, v, qd, q, force, has_push, Rw, v_out, pressed, box, lo, hi, out):
-    """The governor's bound, the stoppable speed and its recovery, and whether ``_filter`` would leave the command
-    alone. ``v``: J q̇ of the command (numpy's), ``Rw``: R times the FT reading (numpy's; read where ``has_push``),
-    ``v_out``: (set, the linear velocity last commanded (3)). Writes ``out``: [the push direction (3), the governor
-    acts, its bound, the entry cap] and returns the decision."""
-    push = out[:3]
-    if has_push:
-        _direction(Rw, T, push)
-    has_bound, bound = _governor(s, p, force, has_push, push, T, v_out, pressed)
-    if force != s[S_MAG]:  # the reading is held between 100 Hz samples: solve once per sample
-        s[S_MAG], s[S_SPEED] = force, stoppable_speed(p, force)
-    s[S_CAP] = _pmin(s[S_SPEED], s[S_CAP] + p[P_RECOVERY] * p[P_DT])
-    out[3], out[4], out[5] = 1.0 if has_bound else 0.0, bound, s[S_CAP]
-    return _left_alone(s, p, T, v, qd, q, force, has_push, push, v_out, has_bound, bound, box, lo, hi)
