@@ -18,7 +18,12 @@ What it uses, phase by phase:
   uses), the force, the step count on each window, and the learned score of each frame: the shipped segmenter on
   the B-mode image, its share of the atlas section round the atlas hilum in the episode's *estimated* registration
   (``controllers.perception.registration``), as ``controllers.scanners.search`` computes it with ``hilum=atlas``.
-  No plane quality, no true plane: it never holds during the survey.
+  No plane quality, no true plane: by default it never holds during the survey.
+* ``hold_at="acceptable"`` (opt-in, issue 32): wherever the current view is acceptable by the task's own criterion
+  (the simulator's plane quality under the labeller's ``hold`` rule, the Markov labeller's hold), the label is
+  the hold, during the survey too; elsewhere the survey's label. The survey itself runs on unchanged underneath
+  (its steps, dwell and scores advance as by default), so on a learner's states only the acceptable frames'
+  labels differ from the default's; as an acting labeller it stops at the first acceptable view.
 * **Convergence** (privileged, what makes it a labeller): from the chosen window, the Markov labeller's slide to
   the teacher target and its hold on the simulator's plane quality (its hold rule). The hold is also allowed on the move
   to the chosen window.
@@ -42,6 +47,7 @@ from controllers.scanners.labeller import MarkovLabeller
 from twin.spec import CONTACT_FORCE_N, DEFAULT_FORCE_SETPOINT_N, ULTRASOUND, pose_log
 
 TASK5_RULES = ("survey", "truth")  # survey: the window survey first; truth: the Markov labeller's labels
+HOLD_AT = ("chosen", "acceptable")  # chosen: holds from the move to the chosen window on; acceptable: wherever ok
 SURVEY_TASK = 5
 DWELL_STEPS = 15  # frames scored on each window (1 s at 15 Hz)
 ARRIVE_M = 0.003  # lateral error to a window (probe frame, depth left out) counted as arrived [m]
@@ -56,6 +62,8 @@ class SurveyLabeller(MarkovLabeller):
         force_setpoint_n: the contact force to hold [N] (as ``MarkovLabeller``).
         task5: ``survey`` (default) or ``truth`` (the Markov labeller's task-5 labels).
         dwell_steps: frames scored on each window (15 Hz steps).
+        hold_at: ``chosen`` (default: no hold before the survey has chosen its window) or ``acceptable`` (the hold
+            wherever the view is acceptable, the survey's label elsewhere; module docstring).
         segmentation: the segmenter checkpoint folder (default the shipped one).
         **kwargs: the other ``MarkovLabeller`` options (speeds, ``hold``, ``target``, ``horizon``).
     """
@@ -63,18 +71,21 @@ class SurveyLabeller(MarkovLabeller):
     required_keys = (*MarkovLabeller.required_keys, ULTRASOUND, K.TASK_ID, K.SEED)
 
     def __init__(self, force_setpoint_n: float = DEFAULT_FORCE_SETPOINT_N, task5: str = "survey",
-                 dwell_steps: int = DWELL_STEPS, segmentation: str | None = None, **kwargs: Any):
+                 dwell_steps: int = DWELL_STEPS, segmentation: str | None = None, hold_at: str = HOLD_AT[0],
+                 **kwargs: Any):
         if task5 not in TASK5_RULES:
             raise ValueError(f"task5 must be one of {', '.join(TASK5_RULES)}, got {task5!r}")
+        if hold_at not in HOLD_AT:
+            raise ValueError(f"hold_at must be one of {', '.join(HOLD_AT)}, got {hold_at!r}")
         if int(dwell_steps) < 1:
             raise ValueError(f"dwell_steps must be >= 1, got {dwell_steps}")
         markov = [p for p in inspect.signature(MarkovLabeller).parameters if p != "force_setpoint_n"]
         unknown = sorted(set(kwargs) - set(markov))
         if unknown:  # the registry cannot check **kwargs against a signature: name the valid options here
             raise ValueError(f"unknown option(s) {', '.join(unknown)}; valid: force_setpoint_n, task5, dwell_steps, "
-                             f"segmentation, {', '.join(markov)}")
+                             f"segmentation, hold_at, {', '.join(markov)}")
         super().__init__(force_setpoint_n, **kwargs)
-        self.task5, self.dwell_steps = task5, int(dwell_steps)
+        self.task5, self.dwell_steps, self.hold_at = task5, int(dwell_steps), hold_at
         self._segmentation, self._image_quality = segmentation, None
         self.reset()
 
@@ -165,14 +176,21 @@ class SurveyLabeller(MarkovLabeller):
         if force < CONTACT_FORCE_N:  # off the skin: land on the window being visited (first: the atlas's)
             return self._free_chunk(T_now, T_window)
         if self.chosen is None:
-            return self._survey_step(obs, T_now, force)
-        quality = obs[K.PLANE_QUALITY]
-        hold = bool(quality.get("ok_breath", quality["ok"]) if self.hold == "breath" else quality["ok"])
+            chunk = self._survey_step(obs, T_now, force)  # the survey advances whatever the label
+            if self.hold_at == "acceptable" and self._acceptable(obs):
+                return self._contact_chunk(T_now, T_now, force, hold=True)
+            return chunk
+        hold = self._acceptable(obs)
         if not self.converging:
             self.converging = self._at(T_now, T_window)
             if not self.converging:
                 return self._contact_chunk(T_now, T_window, force, hold)
         return self._contact_chunk(T_now, self.goal(obs), force, hold)
+
+    def _acceptable(self, obs: dict[str, Any]) -> bool:
+        """The view is acceptable by the task's own criterion, under the hold rule (the Markov labeller's hold)."""
+        quality = obs[K.PLANE_QUALITY]
+        return bool(quality.get("ok_breath", quality["ok"]) if self.hold == "breath" else quality["ok"])
 
     def view_belief(self) -> dict[str, float] | None:
         """The survey's state for the runner's belief log: window index, windows scored, best score, chosen."""

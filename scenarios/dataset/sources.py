@@ -8,9 +8,10 @@ succeeded within ``max_duration_s`` fails. Names:
   it commanded. ``expert?hold=RULE&target=TARGET``: its options (``LABELLER_OPTIONS``), e.g. ``target=window``,
   task 5's acceptable acoustic window nearest the atlas plane (``controllers.scanners.task5_windows``); the DAgger
   and DART sources take the same two options.
-* ``expert-survey`` (``expert-survey?task5=RULE&dwell_steps=N&hold=RULE&target=TARGET``): the same with task 5's
-  surveying labeller (``controllers.survey_labeller``: the atlas window, then the orbited ones, scored with the
-  learned score, then the best one seen, then the Markov convergence; ``task5=truth`` gives the Markov labels).
+* ``expert-survey`` (``expert-survey?task5=RULE&dwell_steps=N&hold_at=WHERE&hold=RULE&target=TARGET``): the same
+  with task 5's surveying labeller (``controllers.survey_labeller``: the atlas window, then the orbited ones, scored
+  with the learned score, then the best one seen, then the Markov convergence; ``task5=truth`` gives the Markov
+  labels; ``hold_at=acceptable`` labels the hold wherever the view is acceptable, the survey's label elsewhere).
   ``dagger:CHECKPOINT?labeller=expert-survey`` (and its ``task5``, ``dwell_steps``) makes it the DAgger labeller:
   it is reset at each episode and labels the learner's states in order, so its survey advances on the learner's
   own frames (a window counts as visited when the learner's probe is on it, or after ``MOVE_STEPS`` steps of the
@@ -92,7 +93,7 @@ def _cached_policy(name: str) -> Any:
 
 LABELLER_OPTIONS = ("hold", "target")  # MarkovLabeller's options a source name may carry
 LABELLERS = ("expert", "expert-survey")  # the labellers a source may name (scenarios.policies.registry)
-SURVEY_OPTIONS = ("task5", "dwell_steps")  # expert-survey's own options (controllers.survey_labeller)
+SURVEY_OPTIONS = ("task5", "dwell_steps", "hold_at")  # expert-survey's own (controllers.survey_labeller)
 
 
 def _survey_options(labeller: str, survey: dict[str, Any]) -> list[tuple[str, str]]:
@@ -104,26 +105,30 @@ def _survey_options(labeller: str, survey: dict[str, Any]) -> list[tuple[str, st
         valid = ", ".join(SURVEY_OPTIONS) if labeller == "expert-survey" else "none (they are expert-survey's)"
         raise SourceError(f"labeller {labeller} takes no option(s) {', '.join(unknown or sorted(survey))}; "
                           f"valid: hold, target and {valid}")
-    from controllers.survey_labeller import DWELL_STEPS, TASK5_RULES
+    from controllers.survey_labeller import DWELL_STEPS, HOLD_AT, TASK5_RULES
 
     task5, dwell = str(survey.get("task5", TASK5_RULES[0])), survey.get("dwell_steps", DWELL_STEPS)
+    hold_at = str(survey.get("hold_at", HOLD_AT[0]))
     if task5 not in TASK5_RULES:
         raise SourceError(f"unknown expert-survey task5 rule {task5!r}; valid: {', '.join(TASK5_RULES)}")
+    if hold_at not in HOLD_AT:
+        raise SourceError(f"unknown expert-survey hold_at {hold_at!r}; valid: {', '.join(HOLD_AT)}")
     try:
         dwell_ok = int(str(dwell)) >= 1
     except ValueError:
         dwell_ok = False
     if not dwell_ok:
         raise SourceError(f"expert-survey dwell_steps must be an integer >= 1, got {dwell!r}")
-    return [(k, str(v)) for k, v, default in (("task5", task5, TASK5_RULES[0]), ("dwell_steps", int(str(dwell)),
-                                                                              DWELL_STEPS)) if v != default]
+    return [(k, str(v)) for k, v, default in (("task5", task5, TASK5_RULES[0]),
+                                              ("dwell_steps", int(str(dwell)), DWELL_STEPS),
+                                              ("hold_at", hold_at, HOLD_AT[0])) if v != default]
 
 
 def labeller_options(hold: str = "view", target: str = "standard", labeller: str = "expert", **survey: Any) -> str:
     """The labeller's options other than the defaults as a query, e.g. ``hold=breath&target=nearest``
     (empty for the default labeller); the form both ``expert?…`` and ``dagger:CKPT?round=K&…`` carry. With
     ``labeller="expert-survey"`` it starts ``labeller=expert-survey`` and carries the survey's options (``task5``,
-    ``dwell_steps``; the form of ``dagger:…`` and ``dart?…``).
+    ``dwell_steps``, ``hold_at``; the form of ``dagger:…`` and ``dart?…``).
 
     Raises:
         SourceError: an unknown labeller, hold rule, target or survey option (the message lists the valid ones).
@@ -350,7 +355,8 @@ def resolve_source(name: str) -> EpisodeSource:
         options = _parse_options(query.replace("&", ","))
         if not path or set(options) - {"round", "beta", "labeller", *LABELLER_OPTIONS, *SURVEY_OPTIONS}:
             raise SourceError(f"bad DAgger source {name!r}; write dagger:CHECKPOINT or dagger:CHECKPOINT?round=K "
-                              "(&beta=B&hold=RULE&target=TARGET&labeller=expert-survey&task5=RULE&dwell_steps=N)")
+                              "(&beta=B&hold=RULE&target=TARGET&labeller=expert-survey&task5=RULE&dwell_steps=N"
+                              "&hold_at=WHERE)")
         return dagger_source(path, _number(options, "round", 1, int, "DAgger source"),
                              beta=_number(options, "beta", 0.0, float, "DAgger source"),
                              **_labeller_kwargs(options))  # it refuses an unknown labeller, rule or target

@@ -118,3 +118,45 @@ def test_the_default_expert_is_still_the_markov_labeller():
     assert type(make_policy("expert")) is MarkovLabeller
     assert isinstance(make_policy("expert-survey"), SurveyLabeller)
     assert takes_setpoint("expert-survey") and takes_setpoint("expert")
+
+
+def _off_window():
+    """A probe on the skin 15 mm off the atlas window: the survey's label slides towards it."""
+    T = atlas_plane(5, "obese").T_torso_probe.copy()
+    T[:3, 3] += T[:3, :3] @ np.array([0.015, 0.0, 0.0])
+    return T
+
+
+@pytest.mark.parametrize("ok", [True, False])
+def test_hold_at_acceptable_holds_on_an_acceptable_view_and_else_labels_the_survey(ok):
+    T = _off_window()
+    default, holding = SurveyLabeller(), SurveyLabeller(hold_at="acceptable")
+    for step in range(3):
+        want, got = default.label(_obs(T, 5.0, ok=ok)), holding.label(_obs(T, 5.0, ok=ok))
+        assert np.abs(want[:, :2]).sum() > 1e-4  # the survey slides to the atlas window, acceptable or not
+        if ok:  # the hold: no lateral or angular motion, the probe axis still the force loop's
+            np.testing.assert_array_equal(got[:, [0, 1, 3, 4, 5]], 0.0)
+            np.testing.assert_array_equal(got[:, 2], want[:, 2])
+        else:
+            np.testing.assert_array_equal(got, want)
+    # the survey runs on underneath the hold: the same place in its order as the default's
+    assert (holding.index, holding.move_steps, holding.arrived) == (default.index, default.move_steps, default.arrived)
+
+
+def test_hold_at_acceptable_uses_the_hold_rule_and_leaves_other_tasks_alone():
+    T = _off_window()
+    breath = SurveyLabeller(hold_at="acceptable", hold="breath")
+    obs = _obs(T, 5.0, ok=True)
+    obs[K.PLANE_QUALITY] = {"ok": True, "ok_breath": False}  # acceptable now, not through the breath
+    np.testing.assert_array_equal(breath.label(obs), SurveyLabeller(hold="breath").label(obs))
+    obs3 = _obs(atlas_plane(3, "obese").T_torso_probe, 5.0, task=3, ok=True)
+    np.testing.assert_array_equal(SurveyLabeller(hold_at="acceptable").label(obs3), MarkovLabeller().label(obs3))
+
+
+def test_hold_at_refuses_unknown_values_naming_the_valid_ones():
+    with pytest.raises(ValueError, match="hold_at must be one of chosen, acceptable, got 'always'"):
+        SurveyLabeller(hold_at="always")
+    with pytest.raises(ForceuError, match="hold_at must be one of chosen, acceptable"):
+        make_policy("expert-survey?hold_at=view")
+    assert make_policy("expert-survey?hold_at=acceptable").hold_at == "acceptable"
+    assert make_policy("expert-survey").hold_at == "chosen"

@@ -106,3 +106,25 @@ def test_dagger_replays_the_survey_along_the_learner_episode_from_a_fresh_start(
         np.testing.assert_array_equal(chunk, replayed)
         np.testing.assert_array_equal(frame[spec.ACTION], replayed[0].astype(np.float32))
     assert spy.index == fresh.index and spy.scores == fresh.scores
+
+
+def test_hold_at_is_a_survey_option_of_every_source_and_refused_when_unknown():
+    assert sources.labeller_name(labeller="expert-survey", hold_at="acceptable") == "expert-survey?hold_at=acceptable"
+    assert sources.labeller_name(labeller="expert-survey", hold_at="chosen") == "expert-survey"  # the default
+    assert sources.resolve_source("expert-survey?hold_at=acceptable").keywords == {"labeller": "expert-survey",
+                                                                                 "hold_at": "acceptable"}
+    assert sources.parse_labeller("expert-survey?hold_at=acceptable") == {"labeller": "expert-survey",
+                                                                         "hold_at": "acceptable"}
+    assert sources.resolve_source("dagger:ck?labeller=expert-survey&hold_at=acceptable").__name__ == "dagger_round_1"
+    for bad in ("expert-survey?hold_at=always", "dagger:ck?labeller=expert-survey&hold_at=view"):
+        with pytest.raises(SourceError, match="hold_at .*; valid: chosen, acceptable"):
+            sources.resolve_source(bad)
+    with pytest.raises(SourceError, match="write expert or expert"):
+        sources.resolve_source("expert?hold_at=acceptable")
+    with pytest.raises(SourceError, match="expert-survey's"):
+        sources.resolve_source("dagger:ck?hold_at=acceptable")
+    from scenarios.commands import collect as collect_verb
+
+    args = _verb_args(collect_verb, "--labeller", "expert-survey?hold_at=acceptable")
+    assert collect_verb._source(args) == "expert-survey?hold_at=acceptable"
+    assert SurveyLabeller(hold_at="acceptable").hold_at == "acceptable"
