@@ -9,6 +9,12 @@ runs. Each model's outcomes are written to ``OUT/<name>.json`` once all are know
 ``OUT/<name>.partial.jsonl`` as it ends, so a killed selection resumes at the episodes it had not finished;
 ``--only previous`` runs the shipped model's half alone (e.g. while the candidate trains).
 
+The kernels: the command line asks for the AVX2 kernels that tests/conftest.py sets (``AVX2_KERNELS``; a variable
+already set in the environment wins) before numpy and torch are imported, because the last bits of the AVX-512
+kernels move outcomes (docs/results/survey-finetune: 5 of 67 task-5 outcomes of one model), and writes the
+settings in effect into every outcome file (``kernels``). An outcome file or partial run is reused only under the
+same kernels; one written before they were recorded (no ``kernels``) is reused as before, and says nothing of them.
+
     python scripts/select_checkpoint.py CANDIDATE SHIPPED --episodes 200 --layout stratified --out out/select
 """
 
@@ -16,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import re
 import subprocess
 import sys
@@ -28,11 +36,48 @@ from twin.errors import ForceuError
 MIN_EPISODES = 200
 ALPHA = 0.05
 ONLY = ("candidate", "previous")
+AVX2_KERNELS = {  # as tests/conftest.py: the kernels of the goldens and of the shipped model's selection record
+    "OPENBLAS_CORETYPE": "Haswell",
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL",
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "DNNL_MAX_CPU_ISA": "AVX2",
+}
 
 
 class SelectionError(ForceuError, ValueError):
     """A selection that would not follow the shipping rule (too few episodes, subjects outside the validation
     pool); names the problem and what is allowed."""
+
+
+def kernels(env: dict[str, str] | None = None) -> dict[str, str | None]:
+    """The kernel settings in effect (``AVX2_KERNELS``' variables as the environment has them; None: unset)."""
+    env = os.environ if env is None else env
+    return {name: env.get(name) for name in AVX2_KERNELS}
+
+
+def pin_kernels(env: dict[str, str] | None = None) -> dict[str, str | None]:
+    """Ask for the AVX2 kernels on x86-64 (``AVX2_KERNELS``; a variable already set wins) and return the settings
+    in effect.
+
+    Raises:
+        SelectionError: a variable to set when numpy or torch is already imported (they chose their kernels then).
+    """
+    env = os.environ if env is None else env
+    if platform.machine() in ("x86_64", "AMD64"):
+        missing = [name for name in AVX2_KERNELS if name not in env]
+        loaded = [m for m in ("numpy", "torch") if m in sys.modules]
+        if missing and loaded and env is os.environ:
+            raise SelectionError(f"{', '.join(loaded)} imported before the kernels were pinned "
+                                 f"({', '.join(missing)} unset): set them first (scripts/select_checkpoint.py does)")
+        for name in missing:
+            env[name] = AVX2_KERNELS[name]
+    return kernels(env)
+
+
+def _same_kernels(stored: dict, now: dict | None) -> bool:
+    """Whether a stored record may be reused under the kernels ``now``: the same, or not recorded (older files)."""
+    return stored.get("kernels") is None or stored.get("kernels") == now
 
 
 def code_version(root: Path | None = None) -> str:
@@ -159,18 +204,22 @@ def read_indexed(file: Path) -> tuple[dict | None, dict[int, dict]]:
     return json.loads(lines[0]), done
 
 
-def _read_partial(file: Path, key: dict) -> dict[int, dict]:
-    """The episodes an interrupted run finished (``OUT/<name>.partial.jsonl``: the key, then one line each)."""
+def _read_partial(file: Path, key: dict, now: dict | None = None) -> tuple[dict[int, dict], bool]:
+    """The episodes an interrupted run finished (``OUT/<name>.partial.jsonl``: the key and the kernels, then one
+    line each), and whether they were run under recorded kernels (False: a file from before they were recorded)."""
     stored, done = read_indexed(file)
-    return done if stored == key else {}
+    if stored is None or {k: stored.get(k) for k in key} != key or not _same_kernels(stored, now):
+        return {}, True
+    return done, stored.get("kernels") is not None or not done
 
 
 def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, out: Path | None,
-             workers: int = 1, code: str = "unknown") -> list[bool]:
+             workers: int = 1, code: str = "unknown", kernel_set: dict | None = None) -> list[bool]:
     """A policy's outcomes on the selection's episodes. With ``out``: read from ``OUT/<name>.json`` when an earlier
-    run of the same ``code`` (``code_version``) finished them; else each episode is appended to
-    ``OUT/<name>.partial.jsonl`` as it ends, so a killed run resumes at the episodes it had not finished (on any
-    number of ``workers``, each a process). Outcomes of other code are run again, never mixed in."""
+    run of the same ``code`` (``code_version``) and kernels (``kernel_set``, recorded as ``kernels``; a file
+    without them is reused) finished them; else each episode is appended to ``OUT/<name>.partial.jsonl`` as it
+    ends, so a killed run resumes at the episodes it had not finished (on any number of ``workers``, each a
+    process). Outcomes of other code or kernels are run again, never mixed in."""
     from scenarios.dataset.validation import validation_episodes
     from scenarios.sweep.pool import map_jobs
     from twin import spec
@@ -180,14 +229,16 @@ def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, o
            "code": code}
     if file is not None and file.is_file():
         stored = json.loads(file.read_text())
-        if {k: stored.get(k) for k in key} == key:
+        if {k: stored.get(k) for k in key} == key and _same_kernels(stored, kernel_set):
             return [bool(o) for o in stored["outcomes"]]
     partial = file.with_suffix(".partial.jsonl") if file is not None else None
-    done = _read_partial(partial, key) if partial is not None else {}
+    done, known = _read_partial(partial, key, kernel_set) if partial is not None else ({}, True)
+    kernel_set = kernel_set if known else None  # episodes of unrecorded kernels kept: the record says nothing
     if partial is not None:
         partial.parent.mkdir(parents=True, exist_ok=True)
-        with partial.open("w") as stream:  # rewritten whole: the key, then what is kept
-            stream.write(json.dumps(key) + "\n" + "".join(json.dumps(done[i]) + "\n" for i in sorted(done)))
+        with partial.open("w") as stream:  # rewritten whole: the key and kernels, then what is kept
+            stream.write(json.dumps({**key, "kernels": kernel_set}) + "\n"
+                         + "".join(json.dumps(done[i]) + "\n" for i in sorted(done)))
     jobs = [(policy, n, layout, list(subjects) if subjects else None, i) for i in range(n) if i not in done]
     for record in map_jobs(_job, jobs, workers=workers):
         done[record["index"]] = record
@@ -205,7 +256,8 @@ def outcomes(policy: str, n: int, layout: str, subjects: Sequence[int] | None, o
                "episode_bodies": [e.body_type for e in episodes]}
     if file is not None:
         # the key last: it is what a resumed run compares (its "subjects" is what was asked, None for the default)
-        file.write_text(json.dumps({**details, "success": sum(results) / max(n, 1), **key}) + "\n")
+        file.write_text(json.dumps({**details, "success": sum(results) / max(n, 1), "kernels": kernel_set, **key})
+                        + "\n")
         partial.unlink(missing_ok=True)
     return results
 
@@ -228,15 +280,17 @@ def select(candidate: str, previous: str, episodes: int = MIN_EPISODES, layout: 
     check_episodes(episodes, layout, subjects, min_episodes)
     folder = Path(out) if out is not None else None
     code = check_code(allow_dirty) if folder is not None else code_version()
+    now = kernels()
     if only is not None:
         policy = candidate if only == "candidate" else previous
-        alone = outcomes(policy, episodes, layout, subjects, folder, workers, code)
-        return {"policy": policy, "layout": layout, "episodes": episodes, "successes": sum(alone), "code": code}
+        alone = outcomes(policy, episodes, layout, subjects, folder, workers, code, now)
+        return {"policy": policy, "layout": layout, "episodes": episodes, "successes": sum(alone), "code": code,
+                "kernels": now}
     from scenarios.dataset.validation import validation_episodes
 
-    new = outcomes(candidate, episodes, layout, subjects, folder, workers, code)
-    old = outcomes(previous, episodes, layout, subjects, folder, workers, code)
-    decision = {"candidate": candidate, "previous": previous, "layout": layout, "code": code,
+    new = outcomes(candidate, episodes, layout, subjects, folder, workers, code, now)
+    old = outcomes(previous, episodes, layout, subjects, folder, workers, code, now)
+    decision = {"candidate": candidate, "previous": previous, "layout": layout, "code": code, "kernels": now,
                 **paired_decision(new, old, alpha),
                 "breakdown": breakdown(new, old, validation_episodes(episodes, layout, subjects))}
     if folder is not None:
@@ -267,38 +321,48 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
            out: str | Path) -> dict[str, Any]:
     """What a selection in ``out`` has finished, running nothing: each model's finished episodes, and the paired
     table on the episodes both finished. Before both have all ``episodes`` it is an interim table and decides
-    nothing (``ship`` False): the shipping rule needs every episode, both run on one code version (``codes``)."""
+    nothing (``ship`` False): the shipping rule needs every episode, both run on one code version (``codes``) and,
+    where both recorded them, the same kernels (``kernels``)."""
     from scenarios.dataset.validation import validation_episodes
 
     check_episodes(episodes, layout, subjects)
     folder = Path(out)
     key = lambda policy: {"policy": policy, "episodes": episodes, "layout": layout,  # noqa: E731
                           "subjects": list(subjects) if subjects else None}
-    done, codes = {}, {}
+    done, codes, used = {}, {}, {}
     for policy in (candidate, previous):
         file = folder / f"{_slug(policy)}.json"
         stored = json.loads(file.read_text()) if file.is_file() else {}
         if stored and {k: stored.get(k) for k in key(policy)} == key(policy):
             done[policy], codes[policy] = dict(enumerate(bool(o) for o in stored["outcomes"])), stored.get("code")
+            used[policy] = stored.get("kernels")
         else:
             stored_key, partial = read_indexed(file.with_suffix(".partial.jsonl"))
-            codes[policy] = (stored_key or {}).get("code")
-            matches = stored_key is not None and stored_key == {**key(policy), "code": codes[policy]}
+            stored_key = stored_key or {}
+            codes[policy], used[policy] = stored_key.get("code"), stored_key.get("kernels")
+            matches = bool(stored_key) and {k: stored_key.get(k) for k in key(policy)} == key(policy)
             done[policy] = {i: bool(r["success"]) for i, r in partial.items()} if matches else {}
     common = sorted(set(done[candidate]) & set(done[previous]))
     new, old = [done[candidate][i] for i in common], [done[previous][i] for i in common]
     table = paired_decision(new, old)
-    complete = len(common) == episodes and codes[candidate] == codes[previous] is not None
+    complete = len(common) == episodes and codes[candidate] == codes[previous] is not None and \
+        (None in used.values() or used[candidate] == used[previous])
     all_episodes = validation_episodes(episodes, layout, subjects)
     return {"candidate": candidate, "previous": previous, "layout": layout,
             "finished": {candidate: len(done[candidate]), previous: len(done[previous])}, "codes": codes,
-            "complete": complete,
+            "kernels": used, "complete": complete,
             **table, "ship": table["ship"] and complete,
             "breakdown": breakdown(new, old, [all_episodes[i] for i in common])}
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line of ``scripts/select_checkpoint.py``; exit status 0, or 2 on a refused selection."""
+    """The command line of ``scripts/select_checkpoint.py``; exit status 0, or 2 on a refused selection. The AVX2
+    kernels are pinned first (``pin_kernels``), before anything imports numpy or torch."""
+    try:
+        pin_kernels()
+    except SelectionError as exc:
+        print(f"select_checkpoint: error: {exc}", file=sys.stderr)
+        return 2
     from scenarios.dataset.validation import LAYOUTS
     from scenarios.protocol.collection import parse_index_list
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from scenarios.dataset.selection import SelectionError, paired_decision, select, status
+from scenarios.dataset.selection import kernels as selection_kernels
 
 
 TABLE = {"new": [True] * 180 + [False] * 20, "old": [True] * 165 + [False] * 35,
@@ -106,7 +107,7 @@ def test_a_killed_selection_resumes_at_the_episodes_it_had_not_finished(fake_val
 def test_only_runs_one_model_whose_outcomes_the_full_selection_reuses(fake_validation, tmp_path):
     alone = select("new", "old", 200, "stratified", out=tmp_path, only="previous")
     assert alone == {"policy": "old", "layout": "stratified", "episodes": 200, "successes": 165,
-                     "code": "abc1234"}
+                     "code": "abc1234", "kernels": selection_kernels()}
     assert policies(fake_validation) == ["old"] and not (tmp_path / "selection.json").exists()
     decision = select("new", "old", 200, "stratified", out=tmp_path)
     assert policies(fake_validation) == ["old", "new"] and len(fake_validation) == 400
@@ -163,3 +164,78 @@ def test_a_dirty_work_tree_is_refused_and_another_code_version_runs_again(tmp_pa
     interim = status("new", "old", 200, "stratified", None, tmp_path)
     assert interim["codes"] == {"new": "abc1234", "old": "def5678"} and not interim["complete"]
     assert not interim["ship"]
+
+
+def test_pin_kernels_asks_for_the_avx2_kernels_and_a_set_variable_wins(monkeypatch):
+    from scenarios.dataset import selection
+
+    monkeypatch.setattr(selection.platform, "machine", lambda: "x86_64")
+    env = {"ATEN_CPU_CAPABILITY": "default"}
+    got = selection.pin_kernels(env)
+    assert got == {**selection.AVX2_KERNELS, "ATEN_CPU_CAPABILITY": "default"} == selection.kernels(env)
+    assert selection.AVX2_KERNELS["OPENBLAS_CORETYPE"] == "Haswell"
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)  # numpy is imported here: too late to pin
+    with pytest.raises(SelectionError, match="imported before the kernels were pinned .*DNNL_MAX_CPU_ISA"):
+        selection.pin_kernels()
+
+
+def test_the_command_line_pins_the_kernels_before_numpy_is_imported():
+    import os
+
+    from scenarios.dataset.selection import AVX2_KERNELS
+
+    root = Path(__file__).resolve().parents[3]
+    env = {k: v for k, v in os.environ.items() if k not in AVX2_KERNELS}
+    code = ("import json, sys; from scenarios.dataset.selection import main, kernels; "
+            "rc = main(['vla:a', 'vla:b', '--layout', 'crossed', '--subjects', '10-19,101']); "
+            "import numpy; print(json.dumps([rc, kernels()]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, env=env,
+                          timeout=120)
+    rc, got = json.loads(done.stdout.strip().splitlines()[-1])
+    assert rc == 2 and (got == AVX2_KERNELS or __import__("platform").machine() not in ("x86_64", "AMD64"))
+
+
+def test_outcome_files_record_the_kernels_and_older_records_are_reused(fake_validation, tmp_path, monkeypatch):
+    from scenarios.dataset import selection
+
+    now = selection.kernels()
+    select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    (file,) = tmp_path.glob("old-*.json")
+    record = json.loads(file.read_text())
+    assert record["kernels"] == now and len(fake_validation) == 200
+    del record["kernels"]  # a record written before the kernels were recorded (the shipped model's, e.g.)
+    file.write_text(json.dumps(record))
+    assert select("new", "old", 200, "stratified", out=tmp_path, only="previous")["successes"] == 165
+    assert len(fake_validation) == 200  # reused
+    assert status("new", "old", 200, "stratified", None, tmp_path)["kernels"]["old"] is None
+    file.write_text(json.dumps({**record, "kernels": {**now, "ATEN_CPU_CAPABILITY": "avx512"}}))
+    select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    assert len(fake_validation) == 400  # other kernels: run again
+    assert json.loads(file.read_text())["kernels"] == now
+
+
+def test_a_partial_run_resumes_only_under_the_same_kernels(fake_validation, tmp_path, monkeypatch):
+    from scenarios.dataset import selection
+
+    fake_validation.fail_after = 50
+    with pytest.raises(KeyboardInterrupt):
+        select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    (partial,) = tmp_path.glob("*.partial.jsonl")
+    head, *rest = partial.read_text().splitlines()
+    assert json.loads(head)["kernels"] == selection.kernels() and len(rest) == 50
+    old_head = {k: v for k, v in json.loads(head).items() if k != "kernels"}  # written before kernels were kept
+    partial.write_text("\n".join([json.dumps(old_head), *rest]) + "\n")
+    fake_validation.fail_after = None
+    select("new", "old", 200, "stratified", out=tmp_path, only="previous")
+    assert len(fake_validation) == 200  # the 50 reused, the 150 run
+    (file,) = tmp_path.glob("old-*.json")
+    assert json.loads(file.read_text())["kernels"] is None  # mixed with episodes of unrecorded kernels: unknown
+    fake_validation.clear()
+    fake_validation.fail_after = 30
+    with pytest.raises(KeyboardInterrupt):
+        select("new", "old", 200, "stratified", out=tmp_path, only="candidate")
+    (partial,) = tmp_path.glob("*.partial.jsonl")
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx512")
+    fake_validation.fail_after = None
+    select("new", "old", 200, "stratified", out=tmp_path, only="candidate")
+    assert len(fake_validation) == 30 + 200  # other kernels: the 30 run again
