@@ -21,15 +21,36 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from twin.io import read_json_lines
+try:
+    from twin.io import read_json_lines
+except ImportError:  # the tree of an older record (33c1bb0, the shipped model's) has no shared reader yet
+    def read_json_lines(path: Path) -> list[dict]:
+        lines = Path(path).read_text().splitlines() if Path(path).is_file() else []
+        out = []
+        for line in lines:
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:  # a line cut by a kill
+                continue
+        return out
 
 FIELDS = ("duration_s", "force_peak_n", "force_in_band_frac")
+# the kernel variables tests/conftest.py and select_checkpoint.py pin (AVX2_KERNELS): set them before this script
+# (scripts/survey_hold.sh paired does), as the shipped record's episodes ran under them; each line records them
+KERNEL_VARIABLES = ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA",
+                    "DNNL_MAX_CPU_ISA")
+
+
+def kernels() -> dict[str, str | None]:
+    """The kernel variables as this process has them (None: unset, the libraries' own choice)."""
+    return {name: os.environ.get(name) for name in KERNEL_VARIABLES}
 
 
 def parse_indices(text: str) -> list[int]:
@@ -59,8 +80,12 @@ def read_lines(path: Path) -> list[dict]:
 
 
 def pending(indices: list[int], lines: list[dict], policy: str, code: str, layout: str, n: int) -> list[int]:
-    """The indices this policy has not finished at this code, layout and layout size."""
-    done = {r["index"] for r in lines if (r["policy"], r["code"], r["layout"], r["episodes"]) == (policy, code, layout, n)}
+    """The indices this policy has not finished at this code, layout, layout size and kernels (a line without
+    ``kernels``, written before they were recorded, counts as finished)."""
+    now = kernels()
+    done = {r["index"] for r in lines
+            if (r["policy"], r["code"], r["layout"], r["episodes"]) == (policy, code, layout, n)
+            and r.get("kernels") in (None, now)}
     return [i for i in indices if i not in done]
 
 
@@ -128,7 +153,7 @@ def run(policy: str, indices: list[int], out: Path, code: str, layout: str, n: i
         line = {"policy": policy, "code": code, "layout": layout, "episodes": n, "index": i,
                 "task": episodes[i].task, "subject": episodes[i].subject, "seed": episodes[i].seed,
                 **{k: record[k] for k in ("success", "stop_reason", *FIELDS)},
-                "cpu_s": round(time.process_time() - t0, 2)}
+                "cpu_s": round(time.process_time() - t0, 2), "kernels": kernels()}
         with out.open("a") as stream:
             stream.write(json.dumps(line) + "\n")
         print(json.dumps(line), flush=True)

@@ -57,3 +57,18 @@ def test_the_table_pairs_each_episode_with_the_record(paired):
 def test_a_table_without_discordant_episodes_says_so(paired):
     rows = paired.paired_rows(_record([True], [5]), [_line(0, True)], "vla:c", "abc1234")
     assert "| task 5 | 1 | 1 | 1 | 0 | 0 | 1 (no discordant episode) |" in paired.table(rows, paired.summary(rows))
+
+
+def test_lines_record_the_kernels_and_resume_only_under_the_same_ones(paired, monkeypatch):
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx2")
+    now = paired.kernels()
+    assert now["ATEN_CPU_CAPABILITY"] == "avx2" and set(now) == set(paired.KERNEL_VARIABLES)
+    lines = [{**_line(0, True), "kernels": now}, {**_line(3, True), "kernels": {**now, "ATEN_CPU_CAPABILITY": None}},
+             _line(6, True)]  # the last written before kernels were recorded: finished
+    assert paired.pending([0, 3, 6], lines, "vla:c", "abc1234", "stratified", 8) == [3]
+
+
+def test_the_kernel_variables_are_those_the_selection_pins(paired):
+    from scenarios.dataset.selection import AVX2_KERNELS
+
+    assert set(paired.KERNEL_VARIABLES) == set(AVX2_KERNELS)
