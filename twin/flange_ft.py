@@ -63,6 +63,7 @@ class FlangeFTSensor:
     def __init__(self, config: FlangeFTConfig, tool_mass_kg: float, tool_com_m: np.ndarray,
                  rng: np.random.Generator):
         self.config, self.tool_mass, self.tool_com = config, tool_mass_kg, np.asarray(tool_com_m, float)
+        self._com = tuple(self.tool_com.tolist())
         self.rng = rng
         scale = np.array([config.force_noise_n] * 3 + [config.torque_noise_nm] * 3)
         bias = np.array([config.force_bias_n] * 3 + [config.torque_bias_nm] * 3)
@@ -77,7 +78,9 @@ class FlangeFTSensor:
     def tool_gravity_wrench(self, R_world_sensor: np.ndarray) -> np.ndarray:
         """Wrench the tool's weight exerts on the sensor, in the sensor frame."""
         f = self.tool_mass * (np.asarray(R_world_sensor).T @ GRAVITY)
-        return np.concatenate([f, np.cross(self.tool_com, f)])
+        # com × f written out: np.cross's operations (a1·b2 − a2·b1, ...) on floats, at a tenth of its ~35 µs
+        (c0, c1, c2), (f0, f1, f2) = self._com, f.tolist()
+        return np.array([f0, f1, f2, c1 * f2 - c2 * f1, c2 * f0 - c0 * f2, c0 * f1 - c1 * f0])
 
     def prime(self, true_wrench_sensor: np.ndarray, R_world_sensor: np.ndarray) -> None:
         """Fill the lag line with readings of ``true_wrench_sensor`` (an arm at rest before the first tick)."""

@@ -49,6 +49,25 @@ def test_the_tool_weight_is_compensated_like_the_ft_300s():
     assert np.allclose(flange.sample(weight, R), 0.0, atol=1e-12)
 
 
+def test_the_tool_weight_is_np_cross_bit_for_bit():
+    """``tool_gravity_wrench`` writes com × f out on floats (np.cross costs ~35 µs a call); the same bits."""
+    flange = FlangeFTSensor(FlangeFTConfig(), 0.73, np.array([0.0013, -0.0021, 0.0712]), np.random.default_rng(0))
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        q = rng.standard_normal(4)
+        R = _rotation(q / np.linalg.norm(q))
+        f = flange.tool_mass * (R.T @ np.array([0.0, 0.0, -9.81]))
+        expected = np.concatenate([f, np.cross(flange.tool_com, f)])
+        assert flange.tool_gravity_wrench(R).tobytes() == expected.tobytes()
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
 @pytest.mark.parametrize("bad", [{"force_noise_n": -1.0}, {"lag_ticks": -1}, {"rate_hz": 100},
                                  {"force_range_n": 0.0}])
 def test_bad_configs_are_refused(bad):
