@@ -32,6 +32,7 @@ import twin.ultrasound.speckle as speckle
 from twin.anatomy.labels import LABELS
 from twin.anatomy.organs import GROUPS, group_offsets
 from twin.breathing import Breathing
+from twin.fast import compiled
 from twin.probe import DEFAULT_PROBE, ConvexProbe
 from twin.ultrasound.coupling import Coupling, element_coupling
 from twin.ultrasound.geometry import ImageGeometry
@@ -156,6 +157,7 @@ class UltrasoundSimulator:
         self._spec_flat = (SPECULAR_GAIN * _TABLE.reflection).astype(np.float32).ravel()
         self._trans_flat = _TABLE.transmission_db.ravel()
         self._floor_db = -30.0 - gain_db
+        self._compiled = compiled()  # the label pass's painting in numba kernels (bit for bit the numpy reference)
 
     # ------------------------------------------------------------------ geometry of one frame
     def _offsets(self, t_s: float) -> np.ndarray:
@@ -169,8 +171,7 @@ class UltrasoundSimulator:
 
     def _label_image(self, R: np.ndarray, p: np.ndarray, wall_lift: float, offsets: np.ndarray):
         """Undeformed line parameter G, sample points P, depth below the skin, labels, interface cosines."""
-        anat, shape = self.subject.anatomy, self.subject.shape
-        h, w = self.geometry.size
+        shape, w = self.subject.shape, self.geometry.size[1]
         O = self._face @ R.T + p
         U = self._dirs @ R.T
         t_skin = np.zeros(w)
@@ -187,11 +188,17 @@ class UltrasoundSimulator:
         n_sub = len(self._sub_rows)
         depth = self._interp @ (-dist.reshape(n_sub, w))
         ang = self._interp @ np.abs(np.einsum("rwi,wi->rw", nrm.reshape(n_sub, w, 3), U))
-        labels = np.where(depth > 0.0, LABELS["soft_tissue"], LABELS["none"]).astype(np.uint8)
         pr = self.probe
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R, p
         idx = candidates(self.pack, offsets, T, pr.radius_m, pr.depth_m, pr.half_sector)
+        paint = self._labels_compiled if self._compiled else self._labels_reference
+        return G, P, depth, paint(G, P, depth, ang, idx, offsets, O, U), ang
+
+    def _labels_reference(self, G, P, depth, ang, idx, offsets, O, U) -> np.ndarray:
+        """The labels (and, in ``ang``, the interfaces' incidence cosines) of the candidates ``idx``: numpy."""
+        anat, h = self.subject.anatomy, self.geometry.size[0]
+        labels = np.where(depth > 0.0, LABELS["soft_tissue"], LABELS["none"]).astype(np.uint8)
         late = []
         if idx.size:
             t0, t1, c0, c1 = intersect(self.pack, idx, offsets, O, U)
@@ -216,7 +223,28 @@ class UltrasoundSimulator:
         for k in late:
             self._paint(labels, r_in[k], r_out[k], span[k], self.pack.label[idx[k]])
         labels[~inside | (P[..., 2] < 0.0)] = LABELS["none"]
-        return G, P, depth, labels, ang
+        return labels
+
+    def _labels_compiled(self, G, P, depth, ang, idx, offsets, O, U) -> np.ndarray:
+        """``_labels_reference`` in two kernels (``twin.ultrasound.kernels``), bit for bit."""
+        from twin.ultrasound.kernels import paint_labels, row_intervals
+
+        anat, (h, w) = self.subject.anatomy, self.geometry.size
+        if idx.size:
+            t0, t1, c0, c1 = intersect(self.pack, idx, offsets, O, U)
+            r_in, r_out = np.empty(t0.shape, np.intp), np.empty(t0.shape, np.intp)
+            if not row_intervals(G, t0, t1, r_in, r_out):  # G's stacked columns unsorted: numpy's search
+                r_in, r_out = self._rows_of(G, t0, t1)
+            prim_label, after_wall = self.pack.label[idx], self.pack.after_wall[idx]
+        else:
+            r_in = r_out = np.zeros((0, w), np.intp)
+            c0 = c1 = np.zeros((0, w))
+            prim_label, after_wall = np.zeros(0, np.uint8), np.zeros(0, bool)
+        labels = np.empty((h, w), np.uint8)
+        paint_labels(depth, P[..., 2], r_in, r_out, c0, c1, prim_label, after_wall, anat.wall_m,
+                     anat.skin_m + anat.fat_m, anat.skin_m, LABELS["none"], LABELS["soft_tissue"], LABELS["muscle"],
+                     LABELS["fat"], LABELS["skin"], ang, labels)
+        return labels
 
     def _rows_of(self, G: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row intervals [r_in, r_out) covered by line-parameter intervals [t0, t1] (G grows along each column)."""

@@ -1,0 +1,119 @@
+"""numba kernels of the B-mode label pass: the row intervals of the ray–primitive hits and the painting of the labels.
+
+``UltrasoundSimulator._label_image`` spends about a quarter of a frame on integer work after the intersections —
+turning each primitive's entry and exit distances into row intervals (``np.searchsorted`` on the column-stacked
+line parameter), painting the primitives in order, the wall layers by depth, the incidence cosines at the
+interfaces — in some forty numpy calls on 128×128 arrays. These kernels do the same work in two calls, **bit for
+bit**: the only arithmetic is the additions and clips the numpy code does (the same IEEE operations, no
+``fastmath``), the rest are comparisons and assignments in numpy's order (a later write wins, as in numpy's fancy
+assignment). The float work before them (the skin crossing, the sample points, the intersections, the matrix
+products that interpolate the depth) stays numpy's. Used on the compiled tick (``twin.fast.compiled()``, read when
+a simulator is built); ``FORCEU_TICK=python`` runs the numpy reference, and the tests compare the two.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+BIG = 10.0  # as UltrasoundSimulator._rows_of: larger than any range of G [m], so the stacked columns sort
+
+
+@njit(cache=True)
+def row_intervals(G, t0, t1, r_in, r_out):
+    """``UltrasoundSimulator._rows_of`` into ``r_in``, ``r_out`` (k, w); False (not all written) when the
+    column-stacked ``G + j·BIG`` is not sorted or a distance is NaN, where ``np.searchsorted``'s answer depends on its search order and
+    the caller runs the numpy code instead.
+
+    On a sorted array ``searchsorted`` (left) is the count of elements below the key and (right) of those not above
+    it, whatever the search; here the count is found by bisection in the same stacked array of float64 sums.
+    """
+    h, w = G.shape
+    n = h * w
+    flat = np.empty(n)
+    for j in range(w):
+        base = j * BIG
+        for i in range(h):
+            flat[j * h + i] = G[i, j] + base
+    for m in range(n - 1):
+        if not flat[m] <= flat[m + 1]:  # unsorted (or NaN): numpy's own search decides
+            return False
+    k_n = t0.shape[0]
+    for k in range(k_n):
+        for j in range(w):
+            base = j * BIG
+            a, b = t0[k, j], t1[k, j]
+            if a != a or b != b:  # NaN: numpy sorts it above everything; left to numpy
+                return False
+            lo = min(max(a, -1.0), 5.0) + base
+            hi = min(max(b, -1.0), 5.0) + base
+            left, right = 0, n  # first index with flat >= lo
+            while left < right:
+                mid = (left + right) >> 1
+                if flat[mid] < lo:
+                    left = mid + 1
+                else:
+                    right = mid
+            ri = min(max(left - j * h, 0), h)
+            if b > a:
+                left, right = 0, n  # first index with flat > hi
+                while left < right:
+                    mid = (left + right) >> 1
+                    if flat[mid] <= hi:
+                        left = mid + 1
+                    else:
+                        right = mid
+                ro = min(max(left - j * h, 0), h)
+            else:
+                ro = ri
+            r_in[k, j], r_out[k, j] = ri, ro
+    return True
+
+
+@njit(cache=True)
+def paint_labels(depth, Pz, r_in, r_out, c0, c1, prim_label, after_wall, wall_m, fat_m, skin_m, none, soft, muscle,
+                 fat, skin, ang, labels):
+    """The labels of ``_label_image`` from its depth below the skin and row intervals, in its order: soft tissue
+    inside the skin; the primitives that paint before the wall (paint order); the incidence cosines at each span's
+    entry (all of them, then the exits below the last row); muscle, fat and skin by depth; the primitives that paint
+    after the wall; ``none`` outside the body and below the bed. ``prim_label``/``after_wall``: per row of
+    ``r_in`` (the candidates in paint order). Writes ``labels`` (h, w) and ``ang`` (h, w) in place."""
+    h, w = depth.shape
+    k_n = r_in.shape[0]
+    for i in range(h):
+        for j in range(w):
+            labels[i, j] = soft if depth[i, j] > 0.0 else none
+    for k in range(k_n):
+        if not after_wall[k]:
+            lab = prim_label[k]
+            for j in range(w):
+                for i in range(r_in[k, j], r_out[k, j]):
+                    labels[i, j] = lab
+    for k in range(k_n):
+        for j in range(w):
+            if r_out[k, j] > r_in[k, j]:
+                ang[r_in[k, j], j] = c0[k, j]
+    for k in range(k_n):
+        for j in range(w):
+            if r_out[k, j] > r_in[k, j] and r_out[k, j] < h:
+                ang[r_out[k, j], j] = c1[k, j]
+    for i in range(h):
+        for j in range(w):
+            d = depth[i, j]
+            if d > 0.0:
+                if d < skin_m:
+                    labels[i, j] = skin
+                elif d < fat_m:
+                    labels[i, j] = fat
+                elif d < wall_m:
+                    labels[i, j] = muscle
+    for k in range(k_n):
+        if after_wall[k]:
+            lab = prim_label[k]
+            for j in range(w):
+                for i in range(r_in[k, j], r_out[k, j]):
+                    labels[i, j] = lab
+    for i in range(h):
+        for j in range(w):
+            if not depth[i, j] > 0.0 or Pz[i, j] < 0.0:
+                labels[i, j] = none
