@@ -49,19 +49,24 @@ def parse_ids(text: str) -> list[int]:
 
 
 def _renderer(subject_id: int, body: str, iq):
-    """A function of search parameters (dy, fan, yaw, dx, rock) about the atlas plane -> (pose, classes, quality)."""
-    from controllers.base import local_pose
+    """(a function of search parameters (dy, fan, yaw, dx, rock) about the atlas plane -> (pose, classes, quality,
+    frame), the atlas plane, the subject)."""
     from twin.anatomy.subjects import make_subject
+    from twin.views import atlas_plane
+
+    return renderer_of(make_subject(subject_id, body), atlas_plane(TASK, body).T_torso_probe, iq)
+
+
+def renderer_of(subject, T_atlas: np.ndarray, iq):
+    """``_renderer`` of a subject and an atlas plane (the atlas subject's own: its locator's calibration)."""
+    from controllers.base import local_pose
     from twin.breathing import Breathing
     from twin.probe import DEFAULT_PROBE
     from twin.spec import DEFAULT_US_SIZE
     from twin.ultrasound.simulator import UltrasoundSimulator
-    from twin.views import atlas_plane
     from twin.views.planes import contact_onset, pose_at_force
     from twin.views.quality import plane_quality
 
-    subject = make_subject(subject_id, body)
-    T_atlas = atlas_plane(TASK, body).T_torso_probe
     sim = UltrasoundSimulator(subject, DEFAULT_PROBE, DEFAULT_US_SIZE, Breathing("none"))
 
     def render(p) -> tuple:
@@ -69,8 +74,8 @@ def _renderer(subject_id: int, body: str, iq):
         T[:3, 3] = contact_onset(subject.shape, T[:3, :3], T[:3, 3])
         T = pose_at_force(subject, T, 5.0)
         frame = sim.render(T, 5.0)
-        return T, iq.segmenter.segment(frame.bmode), plane_quality(frame.labels, subject, TASK, T)
-    return render, T_atlas
+        return T, iq.segmenter.segment(frame.bmode), plane_quality(frame.labels, subject, TASK, T), frame
+    return render, T_atlas, subject
 
 
 def _view(p, T, classes, q, iq, T_atlas, hilum) -> dict:
@@ -95,12 +100,12 @@ def pair_views(subject_id: int, body: str, iq) -> tuple[list[dict], list[dict], 
     from controllers.scanners.survey import SURVEY_LIMITS
     from twin.views import atlas_plane
 
-    render, T_atlas = _renderer(subject_id, body, iq)
+    render, T_atlas, _ = _renderer(subject_id, body, iq)
     est = HilumEstimate(atlas_plane(TASK, body).target_point)
     frames = []
     for dy in ELEVATIONS_M:
         p = np.array([dy, 0.0, 0.0, 0.0, 0.0])
-        T, classes, q = render(p)
+        T, classes, q, _ = render(p)
         est.add(classes, T)
         frames.append((p, T, classes, q))
     hilum = est.point()
@@ -111,7 +116,7 @@ def pair_views(subject_id: int, body: str, iq) -> tuple[list[dict], list[dict], 
         for sign in (1.0, -1.0):
             p = np.array(start["p"], float)
             p[axis] = np.clip(p[axis] + sign * INITIAL_STEP[axis], -SURVEY_LIMITS[axis], SURVEY_LIMITS[axis])
-            neighbours.append(_view(p, *render(p), iq, T_atlas, hilum))
+            neighbours.append(_view(p, *render(p)[:3], iq, T_atlas, hilum))
     return views, neighbours, hilum is not None
 
 

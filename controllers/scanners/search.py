@@ -56,6 +56,10 @@ REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error 
 # (T_BASE_TORSO only through the registration error model, SEED only to draw that error)
 LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_ID, K.SEED)
 BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell", "slides")  # view_belief's scanner_phase
+# learned, task 5: where the share's ROI is centred once the hilum is located: round it ("hilum", the default) or round
+# it plus the atlas's target point less the hilum the same locator finds on the atlas's own sweep ("calibrated", an
+# experiment: controllers.perception.roi_calibration); the plane term keeps the located hilum either way
+ROIS = ("hilum", "calibrated")
 
 
 class PlaneSearchScanner(SweepSurvey, ScannerPhases):
@@ -99,6 +103,8 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
             ``GOOD_WINDOW``) or ``own_stop`` (windows and bins ranked by the atlas share, the survey ending where the
             window it would choose shows ``good_window`` of the own section); default ``survey.default_share``. The
             compass search and the dwell score as before.
+        roi: learned perception, task 5: the share's ROI centre once the hilum is located, ``hilum`` (the default)
+            or ``calibrated`` (shifted by the locator's offset on the atlas, ``ROIS``; an experiment).
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -110,7 +116,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
-                 good_window: float | None = None, share: str | None = None):
+                 good_window: float | None = None, share: str | None = None, roi: str = "hilum"):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -125,6 +131,10 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.share = check_share(default_share(perception) if share is None else share, perception)
         self.good_window = check_good_window(default_good_window(perception, self.share) if good_window is None
                                              else good_window)
+        if roi not in ROIS or (roi != "hilum" and perception != "learned"):
+            raise ValueError(f"roi must be one of {', '.join(ROIS)} (calibrated with perception=learned only), got "
+                             f"{roi!r} with perception={perception!r}")
+        self.roi = roi
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
@@ -198,13 +208,22 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
             normal = self._task_atlas[1][:3, 1]
             centre = centre + self.slide_shift_m * normal / np.linalg.norm(normal)
         if centre is None or self.hilum_mode not in PLANE_TERM_HILUMS:
-            return float(share_of(classes, *self._task_atlas, T_torso_probe, centre)), math.nan
+            return float(share_of(classes, *self._task_atlas, T_torso_probe, self._roi_centre(centre))), math.nan
         from controllers.perception.hilum import plane_distance, side_points
 
         points = side_points(centre, self._task_atlas[1][:3, 1]) if self.hilum_mode == "side" else (centre,)
-        terms = [(float(share_of(classes, *self._task_atlas, T_torso_probe, p)),
+        terms = [(float(share_of(classes, *self._task_atlas, T_torso_probe, self._roi_centre(p))),
                   plane_distance(T_torso_probe, p)) for p in points]
         return max(terms, key=lambda t: learned_score(*t, self.hilum_mode))  # ties: the first
+
+    def _roi_centre(self, point: np.ndarray | None) -> np.ndarray | None:
+        """The share's ROI centre for a located hilum: the point itself, or (``roi=calibrated``) shifted by the
+        locator's offset on the atlas (``roi_calibration.atlas_offset``); None (no hilum: the atlas landmark) stays."""
+        if point is None or self.roi != "calibrated":
+            return point
+        from controllers.perception.roi_calibration import atlas_offset
+
+        return point + atlas_offset(*self._task_atlas, self._image_quality.segmenter)
 
     def reset(self) -> None:
         """Start over: approach, then a fresh search."""
