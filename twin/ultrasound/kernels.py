@@ -1,14 +1,17 @@
-"""numba kernels of the B-mode label pass: the row intervals of the ray–primitive hits and the painting of the labels.
+"""numba kernels of the B-mode label pass: the sample points, the row intervals of the ray–primitive hits, the
+painting of the labels and the acoustic shadows.
 
-``UltrasoundSimulator._label_image`` spends about a quarter of a frame on integer work after the intersections —
-turning each primitive's entry and exit distances into row intervals (``np.searchsorted`` on the column-stacked
-line parameter), painting the primitives in order, the wall layers by depth, the incidence cosines at the
-interfaces — in some forty numpy calls on 128×128 arrays. These kernels do the same work in two calls, **bit for
-bit**: the only arithmetic is the additions and clips the numpy code does (the same IEEE operations, no
-``fastmath``), the rest are comparisons and assignments in numpy's order (a later write wins, as in numpy's fancy
-assignment). The float work before them (the skin crossing, the sample points, the intersections, the matrix
-products that interpolate the depth) stays numpy's. Used on the compiled tick (``twin.fast.compiled()``, read when
-a simulator is built); ``FORCEU_TICK=python`` runs the numpy reference, and the tests compare the two.
+``UltrasoundSimulator._label_image`` and ``_shadows`` spent about 40 % of a frame in some sixty numpy calls on
+128×128 arrays whose work is elementwise: the line parameter and the sample points, each primitive's entry and
+exit distances turned into row intervals (``np.searchsorted`` on the column-stacked line parameter), the painting
+in paint order, the wall layers by depth, the incidence cosines at the interfaces, the float32 losses summed down
+each line. These kernels do it in four calls, **bit for bit**: the same IEEE operations in the same order (no
+``fastmath``, so no fused multiply-adds; float32 where numpy computes in float32, ``np.cumsum``'s running sum
+down each column), comparisons and assignments in numpy's order (a later write wins, as in its fancy
+assignment). The float work with reductions or transcendental functions (the skin crossing, the intersections,
+the matrix products that interpolate the depth, the coupling) stays numpy's. Used on the compiled tick
+(``twin.fast.compiled()``, read when a simulator is built); ``FORCEU_TICK=python`` runs the numpy reference, and
+``tests/twin/test_twin_ultrasound_kernels.py`` compares the two, images included.
 """
 
 from __future__ import annotations
@@ -117,3 +120,43 @@ def paint_labels(depth, Pz, r_in, r_out, c0, c1, prim_label, after_wall, wall_m,
         for j in range(w):
             if not depth[i, j] > 0.0 or Pz[i, j] < 0.0:
                 labels[i, j] = none
+
+
+@njit(cache=True)
+def sample_points(depths, decay, t_skin, O, U, G, P):
+    """The undeformed line parameter ``G[i, j] = s_i + t_skin_j·e^(−s_i/λ)`` and the sample points
+    ``P = float32(O_j + G·U_j)`` of ``_label_image`` (its operations: one product, one sum, the cast)."""
+    h, w = G.shape
+    for i in range(h):
+        s, d = depths[i], decay[i]
+        for j in range(w):
+            g = s + t_skin[j] * d
+            G[i, j] = g
+            for c in range(3):
+                P[i, j, c] = np.float32(O[j, c] + g * U[j, c])
+
+
+@njit(cache=True)
+def shadows(li, G, row_m, trans_flat, att_per_m, opaque_per_m, coupled, shadow_db_limit, interface_db, att_db,
+            step_db, lit):
+    """``UltrasoundSimulator._shadows`` in float32 as numpy computes it: the interface loss of each label change,
+    the attenuation over each row step (the first from ``G[0] − row_m``), their running sum down each line
+    through opaque tissue (``np.cumsum``'s order), and a sample lit where it is coupled and that sum less its own
+    interface and half its own step stays below ``shadow_db_limit``."""
+    h, w = li.shape
+    zero, half = np.float32(0.0), np.float32(0.5)
+    for j in range(w):
+        acc = zero
+        for i in range(h):
+            lab = li[i, j]
+            inter = zero if i == 0 else trans_flat[li[i - 1, j] * 256 + lab]
+            prev = G[0, j] - row_m if i == 0 else G[i - 1, j]
+            at = att_per_m[lab]
+            adb = at * np.float32(G[i, j] - prev)
+            sdb = adb + inter
+            opaque = at >= opaque_per_m
+            op = sdb if opaque else inter
+            acc = op if i == 0 else acc + op
+            shadow = (acc - inter) - (half * adb if opaque else zero)
+            interface_db[i, j], att_db[i, j], step_db[i, j] = inter, adb, sdb
+            lit[i, j] = coupled[j] and shadow < shadow_db_limit

@@ -181,8 +181,11 @@ class UltrasoundSimulator:
             t_skin += step
             if np.max(np.abs(step)) < 1e-5:
                 break
-        G = self._depths_col + t_skin[None, :] * self._decay_col  # (h, w)
-        P = (O[None, :, :] + G[..., None] * U[None, :, :]).astype(np.float32)  # (h, w, 3)
+        if self._compiled:
+            G, P = self._sample_points_compiled(t_skin, O, U)
+        else:
+            G = self._depths_col + t_skin[None, :] * self._decay_col  # (h, w)
+            P = (O[None, :, :] + G[..., None] * U[None, :, :]).astype(np.float32)  # (h, w, 3)
         # depth below the skin and incidence on the wall layers: exact on every 4th row, linear in between
         dist, nrm = shape.signed_distance(P[self._sub_rows].reshape(-1, 3), wall_lift)
         n_sub = len(self._sub_rows)
@@ -194,6 +197,15 @@ class UltrasoundSimulator:
         idx = candidates(self.pack, offsets, T, pr.radius_m, pr.depth_m, pr.half_sector)
         paint = self._labels_compiled if self._compiled else self._labels_reference
         return G, P, depth, paint(G, P, depth, ang, idx, offsets, O, U), ang
+
+    def _sample_points_compiled(self, t_skin: np.ndarray, O: np.ndarray, U: np.ndarray):
+        """``G`` and ``P`` of ``_label_image`` in a kernel (``twin.ultrasound.kernels.sample_points``), bit for bit."""
+        from twin.ultrasound.kernels import sample_points
+
+        h, w = self.geometry.size
+        G, P = np.empty((h, w)), np.empty((h, w, 3), np.float32)
+        sample_points(self._depths_col[:, 0], self._decay_col[:, 0], t_skin, O, U, G, P)
+        return G, P
 
     def _labels_reference(self, G, P, depth, ang, idx, offsets, O, U) -> np.ndarray:
         """The labels (and, in ``ang``, the interfaces' incidence cosines) of the candidates ``idx``: numpy."""
@@ -363,6 +375,14 @@ class UltrasoundSimulator:
 
     def _shadows(self, li: np.ndarray, G: np.ndarray, coupled: np.ndarray):
         """Attenuation, interface losses and acoustic shadows: (lit mask, the per-sample losses the TGC needs)."""
+        if self._compiled and self._echo_dtype == np.float32:  # the same float32 arithmetic in one kernel
+            from twin.ultrasound.kernels import shadows
+
+            lit = np.empty(li.shape, bool)
+            interface_db, att_db, step_db = (np.empty(li.shape, np.float32) for _ in range(3))
+            shadows(li, G, float(self.geometry.row_m), self._trans_flat, self._att_per_m, self._opaque_per_m,
+                    np.ascontiguousarray(coupled), np.float32(SHADOW_DB), interface_db, att_db, step_db, lit)
+            return lit, (interface_db, att_db, step_db)
         pair = li[:-1] * 256 + li[1:]
         interface_db = np.zeros(li.shape, self._echo_dtype)
         interface_db[1:] = np.take(self._trans_flat, pair)
