@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.fast import compiled
 from twin.sensors import GRAVITY
 from twin.spec import SIM_HZ
 
@@ -74,6 +75,11 @@ class FlangeFTSensor:
         self._line: deque = deque(maxlen=config.lag_ticks + 1)
         self._gravity_of: np.ndarray | None = None  # the orientation whose tool weight ``_gravity`` holds
         self._gravity = np.zeros(6)
+        self._kernel = None  # on the compiled tick the arithmetic after the draw in one kernel call, bit for bit
+        if compiled():
+            from twin.fast.kernels import flange_sample
+
+            self._kernel = flange_sample
 
     def tool_gravity_wrench(self, R_world_sensor: np.ndarray) -> np.ndarray:
         """Wrench the tool's weight exerts on the sensor, in the sensor frame."""
@@ -93,6 +99,11 @@ class FlangeFTSensor:
         if R_world_sensor is not self._gravity_of:  # the world hands the same array until its next FT sample
             self._gravity_of, self._gravity = R_world_sensor, self.tool_gravity_wrench(R_world_sensor)
         raw = self.rng.standard_normal(6)  # in place, in the order (true + bias) + noise: ~10 µs, every tick
+        if self._kernel is not None:
+            self._kernel(raw, self._scale, np.asarray(true_wrench_sensor, float), self.bias, self._range,
+                         self._gravity)
+            self._line.append(raw)
+            return self._line[0]
         raw *= self._scale
         raw += np.add(true_wrench_sensor, self.bias)
         np.maximum(raw, self._neg_range, out=raw)

@@ -4,6 +4,7 @@ readings are what they were without it."""
 import numpy as np
 import pytest
 
+from twin.fast import compiled
 from twin.flange_ft import FlangeFTConfig, FlangeFTSensor
 from twin.sensors import FTSensor, FTSensorConfig
 
@@ -59,6 +60,25 @@ def test_the_tool_weight_is_np_cross_bit_for_bit():
         f = flange.tool_mass * (R.T @ np.array([0.0, 0.0, -9.81]))
         expected = np.concatenate([f, np.cross(flange.tool_com, f)])
         assert flange.tool_gravity_wrench(R).tobytes() == expected.tobytes()
+
+
+def test_the_compiled_sample_is_the_numpy_one_bit_for_bit():
+    """On the compiled tick the arithmetic after the draw is one kernel call: the same readings, clipped ones and a
+    NaN included, from the same generator."""
+    sensors = [FlangeFTSensor(FlangeFTConfig(), 0.73, np.array([0.0013, -0.0021, 0.0712]), np.random.default_rng(5))
+               for _ in range(2)]
+    sensors[0]._kernel = None
+    assert sensors[1]._kernel is not None or not compiled()
+    rng = np.random.default_rng(1)
+    R = _rotation(np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2]))
+    for k in range(400):
+        true = rng.normal(0.0, 30.0, 6)  # beyond the 50 N and 10 N·m ranges now and then
+        if k == 7:
+            true[2] = np.nan
+        if k % 5 == 0:
+            R = R.copy()  # a new FT sample's orientation: the tool weight again
+        a, b = (s.sample(true, R) for s in sensors)
+        assert a.tobytes() == b.tobytes()
 
 
 def _rotation(q: np.ndarray) -> np.ndarray:

@@ -322,3 +322,19 @@ def tip_twist(J, qd, out):
         for j in range(6):
             s += J[i, j] * qd[j]
         out[i] = s
+
+
+@njit(cache=True)
+def flange_sample(raw, scale, true_w, bias, range_, gravity):
+    """``FlangeFTSensor.sample`` after its draw, in place on ``raw`` (the standard normal draws), **bit for bit**:
+    (noise · scale) + (true + bias), clipped to ± range (NaN passes, as through ``np.maximum``/``np.minimum``), less
+    the tool's weight."""
+    for i in range(6):
+        v = raw[i] * scale[i]
+        v += true_w[i] + bias[i]
+        r = range_[i]
+        if v < -r:
+            v = -r
+        if v > r:
+            v = r
+        raw[i] = v - gravity[i]
