@@ -9,6 +9,17 @@ the episodes' subjects, tasks and lying positions, and the cache's small columns
 chunking is checked too: the old root's actions chunked here equal its cached ``actions.npy`` bit for bit.
 
     python scripts/survey_relabel_cache.py data/lf-survey-train data/s32h-lf-survey-train --encoders runs/s32-enc
+
+``--mask OUT``: for demonstrations, whose trajectories the new labeller changes on some episodes only (it acts).
+OLD and NEW are the same plan collected by the old and the new labeller; the episodes whose frames differ are
+listed (their subjects: collect them again with the new labeller into a root of their own), and OUT is OLD with
+those episodes taken out of the loss: a root of OLD's files (hard links) with its own manifest, whose cache is OLD's
+(hard links) with ``action_is_pad`` set on every frame of those episodes, so no chunk of theirs counts in the
+training loss (``vla.model``: the flow-matching loss is a mean over the chunks' unpadded steps). A batch still
+draws them: ``kept_frames`` says how many count.
+
+    python scripts/survey_relabel_cache.py data/survey-train data/s32h-survey-train --encoders runs/s32-enc \
+        --mask data/s32h-mask-survey-train
 """
 
 from __future__ import annotations
@@ -102,14 +113,81 @@ def relabel_cache(old: Path, new: Path, encoders: Path, horizon: int) -> Path:
     return dst
 
 
+def changed_episodes(old: Path, new: Path, horizon: int) -> list[int]:
+    """The episodes of OLD whose frames (length, state, force) differ from NEW's same episode (the same plan)."""
+    from vla.lerobot_loader import LeRobotFrames
+    from vla.token_stream import _episode_meta
+
+    a, b = LeRobotFrames(old, horizon=horizon), LeRobotFrames(new, horizon=horizon)
+    ma, mb = _episode_meta(old), _episode_meta(new)
+    if len(ma) != len(mb) or any(ma[e]["subject"] != mb[e]["subject"] or ma[e]["task_id"] != mb[e]["task_id"]
+                                 for e in range(len(ma))):
+        raise SystemExit(f"survey_relabel_cache: {old} and {new} are not the same plan (episodes, subjects, tasks)")
+    out = []
+    for e, (sa, sb) in enumerate(zip(_spans(a._frame_end), _spans(b._frame_end))):
+        if sa[1] - sa[0] != sb[1] - sb[0] or not (np.array_equal(a.state[slice(*sa)], b.state[slice(*sb)])
+                                                  and np.array_equal(a.force[slice(*sa)], b.force[slice(*sb)])):
+            out.append(e)
+    return out
+
+
+def _spans(frame_end: np.ndarray) -> list[tuple[int, int]]:
+    ends = np.unique(frame_end)
+    return list(zip(np.concatenate([[0], ends[:-1]]).tolist(), ends.tolist()))
+
+
+def mask_root(old: Path, new: Path, out: Path, encoders: Path, horizon: int) -> dict:
+    """OLD with the episodes that NEW changes out of the loss (module docstring); returns what was masked."""
+    import shutil
+
+    from vla.token_cache import cache_folder, load_frame_cache, publish_cache
+    from vla.token_stream import _episode_meta
+
+    src = cache_folder(encoders, old, horizon)
+    if load_frame_cache(src) is None:
+        raise SystemExit(f"survey_relabel_cache: {old} has no cache under {encoders} ({src.name})")
+    changed = changed_episodes(old, new, horizon)
+    subjects = [int(_episode_meta(old)[e]["subject"]) for e in changed]
+    if not out.exists():
+        shutil.copytree(old / "meta", out / "meta")
+        for f in sorted(old.glob("data/chunk-*/*.parquet")):
+            (out / f.relative_to(old)).parent.mkdir(parents=True, exist_ok=True)
+            os.link(f, out / f.relative_to(old))
+        manifest = json.loads((out / "meta/forceu_manifest.json").read_text())
+        manifest["masked"] = {"root": str(old), "episodes": changed, "subjects": subjects, "changed_by": str(new),
+                              "why": "out of the loss in this root's token cache (scripts/survey_relabel_cache.py)"}
+        (out / "meta/forceu_manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    dst = cache_folder(encoders, out, horizon)
+    episode = np.load(src / "episode.npy")
+    pad = np.load(src / "action_is_pad.npy") | np.isin(episode, changed)[:, None]
+    if load_frame_cache(dst) is None:
+        tmp = dst.with_name(f"{dst.name}.tmp{os.getpid()}")
+        tmp.mkdir()
+        for f in sorted(src.iterdir()):
+            if f.name not in ("action_is_pad.npy", "prompts.json"):
+                os.link(f, tmp / f.name)
+        np.save(tmp / "action_is_pad.npy", pad)
+        (tmp / "prompts.json").write_bytes((src / "prompts.json").read_bytes())
+        publish_cache(tmp, dst)
+    report = {"old": str(old), "new": str(new), "masked_root": str(out), "cache": dst.name, "episodes": changed,
+              "subjects": subjects, "frames": int(len(episode)), "kept_frames": int((~pad.all(axis=1)).sum())}
+    print(json.dumps(report))
+    return report
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("old", type=Path, help="the root whose cache exists")
     parser.add_argument("new", type=Path, help="the same learner episodes, relabelled")
     parser.add_argument("--encoders", type=Path, required=True, help="the encoders folder holding the caches")
     parser.add_argument("--horizon", type=int, default=10, help="the chunk horizon (the model's config)")
+    parser.add_argument("--mask", type=Path, default=None, metavar="OUT",
+                        help="demonstrations: OLD with the episodes NEW changes out of the loss, written as OUT")
     args = parser.parse_args(argv)
-    relabel_cache(args.old, args.new, args.encoders, args.horizon)
+    if args.mask is not None:
+        mask_root(args.old, args.new, args.mask, args.encoders, args.horizon)
+    else:
+        relabel_cache(args.old, args.new, args.encoders, args.horizon)
     return 0
 
 

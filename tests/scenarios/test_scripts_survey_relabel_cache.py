@@ -88,3 +88,32 @@ def test_roots_of_other_frames_are_refused(relabel, roots, tmp_path):
     (other / "meta/forceu_manifest.json").write_text("{}")
     with pytest.raises(SystemExit, match="same frames: observation.images.ultrasound"):
         relabel.relabel_cache(old, other, enc, HORIZON)
+
+
+def test_mask_takes_the_changed_episodes_out_of_the_loss(relabel, roots, tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from vla.token_cache import cache_folder, load_frame_cache
+
+    old, _, enc = roots
+    new = tmp_path / "new"
+    shutil.copytree(old, new)  # the same plan, episode 1's trajectory changed
+    for f in sorted(new.glob("data/chunk-*/file-*.parquet")):
+        table = pq.read_table(f)
+        state = np.stack(table.column("observation.state").to_numpy(zero_copy_only=False))
+        state[table.column("episode_index").to_numpy() == 1, 0] += 1e-3
+        i = table.schema.get_field_index("observation.state")
+        table = table.set_column(i, table.schema.field(i), pa.array(list(state), type=table.schema.field(i).type))
+        pq.write_table(table, f)
+    assert relabel.changed_episodes(old, old, HORIZON) == []
+    report = relabel.mask_root(old, new, tmp_path / "masked", enc, HORIZON)
+    assert report["episodes"] == [1] and report["subjects"] == [1]
+    frames, _ = load_frame_cache(cache_folder(enc, tmp_path / "masked", HORIZON))
+    source, _ = load_frame_cache(cache_folder(enc, old, HORIZON))
+    in_one = np.asarray(frames.episode) == 1
+    assert np.asarray(frames.action_is_pad)[in_one].all() and report["kept_frames"] == int((~in_one).sum())
+    np.testing.assert_array_equal(np.asarray(frames.action_is_pad)[~in_one], np.asarray(source.action_is_pad)[~in_one])
+    np.testing.assert_array_equal(frames.actions, source.actions)
+    manifest = json.loads((tmp_path / "masked/meta/forceu_manifest.json").read_text())
+    assert manifest["masked"]["episodes"] == [1]
