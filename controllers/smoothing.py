@@ -110,6 +110,7 @@ class ChunkSmoother:
         self._R_anchor = np.asarray(T_base_probe, float)[:3, :3].copy()
         self._pos = np.concatenate([np.asarray(T_base_probe, float)[:3, 3], np.zeros(3)])
         self._vel, self._acc = np.zeros(6), np.zeros(6)
+        self._synced = False  # ruckig's last output is the state (pass it on in C++, no list conversions)
         self._t = float(t_s)
         self._targets = np.zeros((0, 6))
         self._target_vel = np.zeros((0, 6))
@@ -151,6 +152,7 @@ class ChunkSmoother:
             return
         Jr = pin.Jexp3(r)  # ω_body = J_r(r) ṙ, and at the new anchor the coordinates are body rotations
         self._R_anchor = self._R_anchor @ pin.exp3(r)
+        self._synced = False
         self._pos[3:] = 0.0
         self._vel[3:] = Jr @ self._vel[3:]
         self._acc[3:] = Jr @ self._acc[3:]  # neglects J̇ṙ, of order |ṙ|², at a rare event
@@ -228,8 +230,11 @@ class ChunkSmoother:
             if j != self._active:
                 self._retarget(j, t_next)
         inp, out = self._inp, self._out
-        inp.current_position, inp.current_velocity, inp.current_acceleration = (
-            self._pos.tolist(), self._vel.tolist(), self._acc.tolist())
+        if self._synced:  # the same doubles as the lists below, copied in C++
+            out.pass_to_input(inp)
+        else:
+            inp.current_position, inp.current_velocity, inp.current_acceleration = (
+                self._pos.tolist(), self._vel.tolist(), self._acc.tolist())
         replanning = self._replan_pending
         t_wall = time.perf_counter()
         try:
@@ -245,10 +250,12 @@ class ChunkSmoother:
             self._targets, self._times, self._tlist = np.zeros((0, 6)), np.zeros(0), []
             self._set_hold()
             self._vel, self._acc = np.zeros(6), np.zeros(6)
+            self._synced = False
         else:
             self._pos = np.array(out.new_position)
             self._vel = np.array(out.new_velocity)
             self._acc = np.array(out.new_acceleration)
+            self._synced = True
         self._t = t_next
         self._update_force()
         return self.reference()

@@ -154,3 +154,29 @@ def test_waypoint_convention_round_trips():
         np.testing.assert_allclose(pose_log(np.linalg.inv(prev) @ T), a, atol=1e-12)
         np.testing.assert_allclose(prev @ pose_exp(a), T, atol=1e-12)
         prev = T
+
+
+def test_passing_ruckigs_output_on_in_cpp_gives_the_same_trajectory_bit_for_bit():
+    """``step`` hands ruckig's last output to its next input in C++ while it is the state (``_synced``); the same
+    trajectory as copying the state through Python lists every tick, through re-anchoring turns and a hold."""
+    def run(through_lists: bool) -> list[bytes]:
+        s = ChunkSmoother()
+        T0 = np.eye(4)
+        T0[:3, 3] = [0.4, 0.1, 0.3]
+        s.reset(T0, 0.0)
+        rng, out = np.random.default_rng(0), []
+        for k in range(50):
+            acts = rng.normal(0.0, 1.0, (12, 6)) * np.array([0.002] * 3 + [0.01] * 3)
+            acts[:, 3] += 0.15  # a steady turn at the 0.5 rad/s limit: re-anchored after ~2 s
+            if k == 45:
+                s.hold()
+            else:
+                s.set_chunk(chunk_waypoints(s.reference().T_base_probe, acts), s._t)
+            for _ in range(33):
+                if through_lists:
+                    s._synced = False
+                ref = s.step()
+                out.append(ref.T_base_probe.tobytes() + ref.twist.tobytes() + s.acceleration.tobytes())
+        return out
+
+    assert run(True) == run(False)
