@@ -218,7 +218,12 @@ class ScannerWorld:
             if self._tick % period == 0:
                 joints_read = i == n - 1
                 self._read_sensor(with_joints=joints_read)
-            else:  # the flange sensor reads every tick (the sensor's pose from the last FT sample: 8 ms at most)
+            elif i == n - 1:  # the flange reads every tick; on the last one its reaction comes with the arm's joints
+                states = pb.getJointStates(robot, self._arm_and_ft_joints, physicsClientId=c)
+                self._set_joints(states[:6])
+                self._wrench = -np.array(states[6][2])
+                joints_read = True
+            else:  # (the sensor's pose from the last FT sample: 8 ms at most)
                 self._wrench = -np.array(pb.getJointState(robot, self._ft_joint, physicsClientId=c)[2])
             self.flange.sample(self._wrench, self._R_world_sensor)
         if not joints_read:
