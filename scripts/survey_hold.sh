@@ -6,12 +6,16 @@
 #   * the shipped learner's 90 s episodes labelled by it (the learner acts: its states should be bit-identical to
 #     the old roots', scripts/survey_relabel_cache.py checks that and reuses their cached tokens).
 # Tasks 1-4 (data/s32-markov-t14) are unchanged. Every stage resumes.
+# The demonstrations change on 13 of 88 episodes, each first where the new label holds (survey_relabel_cache.py
+# --mask lists them): the old roots are used with those episodes out of the loss (no re-cache of 18k frames on a
+# full disk), and the 13 are collected again on their own (`changed`), the only frames encoded anew.
 #
-#   bash scripts/survey_hold.sh data|cache|train   (from a clean worktree of HEAD; MAIN=/work/main by default)
+#   bash scripts/survey_hold.sh data|changed|cache|train   (from a clean worktree of HEAD; MAIN=/work/main default)
 #   bash scripts/survey_hold.sh paired             (from a clean worktree of 33c1bb0, as survey_finetune.sh paired)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
 PY=${PY:-$MAIN/.venv/bin/python}
+HERE=$(cd "$(dirname "$0")" && pwd)  # this commit's scripts (paired runs them against the record's tree)
 CK=checkpoints/forceu-vla+pool-dagger
 LAB='expert-survey?hold_at=acceptable'
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
@@ -25,8 +29,9 @@ S5=104-127
 S5B=65-68,70-72,74-77,79-82,84-87,89-92,94-97,99
 L0=0-4,6,7,9,22,24-26
 L5=128-143
-ROOTS=("$D/s32-markov-t14" "$D/s32h-survey-train" "$D/s32h-survey-t5" "$D/s32h-survey-t5b"
-       "$D/s32h-lf-survey-train" "$D/s32h-lf-survey-t5")
+CHANGED=1,3,7,20,27,29,42,48,62,71,79,104,111  # the demonstrations the new labeller changes (--mask's subjects)
+ROOTS=("$D/s32-markov-t14" "$D/s32h-mask-survey-train" "$D/s32h-mask-s32-survey-t5" "$D/s32h-mask-s32-survey-t5b"
+       "$D/s32h-survey-changed" "$D/s32h-lf-survey-train" "$D/s32h-lf-survey-t5")
 ENC=$MAIN/runs/s32-enc
 RUN=$MAIN/runs/s32h-ft
 STEPS=${STEPS:-800}
@@ -43,16 +48,45 @@ case "${1:-}" in
     demo s32h-survey-train $S0; demo s32h-survey-t5 $S5; demo s32h-survey-t5b $S5B
     learner s32h-lf-survey-t5 $L5
     ;;
-  cache)  # the learner roots' tokens from the old roots' cache (states checked equal), then the new demonstrations
+  changed)
+    demo s32h-survey-changed $CHANGED
+    ;;
+  cache)  # the learner roots' tokens from the old roots' cache (states checked equal), the demonstrations masked,
+          # then the 13 changed demonstrations encoded
     for pair in lf-survey-train:s32h-lf-survey-train s32-lf-survey-t5:s32h-lf-survey-t5; do
-      "${T[@]}" nice -n 10 "$PY" "$MAIN/scripts/survey_relabel_cache.py" "$D/${pair%%:*}" "$D/${pair##*:}" \
+      "${T[@]}" nice -n 10 "$PY" "$HERE/survey_relabel_cache.py" "$D/${pair%%:*}" "$D/${pair##*:}" \
           --encoders "$ENC"
+    done
+    for r in survey-train:s32h-survey-train s32-survey-t5:s32h-survey-t5 s32-survey-t5b:s32h-survey-t5b; do
+      "${T[@]}" nice -n 10 "$PY" "$HERE/survey_relabel_cache.py" "$D/${r%%:*}" "$D/${r##*:}" \
+          --encoders "$ENC" --mask "$D/s32h-mask-${r%%:*}"
     done
     cli train --config forceu-vla --data "${ROOTS[@]}" --encoders "$ENC" --encoders-from $CK --prepare-only \
         --threads 1 --no-progress
     ;;
+  shares)  # last session's mix counted on the frames in the loss: tasks 1-4 0.30, task-5 demonstrations 0.35 and
+           # learner states 0.35, each split by frames; a masked root's share raised by its drawn / counted frames
+    "$PY" - "$ENC" "${ROOTS[@]}" <<'PYEOF'
+import sys, numpy as np
+from vla.token_cache import cache_folder
+enc, roots = sys.argv[1], sys.argv[2:]
+groups = [[0], [1, 2, 3, 4], [5, 6]]
+share = [0.30, 0.35, 0.35]
+drawn, kept = [], []
+for r in roots:
+    pad = np.load(cache_folder(enc, r, 10) / "action_is_pad.npy", mmap_mode="r")
+    drawn.append(len(pad)); kept.append(int((~np.asarray(pad).all(axis=1)).sum()))
+w = [0.0] * len(roots)
+for g, s in zip(groups, share):
+    for i in g:
+        w[i] = s * kept[i] / sum(kept[j] for j in g) * drawn[i] / kept[i]
+total = sum(w)
+print(",".join(f"{x / total:.4f}" for x in w))
+print("drawn", drawn, "counted", kept, file=sys.stderr)
+PYEOF
+    ;;
   train)
-    [ -n "$SHARES" ] || { echo "set SHARES, one weight per root" >&2; exit 2; }
+    [ -n "$SHARES" ] || { echo "set SHARES, one weight per root (bash $0 shares)" >&2; exit 2; }
     resume=(); [ -d "$RUN/checkpoints" ] && resume=(--resume)
     cli train --config forceu-vla --data "${ROOTS[@]}" --encoders "$ENC" --init-from $CK --out "$RUN" \
         --steps "$STEPS" --batch-size 64 --warmup-steps 100 --ema-decay 0.99 --data-shares "$SHARES" \
@@ -63,9 +97,9 @@ case "${1:-}" in
     idx=0-198:3; [ "$1" = paired200 ] && idx=0-198:3,0-199
     export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
         NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
-    FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$MAIN/scripts/survey_finetune_paired.py" \
+    FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" \
         "vla:$RUN/checkpoints/$(printf %08d "$STEPS")" --record "$REC" --record-code 33c1bb0 --indices "$idx" \
         --out "$MAIN/out/s32h-ft/paired-avx2.jsonl"
     ;;
-  *) echo "usage: $0 data|cache|train|paired|paired200" >&2; exit 2 ;;
+  *) echo "usage: $0 data|changed|cache|shares|train|paired|paired200" >&2; exit 2 ;;
 esac
