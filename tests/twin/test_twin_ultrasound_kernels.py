@@ -61,3 +61,12 @@ def test_row_intervals_count_as_searchsorted_and_refuse_an_unsorted_stack():
     assert not row_intervals(G, t0, t1, r_in, r_out)
     t0[2, 2] = np.nan
     assert not row_intervals(np.sort(G, axis=0), t0, t1, r_in, r_out)
+
+
+def test_the_render_bench_reports_the_label_pass_beside_its_reference():
+    from twin.views.bench import time_render
+
+    figures = time_render(n=3, warmup=1)
+    assert figures["labels_reference_cpu_median_ms"] > 0.0 and figures["labels_cpu_median_ms"] > 0.0
+    assert figures["labels_reference_over_compiled"] == pytest.approx(
+        figures["labels_reference_cpu_median_ms"] / figures["labels_cpu_median_ms"])

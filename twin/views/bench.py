@@ -21,24 +21,32 @@ def time_render(n: int = 200, subject_id: int = 0, size: tuple[int, int] = (128,
         ``cpu_median_ms`` (this thread's CPU time: the cost on one core, less sensitive to other processes on a
         shared machine), ``labels_cpu_median_ms`` (the same frames without reading the image: the label pass and
         shadows that the plane quality needs, what a frame costs an episode whose policy does not look at it),
-        ``black_median_ms`` (probe lifted, no coupling), ``n``, ``size``, ``subject``.
+        beside it ``labels_reference_cpu_median_ms``, the same label pass on its numpy reference (the one
+        ``FORCEU_TICK=python`` runs; ``twin.ultrasound.kernels``), interleaved frame by frame with it, and their
+        ratio ``labels_reference_over_compiled``; ``black_median_ms`` (probe lifted, no coupling), ``n``, ``size``,
+        ``subject``.
     """
     subject = make_subject(subject_id)
     sim = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal"))
+    reference = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal"))
+    sim._compiled, reference._compiled = True, False
     poses = [pose_at_force(subject, standard_plane(subject, t).T_torso_probe, force_n) for t in range(1, 6)]
     rng = np.random.default_rng(0)
     jitter = rng.normal(0.0, 0.002, (n + warmup, 3))
-    times, cpu, labels_cpu = [], [], []
+    times, cpu, labels_cpu, reference_cpu = [], [], [], []
     for k in range(n + warmup):
         T = poses[k % 5].copy()
         T[:3, 3] += jitter[k] - (jitter[k] @ T[:3, 2]) * T[:3, 2]  # slide on the skin, keep the press
         c0 = time.thread_time()
         sim.render(T, force_n, t_s=k / 15.0)  # the image is formed when read: not here
         c1 = time.thread_time()
+        reference.render(T, force_n, t_s=k / 15.0)  # the numpy reference on the same frame, right after
+        r1 = time.thread_time()
         t0, c2 = time.perf_counter(), time.thread_time()
         sim.render(T, force_n, t_s=k / 15.0).bmode
         if k >= warmup:
             labels_cpu.append(c1 - c0)
+            reference_cpu.append(r1 - c1)
             times.append(time.perf_counter() - t0)
             cpu.append(time.thread_time() - c2)
     lifted = poses[0].copy()
@@ -52,6 +60,8 @@ def time_render(n: int = 200, subject_id: int = 0, size: tuple[int, int] = (128,
     return {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)), "mean_ms": float(ms.mean()),
             "cpu_median_ms": float(np.median(cpu) * 1e3),
             "labels_cpu_median_ms": float(np.median(labels_cpu) * 1e3),
+            "labels_reference_cpu_median_ms": float(np.median(reference_cpu) * 1e3),
+            "labels_reference_over_compiled": float(np.median(reference_cpu) / max(np.median(labels_cpu), 1e-12)),
             "black_median_ms": float(np.median(black) * 1e3), "n": int(n), "size": list(size),
             "subject": subject.name}
 
