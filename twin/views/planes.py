@@ -310,21 +310,36 @@ def best_window_index(seen: np.ndarray, section: np.ndarray) -> int:
     return int(np.argmax(score >= score.max() - 0.02))
 
 
+_PIXEL_POINTS: dict[tuple, np.ndarray] = {}
+
+
+def _pixel_points(geo) -> np.ndarray:
+    """(H, W, 3) probe-frame points of an image's pixels (r sin θ, 0, r cos θ − R), r = R + depth: computed once
+    per geometry with the elementwise operations ``target_section_mask`` did on its selected pixels (the same
+    values: an elementwise result does not depend on the other elements), so a frame only indexes them."""
+    key = (float(geo.probe.radius_m), geo.depths.tobytes(), geo.angles.tobytes())
+    pts = _PIXEL_POINTS.get(key)
+    if pts is None:
+        r = (geo.probe.radius_m + geo.depths)[:, None] + np.zeros(len(geo.angles))[None, :]  # (H, W): exact
+        th = np.zeros(len(geo.depths))[:, None] + geo.angles[None, :]
+        pts = _PIXEL_POINTS[key] = np.stack([r * np.sin(th), np.zeros_like(th), r * np.cos(th) - geo.probe.radius_m],
+                                             axis=-1)
+    return pts
+
+
 def target_section_mask(label_img, labels, geo, T, target, roi_m) -> np.ndarray:
     """Pixels of ``labels`` in ``label_img`` (an image of ``geo``, taken at probe pose ``T``) lying within ``roi_m``
     of the torso point ``target`` (all of them for an infinite ROI)."""
     mask = np.isin(label_img, labels)
     if math.isinf(roi_m) or not mask.any():
         return mask
-    rows, cols = np.nonzero(mask)
-    r = geo.probe.radius_m + geo.depths[rows]
-    th = geo.angles[cols]
-    pts = np.stack([r * np.sin(th), np.zeros_like(th), r * np.cos(th) - geo.probe.radius_m], axis=1)
+    flat = np.flatnonzero(mask)  # row-major, the order of np.nonzero
+    pts = np.take(_pixel_points(geo).reshape(-1, 3), flat, axis=0)  # (n, 3), C-contiguous as the stack it replaced
     local_target = (np.asarray(target) - T[:3, 3]) @ T[:3, :3]
     near = np.linalg.norm(pts - local_target, axis=1) <= roi_m
-    out = np.zeros_like(mask)
-    out[rows[near], cols[near]] = True
-    return out
+    out = np.zeros(mask.size, bool)
+    out[flat[near]] = True
+    return out.reshape(mask.shape)
 
 
 def plane_error(subject, task_id: int, T_torso_probe: np.ndarray, t_s: float = 0.0,
