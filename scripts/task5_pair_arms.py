@@ -1,6 +1,7 @@
 """Pair arms of one sweep against a base arm episode by episode: successes, discordant episodes, exact McNemar, steps.
 
     python scripts/task5_pair_arms.py out/failure-type-task5 "hybrid?perception=learned"
+    python scripts/task5_pair_arms.py out/paper-task5-roi "hybrid?perception=learned" docs/results/paper-task5-learned-v4
 
 The folder is a ``forceu compare --out`` folder (``episodes/<arm>/<episode>.json``). Every other arm is paired with the
 base on the episodes both ran (same episode id; plans that differ are an error, ``task5_pair_records.PLAN_KEYS``) and
@@ -45,12 +46,14 @@ def pair(recs: dict, arm: str, base: str) -> dict:
             "failures": [e for e in a if not a[e]["success"]], "successes_by_pair": dict(sorted(per_pair.items()))}
 
 
-def main(folder: str, base: str) -> None:
+def main(folder: str, base: str, base_folder: str | None = None) -> None:
     recs = records(Path(folder))
     arms = sorted({k[0] for k in recs})
+    if base_folder:
+        recs = records(Path(base_folder)) | recs
     for arm in arms:
         print(json.dumps(pair(recs, arm, base_of(arm, base))))
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    main(*sys.argv[1:4])
