@@ -199,8 +199,15 @@ def public_observation(obs: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- the action convention as code (SE(3) exp / log)
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
+
+
 def _hat(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    x, y, z = w.tolist()  # the same values as indexing the array, without three numpy scalars
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def pose_exp(increment: np.ndarray) -> np.ndarray:
@@ -220,9 +227,9 @@ def pose_exp(increment: np.ndarray) -> np.ndarray:
     else:
         theta = np.sqrt(theta2)
         A, B, C = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2, (theta - np.sin(theta)) / (theta2 * theta)
-    T = np.eye(4)
-    T[:3, :3] = np.eye(3) + A * W + B * W2
-    T[:3, 3] = (np.eye(3) + B * W + C * W2) @ v
+    T = _EYE4.copy()  # identities as constants: the same sums and products as np.eye's, without building them
+    T[:3, :3] = _EYE3 + A * W + B * W2
+    T[:3, 3] = (_EYE3 + B * W + C * W2) @ v
     return T
 
 
@@ -236,7 +243,7 @@ def pose_log(T: np.ndarray) -> np.ndarray:
     if theta < 1e-6:
         w = 0.5 * axial
     elif theta > np.pi - 1e-4:  # sin θ ≈ 0: the axis from the symmetric part
-        M = 0.5 * (R + R.T) - cos_theta * np.eye(3)
+        M = 0.5 * (R + R.T) - cos_theta * _EYE3
         k = int(np.argmax(np.diag(M)))
         axis = M[:, k] / np.sqrt(max(M[k, k], 1e-300))
         if axis @ axial < 0:
@@ -251,7 +258,7 @@ def pose_log(T: np.ndarray) -> np.ndarray:
     else:
         theta = np.sqrt(theta2)
         D = (1.0 - theta * np.sin(theta) / (2.0 * (1.0 - np.cos(theta)))) / theta2
-    v = (np.eye(3) - 0.5 * W + D * (W @ W)) @ p
+    v = (_EYE3 - 0.5 * W + D * (W @ W)) @ p
     return np.concatenate([v, w])
 
 
