@@ -1,5 +1,5 @@
 """The learned task-5 share's ROI centre calibrated on the atlas: where the hilum locator lands against the atlas's own
-target point (``roi=calibrated``, an experiment; issue 31, docs/control.md "Task 5 with learned perception").
+target point (``roi=calibrated``, the learned default; issue 31, docs/control.md "Task 5 with learned perception").
 
 The learned scanner counts the segmented kidney within the task's 3 cm ROI round the hilum it located (where the
 segmented vessels leave the kidney's contour, ``controllers.perception.hilum``) and divides by the atlas's section

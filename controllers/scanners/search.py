@@ -56,10 +56,15 @@ REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error 
 # (T_BASE_TORSO only through the registration error model, SEED only to draw that error)
 LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_ID, K.SEED)
 BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell", "slides")  # view_belief's scanner_phase
-# learned, task 5: where the share's ROI is centred once the hilum is located: round it ("hilum", the default) or round
-# it plus the atlas's target point less the hilum the same locator finds on the atlas's own sweep ("calibrated", an
-# experiment: controllers.perception.roi_calibration); the plane term keeps the located hilum either way
+# learned, task 5: where the share's ROI is centred once the hilum is located: round it ("hilum", the oracle's only
+# value and the learned scanner's opt-out) or round it plus the atlas's target point less the hilum the same locator
+# finds on the atlas's own sweep ("calibrated": controllers.perception.roi_calibration); the plane term keeps the
+# located hilum either way. "calibrated" is the learned default since 2026-12-25: on the fresh failure-type validation
+# set (scripts/task5_failure_validation.json) hybrid solved 33/36 against 30/36 (3 gained, none lost), on the
+# stratified validation layout's first 40 task-5 episodes hybrid 39/40 against 37/40 and admittance 38/40 against 36/40
+# (2 gained each, none lost); docs/results/failure-type-task5/
 ROIS = ("hilum", "calibrated")
+DEFAULT_LEARNED_ROI = "calibrated"
 
 
 class PlaneSearchScanner(SweepSurvey, ScannerPhases):
@@ -103,8 +108,9 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
             ``GOOD_WINDOW``) or ``own_stop`` (windows and bins ranked by the atlas share, the survey ending where the
             window it would choose shows ``good_window`` of the own section); default ``survey.default_share``. The
             compass search and the dwell score as before.
-        roi: learned perception, task 5: the share's ROI centre once the hilum is located, ``hilum`` (the default)
-            or ``calibrated`` (shifted by the locator's offset on the atlas, ``ROIS``; an experiment).
+        roi: learned perception, task 5: the share's ROI centre once the hilum is located, ``hilum`` (the located
+            hilum; the oracle's, and the learned scanner's opt-out) or ``calibrated`` (shifted by the locator's offset
+            on the atlas, ``ROIS``; the learned default, ``DEFAULT_LEARNED_ROI``).
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -116,7 +122,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
-                 good_window: float | None = None, share: str | None = None, roi: str = "hilum"):
+                 good_window: float | None = None, share: str | None = None, roi: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -131,6 +137,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.share = check_share(default_share(perception) if share is None else share, perception)
         self.good_window = check_good_window(default_good_window(perception, self.share) if good_window is None
                                              else good_window)
+        roi = roi or (DEFAULT_LEARNED_ROI if perception == "learned" else "hilum")
         if roi not in ROIS or (roi != "hilum" and perception != "learned"):
             raise ValueError(f"roi must be one of {', '.join(ROIS)} (calibrated with perception=learned only), got "
                              f"{roi!r} with perception={perception!r}")

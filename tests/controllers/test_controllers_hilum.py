@@ -66,7 +66,7 @@ def test_the_plane_score_is_the_share_less_the_located_hilums_distance():
         def share(self, classes, task_id, T_atlas, T, centre=None):
             return 0.9
 
-    scanner = S.PlaneSearchScanner(perception="learned", hilum="plane")
+    scanner = S.PlaneSearchScanner(perception="learned", hilum="plane", roi="hilum")
     scanner._image_quality, scanner._task_atlas = Fixed(), (5, np.eye(4))
     T = np.eye(4)  # imaging plane y = 0
     assert scanner._learned_share(None, T) == pytest.approx(0.9)  # no estimate yet
@@ -87,7 +87,7 @@ def test_the_band_score_counts_the_distance_beyond_the_locators_band_only():
         def share(self, classes, task_id, T_atlas, T, centre=None):
             return 0.8
 
-    scanner = S.PlaneSearchScanner(perception="learned", hilum="band")
+    scanner = S.PlaneSearchScanner(perception="learned", hilum="band", roi="hilum")
     scanner._image_quality, scanner._task_atlas = Fixed(), (5, np.eye(4))
     scanner.hilum = HilumEstimate(np.zeros(3))
     for y, expected in ((0.004, 0.8), (-S.HILUM_BAND_M, 0.8), (0.015, 0.8 - (0.015 - S.HILUM_BAND_M) / 0.03)):
@@ -107,7 +107,7 @@ def test_the_side_score_takes_the_better_of_two_points_either_side_of_the_locate
         def share(self, classes, task_id, T_atlas, T, centre=None):
             return 0.9 if centre[1] > 0 else 0.6
 
-    scanner = S.PlaneSearchScanner(perception="learned", hilum="side")
+    scanner = S.PlaneSearchScanner(perception="learned", hilum="side", roi="hilum")
     scanner._image_quality, scanner._task_atlas = BySide(), (5, np.eye(4))  # the atlas normal: +y
     scanner.hilum = HilumEstimate(np.zeros(3))
     scanner.hilum._points, scanner.hilum.n_points = [np.tile([0.0, 0.0, 0.05], (H.MIN_POINTS, 1))], H.MIN_POINTS
@@ -203,7 +203,7 @@ def test_located_hilum_recovers_the_view_the_atlas_roi_cut_off():
     # the scanner's sweep: the atlas-ROI scores recorded, rescored round the located hilum once it has one
     from controllers.scanners.search import PlaneSearchScanner
 
-    scanner = PlaneSearchScanner(perception="learned", hilum="located")
+    scanner = PlaneSearchScanner(perception="learned", hilum="located", roi="hilum")
     scanner._task_atlas = (5, T_atlas)
     offsets = np.arange(-0.03, 0.0301, 0.003)
     samples = list(zip(offsets, atlas_roi))
@@ -228,7 +228,7 @@ def _surveying_scanner(share: float, mode: str = "plane"):
     """A learned scanner at the end of the atlas window's sweep (two samples), one survey window left."""
     from controllers.scanners import search as S
 
-    scanner = S.PlaneSearchScanner(perception="learned", hilum=mode)
+    scanner = S.PlaneSearchScanner(perception="learned", hilum=mode, roi="hilum")
     scanner._image_quality, scanner._task_atlas = _FixedShare(share), (5, np.eye(4))
     scanner.hilum = HilumEstimate(np.zeros(3)) if mode != "atlas" else None
     scanner.surveying = True

@@ -1,5 +1,5 @@
-"""roi=calibrated (controllers.perception.roi_calibration): the learned task-5 share's ROI centred where the hilum
-locator's offset on the atlas puts the atlas's target point; the option's checks."""
+"""roi=calibrated, the learned default (controllers.perception.roi_calibration): the task-5 share's ROI centred where
+the hilum locator's offset on the atlas puts the atlas's target point; the option's checks."""
 
 import numpy as np
 import pytest
@@ -33,6 +33,11 @@ def test_the_roi_centre_moves_only_when_calibrated(segmenter, monkeypatch):
         scanner._task_atlas = (5, atlas_plane(5, "slim").T_torso_probe)
         np.testing.assert_allclose(scanner._roi_centre(point), expected)
         assert scanner._roi_centre(None) is None
+
+
+def test_calibrated_is_the_learned_default_and_hilum_the_oracles():
+    assert HybridScanner(perception="learned").roi == "calibrated"
+    assert HybridScanner().roi == "hilum"
 
 
 @pytest.mark.parametrize("kwargs", [{"roi": "centre", "perception": "learned"}, {"roi": "calibrated"}])

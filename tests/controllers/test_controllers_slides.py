@@ -60,7 +60,7 @@ def _scanner(mode: str, located: bool = True):
         def share(self, classes, task_id, T_atlas, T, centre=None):
             return 0.5 + 10.0 * float(centre[1])
 
-    scanner = S.PlaneSearchScanner(perception="learned", hilum=mode)
+    scanner = S.PlaneSearchScanner(perception="learned", hilum=mode, roi="hilum")
     scanner._image_quality, scanner._task_atlas = ByY(), (5, np.eye(4))  # the atlas normal: +y
     scanner.hilum = HilumEstimate(np.zeros(3))
     if located:
