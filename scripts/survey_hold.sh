@@ -9,6 +9,8 @@
 # The demonstrations change on 13 of 88 episodes, each first where the new label holds (survey_relabel_cache.py
 # --mask lists them): the old roots are used with those episodes out of the loss (no re-cache of 18k frames on a
 # full disk), and the 13 are collected again on their own (`changed`), the only frames encoded anew.
+# (data's full demonstration roots, data/s32h-survey-{train,t5,t5b}, are needed by cache's --mask only; they were
+#  deleted after it, 2026-12-25, and data collects them again)
 #
 #   bash scripts/survey_hold.sh data|changed|cache|train   (from a clean worktree of HEAD; MAIN=/work/main default)
 #   bash scripts/survey_hold.sh paired             (from a clean worktree of 33c1bb0, as survey_finetune.sh paired)
