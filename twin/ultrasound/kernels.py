@@ -74,6 +74,17 @@ def row_intervals(G, t0, t1, r_in, r_out):
 
 
 @njit(cache=True)
+def _paint_spans(r_in, r_out, prim_label, after_wall, wall_pass, labels):
+    """Paints each primitive whose ``after_wall`` is ``wall_pass`` over its row intervals, in paint order."""
+    for k in range(r_in.shape[0]):
+        if after_wall[k] == wall_pass:
+            lab = prim_label[k]
+            for j in range(r_in.shape[1]):
+                for i in range(r_in[k, j], r_out[k, j]):
+                    labels[i, j] = lab
+
+
+@njit(cache=True)
 def paint_labels(depth, Pz, r_in, r_out, c0, c1, prim_label, after_wall, wall_m, fat_m, skin_m, none, soft, muscle,
                  fat, skin, ang, labels):
     """The labels of ``_label_image`` from its depth below the skin and row intervals, in its order: soft tissue
@@ -86,12 +97,7 @@ def paint_labels(depth, Pz, r_in, r_out, c0, c1, prim_label, after_wall, wall_m,
     for i in range(h):
         for j in range(w):
             labels[i, j] = soft if depth[i, j] > 0.0 else none
-    for k in range(k_n):
-        if not after_wall[k]:
-            lab = prim_label[k]
-            for j in range(w):
-                for i in range(r_in[k, j], r_out[k, j]):
-                    labels[i, j] = lab
+    _paint_spans(r_in, r_out, prim_label, after_wall, False, labels)
     for k in range(k_n):
         for j in range(w):
             if r_out[k, j] > r_in[k, j]:
@@ -110,12 +116,7 @@ def paint_labels(depth, Pz, r_in, r_out, c0, c1, prim_label, after_wall, wall_m,
                     labels[i, j] = fat
                 elif d < wall_m:
                     labels[i, j] = muscle
-    for k in range(k_n):
-        if after_wall[k]:
-            lab = prim_label[k]
-            for j in range(w):
-                for i in range(r_in[k, j], r_out[k, j]):
-                    labels[i, j] = lab
+    _paint_spans(r_in, r_out, prim_label, after_wall, True, labels)
     for i in range(h):
         for j in range(w):
             if not depth[i, j] > 0.0 or Pz[i, j] < 0.0:
