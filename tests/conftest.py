@@ -11,23 +11,13 @@ already set in the environment wins.
 """
 
 import importlib.util
-import os
-import platform
 from pathlib import Path
 
 import pytest
 
-AVX2_KERNELS = {
-    "OPENBLAS_CORETYPE": "Haswell",
-    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL",
-    "ATEN_CPU_CAPABILITY": "avx2",
-    "ONEDNN_MAX_CPU_ISA": "AVX2",
-    "DNNL_MAX_CPU_ISA": "AVX2",
-}
+from twin.cpu_kernels import ask_avx2  # noqa: E402 (the standard library only: numpy is not imported yet)
 
-if platform.machine() in ("x86_64", "AMD64"):
-    for name, value in AVX2_KERNELS.items():
-        os.environ.setdefault(name, value)
+ask_avx2()
 
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"

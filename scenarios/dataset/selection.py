@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -31,47 +30,30 @@ import zlib
 from pathlib import Path
 from typing import Any, Sequence
 
+from twin.cpu_kernels import AVX2_KERNELS, ask_avx2, kernels, unset_avx2  # noqa: F401 (re-exported)
 from twin.errors import ForceuError
 
 MIN_EPISODES = 200
 ALPHA = 0.05
 ONLY = ("candidate", "previous")
-AVX2_KERNELS = {  # as tests/conftest.py: the kernels of the goldens and of the shipped model's selection record
-    "OPENBLAS_CORETYPE": "Haswell",
-    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL",
-    "ATEN_CPU_CAPABILITY": "avx2",
-    "ONEDNN_MAX_CPU_ISA": "AVX2",
-    "DNNL_MAX_CPU_ISA": "AVX2",
-}
-
-
 class SelectionError(ForceuError, ValueError):
     """A selection that would not follow the shipping rule (too few episodes, subjects outside the validation
     pool); names the problem and what is allowed."""
 
 
-def kernels(env: dict[str, str] | None = None) -> dict[str, str | None]:
-    """The kernel settings in effect (``AVX2_KERNELS``' variables as the environment has them; None: unset)."""
-    env = os.environ if env is None else env
-    return {name: env.get(name) for name in AVX2_KERNELS}
-
-
 def pin_kernels(env: dict[str, str] | None = None) -> dict[str, str | None]:
-    """Ask for the AVX2 kernels on x86-64 (``AVX2_KERNELS``; a variable already set wins) and return the settings
-    in effect.
+    """Ask for the AVX2 kernels on x86-64 (``twin.cpu_kernels.AVX2_KERNELS``; a variable already set wins) and
+    return the settings in effect.
 
     Raises:
         SelectionError: a variable to set when numpy or torch is already imported (they chose their kernels then).
     """
     env = os.environ if env is None else env
-    if platform.machine() in ("x86_64", "AMD64"):
-        missing = [name for name in AVX2_KERNELS if name not in env]
-        loaded = [m for m in ("numpy", "torch") if m in sys.modules]
-        if missing and loaded and env is os.environ:
-            raise SelectionError(f"{', '.join(loaded)} imported before the kernels were pinned "
-                                 f"({', '.join(missing)} unset): set them first (scripts/select_checkpoint.py does)")
-        for name in missing:
-            env[name] = AVX2_KERNELS[name]
+    missing, loaded = unset_avx2(env), [m for m in ("numpy", "torch") if m in sys.modules]
+    if missing and loaded and env is os.environ:
+        raise SelectionError(f"{', '.join(loaded)} imported before the kernels were pinned "
+                             f"({', '.join(missing)} unset): set them first (scripts/select_checkpoint.py does)")
+    ask_avx2(env)
     return kernels(env)
 
 

@@ -168,8 +168,9 @@ def test_a_dirty_work_tree_is_refused_and_another_code_version_runs_again(tmp_pa
 
 def test_pin_kernels_asks_for_the_avx2_kernels_and_a_set_variable_wins(monkeypatch):
     from scenarios.dataset import selection
+    from twin import cpu_kernels
 
-    monkeypatch.setattr(selection.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(cpu_kernels.platform, "machine", lambda: "x86_64")
     env = {"ATEN_CPU_CAPABILITY": "default"}
     got = selection.pin_kernels(env)
     assert got == {**selection.AVX2_KERNELS, "ATEN_CPU_CAPABILITY": "default"} == selection.kernels(env)
