@@ -34,6 +34,7 @@ from twin.anatomy.organs import GROUPS, group_offsets
 from twin.breathing import Breathing
 from twin.fast import compiled
 from twin.probe import DEFAULT_PROBE, ConvexProbe
+from twin.ultrasound.compiled_pass import CompiledLabelPass
 from twin.ultrasound.coupling import Coupling, element_coupling
 from twin.ultrasound.geometry import ImageGeometry
 from twin.ultrasound.raycast import PackedAnatomy, candidates, intersect
@@ -107,7 +108,7 @@ class UltrasoundFrame:
                 f"contact_force_n={self.contact_force_n:.2f}, t_s={self.t_s:.3f}, formed={self.formed})")
 
 
-class UltrasoundSimulator:
+class UltrasoundSimulator(CompiledLabelPass):
     """B-mode images of one subject.
 
     Args:
@@ -198,15 +199,6 @@ class UltrasoundSimulator:
         paint = self._labels_compiled if self._compiled else self._labels_reference
         return G, P, depth, paint(G, P, depth, ang, idx, offsets, O, U), ang
 
-    def _sample_points_compiled(self, t_skin: np.ndarray, O: np.ndarray, U: np.ndarray):
-        """``G`` and ``P`` of ``_label_image`` in a kernel (``twin.ultrasound.kernels.sample_points``), bit for bit."""
-        from twin.ultrasound.kernels import sample_points
-
-        h, w = self.geometry.size
-        G, P = np.empty((h, w)), np.empty((h, w, 3), np.float32)
-        sample_points(self._depths_col[:, 0], self._decay_col[:, 0], t_skin, O, U, G, P)
-        return G, P
-
     def _labels_reference(self, G, P, depth, ang, idx, offsets, O, U) -> np.ndarray:
         """The labels (and, in ``ang``, the interfaces' incidence cosines) of the candidates ``idx``: numpy."""
         anat, h = self.subject.anatomy, self.geometry.size[0]
@@ -235,27 +227,6 @@ class UltrasoundSimulator:
         for k in late:
             self._paint(labels, r_in[k], r_out[k], span[k], self.pack.label[idx[k]])
         labels[~inside | (P[..., 2] < 0.0)] = LABELS["none"]
-        return labels
-
-    def _labels_compiled(self, G, P, depth, ang, idx, offsets, O, U) -> np.ndarray:
-        """``_labels_reference`` in two kernels (``twin.ultrasound.kernels``), bit for bit."""
-        from twin.ultrasound.kernels import paint_labels, row_intervals
-
-        anat, (h, w) = self.subject.anatomy, self.geometry.size
-        if idx.size:
-            t0, t1, c0, c1 = intersect(self.pack, idx, offsets, O, U)
-            r_in, r_out = np.empty(t0.shape, np.intp), np.empty(t0.shape, np.intp)
-            if not row_intervals(G, t0, t1, r_in, r_out):  # G's stacked columns unsorted: numpy's search
-                r_in, r_out = self._rows_of(G, t0, t1)
-            prim_label, after_wall = self.pack.label[idx], self.pack.after_wall[idx]
-        else:
-            r_in = r_out = np.zeros((0, w), np.intp)
-            c0 = c1 = np.zeros((0, w))
-            prim_label, after_wall = np.zeros(0, np.uint8), np.zeros(0, bool)
-        labels = np.empty((h, w), np.uint8)
-        paint_labels(depth, P[..., 2], r_in, r_out, c0, c1, prim_label, after_wall, anat.wall_m,
-                     anat.skin_m + anat.fat_m, anat.skin_m, LABELS["none"], LABELS["soft_tissue"], LABELS["muscle"],
-                     LABELS["fat"], LABELS["skin"], ang, labels)
         return labels
 
     def _rows_of(self, G: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -376,13 +347,7 @@ class UltrasoundSimulator:
     def _shadows(self, li: np.ndarray, G: np.ndarray, coupled: np.ndarray):
         """Attenuation, interface losses and acoustic shadows: (lit mask, the per-sample losses the TGC needs)."""
         if self._compiled and self._echo_dtype == np.float32:  # the same float32 arithmetic in one kernel
-            from twin.ultrasound.kernels import shadows
-
-            lit = np.empty(li.shape, bool)
-            interface_db, att_db, step_db = (np.empty(li.shape, np.float32) for _ in range(3))
-            shadows(li, G, float(self.geometry.row_m), self._trans_flat, self._att_per_m, self._opaque_per_m,
-                    np.ascontiguousarray(coupled), np.float32(SHADOW_DB), interface_db, att_db, step_db, lit)
-            return lit, (interface_db, att_db, step_db)
+            return self._shadows_compiled(li, G, coupled, SHADOW_DB)
         pair = li[:-1] * 256 + li[1:]
         interface_db = np.zeros(li.shape, self._echo_dtype)
         interface_db[1:] = np.take(self._trans_flat, pair)
