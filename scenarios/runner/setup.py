@@ -21,7 +21,8 @@ from twin import spec
 from twin.errors import ForceuError
 from twin.probe import DEFAULT_PROBE
 from twin.views import plane_quality as view_quality
-from twin.views.planes import breath_centre_shift, target_labels
+from twin.views.breath import breath_centre_shift
+from twin.views.planes import target_labels
 from twin.views.windows import nearest_clear_plane
 
 START_RADIUS_M = 0.05

@@ -185,7 +185,8 @@ def test_image_size_is_configurable():
 
 
 def test_the_breath_offset_is_the_largest_offset_over_a_breath_and_the_centre_halves_it():
-    from twin.views.planes import breath_centre_shift, breath_offset, plane_error, standard_plane
+    from twin.views.breath import breath_centre_shift, breath_offset
+    from twin.views.planes import plane_error, standard_plane
     from twin.anatomy.subjects import make_subject
     from twin.breathing import Breathing
 

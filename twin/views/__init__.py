@@ -5,6 +5,7 @@ subject's anatomy where the simulated image shows the target best (the acoustic 
 measured against that plane. The success rule that reads the quality is ``twin.tasks.Task.evaluate``.
 
 * :mod:`~twin.views.planes` — ``standard_plane``, ``atlas_plane``, ``plane_error``, the window choice;
+* :mod:`~twin.views.breath` — the target landmark through a breath (the breath-long offset, the centre shift);
 * :mod:`~twin.views.windows` — the clear acoustic window nearest the atlas (a labeller's alternative target);
 * :mod:`~twin.views.quality` — ``plane_quality``: visible fraction, angle and offset of one frame;
 * :mod:`~twin.views.bench` — the B-mode render time at the standard planes.

@@ -19,9 +19,9 @@ from twin.probe import DEFAULT_PROBE
 from twin.tasks import TASKS
 from twin.ultrasound.geometry import ImageGeometry
 from twin.ultrasound.simulator import UltrasoundSimulator
+from twin.views.breath import breath_offset
 from twin.views.planes import (
     WINDOW_FORCE_N,
-    breath_offset,
     check_task,
     plane_error,
     pose_at_force,
@@ -41,7 +41,7 @@ class PlaneQuality(NamedTuple):
         angle_err_rad: angle between the imaging plane and the standard plane (plane_error).
         offset_err_m: distance of the target landmark from the imaging plane.
         ok: visible_frac and both errors within the task's tolerances (``twin.tasks.Task.view_ok``).
-        breath_offset_m: the largest offset over a whole breath at this pose (``planes.breath_offset``; the
+        breath_offset_m: the largest offset over a whole breath at this pose (``breath.breath_offset``; the
             offset itself without breathing).
         ok_breath: ``ok`` with the offset tolerance met through the whole breath — a view that stays acceptable
             while the patient breathes, not only at this instant (the privileged labeller holds on it).
