@@ -187,11 +187,6 @@ class SurveyLabeller(MarkovLabeller):
                 return self._contact_chunk(T_now, T_window, force, hold)
         return self._contact_chunk(T_now, self.goal(obs), force, hold)
 
-    def _acceptable(self, obs: dict[str, Any]) -> bool:
-        """The view is acceptable by the task's own criterion, under the hold rule (the Markov labeller's hold)."""
-        quality = obs[K.PLANE_QUALITY]
-        return bool(quality.get("ok_breath", quality["ok"]) if self.hold == "breath" else quality["ok"])
-
     def view_belief(self) -> dict[str, float] | None:
         """The survey's state for the runner's belief log: window index, windows scored, best score, chosen."""
         if self.task5 == "truth" or self.windows is None:

@@ -190,9 +190,13 @@ class MarkovLabeller:
         force = normal_force(obs)
         if force < CONTACT_FORCE_N:
             return self._free_chunk(T_now, self.landing(obs))
+        return self._contact_chunk(T_now, self.goal(obs), force, self._acceptable(obs))
+
+    def _acceptable(self, obs: dict[str, Any]) -> bool:
+        """The view is acceptable by the task's own criterion under the hold rule (``ok``, or ``ok_breath`` with
+        ``hold="breath"``): where the labeller holds."""
         quality = obs[K.PLANE_QUALITY]
-        hold = bool(quality.get("ok_breath", quality["ok"]) if self.hold == "breath" else quality["ok"])
-        return self._contact_chunk(T_now, self.goal(obs), force, hold)
+        return bool(quality.get("ok_breath", quality["ok"]) if self.hold == "breath" else quality["ok"])
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The next chunk, with the force set-point as per-step targets (used by force controllers only)."""
