@@ -206,7 +206,6 @@ class ScannerWorld:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` ticks of 2 ms: tissue force, physics, sensor."""
         c, robot, tip, period = self.client, self._robot, self._tip, self.ft.period_ticks
-        joints_read = False
         for i in range(n):
             if self._skip_ticks > 0:  # far from the skin: the face cannot reach it before the next check
                 self._skip_ticks -= 1
@@ -215,18 +214,13 @@ class ScannerWorld:
             pb.stepSimulation(physicsClientId=c)
             self._tick += 1
             self.t_s = self._tick * SIM_DT
+            last = i == n - 1  # the last tick's sensor query brings the arm's joints along
             if self._tick % period == 0:
-                joints_read = i == n - 1
-                self._read_sensor(with_joints=joints_read)
-            elif i == n - 1:  # the flange reads every tick; on the last one its reaction comes with the arm's joints
-                states = pb.getJointStates(robot, self._arm_and_ft_joints, physicsClientId=c)
-                self._set_joints(states[:6])
-                self._wrench = -np.array(states[6][2])
-                joints_read = True
-            else:  # (the sensor's pose from the last FT sample: 8 ms at most)
-                self._wrench = -np.array(pb.getJointState(robot, self._ft_joint, physicsClientId=c)[2])
+                self._read_sensor(with_joints=last)
+            else:  # the flange reads every tick (the sensor's pose from the last FT sample: 8 ms at most)
+                self._wrench = -np.array(self._reaction(last))
             self.flange.sample(self._wrench, self._R_world_sensor)
-        if not joints_read:
+        if n < 1:  # no tick: the joints as they are
             self._read_joints()
 
     def _contact_tick(self, robot: int, tip: int, c: int) -> None:
@@ -273,15 +267,18 @@ class ScannerWorld:
             self._wrench = self.ft.tool_gravity_wrench(R_world_sensor)
             self.flange.prime(self._wrench, R_world_sensor)
         else:
-            if with_joints:
-                states = pb.getJointStates(robot, self._arm_and_ft_joints, physicsClientId=c)
-                self._set_joints(states[:6])
-                reaction = states[6][2]
-            else:
-                reaction = pb.getJointState(robot, self._ft_joint, physicsClientId=c)[2]
             # PyBullet reports the force the sensor body exerts on the tool; the tool loads the sensor with its negative
-            self._wrench = -np.array(reaction)
+            self._wrench = -np.array(self._reaction(with_joints))
         self.ft.sample(self._wrench, R_world_sensor)
+
+    def _reaction(self, with_joints: bool):
+        """The sensor joint's reaction wrench (PyBullet's: the sensor body on the tool); ``with_joints``: from one
+        query that also sets the arm's joint states."""
+        if with_joints:
+            states = pb.getJointStates(self._robot, self._arm_and_ft_joints, physicsClientId=self.client)
+            self._set_joints(states[:6])
+            return states[6][2]
+        return pb.getJointState(self._robot, self._ft_joint, physicsClientId=self.client)[2]
 
     def _read_joints(self) -> None:
         self._set_joints(pb.getJointStates(self._robot, self._arm_joints, physicsClientId=self.client))

@@ -138,9 +138,7 @@ class FastTick:
             w._read_joints()
             reaction = None
         else:
-            states = pb.getJointStates(w._robot, w._arm_and_ft_joints, physicsClientId=w.client)
-            w._set_joints(states[:6])
-            reaction = states[6][2]
+            reaction = w._reaction(with_joints=True)
         w._tip_state = True
         T, _ = writable(*w.kin.forward_and_jacobian(w.q))
         R_world_sensor = w._R_world_sensor = np.empty((3, 3))
