@@ -41,6 +41,7 @@ from controllers.scanners.slides import SlideCheck
 from controllers.scanners.sweeps import MAX_OFFSET, SWEEP_BIN_M, SweepSurvey, goal_pose  # noqa: F401
 from controllers.scanners.survey import (SURVEY_LIMITS, check_good_window, check_share, check_window_gain,
                                          default_good_window, default_share, default_window_gain, survey_windows)
+from controllers.scanners.tilt import check_tilt
 from twin.spec import DEFAULT_FORCE_SETPOINT_N, FORCE, STATE, ULTRASOUND
 from twin.tasks import Tolerance
 
@@ -111,6 +112,9 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         roi: learned perception, task 5: the share's ROI centre once the hilum is located, ``hilum`` (the located
             hilum; the oracle's, and the learned scanner's opt-out) or ``calibrated`` (shifted by the locator's offset
             on the atlas, ``ROIS``; the learned default, ``DEFAULT_LEARNED_ROI``).
+        tilt: learned perception, task 5: ``off`` (the default) or ``depth`` (after the survey, the chosen window turned
+            about its array axis by the tilt off the kidney's axis its sweep shows in the section's depth drift:
+            controllers.scanners.tilt, controllers.perception.kidney_axis).
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -122,7 +126,8 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
                  regress_frac: float = 0.6, approach_speed_m_s: float = 0.04, sweep_m: float = 0.02,
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
-                 good_window: float | None = None, share: str | None = None, roi: str | None = None):
+                 good_window: float | None = None, share: str | None = None, roi: str | None = None,
+                 tilt: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -142,6 +147,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
             raise ValueError(f"roi must be one of {', '.join(ROIS)} (calibrated with perception=learned only), got "
                              f"{roi!r} with perception={perception!r}")
         self.roi = roi
+        self.tilt = check_tilt(tilt, perception)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
@@ -251,6 +257,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.slide_shift_m = 0.0  # hilum=slides: the plane-term point's shift along the atlas normal [m]
         self.slide_check: SlideCheck | None = None  # hilum=slides: the check in progress
         self.slides_done = False  # the check runs once an episode
+        self.tilt_estimate = math.nan  # tilt=depth: the chosen window's estimated tilt about its array axis [rad]
         if self.breath is not None:
             self.breath.clear()
         self._restart_search()

@@ -76,11 +76,34 @@ class SweepSurvey:
                 self.widening, self.transit = True, True
                 self.sweep_targets, self.sweep_samples, self.sweep_frames = [-WIDE_SWEEP_M, WIDE_SWEEP_M], [], []
                 return
+        if self.tilt != "off" and self.swept:  # task 5, tilt=depth: the window turned to the kidney's axis
+            offset = self._turn_window(offset)
         self.widening = False
         self.p = np.zeros(5)
         self.p[0] = offset
         self.candidate = self.p.copy()
         self.goto("search")
+
+    def _turn_window(self, offset: float) -> float:
+        """``tilt=depth``: the chosen window turned about its array axis by the sweep's tilt estimate (controllers.
+        scanners.tilt; ``self.tilt_estimate`` keeps it) and the elevation offset the search starts from (0 where the
+        window was turned: the turned window holds it)."""
+        from controllers.scanners.tilt import corrected_window
+
+        chosen = self.base
+        if self.widening:
+            frames, sweep_m = self.sweep_frames, WIDE_SWEEP_M
+        else:
+            index = next(i for i, entry in enumerate(self.swept) if entry[0] is chosen)
+            frames, sweep_m = self.swept[index][2], (self.sweep_m if index == 0 else SURVEY_SWEEP_M)
+        task_id, T_atlas = self._task_atlas
+        T_window = T_atlas if chosen is None else chosen
+        turned, self.tilt_estimate = corrected_window(task_id, T_window, T_atlas, offset, frames, sweep_m,
+                                                      self._image_quality.segmenter)
+        if turned is None:
+            return offset
+        self.base = turned
+        return 0.0
 
     def _survey_ends(self) -> bool:
         """Whether the survey stops at the windows swept so far: the best shows ``good_window`` of the section and,
