@@ -41,6 +41,7 @@ def _default_vocab_words() -> tuple[str, ...]:
     return tuple(sorted(words | set(extra)))
 
 
+VIEW_DIM = 6  # len(vla.view_input.VIEW_INPUTS) (that module imports the perception; a test keeps them equal)
 BASES = ("pi0", "pi0.5")
 ULTRASOUND_MODES = ("none", "prefix", "fusfm")
 SIZES = ("default", "tiny")
@@ -77,6 +78,11 @@ class VLAConfig:
     # multiple of replan_steps. The breath moves the kidney by at most about 0.9 mm in 2 steps (7.5 mm peak to peak
     # at 0.29 Hz, twin.breathing), about a pixel of the 128-row image, and by up to 3.5 mm in 8 steps
     us_history_gap: int = 0
+    # a deviation from the paper (issue 32): six view numbers (vla.view_input.VIEW_INPUTS: the learned view score,
+    # its drop below the episode's best, the located target) computed per chunk from the policy's own B-mode frames
+    # with the shipped segmenter, in the estimated registration, enter through a zero-initialised projection added
+    # to every action-expert token (so a model started from one without it answers as that model did)
+    view_input: bool = False
 
     # action chunk: H probe-frame increments at 15 Hz (twin.spec action convention)
     horizon: int = 10
@@ -149,6 +155,8 @@ class VLAConfig:
         elif self.us_history_gap % max(self.replan_steps, 1):
             problems.append(f"us_history_gap={self.us_history_gap} is not a multiple of replan_steps="
                             f"{self.replan_steps} (the history frame must be one the policy was asked with)")
+        if not isinstance(self.view_input, bool):
+            problems.append(f"view_input={self.view_input!r} is not a bool")
         if self.samm and self.ultrasound != "fusfm":
             problems.append("samm=True needs ultrasound='fusfm' (SAMM scales the FUSFM features)")
         if self.force_moe and self.ultrasound == "fusfm":
@@ -205,6 +213,11 @@ class VLAConfig:
     def history_steps(self) -> int:
         """Policy steps from the history frame to the current one (``us_history``; 0 without it)."""
         return (self.us_history_gap or self.replan_steps) if self.us_history else 0
+
+    @property
+    def view_dim(self) -> int:
+        """Width of the view input (``view_input``: ``len(vla.view_input.VIEW_INPUTS)``; 0 without it)."""
+        return VIEW_DIM if self.view_input else 0
 
     @property
     def uses_last_prefix_tokens(self) -> bool:

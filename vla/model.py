@@ -7,7 +7,8 @@ not exist. Conventions (openpi): actions are normalised, flow time t = 1 is pure
 
 Batch format (``vla.data``): ``wrist_image``/``side_image`` uint8 (b, H, W, 3), ``ultrasound`` uint8 (b, Hu, Wu),
 ``state`` (b, 12), ``force`` (b, 6) [N, N m], ``prompt`` list of b str (with ``us_history`` also
-``ultrasound_prev`` uint8 (b, Hu, Wu) or its cached ``us_tokens_prev``); for training also ``actions`` (b, H, 6)
+``ultrasound_prev`` uint8 (b, Hu, Wu) or its cached ``us_tokens_prev``; with ``view_input`` ``view`` (b, 6),
+``vla.view_input``); for training also ``actions`` (b, H, 6)
 raw, ``action_is_pad`` bool (b, H) and ``stage`` int (b,) (0 no contact, 1 skin contact).
 """
 
@@ -37,6 +38,7 @@ class PrefixCache:
     state_token: torch.Tensor | None  # (b, 1, d_expert) pi0's state token, None for pi0.5 (state in the prompt)
     fused: torch.Tensor | None  # (b, H, d_expert) added to the last H expert tokens, or None
     alpha: torch.Tensor | None  # (b,) SAMM weight, or None
+    view: torch.Tensor | None = None  # (b, 1, d_expert) the view input's embedding (view_input), or None
 
 
 class VLMTrunk(nn.Module):
@@ -69,19 +71,28 @@ def _image_encoder(config: VLAConfig, backbone: str | None, image_size, channels
                     config.width)
 
 
+def _checked_stats(cfg: VLAConfig, stats: dict[str, Any] | None) -> dict[str, Any]:
+    """The model's normalisation statistics checked against its config (identity ones when None)."""
+    dims = {"state": cfg.state_dim, "force": cfg.force_dim, "actions": cfg.action_dim}
+    if cfg.stage_norm:
+        dims.update(actions_free=cfg.action_dim, actions_contact=cfg.action_dim)
+    base = stats or identity_stats(cfg.state_dim, cfg.force_dim, cfg.action_dim)
+    if cfg.stage_norm and stats is None:
+        base = {**base, "actions_free": base["actions"], "actions_contact": base["actions"]}
+    if cfg.view_input:  # the view numbers' (vla.view_input); a checkpoint trained with them stores them
+        dims["view"] = cfg.view_dim
+        if stats is None:
+            base = {**base, "view": {"mean": [0.0] * cfg.view_dim, "std": [1.0] * cfg.view_dim}}
+    return validate_stats(base, dims)
+
+
 class VLAModel(nn.Module):
     """ForceU-VLA and its baselines (see ``vla.config`` for the presets)."""
 
     def __init__(self, config: VLAConfig, stats: dict[str, Any] | None = None):
         super().__init__()
         cfg = self.config = config
-        dims = {"state": cfg.state_dim, "force": cfg.force_dim, "actions": cfg.action_dim}
-        if cfg.stage_norm:
-            dims.update(actions_free=cfg.action_dim, actions_contact=cfg.action_dim)
-        base = stats or identity_stats(cfg.state_dim, cfg.force_dim, cfg.action_dim)
-        if cfg.stage_norm and stats is None:
-            base = {**base, "actions_free": base["actions"], "actions_contact": base["actions"]}
-        self.stats = validate_stats(base, dims)
+        self.stats = _checked_stats(cfg, stats)
         self.normalizer = Normalizer(self.stats)
         d, e, H = cfg.width, cfg.expert_width, cfg.horizon
 
@@ -131,6 +142,10 @@ class VLAModel(nn.Module):
             self.time_mlp_out = nn.Linear(e, e)
             self.adarms = AdaRMSModulation(e, e, 2 * cfg.depth + 1)  # 2 norms per layer + the final (gate unused)
         self.action_out_proj = nn.Linear(e, cfg.action_dim)
+        if cfg.view_input:  # zero-initialised: the model starts as the same model without the view input
+            self.view_proj = nn.Linear(cfg.view_dim, e)
+            nn.init.zeros_(self.view_proj.weight)
+            nn.init.zeros_(self.view_proj.bias)
 
     # ------------------------------------------------------------------ prefix
     def _count_prefix_tokens(self) -> int:
@@ -232,13 +247,24 @@ class VLAModel(nn.Module):
             fused = self.fusion_out(fused)
         state_token = self.state_proj(state_norm)[:, None, :] if cfg.base == "pi0" else None
         return PrefixCache(kv=kv, mask=self._suffix_mask(mask, x.dtype), state_token=state_token, fused=fused,
-                           alpha=alpha)
+                           alpha=alpha, view=self.view_embedding(batch) if cfg.view_input else None)
+
+    def view_embedding(self, batch: dict[str, Any]) -> torch.Tensor:
+        """(b, 1, e) of the batch's ``view`` numbers (b, 6) (``vla.view_input``), normalised (``view_input``)."""
+        if "view" not in batch:
+            from vla.view_input import VIEW_INPUTS, MissingViewFeatures
+
+            raise MissingViewFeatures(f"this model has view_input=True: the batch needs 'view' (b, "
+                                      f"{len(VIEW_INPUTS)}): {', '.join(VIEW_INPUTS)} (vla.view_input)")
+        return self.view_proj(self.normalizer.normalize("view", batch["view"]))[:, None, :]
 
     # ------------------------------------------------------------------ suffix
     def velocity(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
         """Predicted velocity v_t (b, H, 6) for noisy normalised actions x_t (b, H, 6) at flow time (b,)."""
         cfg, H = self.config, self.config.horizon
         tokens = self.action_in_proj(x_t) + self.action_pos  # (b, H, e)
+        if cache.view is not None:
+            tokens = tokens + cache.view.to(tokens.dtype)  # the view input, on every action token
         t_emb = posemb_sincos(time, cfg.expert_width, cfg.time_min_period, cfg.time_max_period).to(tokens.dtype)
         mods = None
         if cfg.base == "pi0":

@@ -23,6 +23,7 @@ from twin.spec import CONTACT_FORCE_N
 
 STAT_KEYS = ("state", "force", "actions")
 STAGE_KEYS = ("actions_free", "actions_contact")  # per-stage action statistics (VLAConfig.stage_norm)
+VIEW_KEY = "view"  # the view input's statistics (VLAConfig.view_input), in a view_input checkpoint only
 STD_FLOOR = 1e-6  # a constant feature normalises to 0 instead of dividing by 0
 
 
@@ -130,7 +131,8 @@ class Normalizer(nn.Module):
     def __init__(self, stats: dict[str, dict[str, list[float]]]):
         super().__init__()
         self.stage_norm = all(k in stats for k in STAGE_KEYS)
-        for key in STAT_KEYS + (STAGE_KEYS if self.stage_norm else ()):
+        extra = (VIEW_KEY,) if VIEW_KEY in stats else ()  # a view_input model's (vla.view_input)
+        for key in STAT_KEYS + (STAGE_KEYS if self.stage_norm else ()) + extra:
             self.register_buffer(f"{key}_mean", torch.tensor(stats[key]["mean"], dtype=torch.float32),
                                  persistent=False)
             std = torch.tensor(stats[key]["std"], dtype=torch.float32).clamp_min(STD_FLOOR)

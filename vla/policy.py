@@ -95,9 +95,10 @@ class VLAPolicy:
                  spec.PROMPT: ""}
         spec.check_observation(blank, camera_size=cfg.camera_size, us_size=cfg.us_size)
         b = int(batch_size)
+        views = [np.zeros(cfg.view_dim, np.float32)] * b if cfg.view_input else None
         for _ in range(READY_RUNS):  # each chunk runs the prefix once and the step num_steps times
             self._sample_many([blank] * b, [torch.zeros(1, cfg.horizon, cfg.action_dim)] * b,
-                              [blank[spec.ULTRASOUND]] * b)
+                              [blank[spec.ULTRASOUND]] * b, views)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", seed: int = 0,
@@ -134,6 +135,19 @@ class VLAPolicy:
         return None
 
     @property
+    def privileged(self) -> bool:
+        """A ``view_input`` checkpoint reads the registration, the atlas plane, the task and the seed
+        (``vla.view_input.CONTEXT_KEYS``), so the runner must give it privileged keys; any other reads none."""
+        return bool(self.config.view_input)
+
+    @property
+    def privileges(self) -> tuple[str, ...]:
+        """What it uses of them (``controllers.scanners.privileges``): those of ``hybrid?perception=learned``."""
+        from vla.view_input import PRIVILEGES
+
+        return PRIVILEGES if self.config.view_input else ()
+
+    @property
     def replan_steps(self) -> int:
         """Executed steps of a chunk before the next inference (the checkpoint's config unless overridden)."""
         return self._replan_steps
@@ -150,13 +164,15 @@ class VLAPolicy:
                 "camera_size": list(cfg.camera_size), "us_size": list(cfg.us_size)}
 
     def reset(self) -> None:
-        """Restart the noise generator (and forget the previous B-mode frame of a ``us_history`` model)."""
+        """Restart the noise generator (and forget the previous B-mode frame of a ``us_history`` model, the
+        episode's view numbers of a ``view_input`` one)."""
         self._generator = torch.Generator().manual_seed(self.seed)
         self._chunks: list[tuple[int, np.ndarray]] = []  # (first step, chunk) of the chunks still overlapping
         self._calls = 0
         # us_history: the B-mode frames of the last history_steps / replan_steps requests and this one
         self._us_frames: collections.deque = collections.deque(
             maxlen=self.config.history_steps // self.config.replan_steps + 1)  # history_steps is 0 without it
+        self._view = None  # view_input: this episode's view numbers (vla.view_input.EpisodeView), from its 1st chunk
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """One action chunk for one observation.
@@ -164,13 +180,13 @@ class VLAPolicy:
         Raises:
             twin.spec.SpecError: the observation lacks a key or has the wrong shape/dtype for this checkpoint.
         """
-        obs, noise, previous = self._prepare(obs)
-        return self._finish(self._sample_many([obs], [noise], [previous])[0])
+        prepared = self._prepare(obs)  # (obs, noise, history frame[, view numbers])
+        return self._finish(self._sample_many(*([part] for part in prepared))[0])
 
     # ------------------------------------------------------------------ batches (the plug-in opt-in, twin.spec)
     def fork(self) -> VLAPolicy:
         """A policy for one more episode in lockstep: this one's model, weights and traces, its own episode state
-        (noise generator at ``seed``, ensembling chunks, B-mode history), reset."""
+        (noise generator at ``seed``, ensembling chunks, B-mode history, view numbers), reset."""
         twin_policy = copy.copy(self)
         twin_policy.reset()
         return twin_policy
@@ -195,6 +211,7 @@ class VLAPolicy:
         if strangers:
             raise ValueError(f"infer_batch: members {strangers} are not forks of this policy (another model)")
         for member, obs in zip(members, observations):  # all checked before any generator moves
+            member._view_context(obs)
             member._check(obs)
         prepared = [m._prepare(obs) for m, obs in zip(members, observations)]
         chunks = self._sample_many(*(list(part) for part in zip(*prepared)))
@@ -208,10 +225,11 @@ class VLAPolicy:
         spec.check_observation(obs, camera_size=self.config.camera_size, us_size=self.config.us_size)
         return obs
 
-    def _prepare(self, obs: dict[str, Any]) -> tuple[dict[str, Any], torch.Tensor, np.ndarray | None]:
-        """(public observation, initial noise (1, H, 6), history frame or None) of one request; moves this
-        episode's generator and history."""
+    def _prepare(self, obs: dict[str, Any]) -> tuple:
+        """(public observation, initial noise (1, H, 6), history frame or None[, view numbers (6,) of a
+        ``view_input`` checkpoint]) of one request; moves this episode's generator, history and view tracker."""
         # checked before the noise is drawn and the frame kept: a refused observation leaves the episode as it was
+        context = self._view_context(obs)
         obs = self._check(obs)
         noise = torch.randn(1, self.config.horizon, self.config.action_dim, generator=self._generator)
         if self.noise_scale != 1.0:
@@ -220,7 +238,22 @@ class VLAPolicy:
         if self.config.us_history:  # the history frame: the request history_steps earlier, else the episode's first
             self._us_frames.append(np.array(obs[spec.ULTRASOUND], copy=True))
             previous = self._us_frames[0]
-        return obs, noise, previous
+        if context is None:
+            return obs, noise, previous
+        if self._view is None:
+            from vla.view_input import EpisodeView
+
+            self._view = EpisodeView()
+        return obs, noise, previous, self._view.update(obs, context)
+
+    def _view_context(self, obs: dict[str, Any]):
+        """A ``view_input`` checkpoint's (task, atlas plane, estimated registration) of the observation (None for
+        any other); raises ``vla.view_input.ViewInputError`` naming the keys it lacks."""
+        if not self.config.view_input:
+            return None
+        from vla.view_input import EpisodeView
+
+        return EpisodeView.context(obs)
 
     def _finish(self, chunk: np.ndarray) -> dict[str, Any]:
         """The reply of one sampled chunk (H, 6), ensembled with this episode's earlier chunks if asked."""
@@ -234,8 +267,9 @@ class VLAPolicy:
         return self._sample_many([obs], [noise], [previous_us])[0]
 
     def _sample_many(self, observations: list[dict[str, Any]], noises: list[torch.Tensor],
-                     previous_us: list[np.ndarray | None]) -> list[np.ndarray]:
-        """Raw chunks (H, 6) float32 of checked public observations, in one forward (b = len(observations))."""
+                     previous_us: list[np.ndarray | None], views: list[np.ndarray] | None = None) -> list[np.ndarray]:
+        """Raw chunks (H, 6) float32 of checked public observations, in one forward (b = len(observations));
+        ``views``: the view numbers of each (``view_input`` checkpoints)."""
         singles = [observation_to_batch(obs, self.device) for obs in observations]
         batch = {key: ([p for one in singles for p in one[key]] if key == "prompt"
                        else torch.cat([one[key] for one in singles]))
@@ -243,6 +277,8 @@ class VLAPolicy:
         if self.config.us_history:
             batch["ultrasound_prev"] = torch.stack([torch.from_numpy(np.ascontiguousarray(p))
                                                     for p in previous_us]).to(self.device)
+        if views is not None:
+            batch["view"] = torch.from_numpy(np.stack(views).astype(np.float32)).to(self.device)
         with torch.inference_mode():
             actions = self.model.sample_actions(batch, noise=torch.cat(noises).to(self.device),
                                                velocity=self._velocity, prefix=self._prefix)  # (b, H, 6)

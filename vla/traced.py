@@ -41,17 +41,19 @@ READY_RUNS = int(getattr(torch._C, "_jit_get_num_profiled_runs", lambda: 1)()) +
 class _Step(nn.Module):
     """``model.velocity`` with the prefix cache flattened into tensors (what a trace can take)."""
 
-    def __init__(self, model: nn.Module, has_state: bool, has_fused: bool, n_layers: int):
+    def __init__(self, model: nn.Module, has_state: bool, has_fused: bool, n_layers: int, has_view: bool = False):
         super().__init__()
         self.model, self.has_state, self.has_fused, self.n_layers = model, has_state, has_fused, n_layers
+        self.has_view = has_view
 
     def forward(self, x: torch.Tensor, time: torch.Tensor, mask: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
         rest = list(rest)
         state = rest.pop(0) if self.has_state else None
         fused = rest.pop(0) if self.has_fused else None
+        view = rest.pop(0) if self.has_view else None
         kv = [(rest[2 * i], rest[2 * i + 1]) for i in range(self.n_layers)]
-        return self.model.velocity(PrefixCache(kv=kv, mask=mask, state_token=state, fused=fused, alpha=None),
-                                   x, time)
+        return self.model.velocity(PrefixCache(kv=kv, mask=mask, state_token=state, fused=fused, alpha=None,
+                                               view=view), x, time)
 
 
 class _Traces:
@@ -119,25 +121,28 @@ class TracedVelocity(_Traces):
     @staticmethod
     def _inputs(cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> tuple[tuple, list[torch.Tensor]]:
         tensors = [x_t, time, cache.mask]
-        tensors += [t for t in (cache.state_token, cache.fused) if t is not None]
+        tensors += [t for t in (cache.state_token, cache.fused, cache.view) if t is not None]
         tensors += [t for pair in cache.kv for t in pair]
         key = (cache.state_token is not None, cache.fused is not None, len(cache.kv), _layout(tensors))
+        if cache.view is not None:  # a view_input model's layout (older layouts keep their keys)
+            key += (True,)
         return key, tensors
 
     def __call__(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
         key, tensors = self._inputs(cache, x_t, time)
-        return self._run(key, tensors, lambda: _Step(self.model, key[0], key[1], key[2]),
+        return self._run(key, tensors, lambda: _Step(self.model, key[0], key[1], key[2], len(key) > 4),
                          lambda: self.model.velocity(cache, x_t, time))
 
 
 # the batch's tensors a prefix can read, in the order a trace takes them (cached tokens replace the images when a
 # batch has them, as in training)
 PREFIX_KEYS = ("wrist_image", "side_image", "ultrasound", "ultrasound_prev", "camera_tokens", "us_tokens",
-               "us_tokens_prev", "state", "force")
+               "us_tokens_prev", "state", "force", "view")
 
 
 class _Prefix(nn.Module):
-    """``model.encode_prefix`` on tensors only, its cache flattened: mask, [state token], [fused], [alpha], kv."""
+    """``model.encode_prefix`` on tensors only, its cache flattened: mask, [state token], [fused], [alpha], [view],
+    kv."""
 
     def __init__(self, model: nn.Module, keys: tuple[str, ...]):
         super().__init__()
@@ -145,7 +150,7 @@ class _Prefix(nn.Module):
 
     def forward(self, ids: torch.Tensor, words_mask: torch.Tensor, *tensors: torch.Tensor) -> tuple:
         cache = self.model.encode_prefix(dict(zip(self.keys, tensors)), words=(ids, words_mask))
-        out = [cache.mask] + [t for t in (cache.state_token, cache.fused, cache.alpha) if t is not None]
+        out = [cache.mask] + [t for t in (cache.state_token, cache.fused, cache.alpha, cache.view) if t is not None]
         return tuple(out + [t for pair in cache.kv for t in pair])
 
 
@@ -173,5 +178,6 @@ class TracedPrefix(_Traces):
         state_token = out.pop(0) if cfg.base == "pi0" else None
         fused = out.pop(0) if (cfg.ultrasound == "fusfm" or cfg.force_moe) else None
         alpha = out.pop(0) if cfg.ultrasound == "fusfm" else None
+        view = out.pop(0) if cfg.view_input else None
         return PrefixCache(kv=[(out[2 * i], out[2 * i + 1]) for i in range(len(out) // 2)], mask=mask,
-                           state_token=state_token, fused=fused, alpha=alpha)
+                           state_token=state_token, fused=fused, alpha=alpha, view=view)

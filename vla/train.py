@@ -147,6 +147,9 @@ def _check_dataset(dataset, config: VLAConfig) -> None:
         raise TrainError("us_history models need each item's previous B-mode frame ('us_tokens_prev' or "
                          "'ultrasound_prev'): train them with --encoders (vla.token_cache.CachedFrames with "
                          "history_offset = replan_steps)")
+    if config.view_input and "view" not in item:
+        raise TrainError("view_input models need each item's view numbers ('view', vla.view_input.VIEW_INPUTS): "
+                         "train them on vla.view_input_data.WithView (scripts/view_input_train.py)")
     if config.samm and "stage" not in item:
         raise TrainError("SAMM presets need the 'stage' label in every item")
 
