@@ -58,3 +58,19 @@ def test_where_the_standard_plane_passes_it_is_the_target_exactly():
 @pytest.mark.parametrize("subject_id,task", [(0, 1), (3, 2), (5, 3), (7, 4), (2, 5), (8, 5)])
 def test_the_labellers_target_passes_on_training_subjects(subject_id, task):
     assert teacher_view(make_subject(subject_id), task).ok
+
+
+def test_a_pair_is_called_a_defect_only_after_every_window_was_searched(monkeypatch):
+    # Subject 605 scanned normal, task 5: the standard plane fails and the three best-ranked windows' searches find
+    # no acceptable view (the atlas of 549-648 listed it as a twin defect); another window of the task has one.
+    import twin.views.success_set as ss
+
+    seeded = ss.window_seeds
+    calls = []
+    monkeypatch.setattr(ss, "window_seeds", lambda judge, n=ss.SEEDS: calls.append(n) or seeded(judge, n))
+    result = ss.success_set(make_subject(605, "normal"), 5)
+    assert not result.standard.ok and calls == [ss.SEEDS, None]
+    assert result.acceptable and result.target.ok
+    judge = ss.ViewJudge(make_subject(605, "normal"), 5)
+    three = [ss.compass(judge, v) for v in (judge.view(judge.plane.T_torso_probe, seated=True), *seeded(judge))]
+    assert not any(v.ok for v in three)  # all the search looked at before every window was a seed

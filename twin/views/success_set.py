@@ -14,7 +14,8 @@ The search, per (subject, task):
    their thresholds, :func:`slack`; ≥ 0 exactly when the view is acceptable) over five probe-frame moves — slide
    along the array (sx), elevation slide (sy), rotation about the beam (yaw), tilt about the array (fan) and
    in-plane rock — from the standard plane and from the best other acoustic windows of the task
-   (``planes.window_shares``, ranked by their unobstructed section);
+   (``planes.window_shares``, ranked by their unobstructed section), and where none of those reaches an
+   acceptable view, from every other window of the task before the pair is called a defect;
 3. the *target*: the standard plane where it passes, else the acceptable pose nearest it on the SE(3) geodesic from
    the standard plane to the best pose found, with at least ``TARGET_SLACK`` slack (or the best pose);
 4. the target's *margin*: how far each move can go, both ways, before the view fails (``MARGIN_STEPS_M`` and
@@ -240,9 +241,9 @@ def margin(judge: ViewJudge, T_torso_probe: np.ndarray) -> Margin:
     return Margin(float(min(slides)), float(min(turns)), per_move)
 
 
-def window_seeds(judge: ViewJudge, n: int = SEEDS) -> list[View]:
+def window_seeds(judge: ViewJudge, n: int | None = SEEDS) -> list[View]:
     """The views of the ``n`` other acoustic windows of the task (``planes.window_shares`` candidates) with the
-    largest unobstructed section whose geometric terms pass."""
+    largest unobstructed section whose geometric terms pass, best first (``n=None``: every such window)."""
     cands, seen, _ = window_shares(judge.subject, judge.task_id)
     out = []
     for i in np.argsort(-seen, kind="stable"):
@@ -252,7 +253,7 @@ def window_seeds(judge: ViewJudge, n: int = SEEDS) -> list[View]:
         view = judge.view(T, seated=True)
         if not math.isnan(view.visible_frac):
             out.append(view)
-        if len(out) >= n:
+        if n is not None and len(out) >= n:
             break
     return out
 
@@ -282,6 +283,8 @@ def success_set(subject, task_id: int) -> SuccessSet:
         target = standard
     else:
         found = [compass(judge, seed) for seed in (standard, *window_seeds(judge))]
+        if not max(found, key=lambda v: v.slack).ok:  # before a pair is called a defect: every other window too
+            found += [compass(judge, seed) for seed in window_seeds(judge, n=None)[SEEDS:]]
         best = max(found, key=lambda v: v.slack)
         target = nearest_target(judge, standard, best) if best.ok else best
     target_margin = margin(judge, target.T_torso_probe) if target.ok else Margin(0.0, 0.0, {})
