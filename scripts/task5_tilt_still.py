@@ -39,7 +39,7 @@ def pair_line(subject_id: int, body: str, iq) -> dict:
     subject = make_subject(subject_id, body)
     T_atlas = atlas_plane(TASK, body).T_torso_probe
     render, _, _ = renderer_of(subject, T_atlas, iq)
-    frames = [render((float(dy), 0.0, 0.0, 0.0, 0.0))[:2] for dy in ELEVATIONS_M]
+    frames = [render((float(dy), 0.0, 0.0, 0.0, 0.0))[1::-1] for dy in ELEVATIONS_M]
     e = subject.anatomy.landmarks["left_kidney_axis"]
     n = T_atlas[:3, 1]
     e = e if e @ n > 0 else -e

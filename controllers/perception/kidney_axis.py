@@ -32,7 +32,11 @@ from twin.probe import DEFAULT_PROBE
 from twin.ultrasound.geometry import ImageGeometry
 
 MIN_SECTION_PX = 60  # frames with fewer segmented kidney pixels than this are left out (the sweep's ends, the poles)
-MIN_FRAMES = 8  # fewer frames with a section: no estimate
+MIN_FRAMES = 6  # fewer frames with a full section: no estimate
+# a frame counts where its section has at least this share of the sweep's largest: a shadow that hides part of the
+# section moves its centre (the section is an ellipse turned in the plane, the shadow takes scan lines from one side),
+# by up to 4 mm in depth on the normal atlas's window, where the full sections track the kidney's axis within 0.5 mm
+FULL_SECTION = 0.6
 MIN_SPREAD_M = 0.015  # the frames' elevations must span this much: no estimate from a sweep's one end
 SWEEP_M = np.arange(-0.03, 0.0301, 0.003)  # the atlas subject's calibration sweep (as roi_calibration's)
 _SLOPES: dict = {}
@@ -64,10 +68,13 @@ def section_centre(classes: np.ndarray, T_torso_probe: np.ndarray) -> np.ndarray
 def depth_slope(frames: list, T_reference: np.ndarray) -> float | None:
     """The slope of the section centre's depth (along ``T_reference``'s beam, its z axis) against its elevation (along
     ``T_reference``'s plane normal, its y axis) over a sweep's segmented frames ``[(classes, T_torso_probe), ...]``
-    (least squares); None where fewer than ``MIN_FRAMES`` frames show a section or they span under
-    ``MIN_SPREAD_M``."""
+    (least squares), the frames whose section has at least ``FULL_SECTION`` of the largest's pixels; None where fewer
+    than ``MIN_FRAMES`` frames count or they span under ``MIN_SPREAD_M``."""
     R = np.asarray(T_reference, float)[:3, :3]
-    centres = [c for c in (section_centre(cls, T) for cls, T in frames) if c is not None]
+    sizes = [int(np.count_nonzero(section_mask(cls))) for cls, _ in frames]
+    least = max(MIN_SECTION_PX, FULL_SECTION * max(sizes, default=0))
+    centres = [section_centre(cls, T) for (cls, T), size in zip(frames, sizes) if size >= least]
+    centres = [c for c in centres if c is not None]
     if len(centres) < MIN_FRAMES:
         return None
     local = np.asarray(centres) @ R  # (elevation y, depth z) in the reference probe's axes
