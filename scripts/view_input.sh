@@ -3,7 +3,7 @@
 # scripts/survey_hold.sh (the same seven roots, shares, steps and seed; docs/vla.md, "The view score as an input").
 #
 #   bash scripts/view_input.sh data|train      (from a clean worktree of the commit; MAIN=/work/main default)
-#   bash scripts/view_input.sh paired|paired200  (from a worktree of 33c1bb0 with the vla/ patch applied: the record's
+#   bash scripts/view_input.sh check|paired|paired200  (from a worktree of 33c1bb0 with the vla/ patch applied: the record's
 #                                                 tree; survey_finetune_paired.py --allow-dirty, the patch named)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
@@ -30,14 +30,16 @@ case "${1:-}" in
         --init-from $CK --out "$RUN" --steps "$STEPS" --batch-size 64 --warmup-steps 100 --ema-decay 0.99 \
         --data-shares "$SHARES" --save-every 200 --threads 1 "${resume[@]}"
     ;;
-  paired|paired200)  # task 5's 67 episodes of the stratified layout; paired200: then the other 133, in order
+  check|paired|paired200)  # check: the shipped model's episodes 48 and 54 on the patched tree (the record's
+    # figures to the last digit?); paired: task 5's 67 episodes of the stratified layout; paired200: then the other 133
     REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
+    policy="vla:$RUN/checkpoints/$(printf %08d "$STEPS")" out=$MAIN/out/view-input-ft/paired-avx2.jsonl
     idx=0-198:3; [ "$1" = paired200 ] && idx=0-198:3,0-199
+    [ "$1" = check ] && { policy="vla:$CK"; idx=48,54; out=$MAIN/out/view-input-ft/shipped-check-avx2.jsonl; }
     export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
         NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
-    FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" \
-        "vla:$RUN/checkpoints/$(printf %08d "$STEPS")" --record "$REC" --record-code 33c1bb0 --indices "$idx" \
-        --allow-dirty --out "$MAIN/out/view-input-ft/paired-avx2.jsonl"
+    FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" "$policy" --record "$REC" \
+        --record-code 33c1bb0 --indices "$idx" --allow-dirty --out "$out"
     ;;
-  *) echo "usage: $0 data|train|paired|paired200" >&2; exit 2 ;;
+  *) echo "usage: $0 data|train|check|paired|paired200" >&2; exit 2 ;;
 esac
