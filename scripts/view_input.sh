@@ -3,7 +3,7 @@
 # scripts/survey_hold.sh (the same seven roots, shares, steps and seed; docs/vla.md, "The view score as an input").
 #
 #   bash scripts/view_input.sh data|train      (from a clean worktree of the commit; MAIN=/work/main default)
-#   bash scripts/view_input.sh check|paired|paired200  (from a worktree of 33c1bb0 with the vla/ patch applied: the record's
+#   bash scripts/view_input.sh check|probe|paired|paired200  (from a worktree of 33c1bb0 with the vla/ patch applied: the record's
 #                                                 tree; survey_finetune_paired.py --allow-dirty, the patch named)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
@@ -30,7 +30,7 @@ case "${1:-}" in
         --init-from $CK --out "$RUN" --steps "$STEPS" --batch-size 64 --warmup-steps 100 --ema-decay 0.99 \
         --data-shares "$SHARES" --save-every 200 --threads 1 "${resume[@]}"
     ;;
-  check|paired|paired200)  # check: the shipped model's episodes 48 and 54 on the patched tree (the record's
+  check|probe|paired|paired200)  # check: the shipped model's episodes 48 and 54 on the patched tree (the record's
     # figures to the last digit?); paired: task 5's 67 episodes of the stratified layout; paired200: then the other 133
     REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
     policy="vla:$RUN/checkpoints/$(printf %08d "$STEPS")" out=$MAIN/out/view-input-ft/paired-avx2.jsonl
@@ -38,8 +38,13 @@ case "${1:-}" in
     [ "$1" = check ] && { policy="vla:$CK"; idx=48,54; out=$MAIN/out/view-input-ft/shipped-check-avx2.jsonl; }
     export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
         NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
+    if [ "$1" = probe ]; then  # the view model's numbers and slides per chunk on three of its losses
+      FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_probe.py" "$policy" --indices 66,69,183 \
+          --out "$MAIN/out/view-input-ft/probe"
+      exit 0
+    fi
     FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" "$policy" --record "$REC" \
         --record-code 33c1bb0 --indices "$idx" --allow-dirty --out "$out"
     ;;
-  *) echo "usage: $0 data|train|check|paired|paired200" >&2; exit 2 ;;
+  *) echo "usage: $0 data|train|check|probe|paired|paired200" >&2; exit 2 ;;
 esac

@@ -3,8 +3,7 @@ docs/results/view-input/): per chunk request its six view numbers (``vla.view_in
 it is given but does not read (``ok``: the view acceptable by the task's criterion) and the lateral slide of the two
 steps it executes; per episode the hold share where the view is acceptable and the numbers there. A diagnostic.
 
-    cd /tmp/wt-c32 && PYTHONPATH=/tmp/wt-c32 FORCEU_TICK=python python $MAIN/scripts/view_input_probe.py \
-        vla:$MAIN/runs/view-input-ft/checkpoints/00000800 --indices 66,69,183 --out $MAIN/out/view-input-ft/probe
+    cd /tmp/wt-c32 && PYTHONPATH=/tmp/wt-c32 bash $MAIN/scripts/view_input.sh probe   # 66, 69, 183
 """
 
 from __future__ import annotations
@@ -15,13 +14,8 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from twin.cpu_kernels import ask_avx2  # noqa: E402  (standard library only: before numpy and torch)
-
-ask_avx2()
+# the code is the tree on PYTHONPATH (the record's, patched), never this script's checkout: no sys.path entry here;
+# the kernels are set by the caller (scripts/view_input.sh probe exports them)
 
 HOLD_MM = 0.05  # a step sliding less than this is a hold (the survey-hold offline check's threshold)
 
@@ -69,15 +63,14 @@ def main(argv=None) -> int:
 
     def logged_update(self, obs, context=None):
         numbers = update(self, obs, context)
-        q = obs.get("privileged/plane_quality", {})
-        rows.append({"view": [round(float(x), 4) for x in numbers], "ok": bool(q.get("ok", False)),
-                     "visible_frac": float(q.get("visible_frac", float("nan"))),
-                     "on_skin": V.on_skin(obs["observation/force"])})
+        rows.append({"view": [round(float(x), 4) for x in numbers], "on_skin": V.on_skin(obs["observation/force"])})
         return numbers
 
-    def logged_infer(self, obs):
+    def logged_infer(self, obs):  # the full observation (update sees the public one)
         result = infer(self, obs)
-        rows[-1]["slide_mm"] = float(1e3 * np.linalg.norm(result["actions"][:2, :2], axis=1).mean())
+        q = obs.get("privileged/plane_quality", {})
+        rows[-1].update(ok=bool(q.get("ok", False)), visible_frac=float(q.get("visible_frac", float("nan"))),
+                        slide_mm=float(1e3 * np.linalg.norm(result["actions"][:2, :2], axis=1).mean()))
         return result
 
     V.EpisodeView.update, VLAPolicy.infer = logged_update, logged_infer
