@@ -240,3 +240,49 @@ def test_view_stats_count_only_the_rows_given():
     assert stats["mean"] == [2.0] * 6 and stats["std"] == [1.0] * 6
     with pytest.raises(ValueError, match="NaN"):
         V.view_stats(np.full((2, 6), np.nan))
+
+
+def test_a_roots_numbers_are_its_episodes_numbers_stored_and_joined(tmp_path):
+    """vla.view_input_data: per episode of a frame store, in its registration; stored, read back, joined to items."""
+    from types import SimpleNamespace
+
+    from vla.view_input_data import WithView, episode_context, load_view_inputs, root_view_inputs, save_view_inputs
+
+    metas = [dict(task_id=5, body_type="normal", lying_position="nominal", seed=3),
+             dict(task_id=5, body_type="obese", lying_position="higher", seed=4)]
+    parts, expected = [], []
+    for e, meta in enumerate(metas):
+        images, poses, _, _, _ = _episode(5, seed=e)
+        task, T_atlas, T_est = episode_context(meta)
+        state = np.zeros((5, 12), np.float32)
+        state[:, 6:9] = poses[:, :3, 3]
+        state[:, 9:12] = [spec.pose_log(T)[3:] for T in poses]
+        force = np.tile(np.float32([0, 0, -5, 0, 0, 0]), (5, 1))
+        force[0, 2] = 0.0  # the first frame off the skin
+        parts.append((images, state, force, np.full(5, e)))
+        exact = np.stack([V.probe_pose(s) for s in state])
+        expected.append(V.episode_view_inputs(_segment, _Quality(), images, exact, -force[:, 2] >= 0.8, task, T_atlas,
+                                              T_est, stride=2))
+    store = SimpleNamespace(**{k: np.concatenate([p[i] for p in parts])
+                               for i, k in enumerate(("ultrasound", "state", "force", "episode"))})
+    values = root_view_inputs(store, metas, 2, (_segment, _Quality()))
+    assert np.array_equal(values, np.concatenate(expected)) and not np.array_equal(expected[0], expected[1])
+    path = tmp_path / "view-x-s2.npy"
+    save_view_inputs(path, values)
+    assert np.array_equal(load_view_inputs(path, 10), values)
+    with pytest.raises(ValueError, match="holds \\(10, 6\\).*the root 9 frames"):
+        load_view_inputs(path, 9)
+
+    frames = store.episode  # (WithView checks the frame count against len(dataset.store))
+
+    class Items:
+        store, indices = frames, np.arange(10)
+
+        def __len__(self):
+            return 10
+
+        def __getitem__(self, i):
+            return {"state": torch.zeros(12)}
+
+    joined = WithView(Items(), [values[:5], values[5:]])
+    assert torch.equal(joined[7]["view"], torch.from_numpy(values[7]))
