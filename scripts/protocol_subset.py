@@ -31,7 +31,7 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):  # o
     os.environ.setdefault(_var, "1")
 
 from scenarios.commands.compare import _parse_pairs as parse_pairs
-from scenarios.protocol import get_scenario
+from scenarios.protocol import resolve_scenario
 from scenarios.runner.lockstep import check_lockstep
 from scenarios.sweep.engine import DEFAULT_EPISODE_FN, Arm, EpisodeJob, natural_controller
 from scenarios.sweep.lockstep import execute_unit, lockstep_units, runs_batched
@@ -61,7 +61,8 @@ def _tasks(text: str) -> set[int]:
 def main(argv: list[str] | None = None) -> int:
     """Run the subset's episodes not yet recorded in ``--out``; print one line per episode and a summary."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--protocol", default="paper")
+    parser.add_argument("--protocol", default="paper", help="a built-in protocol or a protocol JSON file, as forceu "
+                        "compare --protocol (default paper)")
     parser.add_argument("--policies", nargs="+", required=True)
     parser.add_argument("--every", type=int, default=1, help="keep every k-th trial of each stratum (default 1)")
     parser.add_argument("--offset", type=int, default=0, help="which trial of each k (0 .. every-1)")
@@ -80,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.every < 1 or not 0 <= args.offset < args.every:
             raise ForceuError(f"--every {args.every} --offset {args.offset}: valid: every >= 1, 0 <= offset < every")
-        scenario = get_scenario(args.protocol, **parse_pairs(args.overrides, "--set"))
+        scenario = resolve_scenario(args.protocol, **parse_pairs(args.overrides, "--set"))
         plans = select_plans(scenario.expand(), args.every, args.offset,
                              None if args.ids is None else {s.strip() for s in args.ids.split(",") if s.strip()},
                              None if args.tasks is None else _tasks(args.tasks))

@@ -48,3 +48,14 @@ def test_lockstep_runs_a_single_batchable_episode_padded_to_n(load_script, capsy
     assert "lockstep=2" in capsys.readouterr().out
     assert script.main([*common, "--lockstep", "0", "--out", str(tmp_path / "bad")]) == 2
     assert "lockstep" in capsys.readouterr().err
+
+
+def test_a_protocol_file_is_taken_as_forceu_compare_takes_it(load_script, capsys, tmp_path):
+    script = load_script("protocol_subset")
+    out = str(tmp_path / "s")
+    assert script.main(["--protocol", "scripts/task5_failure_validation.json", "--ids", "t5-slim-000",
+                        "--policies", "hybrid", "--out", out, "--dry-run"]) == 0
+    assert capsys.readouterr().out.splitlines()[1:] == ["hybrid--hybrid/t5-slim-000"]
+    assert script.main(["--protocol", str(tmp_path / "missing.json"), "--policies", "hybrid", "--out", out,
+                        "--dry-run"]) == 2
+    assert "missing.json" in capsys.readouterr().err
