@@ -1,6 +1,6 @@
 """The safety supervisor's side of its compiled checks (``FORCEU_TICK=compiled``): the parameter and state arrays
 of a ``controllers.safety.SafetySupervisor``, which supervisors the kernels apply to (:func:`eligible`), the two
-calls a tick (:func:`force_checks`, :func:`decision`) and the write-back of the compiled state into the Python
+calls a tick (:func:`force_checks`, :func:`decision`, each one kernel call with its matrix-vector products) and the write-back of the compiled state into the Python
 objects (:func:`sync_python`). The kernels are ``controllers.fast_safety_kernels`` (their module docstring says
 what each reproduces, bit for bit), the arrays' layouts ``controllers.fast_safety_layout``."""
 
@@ -12,7 +12,7 @@ import numpy as np
 
 from controllers import ft_monitor as _ftm
 from controllers.fast_safety_decide import decide, stoppable_speed  # noqa: F401 (re-export)
-from controllers.fast_safety_kernels import force_post, force_pre
+from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import (C_CONTACT, C_HAS, C_RAW, FAULTS, F_ABS_D2, F_EXCESS, F_HAS_PREV, F_HAS_STEP,
                                             F_NS, F_OFF, F_OFFN, F_PREV, F_S, F_STEP, H_ENG, H_INT, I_N, I_V, L_FORCE,
                                             L_HAS, L_P, L_TICK, L_V, M_ABS_D2, M_CHANGES, M_FRESH, M_HAS_LAST,
@@ -83,43 +83,39 @@ def eligible(sup, ref: dict) -> bool:
             and (sup._held is None or type(sup._held) is HeldForceGovernor))
 
 
-_ZERO3 = np.zeros(3)
-
-
 def force_checks(sup, state, T, J) -> tuple[str | None, float]:
-    """``SafetySupervisor._force_checks`` through :func:`force_pre` and :func:`force_post`."""
+    """``SafetySupervisor._force_checks`` through :func:`force_checks_tick` (one kernel call)."""
     f = sup._fast
-    s, p, pre = f.state, f.params, f.pre
     Tw, Jw = writable(T, J)
-    tw = J @ np.asarray(state.qd, dtype=float)
     flange = getattr(state, "flange_wrench", None)
     w = np.asarray(state.wrench, dtype=float)
     has_flange = flange is not None
-    force_pre(w, tw, Tw, np.asarray(flange, dtype=float) if has_flange else w, has_flange, s, p, pre)
-    fault, fresh, contact = pre[:3].tolist()
-    Rc = T[:3, :3] @ pre[3:6].copy() if contact >= p[P_TOUCH] else _ZERO3
-    return FAULTS[force_post(Tw, tw, Rc, int(fault), fresh > 0.5, contact, pre, has_flange, sup._tick, s, p)], contact
+    code = force_checks_tick(w, Jw, np.asarray(state.qd, dtype=float), Tw,
+                             np.asarray(flange, dtype=float) if has_flange else w, has_flange, sup._tick, f.state,
+                             f.params, f.pre, f.tw)
+    return FAULTS[code], float(f.pre[2])
 
 
-def decision(sup, state, T, J, v, qd, magnitude) -> tuple[np.ndarray | None, bool]:
-    """``SafetySupervisor._decide`` through :func:`decide`: (the push direction or None, the command left alone);
-    sets the governor's bound, its pressed flag and the entry cap as the reference does."""
+def decision(sup, state, T, J, qd, magnitude) -> tuple[np.ndarray | None, bool, np.ndarray]:
+    """``SafetySupervisor._decide`` through :func:`decide`: (the push direction or None, the command left alone,
+    the command's twist J q̇); sets the governor's bound, its pressed flag and the entry cap as the reference does."""
     f = sup._fast
     has_push = magnitude >= sup.limits.touch_force_n
-    Rw = T[:3, :3] @ np.asarray(state.wrench[:3], dtype=float) if has_push else _ZERO3
     vo, v_out = sup._v_out, f.v_out
     if vo is None:
         v_out[0] = 0.0
     else:
         v_out[0], v_out[1], v_out[2], v_out[3] = 1.0, vo[0], vo[1], vo[2]
-    out = np.empty(6)
-    alone = decide(f.state, f.params, writable(T, J)[0], v, qd, state.q, magnitude,
-                   has_push, Rw, v_out, sup._held_pressed, sup._box_arr, sup._lo, sup._hi, out)
+    out, v = np.empty(6), np.empty(6)
+    Tw, Jw = writable(T, J)
+    alone = decide(f.state, f.params, Tw, Jw, qd, state.q, magnitude, has_push,
+                   np.asarray(state.wrench, dtype=float), v_out, sup._held_pressed, sup._box_arr, sup._lo, sup._hi,
+                   out, v)
     acts, bound, cap = out[3:].tolist()
     sup._held_bound = bound if acts > 0.5 and sup._held is not None else None
     sup._held_pressed = False
     sup._entry_cap = cap
-    return (out[:3] if has_push else None), alone
+    return (out[:3] if has_push else None), alone, v
 
 
 def sync_python(sup) -> None:
@@ -158,5 +154,5 @@ class FastChecks:
 
     def __init__(self, sup):
         self.params, self.state = params(sup), new_state(sup)
-        self.pre = np.empty(9)
+        self.pre, self.tw = np.empty(9), np.empty(6)
         self.v_out = np.zeros(4)

@@ -1,14 +1,16 @@
-"""The compiled supervisor's third call a tick (``controllers.fast_safety_kernels`` has the first two and the
+"""The compiled supervisor's second call a tick (``controllers.fast_safety_kernels`` has the first, its parts and the
 rules they all follow): :func:`decide` — the held-force governor's bound (``HeldForceGovernor.update``,
 ``SafetySupervisor._held_entry``), the stoppable speed (``TissueBound.stoppable_speed_m_s``) and its recovery, and
 the no-intervention decision (``SafetySupervisor._no_intervention``), each the reference's arithmetic on scalars in
-the reference's order, bit for bit.
+the reference's order, bit for bit; the products J q̇ of the command and R F of the reading summed in order
+(numpy's OpenBLAS products: about 1e-16 apart).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from controllers.fast_safety_kernels import _direction, _pmax, _pmin
@@ -117,13 +119,26 @@ def _left_alone(s, p, T, v, qd, q, force, has_push, push, v_out, has_bound, boun
 
 
 @njit(cache=True)
-def decide(s, p, T, v, qd, q, force, has_push, Rw, v_out, pressed, box, lo, hi, out):
-    """The governor's bound, the stoppable speed and its recovery, and whether ``_filter`` would leave the command
-    alone. ``v``: J q̇ of the command (numpy's), ``Rw``: R times the FT reading (numpy's; read where ``has_push``),
-    ``v_out``: (set, the linear velocity last commanded (3)). Writes ``out``: [the push direction (3), the governor
-    acts, its bound, the entry cap] and returns the decision."""
+def _matvec(A, x, out):
+    """``out = A x`` summed in order (numpy's product uses OpenBLAS's order and FMAs: the same to about 1e-16)."""
+    for r in range(A.shape[0]):
+        acc = 0.0
+        for c in range(A.shape[1]):
+            acc += A[r, c] * x[c]
+        out[r] = acc
+
+
+@njit(cache=True)
+def decide(s, p, T, J, qd, q, force, has_push, w, v_out, pressed, box, lo, hi, out, v):
+    """The command's twist, the governor's bound, the stoppable speed and its recovery, and whether ``_filter`` would
+    leave the command alone. Writes ``v``: J q̇ of the command ``qd``; ``w``: the FT reading (R F read where
+    ``has_push``), ``v_out``: (set, the linear velocity last commanded (3)). Writes ``out``: [the push direction
+    (3), the governor acts, its bound, the entry cap] and returns the decision."""
+    _matvec(J, qd, v)
     push = out[:3]
     if has_push:
+        Rw = np.empty(3)
+        _matvec(T[:3, :3], w[:3], Rw)
         _direction(Rw, T, push)
     has_bound, bound = _governor(s, p, force, has_push, push, T, v_out, pressed)
     if force != s[S_MAG]:  # the reading is held between 100 Hz samples: solve once per sample

@@ -1,6 +1,6 @@
 """numba kernels of the safety supervisor's per-tick common path (``FORCEU_TICK=compiled``, see ``twin.fast``).
 
-Three calls a tick replace the Python of ``controllers.safety.SafetySupervisor.compute`` up to its decision:
+These kernels replace the Python of ``controllers.safety.SafetySupervisor.compute`` up to its decision:
 
 * :func:`force_pre` — the F/T health monitor (``controllers.ft_monitor.FTMonitor.check``), the tool's inertia
   (``controllers.tool_inertia``: the centre-of-mass velocity, the load over the step each reading reflects) and the
@@ -14,8 +14,12 @@ Three calls a tick replace the Python of ``controllers.safety.SafetySupervisor.c
 Each is the reference's arithmetic on scalars in the reference's order (Python floats and these kernels round the
 same IEEE operations alike; ``min``/``max`` as Python's, NaN included: :func:`_pmin`, :func:`_pmax`), so the
 decisions and the values kept (the governor's bound, the entry cap, the flange excess) are the reference's bit for
-bit. numpy's matrix-vector products (OpenBLAS, whose order and FMAs a kernel cannot reproduce) stay numpy, in Python,
-as the reference computes them: the twist J q̇, the rotated readings R F. Where a command is not left alone,
+bit — but for the matrix-vector products (the twists J q̇ of the measured joints and of the command, the rotated
+readings R F), which since issue 33's bit-changing cuts the kernels sum in order where the reference has numpy's
+OpenBLAS products (their own order and FMAs): the same to about 1e-16 relative, so the kernels' values agree with
+the reference's to that, not bit for bit (docs/twin.md, "Bit-changing cuts"). Each tick is two kernel calls:
+:func:`force_checks_tick` (:func:`force_pre` and :func:`force_post` with their products) and ``decide`` (with the
+command's twist). Where a command is not left alone,
 ``SafetySupervisor._filter`` runs in Python as before. The supervisor keeps the state of these checks in one
 float64 array (layouts: ``controllers.fast_safety_layout``) while the compiled path runs;
 ``controllers.fast_safety.sync_python`` writes it back into the Python objects (``FTMonitor``, ``FlangeWatch``,
@@ -296,3 +300,22 @@ def force_post(T, tw, Rc, fault, fresh, contact, pre, has_flange, tick, s, p):
         if _flange_check(s, p, float(tick), pre[6:9], pre[3:6], fresh, sigma, pos, vel, into):
             fault = 5
     return fault
+
+
+@njit(cache=True)
+def force_checks_tick(w, J, qd, T, flange, has_flange, tick, s, p, pre, tw):
+    """:func:`force_pre` and :func:`force_post` in one call, with their products: ``tw`` = J q̇ of the measured
+    joints and R times the compensated contact force, summed in order (numpy's products use OpenBLAS's order and
+    FMAs: the same to about 1e-16, not bit for bit). Returns the fault code; ``pre`` holds :func:`force_pre`'s out."""
+    for r in range(6):
+        acc = 0.0
+        for c in range(J.shape[1]):
+            acc += J[r, c] * qd[c]
+        tw[r] = acc
+    force_pre(w, tw, T, flange, has_flange, s, p, pre)
+    contact = pre[2]
+    Rc = np.zeros(3)
+    if contact >= p[P_TOUCH]:
+        for i in range(3):
+            Rc[i] = T[i, 0] * pre[3] + T[i, 1] * pre[4] + T[i, 2] * pre[5]
+    return force_post(T, tw, Rc, int(pre[0]), pre[1] > 0.5, contact, pre, has_flange, tick, s, p)

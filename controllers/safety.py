@@ -264,8 +264,11 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
             return hold_command(state), ControlStatus(False, "non_finite_command")
         # the motion the command asks for: its joint velocity (servoj's feed-forward dominates the UR-like servo;
         # the target's sub-micrometre lead over the measured joints is no intent of its own)
-        v = J @ qd
-        push, alone = self._decide(state, T, J, v, qd, magnitude)
+        if self._fast is not None:  # the command's twist J q̇ and the decision in one kernel call
+            push, alone, v = self._fast.decision(self, state, T, J, qd, magnitude)
+        else:
+            v = J @ qd
+            push, alone = self._decide(state, T, J, v, qd, magnitude)
         if alone:
             self._count(_NONE)
             self._q_target, self._qd_sent = None, qd
@@ -279,7 +282,7 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
         alone): the governor's bound, the stoppable speed's recovery and :meth:`_no_intervention` (compiled where the
         kernels apply: ``controllers.fast_safety.decision``)."""
         if self._fast is not None:
-            return self._fast.decision(self, state, T, J, v, qd, magnitude)
+            return self._fast.decision(self, state, T, J, qd, magnitude)[:2]
         lim = self.limits
         push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
         self._held_bound = None if self._held is None else self._held_entry(magnitude, push, T)

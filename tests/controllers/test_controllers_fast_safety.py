@@ -2,9 +2,11 @@
 tick sequences: a press into the skin under position control (stoppable speed, soft barrier, held-force governor,
 contact slew, on a tilted contact so the push leaves the probe axis), then the same press with a body push added
 to both readings (a protective stop and its retract). Both supervisors replay the same states; the decisions, the
-commands, the statuses, the counted interventions and the values kept (the governor's bound, the entry cap, the
-flange excess, every check's state) are equal bit for bit at every tick — no tolerance: the kernels round the
-reference's operations in its order, and numpy's products stay numpy's.
+statuses and the counted interventions are equal at every tick, and the commands and the values kept (the
+governor's bound, the entry cap, the last commanded velocity, the flange excess, every check's state) within
+1e-12 absolute or 1e-9 relative (:func:`_close`): the kernels round the reference's scalar operations in its order
+(bit for bit), but since issue 33's bit-changing cuts they also sum the matrix-vector products J q̇ and R F in
+order, where numpy's OpenBLAS products use their own order and fused multiply-adds (about 1e-16 relative apart).
 """
 
 import copy
@@ -95,8 +97,22 @@ def _checks_state(sup):
                                                    sup._last_sample[2].tolist(), sup._last_sample[3].tolist()))
 
 
+def _close(a, b) -> bool:
+    """Equal structure, equal ``None``/bools/ints/strings, floats and arrays within 1e-12 absolute or 1e-9 relative
+    (the in-order products against numpy's: about 1e-16 relative)."""
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and np.allclose(a, b, rtol=1e-9, atol=1e-12, equal_nan=True)
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return type(a) is type(b) and a == b
+
+
 def _replay(kin, ticks, monkeypatch, every: int = 50):
-    """Both supervisors through ``ticks``; asserts equality at every tick; returns the Python one's interventions."""
+    """Both supervisors through ``ticks``; asserts agreement at every tick; returns the Python one's supervisor."""
     python, fast = _supervisor(kin, "python", monkeypatch), _supervisor(kin, "compiled", monkeypatch)
     for sup in (python, fast):
         sup.reset(ticks[0][0])
@@ -104,14 +120,14 @@ def _replay(kin, ticks, monkeypatch, every: int = 50):
     for k, (state, ref) in enumerate(ticks):
         (a, sa), (b, sb) = python.compute(state, ref), fast.compute(state, ref)
         assert sa == sb, k
-        assert (a.q is None) == (b.q is None) and (a.q is None or np.array_equal(a.q, b.q)), k
-        assert np.array_equal(a.qd, b.qd), k
-        assert (python._held_bound, python._entry_cap, python._v_out, python._held_pressed) == \
-            (fast._held_bound, fast._entry_cap, fast._v_out, fast._held_pressed), k
+        assert (a.q is None) == (b.q is None) and (a.q is None or _close(np.asarray(a.q), np.asarray(b.q))), k
+        assert _close(np.asarray(a.qd), np.asarray(b.qd)), k
+        assert _close((python._held_bound, python._entry_cap, python._v_out, python._held_pressed),
+                      (fast._held_bound, fast._entry_cap, fast._v_out, fast._held_pressed)), k
         assert (python.interventions, python.intervention_ticks, python.stopped) == \
             (fast.interventions, fast.intervention_ticks, fast.stopped), k
         if k % every == 0 or k == len(ticks) - 1:
-            assert _checks_state(python) == _checks_state(fast), k
+            assert _close(_checks_state(python), _checks_state(fast)), k
     return python
 
 

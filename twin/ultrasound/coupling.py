@@ -85,11 +85,19 @@ def element_coupling(angles: np.ndarray, probe: ConvexProbe, R_torso_probe: np.n
         modulus_pa: the wall's Young's modulus.
         force_n: measured contact force; None derives it from the indentation with ``tissue`` (TissueContact).
     """
-    w = len(angles)
+    d, _ = shape.signed_distance(face_local(angles, probe) @ R_torso_probe.T + p_torso_probe, wall_lift_m)
+    return coupling_from_gap(d.reshape(3, len(angles)).min(axis=0), angles, probe, modulus_pa, force_n, tissue)
+
+
+def face_local(angles: np.ndarray, probe: ConvexProbe) -> np.ndarray:
+    """(3W, 3) the face's points at ``angles`` on its two edges and its centre line, in the probe frame."""
     half = 0.5 * probe.width_m
-    local = np.concatenate([probe.face_points(angles, y) for y in (-half, 0.0, half)])
-    d, _ = shape.signed_distance(local @ R_torso_probe.T + p_torso_probe, wall_lift_m)
-    gap = d.reshape(3, w).min(axis=0)
+    return np.concatenate([probe.face_points(angles, y) for y in (-half, 0.0, half)])
+
+
+def coupling_from_gap(gap: np.ndarray, angles: np.ndarray, probe: ConvexProbe, modulus_pa: float,
+                      force_n: float | None, tissue=None) -> Coupling:
+    """:func:`element_coupling` from each line's gap to the skin (its face points' least signed distance) [m]."""
     deepest = int(np.argmin(gap))
     indentation = -float(gap[deepest])
     if force_n is None:

@@ -1,5 +1,6 @@
-"""numba kernels of the B-mode label pass: the sample points, the row intervals of the ray–primitive hits, the
-painting of the labels and the acoustic shadows.
+"""numba kernels of the B-mode label pass: the row intervals of the ray–primitive hits, the painting of the labels
+and the acoustic shadows (the sample points, the skin distances and the intersections before them:
+``twin.ultrasound.ray_kernels``).
 
 ``UltrasoundSimulator._label_image`` and ``_shadows`` spent about 40 % of a frame in some sixty numpy calls on
 128×128 arrays whose work is elementwise: the line parameter and the sample points, each primitive's entry and
@@ -9,7 +10,8 @@ each line. These kernels do it in four calls, **bit for bit**: the same IEEE ope
 ``fastmath``, so no fused multiply-adds; float32 where numpy computes in float32, ``np.cumsum``'s running sum
 down each column), comparisons and assignments in numpy's order (a later write wins, as in its fancy
 assignment). The float work with reductions or transcendental functions (the skin crossing, the intersections,
-the matrix products that interpolate the depth, the coupling) stays numpy's. Used on the compiled tick
+the matrix products that interpolate the depth, the coupling) was numpy's here; since issue 33's bit-changing
+cuts it is ``twin.ultrasound.ray_kernels``', to float tolerance. Used on the compiled tick
 (``twin.fast.compiled()``, read when a simulator is built); ``FORCEU_TICK=python`` runs the numpy reference, and
 ``tests/twin/test_twin_ultrasound_kernels.py`` compares the two, images included.
 """
@@ -23,53 +25,68 @@ BIG = 10.0  # as UltrasoundSimulator._rows_of: larger than any range of G [m], s
 
 
 @njit(cache=True)
-def row_intervals(G, t0, t1, r_in, r_out):
-    """``UltrasoundSimulator._rows_of`` into ``r_in``, ``r_out`` (k, w); False (not all written) when the
-    column-stacked ``G + j·BIG`` is not sorted or a distance is NaN, where ``np.searchsorted``'s answer depends on its search order and
-    the caller runs the numpy code instead.
+def _less(a, b):
+    """numpy's float order (``npy::float_tag::less``): NaN after every number."""
+    return a < b or (b != b and a == a)
 
-    On a sorted array ``searchsorted`` (left) is the count of elements below the key and (right) of those not above
-    it, whatever the search; here the count is found by bisection in the same stacked array of float64 sums.
-    """
+
+@njit(cache=True)
+def _searchsorted(arr, keys, right, out):
+    """``np.searchsorted(arr, keys, side)`` into ``out`` (the keys' shape), its algorithm step for step
+    (numpy/_core/src/npysort/binsearch.cpp): the keys in C order, each bisection starting from the last one's
+    bounds (only one bound reset when the key grows), numpy's float order, so its answer is numpy's on any array —
+    sorted or not, NaN included — not only the count that a sorted array makes search-order free."""
+    n = arr.shape[0]
+    kf, of = keys.ravel(), out.ravel()
+    lo, hi = 0, n
+    last = kf[0] if kf.shape[0] else 0.0
+    for m in range(kf.shape[0]):
+        key = kf[m]
+        if ((not _less(key, last)) if right else _less(last, key)):
+            hi = n
+        else:
+            lo = 0
+            hi = hi + 1 if hi < n else n
+        last = key
+        while lo < hi:
+            mid = lo + ((hi - lo) >> 1)
+            if ((not _less(key, arr[mid])) if right else _less(arr[mid], key)):
+                lo = mid + 1
+            else:
+                hi = mid
+        of[m] = lo
+
+
+@njit(cache=True)
+def _clip_key(t, base):
+    """``np.clip(t, -1, 5) + base`` (NaN stays NaN)."""
+    return t + base if t != t else min(max(t, -1.0), 5.0) + base
+
+
+@njit(cache=True)
+def row_intervals(G, t0, t1, r_in, r_out):
+    """``UltrasoundSimulator._rows_of`` into ``r_in``, ``r_out`` (k, w), bit for bit on any input: the
+    column-stacked ``G + j·BIG``, the clipped keys and ``np.searchsorted``'s own search (:func:`_searchsorted`; a
+    stack that is not sorted — a line whose skin lies more than λ below the face, where G falls in the first rows —
+    or a NaN gives numpy's answer too). Returns True (it once handed such stacks back to numpy)."""
     h, w = G.shape
-    n = h * w
-    flat = np.empty(n)
+    flat = np.empty(h * w)
     for j in range(w):
         base = j * BIG
         for i in range(h):
             flat[j * h + i] = G[i, j] + base
-    for m in range(n - 1):
-        if not flat[m] <= flat[m + 1]:  # unsorted (or NaN): numpy's own search decides
-            return False
     k_n = t0.shape[0]
+    lo, hi = np.empty((k_n, w)), np.empty((k_n, w))
     for k in range(k_n):
         for j in range(w):
-            base = j * BIG
-            a, b = t0[k, j], t1[k, j]
-            if a != a or b != b:  # NaN: numpy sorts it above everything; left to numpy
-                return False
-            lo = min(max(a, -1.0), 5.0) + base
-            hi = min(max(b, -1.0), 5.0) + base
-            left, right = 0, n  # first index with flat >= lo
-            while left < right:
-                mid = (left + right) >> 1
-                if flat[mid] < lo:
-                    left = mid + 1
-                else:
-                    right = mid
-            ri = min(max(left - j * h, 0), h)
-            if b > a:
-                left, right = 0, n  # first index with flat > hi
-                while left < right:
-                    mid = (left + right) >> 1
-                    if flat[mid] <= hi:
-                        left = mid + 1
-                    else:
-                        right = mid
-                ro = min(max(left - j * h, 0), h)
-            else:
-                ro = ri
-            r_in[k, j], r_out[k, j] = ri, ro
+            lo[k, j], hi[k, j] = _clip_key(t0[k, j], j * BIG), _clip_key(t1[k, j], j * BIG)
+    _searchsorted(flat, lo, False, r_in)
+    _searchsorted(flat, hi, True, r_out)
+    for k in range(k_n):
+        for j in range(w):
+            ri = min(max(r_in[k, j] - j * h, 0), h)
+            ro = min(max(r_out[k, j] - j * h, 0), h)
+            r_in[k, j], r_out[k, j] = ri, (ro if t1[k, j] > t0[k, j] else ri)
     return True
 
 
@@ -121,20 +138,6 @@ def paint_labels(depth, Pz, r_in, r_out, c0, c1, prim_label, after_wall, wall_m,
         for j in range(w):
             if not depth[i, j] > 0.0 or Pz[i, j] < 0.0:
                 labels[i, j] = none
-
-
-@njit(cache=True)
-def sample_points(depths, decay, t_skin, O, U, G, P):
-    """The undeformed line parameter ``G[i, j] = s_i + t_skin_j·e^(−s_i/λ)`` and the sample points
-    ``P = float32(O_j + G·U_j)`` of ``_label_image`` (its operations: one product, one sum, the cast)."""
-    h, w = G.shape
-    for i in range(h):
-        s, d = depths[i], decay[i]
-        for j in range(w):
-            g = s + t_skin[j] * d
-            G[i, j] = g
-            for c in range(3):
-                P[i, j, c] = np.float32(O[j, c] + g * U[j, c])
 
 
 @njit(cache=True)

@@ -158,7 +158,8 @@ class UltrasoundSimulator(CompiledLabelPass):
         self._spec_flat = (SPECULAR_GAIN * _TABLE.reflection).astype(np.float32).ravel()
         self._trans_flat = _TABLE.transmission_db.ravel()
         self._floor_db = -30.0 - gain_db
-        self._compiled = compiled()  # the label pass's painting in numba kernels (bit for bit the numpy reference)
+        self._compiled = compiled()  # the label pass in numba kernels (twin.ultrasound.compiled_pass)
+        self._geometry_setup()
 
     # ------------------------------------------------------------------ geometry of one frame
     def _offsets(self, t_s: float) -> np.ndarray:
@@ -172,6 +173,22 @@ class UltrasoundSimulator(CompiledLabelPass):
 
     def _label_image(self, R: np.ndarray, p: np.ndarray, wall_lift: float, offsets: np.ndarray):
         """Undeformed line parameter G, sample points P, depth below the skin, labels, interface cosines."""
+        if self._compiled and self._shape_params is not None:
+            O, U, G, P, depth, ang = self._geometry_compiled(R, p, wall_lift)
+        else:
+            O, U, G, P, depth, ang = self._geometry_reference(R, p, wall_lift)
+        if self._compiled:
+            idx = self._candidates_compiled(R, p, offsets)
+        else:
+            pr = self.probe
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, p
+            idx = candidates(self.pack, offsets, T, pr.radius_m, pr.depth_m, pr.half_sector)
+        paint = self._labels_compiled if self._compiled else self._labels_reference
+        return G, P, depth, paint(G, P, depth, ang, idx, offsets, O, U), ang
+
+    def _geometry_reference(self, R: np.ndarray, p: np.ndarray, wall_lift: float):
+        """``_label_image``'s lines, line parameter, sample points, depth below the skin and wall incidence: numpy."""
         shape, w = self.subject.shape, self.geometry.size[1]
         O = self._face @ R.T + p
         U = self._dirs @ R.T
@@ -182,22 +199,14 @@ class UltrasoundSimulator(CompiledLabelPass):
             t_skin += step
             if np.max(np.abs(step)) < 1e-5:
                 break
-        if self._compiled:
-            G, P = self._sample_points_compiled(t_skin, O, U)
-        else:
-            G = self._depths_col + t_skin[None, :] * self._decay_col  # (h, w)
-            P = (O[None, :, :] + G[..., None] * U[None, :, :]).astype(np.float32)  # (h, w, 3)
+        G = self._depths_col + t_skin[None, :] * self._decay_col  # (h, w)
+        P = (O[None, :, :] + G[..., None] * U[None, :, :]).astype(np.float32)  # (h, w, 3)
         # depth below the skin and incidence on the wall layers: exact on every 4th row, linear in between
         dist, nrm = shape.signed_distance(P[self._sub_rows].reshape(-1, 3), wall_lift)
         n_sub = len(self._sub_rows)
         depth = self._interp @ (-dist.reshape(n_sub, w))
         ang = self._interp @ np.abs(np.einsum("rwi,wi->rw", nrm.reshape(n_sub, w, 3), U))
-        pr = self.probe
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, p
-        idx = candidates(self.pack, offsets, T, pr.radius_m, pr.depth_m, pr.half_sector)
-        paint = self._labels_compiled if self._compiled else self._labels_reference
-        return G, P, depth, paint(G, P, depth, ang, idx, offsets, O, U), ang
+        return O, U, G, P, depth, ang
 
     def _labels_reference(self, G, P, depth, ang, idx, offsets, O, U) -> np.ndarray:
         """The labels (and, in ``ang``, the interfaces' incidence cosines) of the candidates ``idx``: numpy."""
@@ -269,8 +278,11 @@ class UltrasoundSimulator(CompiledLabelPass):
         R, p = T[:3, :3], T[:3, 3]
         sub = self.subject
         wall_lift = self.breathing.displacement_m("wall", t_s)
-        cp = element_coupling(self.geometry.angles, self.probe, R, p, sub.shape, wall_lift, sub.wall_modulus_pa,
-                              contact_force_n, sub.tissue)
+        if self._compiled and self._shape_params is not None:
+            cp = self._coupling_compiled(R, p, wall_lift, contact_force_n)
+        else:
+            cp = element_coupling(self.geometry.angles, self.probe, R, p, sub.shape, wall_lift, sub.wall_modulus_pa,
+                                  contact_force_n, sub.tissue)
         if not cp.coupled.any():
             return self._black(cp, t_s)
         offsets = self._offsets(t_s)
