@@ -28,6 +28,9 @@ if __name__ == "__main__":  # re-recording: the CPU kernels the tests ask for, s
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import conftest  # noqa: F401  (tests/conftest.py sets the AVX2 kernel variables on x86-64)
 
+    sys.path[0] = str(Path(__file__).resolve().parents[2])  # tests/ out, the repository first: tests/scenarios
+    # and tests/twin (no packages) would otherwise shadow the scenarios and twin packages
+
 import numpy as np
 import pytest
 
