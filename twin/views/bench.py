@@ -8,6 +8,7 @@ import numpy as np
 
 from twin.anatomy import make_subject
 from twin.breathing import Breathing
+from twin.threads import single_blas_thread
 from twin.ultrasound.simulator import UltrasoundSimulator
 from twin.views.planes import pose_at_force, standard_plane
 
@@ -26,6 +27,7 @@ def time_render(n: int = 200, subject_id: int = 0, size: tuple[int, int] = (128,
         ratio ``labels_reference_over_compiled``; ``black_median_ms`` (probe lifted, no coupling), ``n``, ``size``,
         ``subject``.
     """
+    single_blas_thread()  # as an episode has it (twin.world): else the label pass's products time BLAS threads
     subject = make_subject(subject_id)
     sim = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal"))
     reference = UltrasoundSimulator(subject, size=size, breathing=Breathing("normal"))
