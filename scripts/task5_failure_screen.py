@@ -40,12 +40,10 @@ OVER_SHARE, SHADOWED_VIS, PLATEAU = 0.9, 0.6, 0.05
 
 
 def parse_ids(text: str) -> list[int]:
-    """``549-648`` or ``549,551,560-570`` as a list of ids."""
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += list(range(int(lo), int(hi or lo) + 1))
-    return out
+    """``649-698`` or ``649,651,660-670`` as a sorted list of ids (``forceu atlas --subjects``'s reading)."""
+    from scenarios.protocol.collection import parse_index_list
+
+    return parse_index_list(text, what="subject")
 
 
 def _renderer(subject_id: int, body: str, iq):

@@ -25,12 +25,10 @@ CONDITIONS = [{"name": "nominal", "lying_position": "nominal", "breathing": "nor
 
 
 def parse_ids(text: str) -> list[int]:
-    """``649-698`` or ``649,651,660-670`` as a list of ids."""
-    out: list[int] = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += list(range(int(lo), int(hi or lo) + 1))
-    return out
+    """``649-698`` or ``649,651,660-670`` as a sorted list of ids (``forceu atlas --subjects``'s reading)."""
+    from scenarios.protocol.collection import parse_index_list
+
+    return parse_index_list(text, what="subject")
 
 
 def axis_angles(ids: list[int], body: str) -> list[tuple[float, int]]:

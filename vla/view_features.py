@@ -37,50 +37,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.perception.hilum import SEARCH_RADIUS_M, HilumEstimate, pixel_points, plane_distance
+from controllers.perception.hilum import HilumEstimate, pixel_points, plane_distance
 from twin.probe import DEFAULT_PROBE
 from twin.ultrasound.geometry import ImageGeometry
+from vla.view_input import MIN_TARGET_POINTS, TargetEstimate  # noqa: F401  (tasks 1-4's located target, shared)
+from vla.view_input import in_probe_mm as _in_probe
 
 VIEW_FEATURES = ("share", "score", "target_frac", "target_x_mm", "target_depth_mm", "located", "located_x_mm",
                  "located_y_mm", "located_z_mm", "best_score", "score_below_best", "best_x_mm", "best_y_mm",
                  "best_z_mm")
-MIN_TARGET_POINTS = 200  # tasks 1-4: fewer target pixels seen than this, no located target (the atlas landmark)
 HISTORY_BINS_DEG = (-40.0, 0.0, 40.0)  # the survey's windows about the atlas plane (survey.WINDOW_TURNS_RAD)
 HISTORY_HALF_WIDTH_DEG = 15.0  # a frame within this of a bin's angle is on that window (between them: none)
 HISTORY_FEATURES = ("hist_score_m40", "hist_score_0", "hist_score_p40", "hist_seen_m40", "hist_seen_0",
                     "hist_seen_p40", "hist_visit_frames", "hist_best_angle_deg")
-
-
-def _in_probe(T_torso_probe: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """A torso-frame point [m] in the probe frame [mm]."""
-    T = np.asarray(T_torso_probe, float)
-    return 1e3 * ((np.asarray(point, float) - T[:3, 3]) @ T[:3, :3])
-
-
-class TargetEstimate:
-    """Tasks 1-4's located target: the running mean of the segmented target-section pixels' torso-frame points
-    within ``SEARCH_RADIUS_M`` of the atlas landmark (the analogue of task 5's hilum, for structures without one).
-
-    Args:
-        atlas_point: the atlas landmark (torso frame) [m].
-        min_points: fewer pixels than this: no estimate.
-    """
-
-    def __init__(self, atlas_point: np.ndarray, min_points: int = MIN_TARGET_POINTS):
-        self.atlas_point = np.asarray(atlas_point, float)
-        self.min_points, self.n_points, self._sum = int(min_points), 0, np.zeros(3)
-
-    def add(self, points: np.ndarray) -> int:
-        """Add one frame's target points (N, 3) [m, torso frame]; returns how many counted."""
-        pts = np.asarray(points, float).reshape(-1, 3)
-        pts = pts[np.linalg.norm(pts - self.atlas_point, axis=1) <= SEARCH_RADIUS_M]
-        self._sum += pts.sum(0)
-        self.n_points += len(pts)
-        return len(pts)
-
-    def point(self) -> np.ndarray | None:
-        """The mean point [m], or None with fewer than ``min_points``."""
-        return self._sum / self.n_points if self.n_points >= self.min_points else None
 
 
 def approach_angle_deg(T_atlas: np.ndarray, T_torso_probe: np.ndarray) -> float:
