@@ -1,8 +1,10 @@
 """The safety supervisor's side of its compiled checks (``FORCEU_TICK=compiled``): the parameter and state arrays
 of a ``controllers.safety.SafetySupervisor``, which supervisors the kernels apply to (:func:`eligible`), the two
-calls a tick (:func:`force_checks`, :func:`decision`, each one kernel call with its matrix-vector products) and the write-back of the compiled state into the Python
-objects (:func:`sync_python`). The kernels are ``controllers.fast_safety_kernels`` (their module docstring says
-what each reproduces, bit for bit), the arrays' layouts ``controllers.fast_safety_layout``."""
+calls a tick (:func:`force_checks`, :func:`decision`, each one kernel call with its matrix-vector products) and the
+write-back of the compiled state into the Python objects (:func:`sync_python`). The kernels are
+``controllers.fast_safety_kernels`` (their module docstring says what each reproduces: the decisions bit for bit,
+the values to about 1e-16 relative since the products moved in), the arrays' layouts
+``controllers.fast_safety_layout``."""
 
 from __future__ import annotations
 

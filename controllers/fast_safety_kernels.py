@@ -7,8 +7,9 @@ These kernels replace the Python of ``controllers.safety.SafetySupervisor.comput
   readings with it added back, the contact-force magnitude;
 * :func:`force_post` — the 100 Hz body-push test (``SafetySupervisor._body_pushes``) and the flange channel's check
   (``controllers.flange_watch.FlangeWatch.check``);
-* ``decide`` (in ``controllers.fast_safety_decide``) — the held-force governor's bound (``HeldForceGovernor.update``, ``SafetySupervisor._held_entry``),
-  the stoppable speed (``TissueBound.stoppable_speed_m_s``) and its recovery, and the no-intervention decision
+* ``decide`` (in ``controllers.fast_safety_decide``) — the held-force governor's bound
+  (``HeldForceGovernor.update``, ``SafetySupervisor._held_entry``), the stoppable speed
+  (``TissueBound.stoppable_speed_m_s``) and its recovery, and the no-intervention decision
   (``SafetySupervisor._no_intervention``).
 
 Each is the reference's arithmetic on scalars in the reference's order (Python floats and these kernels round the
@@ -19,11 +20,10 @@ readings R F), which since issue 33's bit-changing cuts the kernels sum in order
 OpenBLAS products (their own order and FMAs): the same to about 1e-16 relative, so the kernels' values agree with
 the reference's to that, not bit for bit (docs/twin.md, "Bit-changing cuts"). Each tick is two kernel calls:
 :func:`force_checks_tick` (:func:`force_pre` and :func:`force_post` with their products) and ``decide`` (with the
-command's twist). Where a command is not left alone,
-``SafetySupervisor._filter`` runs in Python as before. The supervisor keeps the state of these checks in one
-float64 array (layouts: ``controllers.fast_safety_layout``) while the compiled path runs;
-``controllers.fast_safety.sync_python`` writes it back into the Python objects (``FTMonitor``, ``FlangeWatch``,
-``ToolInertia``, ``HeldForceGovernor``) whenever they are read.
+command's twist). Where a command is not left alone, ``SafetySupervisor._filter`` runs in Python as before. The
+supervisor keeps the state of these checks in one float64 array (layouts: ``controllers.fast_safety_layout``) while
+the compiled path runs; ``controllers.fast_safety.sync_python`` writes it back into the Python objects
+(``FTMonitor``, ``FlangeWatch``, ``ToolInertia``, ``HeldForceGovernor``) whenever they are read.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ Per frame, for every scan line of the convex array (all lines at once, vectorise
 5. **Propagation**: two-way attenuation (2 α f per cm of tissue path) and interface transmission losses
    (1 − R)² accumulate along the line: bone and gas shadow, fluid enhances.
 6. **TGC** compensates the nominal 0.5 dB/cm/MHz plus 80 % of the row-mean excess loss of the lit (not
-   shadowed) samples, as the automatic gain optimisation of current scanners does; then a short axial/lateral point-spread blur, coupling
-   (uncoupled lines black), log compression over ``dynamic_range_db``.
+   shadowed) samples, as the automatic gain optimisation of current scanners does; then a short axial/lateral
+   point-spread blur, coupling (uncoupled lines black), log compression over ``dynamic_range_db``.
 
 Deterministic: the same pose, force and time give the identical image.
 """
