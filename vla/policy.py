@@ -247,8 +247,9 @@ class VLAPolicy:
         return obs, noise, previous, self._view.update(obs, context)
 
     def _view_context(self, obs: dict[str, Any]):
-        """A ``view_input`` checkpoint's (task, atlas plane, estimated registration) of the observation (None for
-        any other); raises ``vla.view_input.ViewInputError`` naming the keys it lacks."""
+        """A ``view_input`` checkpoint's (task, atlas plane, torso pose, seed) of the observation
+        (``vla.view_input.EpisodeView.context``; None for any other); raises ``vla.view_input.ViewInputError``
+        naming the keys it lacks."""
         if not self.config.view_input:
             return None
         from vla.view_input import EpisodeView

@@ -191,8 +191,9 @@ class EpisodeView:
         self.tracker, self.inv_torso, self.frames = None, None, 0
 
     @staticmethod
-    def context(obs: dict[str, Any]) -> tuple[int, np.ndarray, np.ndarray]:
-        """(task id, T_atlas, T_base_torso estimated) of an observation with :data:`CONTEXT_KEYS`.
+    def context(obs: dict[str, Any]) -> tuple[int, np.ndarray, np.ndarray, int]:
+        """(task id, T_atlas, T_base_torso, episode seed) of an observation with :data:`CONTEXT_KEYS` (the
+        registration is estimated from the last two once an episode, by :meth:`update`).
 
         Raises:
             ViewInputError: naming the keys it lacks (the runner gives them to a policy with ``privileged``).
@@ -204,23 +205,23 @@ class EpisodeView:
                 f"the estimated registration, and the observation lacks {', '.join(missing)} (of "
                 f"{', '.join(CONTEXT_KEYS)}; the episode runner gives them to a policy with privileged=True, "
                 f"which VLAPolicy declares for such a checkpoint, privileges {', '.join(PRIVILEGES)})")
-        from controllers.perception.registration import estimated_registration
-
-        T_atlas = np.asarray(obs[CONTEXT_KEYS[1]], float)
-        T_est = estimated_registration(np.asarray(obs[CONTEXT_KEYS[0]], float), int(obs[CONTEXT_KEYS[3]]),
-                                       T_atlas[:3, 3])
-        return int(obs[CONTEXT_KEYS[2]]), T_atlas, T_est
+        return (int(obs[CONTEXT_KEYS[2]]), np.asarray(obs[CONTEXT_KEYS[1]], float),
+                np.asarray(obs[CONTEXT_KEYS[0]], float), int(obs[CONTEXT_KEYS[3]]))
 
     def update(self, obs: dict[str, Any], context: tuple | None = None) -> np.ndarray:
-        """Feed one observation (B-mode, state, force and :data:`CONTEXT_KEYS`); returns its (6,) float32 numbers."""
-        task_id, T_atlas, T_est = context or self.context(obs)
+        """Feed one observation (B-mode, state, force and :data:`CONTEXT_KEYS`, or their :meth:`context` given
+        apart); returns its (6,) float32 numbers. The episode's first sets its task, atlas plane and estimated
+        registration (``controllers.perception.registration.estimated_registration``)."""
+        task_id, T_atlas, T_base_torso, seed = context or self.context(obs)
         if self._perception is None:
             self._perception = shipped_perception()
         segment, quality = self._perception
         bmode = np.asarray(obs[spec.ULTRASOUND])
         if self.tracker is None:
+            from controllers.perception.registration import estimated_registration
+
             self.tracker = ViewInputTracker(quality, task_id, T_atlas, bmode.shape)
-            self.inv_torso = np.linalg.inv(T_est)
+            self.inv_torso = np.linalg.inv(estimated_registration(T_base_torso, seed, T_atlas[:3, 3]))
         self.frames += 1
         classes = segment(bmode) if on_skin(obs[spec.FORCE]) else None
         return self.tracker.step(classes, self.inv_torso @ probe_pose(obs[spec.STATE]))

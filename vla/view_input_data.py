@@ -31,7 +31,7 @@ def view_cache_path(folder: str | Path, root: str | Path, horizon: int, stride: 
 
 def episode_context(meta: dict[str, Any]) -> tuple[int, np.ndarray, np.ndarray]:
     """(task id, T_atlas, estimated T_base_torso) of an episodes-table row (task_id, body_type, lying_position,
-    seed), as the runner's privileged keys give them to a policy (``vla.view_input.EpisodeView.context``)."""
+    seed), as a policy estimates them from the runner's privileged keys (``vla.view_input.EpisodeView.update``)."""
     from controllers.perception.registration import estimated_registration
     from twin.views.planes import atlas_plane
     from vla.label_fit import torso_in_base  # the torso frame is a translation of the world's
