@@ -37,10 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.perception.hilum import HilumEstimate, pixel_points, plane_distance
-from twin.probe import DEFAULT_PROBE
-from twin.ultrasound.geometry import ImageGeometry
-from vla.view_input import MIN_TARGET_POINTS, TargetEstimate  # noqa: F401  (tasks 1-4's located target, shared)
+from controllers.perception.hilum import pixel_points
+from vla.view_input import MIN_TARGET_POINTS, LocatedView, TargetEstimate  # noqa: F401  (shared)
 from vla.view_input import in_probe_mm as _in_probe
 
 VIEW_FEATURES = ("share", "score", "target_frac", "target_x_mm", "target_depth_mm", "located", "located_x_mm",
@@ -102,37 +100,19 @@ def history_scales() -> np.ndarray:
     return np.array([unit.get(name, 0.1 if "score" in name else 1.0) for name in HISTORY_FEATURES])
 
 
-class ViewTracker:
+class ViewTracker(LocatedView):
     """The view features of one episode's frames, fed in order (causal: a frame's features use it and the
-    frames before it).
-
-    Args:
-        quality: a ``controllers.perception.segmenter.ImageQuality`` (its ``share``; its segmenter is not run here).
-        task_id: 1-5.
-        T_atlas: the atlas plane's T_torso_probe (one of ``twin.views.atlas_planes(task_id)``).
-        image_shape: (H, W) of the class images.
+    frames before it); the arguments of ``vla.view_input.LocatedView`` (``quality``'s segmenter is not run here).
     """
 
     def __init__(self, quality, task_id: int, T_atlas: np.ndarray, image_shape: tuple[int, int]):
-        from controllers.perception.classes import task_classes
-        from controllers.perception.segmenter import atlas_for
-        from twin.views.planes import target_labels
         from twin.views.quality import expected_section_px
 
-        self.quality, self.task_id, self.T_atlas = quality, int(task_id), np.asarray(T_atlas, float)
-        plane, subject = atlas_for(self.task_id, self.T_atlas)
-        self.atlas_point = np.asarray(plane.target_point, float)
-        self.classes = np.array(task_classes(target_labels(self.task_id)))
-        self.expected_px = expected_section_px(subject, self.task_id, tuple(image_shape))
-        self.geometry = ImageGeometry(DEFAULT_PROBE, tuple(image_shape))
-        self.estimate = HilumEstimate(self.atlas_point) if self.task_id == 5 else TargetEstimate(self.atlas_point)
+        super().__init__(quality, task_id, T_atlas, image_shape)
+        self.expected_px = expected_section_px(self.atlas_subject, self.task_id, tuple(image_shape))
         self.best_score, self.best_position = -np.inf, None
         self.history = ScoreHistory(self.T_atlas)
         self.last_history = np.zeros(len(HISTORY_FEATURES))  # the history after the last step (task 5)
-
-    def located(self) -> np.ndarray | None:
-        """The located target (torso frame, estimated registration) [m], or None."""
-        return self.estimate.point()
 
     def step(self, classes: np.ndarray | None, T_torso_probe: np.ndarray) -> np.ndarray:
         """The :data:`VIEW_FEATURES` of the next frame: its class image (None: not segmented, off the skin) and
@@ -143,19 +123,12 @@ class ViewTracker:
         share = score = frac = 0.0
         centroid = np.zeros(2)
         if classes is not None:
-            mask = np.isin(classes, self.classes)
-            rows, cols = np.nonzero(mask)
+            rows, cols = np.nonzero(np.isin(classes, self.classes))
             if len(rows):
                 local = _in_probe(T, pixel_points(self.geometry, rows, cols, T).mean(0))
                 centroid = local[[0, 2]]
                 frac = min(3.0, len(rows) / self.expected_px)
-            if self.task_id == 5:
-                self.estimate.add(classes, T)
-            elif len(rows):
-                self.estimate.add(pixel_points(self.geometry, rows[::4], cols[::4], T))  # every 4th: cost
-            centre = self.located()
-            share = float(self.quality.share(classes, self.task_id, self.T_atlas, T, centre))
-            distance = plane_distance(T, centre) if (centre is not None and self.task_id == 5) else float("nan")
+            share, distance = self.share_and_distance(classes, T, rows, cols)
             score = learned_score(share, distance)
             if score > self.best_score:
                 self.best_score, self.best_position = score, T[:3, 3].copy()

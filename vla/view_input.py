@@ -104,9 +104,9 @@ class TargetEstimate:
         return self._sum / self.n_points if self.n_points >= self.min_points else None
 
 
-class ViewInputTracker:
-    """:data:`VIEW_INPUTS` of one episode's frames, fed in order (causal: a frame's numbers use it and the frames
-    fed before it).
+class LocatedView:
+    """What the view input and ``vla.view_features.ViewTracker`` share, per episode: the target located from the
+    frames so far (task 5: ``HilumEstimate``; tasks 1-4: :class:`TargetEstimate`) and each frame's share round it.
 
     Args:
         quality: a ``controllers.perception.segmenter.ImageQuality`` (its ``share``).
@@ -124,35 +124,51 @@ class ViewInputTracker:
         from twin.views.planes import target_labels
 
         self.quality, self.task_id, self.T_atlas = quality, int(task_id), np.asarray(T_atlas, float)
-        plane, _subject = atlas_for(self.task_id, self.T_atlas)
+        plane, self.atlas_subject = atlas_for(self.task_id, self.T_atlas)
         self.atlas_point = np.asarray(plane.target_point, float)
         self.classes = np.array(task_classes(target_labels(self.task_id)))
         self.geometry = ImageGeometry(DEFAULT_PROBE, tuple(image_shape))
         self.estimate = HilumEstimate(self.atlas_point) if self.task_id == 5 else TargetEstimate(self.atlas_point)
-        self.best_score = -np.inf
 
     def located(self) -> np.ndarray | None:
         """The located target (torso frame, estimated registration) [m], or None."""
         return self.estimate.point()
 
+    def share_and_distance(self, classes: np.ndarray, T: np.ndarray, rows: np.ndarray | None = None,
+                           cols: np.ndarray | None = None) -> tuple[float, float]:
+        """Add a segmented frame (its class image, the probe pose in the estimated torso frame) to the located
+        target, then (its share round the located target, task 5: the located hilum's distance from the plane [m],
+        else NaN). ``rows``, ``cols``: the frame's target pixels where the caller has them (tasks 1-4)."""
+        from controllers.perception.hilum import pixel_points
+
+        if self.task_id == 5:
+            self.estimate.add(classes, T)
+        else:
+            if rows is None:
+                rows, cols = np.nonzero(np.isin(classes, self.classes))
+            if len(rows):
+                self.estimate.add(pixel_points(self.geometry, rows[::4], cols[::4], T))  # every 4th: cost
+        centre = self.located()
+        share = float(self.quality.share(classes, self.task_id, self.T_atlas, T, centre))
+        distance = plane_distance(T, centre) if (centre is not None and self.task_id == 5) else float("nan")
+        return share, distance
+
+
+class ViewInputTracker(LocatedView):
+    """:data:`VIEW_INPUTS` of one episode's frames, fed in order (causal: a frame's numbers use it and the frames
+    fed before it); the arguments of :class:`LocatedView`."""
+
+    def __init__(self, quality, task_id: int, T_atlas: np.ndarray, image_shape: tuple[int, int]):
+        super().__init__(quality, task_id, T_atlas, image_shape)
+        self.best_score = -np.inf
+
     def step(self, classes: np.ndarray | None, T_torso_probe: np.ndarray) -> np.ndarray:
         """The :data:`VIEW_INPUTS` (float32) after the next frame: its class image (None: off the skin, not
         segmented) and the probe pose in the estimated torso frame."""
-        from controllers.perception.hilum import pixel_points
-
         T = np.asarray(T_torso_probe, float)
         score = 0.0
         if classes is not None:
-            if self.task_id == 5:
-                self.estimate.add(classes, T)
-            else:
-                rows, cols = np.nonzero(np.isin(classes, self.classes))
-                if len(rows):
-                    self.estimate.add(pixel_points(self.geometry, rows[::4], cols[::4], T))  # every 4th: cost
-            centre = self.located()
-            share = float(self.quality.share(classes, self.task_id, self.T_atlas, T, centre))
-            distance = plane_distance(T, centre) if (centre is not None and self.task_id == 5) else float("nan")
-            score = view_score(share, distance)
+            score = view_score(*self.share_and_distance(classes, T))
             self.best_score = max(self.best_score, score)
         centre = self.located()
         located = in_probe_mm(T, self.atlas_point if centre is None else centre)
