@@ -279,10 +279,9 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
     def _decide(self, state, T: np.ndarray, J: np.ndarray, v: np.ndarray, qd: np.ndarray,
                 magnitude: float) -> tuple[np.ndarray | None, bool]:
         """(the push direction from ``touch_force_n`` on, else None; whether :meth:`_filter` would leave the command
-        alone): the governor's bound, the stoppable speed's recovery and :meth:`_no_intervention` (compiled where the
-        kernels apply: ``controllers.fast_safety.decision``)."""
-        if self._fast is not None:
-            return self._fast.decision(self, state, T, J, qd, magnitude)[:2]
+        alone): the governor's bound, the stoppable speed's recovery and :meth:`_no_intervention`; the Python
+        reference of ``controllers.fast_safety.decision``, which :meth:`compute` calls instead where the kernels
+        apply."""
         lim = self.limits
         push = push_direction(state, T) if magnitude >= lim.touch_force_n else None
         self._held_bound = None if self._held is None else self._held_entry(magnitude, push, T)
