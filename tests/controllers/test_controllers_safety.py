@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from controllers_testlib import cough_under_position_control, robot_state
+from controllers_testlib import cough_under_position_control
 
 from controllers.base import Reference
 from controllers.position import PositionController
