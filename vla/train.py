@@ -59,9 +59,13 @@ class TrainConfig:
     ema_decay: float | None = None  # moving average of the weights (vla.ema), saved as the checkpoints' weights
     # a weight per data source (vla.sampling): each batch's share of each source; None: uniform over the frames
     data_shares: tuple[float, ...] | None = None
+    # (parameter-name prefix, factor) pairs: those parameters train at factor x the scheduled lr (e.g.
+    # (("view_proj", 10.0),): a new zero-initialised input projection in a fine-tune); () : every parameter at the lr
+    lr_scales: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "betas", tuple(self.betas))
+        object.__setattr__(self, "lr_scales", check_lr_scales(self.lr_scales))
         try:
             object.__setattr__(self, "ema_decay", check_decay(self.ema_decay))
             object.__setattr__(self, "data_shares", check_shares(self.data_shares))
@@ -116,10 +120,42 @@ class StepBatchSampler(torch.utils.data.Sampler):
             yield batch
 
 
-def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict[str, Any]]:
-    decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
-    no_decay = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+def check_lr_scales(scales) -> tuple[tuple[str, float], ...]:
+    """``lr_scales`` as a tuple of (prefix, factor > 0) pairs (lists, as a stored run holds them, accepted)."""
+    out = []
+    for pair in scales or ():
+        prefix, factor = pair
+        if not isinstance(prefix, str) or not prefix or isinstance(factor, bool) or not float(factor) > 0 \
+                or not math.isfinite(float(factor)):
+            raise TrainError(f"lr_scales: each entry is (parameter-name prefix, factor > 0), got {pair!r}")
+        out.append((prefix, float(factor)))
+    if len({p for p, _ in out}) != len(out):
+        raise TrainError(f"lr_scales: a prefix is named twice in {out}")
+    return tuple(out)
+
+
+def _param_groups(model: torch.nn.Module, weight_decay: float,
+                  lr_scales: tuple[tuple[str, float], ...] = ()) -> list[dict[str, Any]]:
+    """AdamW's groups: weight matrices decayed, the rest not; with ``lr_scales`` the parameters whose name starts
+    with a prefix in their own pair of groups (``lr_scale`` the factor; the first matching prefix wins). Without
+    it the two groups of before, in the same order (so older runs' optimiser states load)."""
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    scale_of = {n: next((f for prefix, f in lr_scales if n.startswith(prefix)), None) for n, _ in named}
+    unmatched = [prefix for prefix, _ in lr_scales if not any(n.startswith(prefix) for n, _ in named)]
+    if unmatched:
+        raise TrainError(f"lr_scales: no trainable parameter's name starts with {unmatched}")
+    groups = []
+    for factor in [None, *(f for _, f in lr_scales)]:
+        if factor is not None and any(g.get("lr_scale") == factor for g in groups):
+            continue  # two prefixes at one factor share the groups
+        mine = [(n, p) for n, p in named if scale_of[n] == factor]
+        for dim_ok, wd in ((lambda d: d >= 2, weight_decay), (lambda d: d < 2, 0.0)):
+            params = [p for _, p in mine if dim_ok(p.dim())]
+            if factor is None:
+                groups.append({"params": params, "weight_decay": wd})
+            elif params:
+                groups.append({"params": params, "weight_decay": wd, "lr_scale": factor})
+    return groups
 
 
 def _check_dataset(dataset, config: VLAConfig) -> None:
@@ -188,8 +224,8 @@ def train(model_config: VLAConfig | None, train_config: TrainConfig, dataset, ou
                                                             prepare_model), 0, None
     config = model.config
     model.train()
-    optimizer = torch.optim.AdamW(_param_groups(model, train_config.weight_decay), lr=train_config.lr,
-                                  betas=train_config.betas)
+    optimizer = torch.optim.AdamW(_param_groups(model, train_config.weight_decay, train_config.lr_scales),
+                                  lr=train_config.lr, betas=train_config.betas)
     generator = torch.Generator(device=device).manual_seed(train_config.seed)
     if trainer_state is not None:  # the optimiser and both generators exactly where the checkpoint left them
         optimizer.load_state_dict(trainer_state["optimizer"])
@@ -327,7 +363,7 @@ class _Run:
         """One batch: the scheduled learning rate, an optimiser step, the log line, a checkpoint when due."""
         lr = self.config.lr_at(self.step)
         for group in self.optimizer.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("lr_scale", 1.0)
         value, parts = _step(self.model, self.optimizer, to_device(batch, device), self.generator, device,
                              self.config)
         if self.ema is not None:

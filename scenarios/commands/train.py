@@ -63,6 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="with --encoders: each --data folder's share of every batch, in --data order (weights, "
                              "normalised; e.g. 0.5,0.5 for half the batch from the DAgger round); default: uniform "
                              "over the frames (vla/sampling.py)")
+    parser.add_argument("--lr-scale", action="append", default=[], metavar="PREFIX=FACTOR",
+                        help="the parameters whose name starts with PREFIX train at FACTOR x the scheduled lr "
+                             "(repeatable; e.g. view_proj=10 for a new input projection in a fine-tune); default: "
+                             "every parameter at the lr")
 
 
 def _recipe_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,6 +93,21 @@ def _recipe_arguments(parser: argparse.ArgumentParser) -> None:
                              "replan_steps (a multiple of it; e.g. 8 = 0.53 s, where the breath shows more)")
 
 
+def lr_scales(values) -> tuple[tuple[str, float], ...]:
+    """``--lr-scale PREFIX=FACTOR`` values as ``TrainConfig.lr_scales`` (UsageError naming a bad one)."""
+    out = []
+    for value in values or ():
+        prefix, sep, factor = str(value).partition("=")
+        try:
+            number = float(factor)
+        except ValueError:
+            number = float("nan")
+        if not sep or not prefix or not number > 0 or number == float("inf"):
+            raise UsageError(f"--lr-scale {value!r}: write PREFIX=FACTOR with a factor > 0, e.g. view_proj=10")
+        out.append((prefix, number))
+    return tuple(out)
+
+
 def _check_meta(folder: str) -> None:
     """Refuse a --data folder whose meta files are damaged (DatasetError naming the first problem), before any
     loader walks them."""
@@ -113,6 +132,7 @@ def _check_args(args: argparse.Namespace) -> None:
             raise UsageError(f"{flag} {value}: must be an integer >= {least}")
     if not args.lr > 0:
         raise UsageError(f"--lr {args.lr:g}: must be a positive learning rate")
+    lr_scales(args.lr_scale)
     for folder in args.data or ():
         if not Path(folder).is_dir():
             raise UsageError(f"--data {folder!r} is not a folder; give a LeRobot dataset written by forceu collect")
@@ -232,7 +252,7 @@ def main(args: argparse.Namespace) -> int:
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, seed=args.seed, bf16=args.bf16,
                                device=args.device, save_every=args.save_every, workers=args.workers,
-                               ema_decay=args.ema_decay)
+                               ema_decay=args.ema_decay, lr_scales=lr_scales(args.lr_scale))
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
                    progress=not args.no_progress)
     return _report(args, config, result, data=run["data"] or f"synthetic ({run['synthetic_items']} items)")
@@ -279,7 +299,8 @@ def _train_recipe(args: argparse.Namespace, out: Path, config, run: dict) -> int
     train_config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                warmup_steps=args.warmup_steps, decay_steps=args.steps, final_lr_ratio=0.02,
                                seed=args.seed, bf16=args.bf16, device=args.device, save_every=args.save_every,
-                               workers=args.workers, ema_decay=args.ema_decay, data_shares=run.get("data_shares"))
+                               workers=args.workers, ema_decay=args.ema_decay, data_shares=run.get("data_shares"),
+                               lr_scales=lr_scales(args.lr_scale))
     validator = Validator(out, args.validate, args.validate_layout) if args.validate else None
     sizes = source_frames(caches)
     result = train(None if args.resume else config, train_config, dataset, out, resume=args.resume,
