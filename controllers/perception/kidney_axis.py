@@ -38,6 +38,10 @@ MIN_FRAMES = 6  # fewer frames with a full section: no estimate
 # by up to 4 mm in depth on the normal atlas's window, where the full sections track the kidney's axis within 0.5 mm
 FULL_SECTION = 0.6
 MIN_SPREAD_M = 0.015  # the frames' elevations must span this much: no estimate from a sweep's one end
+# tilt=bound: frames whose section reaches the image's last rows are left out: the obese kidney lies at 13-15 cm in the
+# 16 cm image, its far wall cut there or fading, and the section's apparent centre then drifts with the probe's depth
+# (the skin's slope over the sweep), not the tilt (10 obese: +9.8° read against +2.4°; 176 obese +4.3° against -3.8°)
+DEPTH_LIMIT_ROWS = 4
 SWEEP_M = np.arange(-0.03, 0.0301, 0.003)  # the atlas subject's calibration sweep (as roi_calibration's)
 _SLOPES: dict = {}
 
@@ -65,11 +69,14 @@ def section_centre(classes: np.ndarray, T_torso_probe: np.ndarray) -> np.ndarray
     return (points * weights[:, None]).sum(axis=0) / weights.sum()
 
 
-def depth_slope(frames: list, T_reference: np.ndarray) -> float | None:
+def depth_slope(frames: list, T_reference: np.ndarray, far_wall_inside: bool = False) -> float | None:
     """The slope of the section centre's depth (along ``T_reference``'s beam, its z axis) against its elevation (along
     ``T_reference``'s plane normal, its y axis) over a sweep's segmented frames ``[(classes, T_torso_probe), ...]``
     (least squares), the frames whose section has at least ``FULL_SECTION`` of the largest's pixels; None where fewer
-    than ``MIN_FRAMES`` frames count or they span under ``MIN_SPREAD_M``."""
+    than ``MIN_FRAMES`` frames count or they span under ``MIN_SPREAD_M``. ``far_wall_inside``: the frames whose
+    section reaches the image's last ``DEPTH_LIMIT_ROWS`` rows are left out first (``tilt=bound``)."""
+    if far_wall_inside:
+        frames = [(cls, T) for cls, T in frames if not reaches_depth_limit(cls)]
     R = np.asarray(T_reference, float)[:3, :3]
     sizes = [int(np.count_nonzero(section_mask(cls))) for cls, _ in frames]
     least = max(MIN_SECTION_PX, FULL_SECTION * max(sizes, default=0))
@@ -84,6 +91,12 @@ def depth_slope(frames: list, T_reference: np.ndarray) -> float | None:
     return float(np.polyfit(y, z, 1)[0])
 
 
+def reaches_depth_limit(classes: np.ndarray) -> bool:
+    """Whether the segmented section reaches the image's last ``DEPTH_LIMIT_ROWS`` rows (its far wall cut by the
+    image's depth, or lost in the far field's speckle there)."""
+    return bool(section_mask(classes)[-DEPTH_LIMIT_ROWS:].any())
+
+
 def fan_tilt(slope: float, atlas_slope: float) -> float:
     """The plane's estimated tilt about the array [rad] from a sweep's ``depth_slope`` less the atlas's: positive where
     the plane's normal is turned towards the beam from the kidney's axis (the search's ``fan``: rotating the plane by
@@ -91,11 +104,12 @@ def fan_tilt(slope: float, atlas_slope: float) -> float:
     return -math.atan(slope - atlas_slope)
 
 
-def atlas_depth_slope(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, segmenter, sweep_m: float) -> float:
+def atlas_depth_slope(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, segmenter, sweep_m: float,
+                      far_wall_inside: bool = False) -> float | None:
     """``depth_slope`` on the atlas subject's own still sweep of the window ``T_window`` (the atlas plane or one the
     survey turned it to, at contact onset on the atlas's skin), ±``sweep_m`` 3 mm apart, 5 N: the slope the image makes
-    with the plane perpendicular to the atlas kidney's axis. Cached per (task, atlas, window, range); 0 where the sweep
-    gives none."""
+    with the plane perpendicular to the atlas kidney's axis. Cached per (task, atlas, window, range, filter); 0 where
+    the sweep gives none (None with ``far_wall_inside``: the calibration is then missing, not zero)."""
     from controllers.base import local_pose
     from controllers.perception.segmenter import atlas_for
     from twin.breathing import Breathing
@@ -104,7 +118,7 @@ def atlas_depth_slope(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, s
     from twin.views.planes import WINDOW_FORCE_N, contact_onset, pose_at_force
 
     key = (int(task_id), np.round(np.asarray(T_atlas, float), 6).tobytes(), np.round(np.asarray(T_window, float),
-                                                                                     6).tobytes(), round(sweep_m, 4))
+                                                                                     6).tobytes(), round(sweep_m, 4), bool(far_wall_inside))
     if key not in _SLOPES:
         _, subject = atlas_for(int(task_id), T_atlas)
         sim = UltrasoundSimulator(subject, DEFAULT_PROBE, DEFAULT_US_SIZE, Breathing("none"))
@@ -114,6 +128,6 @@ def atlas_depth_slope(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, s
             T[:3, 3] = contact_onset(subject.shape, T[:3, :3], T[:3, 3])
             T = pose_at_force(subject, T, WINDOW_FORCE_N)
             frames.append((segmenter.segment(sim.render(T, WINDOW_FORCE_N).bmode), T))
-        slope = depth_slope(frames, T_window)
-        _SLOPES[key] = 0.0 if slope is None else slope
+        slope = depth_slope(frames, T_window, far_wall_inside)
+        _SLOPES[key] = (None if far_wall_inside else 0.0) if slope is None else slope
     return _SLOPES[key]

@@ -112,9 +112,9 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         roi: learned perception, task 5: the share's ROI centre once the hilum is located, ``hilum`` (the located
             hilum; the oracle's, and the learned scanner's opt-out) or ``calibrated`` (shifted by the locator's offset
             on the atlas, ``ROIS``; the learned default, ``DEFAULT_LEARNED_ROI``).
-        tilt: learned perception, task 5: ``off`` (the default) or ``depth`` (after the survey, the chosen window turned
-            about its array axis by the tilt off the kidney's axis its sweep shows in the section's depth drift:
-            controllers.scanners.tilt, controllers.perception.kidney_axis).
+        tilt: learned perception, task 5: ``off`` (the default), ``depth`` (after the survey, the chosen window turned
+            by the tilt its sweep shows in the section's depth drift) or ``bound`` (no fan or yaw step that tilts the
+            plane further by the survey's estimate): controllers.scanners.tilt, controllers.perception.kidney_axis.
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -257,7 +257,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.slide_shift_m = 0.0  # hilum=slides: the plane-term point's shift along the atlas normal [m]
         self.slide_check: SlideCheck | None = None  # hilum=slides: the check in progress
         self.slides_done = False  # the check runs once an episode
-        self.tilt_estimate = math.nan  # tilt=depth: the chosen window's estimated tilt about its array axis [rad]
+        self.tilt_estimate, self.tilt_bound = math.nan, None  # tilt=: the fan tilt [rad]; bound: (low, high)
         if self.breath is not None:
             self.breath.clear()
         self._restart_search()
@@ -309,8 +309,8 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         while self.step[self.axis] < MIN_STEP[self.axis]:
             self.axis = (self.axis + 1) % 5
         c = self.p.copy()
-        c[self.axis] = np.clip(c[self.axis] + self.sign * self.step[self.axis], -self.limits[self.axis],
-                               self.limits[self.axis])
+        low, high = self.tilt_bound or (-self.limits, self.limits)  # tilt=bound: controllers.scanners.tilt
+        c[self.axis] = np.clip(c[self.axis] + self.sign * self.step[self.axis], low[self.axis], high[self.axis])
         self.candidate = c
         self.scores, self.wait = [], 0
 

@@ -76,8 +76,10 @@ class SweepSurvey:
                 self.widening, self.transit = True, True
                 self.sweep_targets, self.sweep_samples, self.sweep_frames = [-WIDE_SWEEP_M, WIDE_SWEEP_M], [], []
                 return
-        if self.tilt != "off" and self.swept:  # task 5, tilt=depth: the window turned to the kidney's axis
+        if self.tilt == "depth" and self.swept:  # task 5, tilt=depth: the window turned to the kidney's axis
             offset = self._turn_window(offset)
+        elif self.tilt == "bound" and self.swept:  # task 5, tilt=bound: no step that tilts the plane further
+            self._bound_tilt()
         self.widening = False
         self.p = np.zeros(5)
         self.p[0] = offset
@@ -104,6 +106,16 @@ class SweepSurvey:
             return offset
         self.base = turned
         return 0.0
+
+    def _bound_tilt(self) -> None:
+        """``tilt=bound``: the search's fan and yaw bounds from the survey's windows' tilt estimates (controllers.
+        scanners.tilt; ``self.tilt_estimate`` keeps the fan part, ``self.tilt_bound`` the bounds)."""
+        from controllers.scanners.tilt import bounded_limits, plane_tilt, window_tilts
+
+        task_id, T_atlas = self._task_atlas
+        tilts = window_tilts(task_id, T_atlas, self.swept, self.sweep_m, SURVEY_SWEEP_M, self._image_quality.segmenter)
+        fan, yaw = plane_tilt(T_atlas if self.base is None else self.base, tilts)
+        self.tilt_estimate, self.tilt_bound = fan, bounded_limits(self.limits, fan, yaw)
 
     def _survey_ends(self) -> bool:
         """Whether the survey stops at the windows swept so far: the best shows ``good_window`` of the section and,

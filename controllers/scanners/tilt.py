@@ -7,6 +7,16 @@ window's sweep, how far the plane is turned about the array off the subject's ki
 where that is at least ``MIN_TILT_RAD`` it rotates the window about the array axis through the section's centre (at
 the chosen elevation, so the view stays on the kidney) by minus the estimate, at most ``MAX_TILT_RAD``; the search then
 starts there with its usual bounds about the new plane. ``off`` (the default) leaves the window as it was.
+
+``tilt=bound`` turns nothing: it bounds the compass search's fan and yaw steps on the side that tilts the plane further
+from the kidney's axis. The search walks off an acceptable view 8° off the axis onto a fuller one at 11-15° because a
+tilted cut shows more kidney (docs/results/task5-tilt/); a bound needs the estimate's sign only, where the turn needed
+its size, which the sweep gives at 0.5-0.9 of the truth. Each window the survey swept gives the plane's tilt about its
+own array (``kidney_axis.depth_slope`` with the far wall inside the image); the windows image the same plane with beams
+40° apart (``survey.orbit``), so two or more give the tilt's two parts in the chosen window (``plane_tilt``): about the
+array (fan) and about the beam (yaw), one window the fan part only. Where a part's estimate is at least
+``MIN_TILT_RAD``, the search's parameter is kept from the side that tilts further (``bounded_limits``); the other side
+keeps the survey's 3°.
 """
 
 from __future__ import annotations
@@ -17,18 +27,18 @@ import numpy as np
 
 from controllers.scanners.base import local_pose
 
-TILTS = ("off", "depth")
+TILTS = ("off", "depth", "bound")
 DEFAULT_TILT = "off"
 MIN_TILT_RAD = math.radians(2.0)  # smaller estimates are left alone (the estimate's spread on still sweeps: 1-4°)
 MAX_TILT_RAD = math.radians(12.0)  # the largest turn made (axes differ from the atlas's by up to 12.4° on 300 pairs)
 
 
 def check_tilt(tilt: str | None, perception: str) -> str:
-    """``tilt`` (default ``DEFAULT_TILT``) if one of ``TILTS`` (``depth`` with ``perception="learned"`` only), else a
-    ValueError naming them."""
+    """``tilt`` (default ``DEFAULT_TILT``) if one of ``TILTS`` (all but ``off`` with ``perception="learned"`` only), else
+    a ValueError naming them."""
     tilt = DEFAULT_TILT if tilt is None else tilt
     if tilt not in TILTS or (tilt != "off" and perception != "learned"):
-        raise ValueError(f"tilt must be one of {', '.join(TILTS)} (depth with perception=learned only), got {tilt!r} "
+        raise ValueError(f"tilt must be one of {', '.join(TILTS)} (depth and bound with perception=learned only), got {tilt!r} "
                          f"with perception={perception!r}")
     return tilt
 
@@ -58,3 +68,53 @@ def corrected_window(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, of
     if abs(fan) < MIN_TILT_RAD:
         return None, fan
     return turned_window(T_window, offset_m, frames, float(np.clip(fan, -MAX_TILT_RAD, MAX_TILT_RAD))), fan
+
+
+def window_tilts(task_id: int, T_atlas: np.ndarray, swept: list, first_sweep_m: float, sweep_m: float,
+                 segmenter) -> list[tuple[np.ndarray, float]]:
+    """(window, its plane's estimated tilt about its array [rad]) for each window of the survey ``swept`` [(base or
+    None for the atlas's, samples, frames), ...] whose sweep gives one (the atlas window swept ±``first_sweep_m``, the
+    others ±``sweep_m``; frames reaching the image's depth limit left out, in the atlas's calibration too, and a window
+    whose calibration has too few frames left out)."""
+    from controllers.perception.kidney_axis import atlas_depth_slope, depth_slope, fan_tilt
+
+    out = []
+    for index, (base, _, frames) in enumerate(swept):
+        T_window = np.asarray(T_atlas if base is None else base, float)
+        slope = depth_slope([f for f in frames if f is not None], T_window, far_wall_inside=True)
+        if slope is None:
+            continue
+        span = first_sweep_m if index == 0 else sweep_m
+        atlas = atlas_depth_slope(task_id, T_window, T_atlas, segmenter, span, far_wall_inside=True)
+        if atlas is not None:
+            out.append((T_window, fan_tilt(slope, atlas)))
+    return out
+
+
+def plane_tilt(T_chosen: np.ndarray, tilts: list[tuple[np.ndarray, float]]) -> tuple[float, float]:
+    """(fan, yaw) [rad]: the plane's tilt off the kidney's axis about the chosen window's array and about its beam (the
+    search is perpendicular at ``fan = -fan``, ``yaw = -yaw``; NaN where unseen), from the windows' tilts about their
+    own arrays (``window_tilts``; the windows share the plane, so each sees the tilt vector's part along its beam):
+    least squares over two or more, the chosen window's own fan part alone from one."""
+    T_chosen = np.asarray(T_chosen, float)
+    x, z = T_chosen[:3, 0], T_chosen[:3, 2]
+    A = np.array([[x @ T[:3, 2], z @ T[:3, 2]] for T, _ in tilts]).reshape(-1, 2)
+    b = np.array([f for _, f in tilts])
+    if len(tilts) >= 2 and np.linalg.matrix_rank(A, tol=0.1) == 2:
+        along_x, along_z = np.linalg.lstsq(A, b, rcond=None)[0]
+        return float(along_z), float(-along_x)
+    own = [f for (T, f), (ax, az) in zip(tilts, A) if az > 0.99]
+    return (float(own[0]) if own else math.nan), math.nan
+
+
+def bounded_limits(limits: np.ndarray, fan: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) bounds of the search parameters (sy, fan, yaw, sx, rock): ``±limits``, with the fan and the yaw kept
+    at or below 0 where the plane's estimated tilt in that part is at least ``MIN_TILT_RAD`` (a positive step would tilt
+    it further), at or above 0 where it is at most ``-MIN_TILT_RAD``."""
+    low, high = -np.asarray(limits, float), np.asarray(limits, float).copy()
+    for index, tilt in ((1, fan), (2, yaw)):
+        if tilt >= MIN_TILT_RAD:
+            high[index] = 0.0
+        elif tilt <= -MIN_TILT_RAD:
+            low[index] = 0.0
+    return low, high
