@@ -78,8 +78,8 @@ class SweepSurvey:
                 return
         if self.tilt == "depth" and self.swept:  # task 5, tilt=depth: the window turned to the kidney's axis
             offset = self._turn_window(offset)
-        elif self.tilt == "bound" and self.swept:  # task 5, tilt=bound: no step that tilts the plane further
-            self._bound_tilt()
+        elif self.tilt in ("bound", "turn") and self.swept:  # task 5: no step that tilts the plane further (turned)
+            offset = self._bound_tilt(offset)
         self.widening = False
         self.p = np.zeros(5)
         self.p[0] = offset
@@ -107,15 +107,24 @@ class SweepSurvey:
         self.base = turned
         return 0.0
 
-    def _bound_tilt(self) -> None:
-        """``tilt=bound``: the search's fan and yaw bounds from the survey's windows' tilt estimates (controllers.
-        scanners.tilt; ``self.tilt_estimate`` keeps the fan part, ``self.tilt_bound`` the bounds)."""
-        from controllers.scanners.tilt import bounded_limits, plane_tilt, window_tilts
+    def _bound_tilt(self, offset: float) -> float:
+        """``tilt=bound|turn``: the search's fan and yaw bounds from the survey's windows' tilt estimates (controllers.
+        scanners.tilt; ``self.tilt_estimate`` keeps the fan part, ``self.tilt_bound`` the bounds), and for ``turn`` the
+        chosen window turned by the estimate where it is large enough; the elevation offset the search starts from (0
+        where the window was turned: the turned window holds it)."""
+        from controllers.scanners.tilt import bounded_limits, plane_tilt, turn_of, turned_window, window_tilts
 
         task_id, T_atlas = self._task_atlas
         tilts = window_tilts(task_id, T_atlas, self.swept, self.sweep_m, SURVEY_SWEEP_M, self._image_quality.segmenter)
-        fan, yaw = plane_tilt(T_atlas if self.base is None else self.base, tilts)
+        chosen = T_atlas if self.base is None else self.base
+        fan, yaw = plane_tilt(chosen, tilts)
         self.tilt_estimate, self.tilt_bound = fan, bounded_limits(self.limits, fan, yaw)
+        turn = turn_of(fan, yaw) if self.tilt == "turn" else None
+        if turn is None:
+            return offset
+        frames = next(entry[2] for entry in self.swept if entry[0] is self.base)
+        self.base = turned_window(chosen, offset, [f for f in frames if f is not None], *turn)
+        return 0.0
 
     def _survey_ends(self) -> bool:
         """Whether the survey stops at the windows swept so far: the best shows ``good_window`` of the section and,

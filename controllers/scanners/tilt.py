@@ -16,7 +16,10 @@ own array (``kidney_axis.depth_slope`` with the far wall inside the image); the 
 40° apart (``survey.orbit``), so two or more give the tilt's two parts in the chosen window (``plane_tilt``): about the
 array (fan) and about the beam (yaw), one window the fan part only. Where a part's estimate is at least
 ``MIN_TILT_RAD``, the search's parameter is kept from the side that tilts further (``bounded_limits``); the other side
-keeps the survey's 3°.
+keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together) is at
+least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre (``turned_window``), as
+``depth`` does with the fan part: the bound keeps the search from walking back (the estimate runs under the truth, so
+the turned plane's rest of the tilt has the estimate's sign).
 """
 
 from __future__ import annotations
@@ -27,10 +30,13 @@ import numpy as np
 
 from controllers.scanners.base import local_pose
 
-TILTS = ("off", "depth", "bound")
+TILTS = ("off", "depth", "bound", "turn")
 DEFAULT_TILT = "off"
 MIN_TILT_RAD = math.radians(2.0)  # smaller estimates are left alone (the estimate's spread on still sweeps: 1-4°)
 MAX_TILT_RAD = math.radians(12.0)  # the largest turn made (axes differ from the atlas's by up to 12.4° on 300 pairs)
+# tilt=turn: a smaller estimate only bounds the search: the criterion allows 10°, the search's box 3° about the window,
+# and the estimate runs at 0.5-0.9 of the truth, so an estimate under 4° is a plane under about 8° off the axis
+TURN_MIN_RAD = math.radians(4.0)
 
 
 def check_tilt(tilt: str | None, perception: str) -> str:
@@ -38,21 +44,23 @@ def check_tilt(tilt: str | None, perception: str) -> str:
     a ValueError naming them."""
     tilt = DEFAULT_TILT if tilt is None else tilt
     if tilt not in TILTS or (tilt != "off" and perception != "learned"):
-        raise ValueError(f"tilt must be one of {', '.join(TILTS)} (depth and bound with perception=learned only), got {tilt!r} "
-                         f"with perception={perception!r}")
+        raise ValueError(f"tilt must be one of {', '.join(TILTS)} (all but off with perception=learned only), got "
+                         f"{tilt!r} with perception={perception!r}")
     return tilt
 
 
-def turned_window(T_window: np.ndarray, offset_m: float, frames: list, fan_rad: float) -> np.ndarray:
-    """The window ``T_window`` moved ``offset_m`` in elevation and turned by ``-fan_rad`` about its array axis through
-    the segmented section's mean centre over the sweep's ``frames`` (its depth along the beam; 0 where none)."""
+def turned_window(T_window: np.ndarray, offset_m: float, frames: list, fan_rad: float,
+                  yaw_rad: float = 0.0) -> np.ndarray:
+    """The window ``T_window`` moved ``offset_m`` in elevation and turned by ``-fan_rad`` about its array axis (and by
+    ``-yaw_rad`` about its beam) through the segmented section's mean centre over the sweep's ``frames`` (its depth
+    along the beam; 0 where none)."""
     from controllers.perception.kidney_axis import section_centre
 
     T1 = np.asarray(T_window, float) @ local_pose(dy=float(offset_m))
     centres = [c for c in (section_centre(cls, T) for cls, T in frames) if c is not None]
     depth = float(np.mean([(np.linalg.inv(T1) @ np.append(c, 1.0))[2] for c in centres])) if centres else 0.0
     pivot = local_pose(dz=depth)
-    return T1 @ pivot @ local_pose(fan=-float(fan_rad)) @ np.linalg.inv(pivot)
+    return T1 @ pivot @ local_pose(yaw=-float(yaw_rad), fan=-float(fan_rad)) @ np.linalg.inv(pivot)
 
 
 def corrected_window(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, offset_m: float, frames: list,
@@ -118,3 +126,14 @@ def bounded_limits(limits: np.ndarray, fan: float, yaw: float) -> tuple[np.ndarr
         elif tilt <= -MIN_TILT_RAD:
             low[index] = 0.0
     return low, high
+
+
+def turn_of(fan: float, yaw: float) -> tuple[float, float] | None:
+    """``tilt=turn``'s (fan, yaw) turn [rad] from the estimate's parts (an unseen one, NaN, taken as 0): None where its
+    size is under ``TURN_MIN_RAD``, scaled down to ``MAX_TILT_RAD`` where over."""
+    fan, yaw = (0.0 if math.isnan(v) else float(v) for v in (fan, yaw))
+    size = math.hypot(fan, yaw)
+    if size < TURN_MIN_RAD:
+        return None
+    scale = min(1.0, MAX_TILT_RAD / size)
+    return fan * scale, yaw * scale

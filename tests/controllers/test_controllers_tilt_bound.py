@@ -71,9 +71,9 @@ def test_a_window_without_its_atlas_calibration_gives_no_estimate(monkeypatch):
 
 def test_bound_is_learned_only_and_a_bad_value_names_the_valid_ones():
     assert check_tilt("bound", "learned") == "bound"
-    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound"):
+    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound, turn"):
         HybridScanner(tilt="bound")
-    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound"):
+    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound, turn"):
         HybridScanner(perception="learned", tilt="yaw")
 
 
@@ -100,3 +100,28 @@ def test_the_search_never_steps_to_the_side_that_tilts_further(tilt, fan_deg, st
     assert scanner.phase == "search" and scanner.base is None and scanner.p[1] == 0.0
     assert math.degrees(scanner.candidate[1]) == pytest.approx(step_deg)
     assert (scanner.tilt_bound is not None) == (tilt == "bound")
+
+
+def test_turn_of_gates_small_estimates_and_caps_large_ones():
+    from controllers.scanners.tilt import MAX_TILT_RAD, TURN_MIN_RAD, turn_of
+
+    assert turn_of(0.9 * TURN_MIN_RAD, math.nan) is None
+    assert turn_of(0.8 * TURN_MIN_RAD, 0.8 * TURN_MIN_RAD) == pytest.approx((0.8 * TURN_MIN_RAD, 0.8 * TURN_MIN_RAD))
+    fan, yaw = turn_of(2.0 * MAX_TILT_RAD, 0.0)
+    assert (fan, yaw) == (pytest.approx(MAX_TILT_RAD), 0.0)
+
+
+def test_a_turned_window_takes_both_parts_off():
+    from controllers.scanners.tilt import turned_window
+
+    T_window = local_pose(yaw=-0.1, fan=0.08)  # its plane tilted about both axes
+    turned = turned_window(T_window, 0.0, [], 0.08, -0.1)
+    assert math.degrees(math.acos(abs(turned[:3, 1] @ np.array([0.0, 1.0, 0.0])))) < 0.5
+
+
+@pytest.mark.parametrize("fan_deg, turned", [(6.0, True), (3.0, False)])
+def test_tilt_turn_turns_large_estimates_and_bounds_either_way(fan_deg, turned, monkeypatch):
+    scanner = _searching("turn", monkeypatch, fan_deg)
+    assert (scanner.base is not None) == turned and scanner.phase == "search"
+    assert scanner.p[0] == (0.0 if turned else pytest.approx(0.003))
+    assert math.degrees(scanner.candidate[1]) == pytest.approx(0.0)  # the bound, in the turned window too
