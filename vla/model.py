@@ -259,21 +259,33 @@ class VLAModel(nn.Module):
         return self.view_proj(self.normalizer.normalize("view", batch["view"]))[:, None, :]
 
     # ------------------------------------------------------------------ suffix
-    def velocity(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
-        """Predicted velocity v_t (b, H, 6) for noisy normalised actions x_t (b, H, 6) at flow time (b,)."""
+    def time_condition(self, time: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """What a denoising step takes from the flow time (b,) alone: pi0.5's adaRMS modulations
+        (2 depth + 1, 3, b, 1, e), pi0's time embedding (b, e), in ``dtype`` (the action tokens'). The same at a
+        given step of every chunk, so an inference path may keep it (``vla.traced.TracedVelocity``)."""
+        cfg = self.config
+        t_emb = posemb_sincos(time, cfg.expert_width, cfg.time_min_period, cfg.time_max_period).to(dtype)
+        if cfg.base == "pi0":
+            return t_emb
+        cond = F.silu(self.time_mlp_out(F.silu(self.time_mlp_in(t_emb))))  # (b, e) adaRMS condition
+        return self.adarms(cond)  # (2 depth + 1, 3, b, 1, e)
+
+    def velocity(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor | None,
+                 time_cond: torch.Tensor | None = None) -> torch.Tensor:
+        """Predicted velocity v_t (b, H, 6) for noisy normalised actions x_t (b, H, 6) at flow time (b,)
+        (``time_cond``: :meth:`time_condition` of it, when the caller has it; ``time`` is then not read)."""
         cfg, H = self.config, self.config.horizon
         tokens = self.action_in_proj(x_t) + self.action_pos  # (b, H, e)
         if cache.view is not None:
             tokens = tokens + cache.view.to(tokens.dtype)  # the view input, on every action token
-        t_emb = posemb_sincos(time, cfg.expert_width, cfg.time_min_period, cfg.time_max_period).to(tokens.dtype)
+        cond = self.time_condition(time, tokens.dtype) if time_cond is None else time_cond
         mods = None
         if cfg.base == "pi0":
-            t_tok = t_emb[:, None, :].expand(-1, H, -1)  # (b, H, e)
+            t_tok = cond[:, None, :].expand(-1, H, -1)  # (b, H, e)
             tokens = self.action_time_mlp_out(F.silu(self.action_time_mlp_in(torch.cat([tokens, t_tok], -1))))
             tokens = torch.cat([cache.state_token.to(tokens.dtype), tokens], dim=1)  # (b, 1 + H, e)
         else:
-            cond = F.silu(self.time_mlp_out(F.silu(self.time_mlp_in(t_emb))))  # (b, e) adaRMS condition
-            mods = self.adarms(cond)  # (2 depth + 1, 3, b, 1, e)
+            mods = cond
         for i, (block, kv) in enumerate(zip(self.expert_blocks, cache.kv)):
             tokens = block(tokens, kv, cache.mask, None if mods is None else mods[2 * i:2 * i + 2])
         final_mod = None if mods is None else (mods[-1][0], mods[-1][1])

@@ -46,14 +46,15 @@ class _Step(nn.Module):
         self.model, self.has_state, self.has_fused, self.n_layers = model, has_state, has_fused, n_layers
         self.has_view = has_view
 
-    def forward(self, x: torch.Tensor, time: torch.Tensor, mask: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, time_cond: torch.Tensor, mask: torch.Tensor, *rest: torch.Tensor
+                ) -> torch.Tensor:
         rest = list(rest)
         state = rest.pop(0) if self.has_state else None
         fused = rest.pop(0) if self.has_fused else None
         view = rest.pop(0) if self.has_view else None
         kv = [(rest[2 * i], rest[2 * i + 1]) for i in range(self.n_layers)]
         return self.model.velocity(PrefixCache(kv=kv, mask=mask, state_token=state, fused=fused, alpha=None,
-                                               view=view), x, time)
+                                               view=view), x, None, time_cond=time_cond)
 
 
 class _Traces:
@@ -109,8 +110,17 @@ def _layout(tensors: list[torch.Tensor]) -> tuple:
     return tuple((tuple(t.shape), t.dtype, t.device) for t in tensors)
 
 
+MAX_TIME_CONDITIONS = 64  # kept time conditions (10 steps a chunk for each batch size in use)
+
+
 class TracedVelocity(_Traces):
     """Callable like ``model.velocity(cache, x_t, time)``, through one trace per input layout.
+
+    The step's time terms (``model.time_condition``: pi0.5's adaRMS modulations from the time MLP, pi0's time
+    embedding) depend on the flow time alone, and a chunk's ``num_steps`` times are the same in every chunk, so they
+    are computed once per (times, dtype), eagerly — the same ATen calls the trace would make, so the same bits —,
+    and enter the trace as a tensor. Kept while the time layers' weights are unchanged (their ``_version``
+    counters: an optimiser step or ``load_state_dict`` computes them afresh).
 
     Args:
         model: a :class:`vla.model.VLAModel` in eval mode.
@@ -118,9 +128,26 @@ class TracedVelocity(_Traces):
 
     what = "the action expert"
 
-    @staticmethod
-    def _inputs(cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> tuple[tuple, list[torch.Tensor]]:
-        tensors = [x_t, time, cache.mask]
+    def __init__(self, model: nn.Module):
+        super().__init__(model)
+        self._conditions: dict[Any, torch.Tensor] = {}
+        self._time_params = [p for name in ("time_mlp_in", "time_mlp_out", "adarms")
+                             if getattr(model, name, None) is not None for p in getattr(model, name).parameters()]
+
+    def time_condition(self, time: torch.Tensor, x_t: torch.Tensor) -> torch.Tensor:
+        """``model.time_condition(time, dtype)`` of the action tokens' dtype, kept per (times, dtype, weights)."""
+        dtype = torch.promote_types(x_t.dtype, self.model.action_pos.dtype)
+        key = (tuple(time.tolist()), dtype, time.device, tuple(p._version for p in self._time_params))
+        cond = self._conditions.get(key)
+        if cond is None:
+            if len(self._conditions) >= MAX_TIME_CONDITIONS:
+                self._conditions.clear()
+            with torch.no_grad():
+                cond = self._conditions[key] = self.model.time_condition(time, dtype)
+        return cond
+
+    def _inputs(self, cache: PrefixCache, x_t: torch.Tensor, time: torch.Tensor) -> tuple[tuple, list[torch.Tensor]]:
+        tensors = [x_t, self.time_condition(time, x_t), cache.mask]
         tensors += [t for t in (cache.state_token, cache.fused, cache.view) if t is not None]
         tensors += [t for pair in cache.kv for t in pair]
         key = (cache.state_token is not None, cache.fused is not None, len(cache.kv), _layout(tensors))
