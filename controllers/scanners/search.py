@@ -34,6 +34,7 @@ import numpy as np
 
 from controllers.scanners import keys as K
 from controllers.scanners.base import ScannerPhases, increments_towards, normal_force, probe_pose
+from controllers.scanners.belief import BELIEF_PHASES, ViewBelief  # noqa: F401
 from controllers.scanners.breath_hold import DEFAULT_HOLD, BreathHold, check_hold
 from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_M, HILUMS,  # noqa: F401
                                              PIN_SCALE_M, PLANE_SCALE_M, PLANE_TERM_HILUMS, learned_score)
@@ -56,7 +57,6 @@ REGISTRATIONS = ("exact", "estimated")  # estimated: with the per-episode error 
 # what the learned-perception scanner reads: no label image, no true plane, no truth-derived quality
 # (T_BASE_TORSO only through the registration error model, SEED only to draw that error)
 LEARNED_KEYS = (STATE, FORCE, ULTRASOUND, K.T_BASE_TORSO, K.ATLAS_PLANE, K.TASK_ID, K.SEED)
-BELIEF_PHASES = ("approach", "contact", "settle", "sweep", "search", "dwell", "slides")  # view_belief's scanner_phase
 # learned, task 5: where the share's ROI is centred once the hilum is located: round it ("hilum", the oracle's only
 # value and the learned scanner's opt-out) or round it plus the atlas's target point less the hilum the same locator
 # finds on the atlas's own sweep ("calibrated": controllers.perception.roi_calibration); the plane term keeps the
@@ -68,7 +68,7 @@ ROIS = ("hilum", "calibrated")
 DEFAULT_LEARNED_ROI = "calibrated"
 
 
-class PlaneSearchScanner(SweepSurvey, ScannerPhases):
+class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
     """Approach → contact → sweep → compass search of the plane quality → dwell (see the module docstring).
 
     Args:
@@ -112,9 +112,8 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         roi: learned perception, task 5: the share's ROI centre once the hilum is located, ``hilum`` (the located
             hilum; the oracle's, and the learned scanner's opt-out) or ``calibrated`` (shifted by the locator's offset
             on the atlas, ``ROIS``; the learned default, ``DEFAULT_LEARNED_ROI``).
-        tilt: learned perception, task 5: ``off`` (the default), ``depth`` (after the survey, the chosen window turned
-            by the tilt its sweep shows in the section's depth drift) or ``bound`` (no fan or yaw step that tilts the
-            plane further by the survey's estimate): controllers.scanners.tilt, controllers.perception.kidney_axis.
+        tilt: learned perception, task 5: ``off`` (the default) or an experiment of controllers.scanners.tilt
+            (``TILTS``: the chosen window turned, or the search bounded, by the kidney axis's tilt its sweeps show).
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -258,6 +257,7 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.slide_check: SlideCheck | None = None  # hilum=slides: the check in progress
         self.slides_done = False  # the check runs once an episode
         self.tilt_estimate, self.tilt_bound = math.nan, None  # tilt=: the fan tilt [rad]; bound: (low, high)
+        self.turn_fallback: tuple | None = None  # tilt=try: (the window as it was, its offset) while the turn is tried
         if self.breath is not None:
             self.breath.clear()
         self._restart_search()
@@ -283,6 +283,8 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         score = float(np.mean(self.scores))
         self.evaluations += 1
         if self.best < 0.0:  # the starting pose
+            if self._turn_rejected(score):  # tilt=try: the turned window's view is worse: back (sweeps.py)
+                return
             self.best = score
         elif score > self.best + 0.01:
             self.best, self.p = score, self.candidate.copy()
@@ -358,23 +360,6 @@ class PlaneSearchScanner(SweepSurvey, ScannerPhases):
         self.slide_shift_m = self.slide_check.base_shift_m + shift
         self.candidate, self.best = self.p.copy(), mean
         self.goto("dwell")
-
-    def view_belief(self) -> dict[str, float] | None:
-        """What the learned scanner believed about the frame of its last call (None for the oracle's, whose score is
-        the recorded ``visible_frac``): the runner records it per step beside the oracle's view terms
-        (``scenarios.runner.belief``). ``scanner_score`` is what the search maximises (NaN where that call scored no
-        frame: approach, contact, a transit between windows), ``scanner_share`` its share of the atlas's section,
-        ``scanner_hilum_distance_m`` the located hilum's distance from the imaging plane (NaN without one, or in
-        a mode outside ``PLANE_TERM_HILUMS``), ``scanner_best`` the compass search's best score (-1 before it has one),
-        ``scanner_survey_best`` the survey's best window's best-bin score, ``scanner_phase`` the index in
-        ``BELIEF_PHASES`` and ``scanner_hilum_points`` the hilum pixels located so far."""
-        if self._image_quality is None:
-            return None
-        score, share, distance = self._view or (math.nan, math.nan, math.nan)
-        return {"scanner_score": score, "scanner_share": share, "scanner_hilum_distance_m": distance,
-                "scanner_best": float(self.best), "scanner_survey_best": float(self.surveyed[0]),
-                "scanner_phase": float(BELIEF_PHASES.index(self.phase)),
-                "scanner_hilum_points": float(self.hilum.n_points if self.hilum is not None else 0)}
 
     def infer(self, obs: dict[str, Any]) -> dict[str, Any]:
         """The next chunk: approach, contact, sweep, search or dwell."""

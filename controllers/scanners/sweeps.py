@@ -78,7 +78,7 @@ class SweepSurvey:
                 return
         if self.tilt == "depth" and self.swept:  # task 5, tilt=depth: the window turned to the kidney's axis
             offset = self._turn_window(offset)
-        elif self.tilt in ("bound", "turn") and self.swept:  # task 5: no step that tilts the plane further (turned)
+        elif self.tilt in ("bound", "turn", "try") and self.swept:  # task 5: no step tilting the plane further
             offset = self._bound_tilt(offset)
         self.widening = False
         self.p = np.zeros(5)
@@ -108,7 +108,7 @@ class SweepSurvey:
         return 0.0
 
     def _bound_tilt(self, offset: float) -> float:
-        """``tilt=bound|turn``: the search's fan and yaw bounds from the survey's windows' tilt estimates (controllers.
+        """``tilt=bound|turn|try``: the search's fan and yaw bounds from the survey's windows' tilt estimates (controllers.
         scanners.tilt; ``self.tilt_estimate`` keeps the fan part, ``self.tilt_bound`` the bounds), and for ``turn`` the
         chosen window turned by the estimate where it is large enough; the elevation offset the search starts from (0
         where the window was turned: the turned window holds it)."""
@@ -119,12 +119,31 @@ class SweepSurvey:
         chosen = T_atlas if self.base is None else self.base
         fan, yaw = plane_tilt(chosen, tilts)
         self.tilt_estimate, self.tilt_bound = fan, bounded_limits(self.limits, fan, yaw)
-        turn = turn_of(fan, yaw) if self.tilt == "turn" else None
+        turn = turn_of(fan, yaw) if self.tilt in ("turn", "try") else None
         if turn is None:
             return offset
         frames = next(entry[2] for entry in self.swept if entry[0] is self.base)
+        if self.tilt == "try":
+            self.turn_fallback = (self.base, offset)
         self.base = turned_window(chosen, offset, [f for f in frames if f is not None], *turn)
         return 0.0
+
+    def _turn_rejected(self, score: float) -> bool:
+        """``tilt=try``, the turned window's first view scored ``score``: under ``tilt.TURN_KEEP`` of the survey's best
+        bin, the window as it was back, the search from its best elevation without a bound (True); else the turn kept
+        (False, as where nothing was turned)."""
+        from controllers.scanners.tilt import TURN_KEEP
+
+        if self.turn_fallback is None:
+            return False
+        (base, offset), self.turn_fallback = self.turn_fallback, None
+        if score >= TURN_KEEP * self.surveyed[0]:
+            return False
+        self.base, self.tilt_bound = base, None
+        self.p = np.zeros(5)
+        self.p[0] = offset
+        self.candidate, self.scores, self.wait = self.p.copy(), [], 0
+        return True
 
     def _survey_ends(self) -> bool:
         """Whether the survey stops at the windows swept so far: the best shows ``good_window`` of the section and,

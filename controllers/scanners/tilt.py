@@ -19,7 +19,10 @@ array (fan) and about the beam (yaw), one window the fan part only. Where a part
 keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together) is at
 least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre (``turned_window``), as
 ``depth`` does with the fan part: the bound keeps the search from walking back (the estimate runs under the truth, so
-the turned plane's rest of the tilt has the estimate's sign).
+the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
+where the search's first view there scores under ``TURN_KEEP`` of the survey's best bin (the turn led into a shadow:
+validation subject 160 as normal, 0.14 visible 4° off the axis, where the window as it was held 0.81 at 7.6°), the
+window as it was is taken back, with the search from its best elevation and no bound (the default's search).
 """
 
 from __future__ import annotations
@@ -30,13 +33,16 @@ import numpy as np
 
 from controllers.scanners.base import local_pose
 
-TILTS = ("off", "depth", "bound", "turn")
+TILTS = ("off", "depth", "bound", "turn", "try")
 DEFAULT_TILT = "off"
 MIN_TILT_RAD = math.radians(2.0)  # smaller estimates are left alone (the estimate's spread on still sweeps: 1-4°)
 MAX_TILT_RAD = math.radians(12.0)  # the largest turn made (axes differ from the atlas's by up to 12.4° on 300 pairs)
 # tilt=turn: a smaller estimate only bounds the search: the criterion allows 10°, the search's box 3° about the window,
 # and the estimate runs at 0.5-0.9 of the truth, so an estimate under 4° is a plane under about 8° off the axis
 TURN_MIN_RAD = math.radians(4.0)
+# tilt=try: a turned window whose first view scores under this share of the survey's best bin is given up (a shadow
+# takes most of the section, a turn of up to 12° of an unshadowed one changes its share by a few per cent)
+TURN_KEEP = 0.5
 
 
 def check_tilt(tilt: str | None, perception: str) -> str:

@@ -71,9 +71,9 @@ def test_a_window_without_its_atlas_calibration_gives_no_estimate(monkeypatch):
 
 def test_bound_is_learned_only_and_a_bad_value_names_the_valid_ones():
     assert check_tilt("bound", "learned") == "bound"
-    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound, turn"):
+    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound, turn, try"):
         HybridScanner(tilt="bound")
-    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound, turn"):
+    with pytest.raises(ValueError, match="tilt must be one of off, depth, bound, turn, try"):
         HybridScanner(perception="learned", tilt="yaw")
 
 
@@ -125,3 +125,19 @@ def test_tilt_turn_turns_large_estimates_and_bounds_either_way(fan_deg, turned, 
     assert (scanner.base is not None) == turned and scanner.phase == "search"
     assert scanner.p[0] == (0.0 if turned else pytest.approx(0.003))
     assert math.degrees(scanner.candidate[1]) == pytest.approx(0.0)  # the bound, in the turned window too
+
+
+@pytest.mark.parametrize("start_score, kept", [(0.2, False), (0.3, True)])
+def test_tilt_try_gives_a_turn_up_whose_first_view_scores_under_half_the_survey(start_score, kept, monkeypatch):
+    scanner = _searching("try", monkeypatch, 6.0)  # turned; the survey's best bin: 0.5 (the second sample)
+    # _searching scored the start (0.5 >= 0.5 * 0.5): kept; start over from the start pose with a worse score
+    original, offset = None, 0.003
+    scanner.turn_fallback, scanner.best, scanner.scores = (original, offset), -1.0, [start_score]
+    turned = scanner.base
+    scanner._next_candidate()
+    if kept:
+        assert scanner.base is turned and scanner.tilt_bound is not None and scanner.best == start_score
+    else:
+        assert scanner.base is None and scanner.tilt_bound is None and scanner.best == -1.0
+        assert scanner.p[0] == pytest.approx(offset) and scanner.scores == [] and scanner.phase == "search"
+    assert scanner.turn_fallback is None
