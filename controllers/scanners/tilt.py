@@ -22,7 +22,9 @@ least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the sect
 the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
 where the search's first view there scores under ``TURN_KEEP`` of the survey's best bin (the turn led into a shadow:
 validation subject 160 as normal, 0.14 visible 4° off the axis, where the window as it was held 0.81 at 7.6°), the
-window as it was is taken back, with the search from its best elevation and no bound (the default's search).
+window as it was is taken back, with the search from its best elevation and no bound (the default's search). None of
+the three is adopted (docs/results/task5-tilt-bound/: ``bound`` lost on the tilt set, ``turn`` and ``try`` on the
+stratified validation layout, ``turn`` gained nothing on a fresh tilt set).
 """
 
 from __future__ import annotations
