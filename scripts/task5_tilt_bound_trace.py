@@ -1,6 +1,6 @@
-"""Diagnostic (issue 31, ``tilt=bound`` and ``turn``): what the learned scanner estimated at the survey's end in named episodes of a
-protocol, against the truth: each window swept with its tilt estimate about its own array and the true one, the chosen
-window's (fan, yaw) estimate and truth, and the bounds set (truth read for the diagnosis only).
+"""Diagnostic (issue 31, ``tilt=bound`` and ``turn``): what the learned scanner estimated at the survey's end in named
+episodes of a protocol, against the truth: each window swept with its tilt estimate about its own array and the true
+one, the chosen window's (fan, yaw) estimate and truth, and the bounds set (truth read for the diagnosis only).
 
     PYTHONPATH=.:scripts python scripts/task5_tilt_bound_trace.py --protocol scripts/task5_tilt_validation.json \
         --policies "hybrid?perception=learned&tilt=bound" --ids t5-normal-000 --out logs/a31t/trace

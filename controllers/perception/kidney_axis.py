@@ -117,8 +117,8 @@ def atlas_depth_slope(task_id: int, T_window: np.ndarray, T_atlas: np.ndarray, s
     from twin.ultrasound.simulator import UltrasoundSimulator
     from twin.views.planes import WINDOW_FORCE_N, contact_onset, pose_at_force
 
-    key = (int(task_id), np.round(np.asarray(T_atlas, float), 6).tobytes(), np.round(np.asarray(T_window, float),
-                                                                                     6).tobytes(), round(sweep_m, 4), bool(far_wall_inside))
+    key = (int(task_id), np.round(np.asarray(T_atlas, float), 6).tobytes(),
+           np.round(np.asarray(T_window, float), 6).tobytes(), round(sweep_m, 4), bool(far_wall_inside))
     if key not in _SLOPES:
         _, subject = atlas_for(int(task_id), T_atlas)
         sim = UltrasoundSimulator(subject, DEFAULT_PROBE, DEFAULT_US_SIZE, Breathing("none"))

@@ -16,8 +16,8 @@ own array (``kidney_axis.depth_slope`` with the far wall inside the image); the 
 40° apart (``survey.orbit``), so two or more give the tilt's two parts in the chosen window (``plane_tilt``): about the
 array (fan) and about the beam (yaw), one window the fan part only. Where a part's estimate is at least
 ``MIN_TILT_RAD``, the search's parameter is kept from the side that tilts further (``bounded_limits``); the other side
-keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together) is at
-least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre (``turned_window``), as
+keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together)
+is at least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre (``turned_window``), as
 ``depth`` does with the fan part: the bound keeps the search from walking back (the estimate runs under the truth, so
 the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
 where the search's first view there scores under ``TURN_KEEP`` of the survey's best bin (the turn led into a shadow:
@@ -48,8 +48,8 @@ TURN_KEEP = 0.5
 
 
 def check_tilt(tilt: str | None, perception: str) -> str:
-    """``tilt`` (default ``DEFAULT_TILT``) if one of ``TILTS`` (all but ``off`` with ``perception="learned"`` only), else
-    a ValueError naming them."""
+    """``tilt`` (default ``DEFAULT_TILT``) if one of ``TILTS`` (all but ``off`` with ``perception="learned"`` only),
+    else a ValueError naming them."""
     tilt = DEFAULT_TILT if tilt is None else tilt
     if tilt not in TILTS or (tilt != "off" and perception != "learned"):
         raise ValueError(f"tilt must be one of {', '.join(TILTS)} (all but off with perception=learned only), got "
