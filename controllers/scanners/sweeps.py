@@ -109,9 +109,9 @@ class SweepSurvey:
 
     def _bound_tilt(self, offset: float) -> float:
         """``tilt=bound|turn|try``: the search's fan and yaw bounds from the survey's windows' tilt estimates
-        (controllers.scanners.tilt; ``self.tilt_estimate`` keeps the fan part, ``self.tilt_bound`` the bounds), and for ``turn`` the
-        chosen window turned by the estimate where it is large enough; the elevation offset the search starts from (0
-        where the window was turned: the turned window holds it)."""
+        (controllers.scanners.tilt; ``self.tilt_estimate`` keeps the fan part, ``self.tilt_bound`` the bounds), and for
+        ``turn`` and ``try`` the chosen window turned by the estimate where it is large enough; the elevation offset
+        the search starts from (0 where the window was turned: the turned window holds it)."""
         from controllers.scanners.tilt import bounded_limits, plane_tilt, turn_of, turned_window, window_tilts
 
         task_id, T_atlas = self._task_atlas
