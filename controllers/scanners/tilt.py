@@ -18,8 +18,8 @@ array (fan) and about the beam (yaw), one window the fan part only. Where a part
 ``MIN_TILT_RAD``, the search's parameter is kept from the side that tilts further (``bounded_limits``); the other side
 keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together)
 is at least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre
-(``turned_window``), as ``depth`` does with the fan part: the bound keeps the search from walking back (the estimate runs under the truth, so
-the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
+(``turned_window``), as ``depth`` does with the fan part: the bound keeps the search from walking back (the estimate
+runs under the truth, so the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
 where the search's first view there scores under ``TURN_KEEP`` of the survey's best bin (the turn led into a shadow:
 validation subject 160 as normal, 0.14 visible 4° off the axis, where the window as it was held 0.81 at 7.6°), the
 window as it was is taken back, with the search from its best elevation and no bound (the default's search). None of
