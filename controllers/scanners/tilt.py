@@ -2,11 +2,11 @@
 perpendicular to the kidney's axis as the sweep showed it (controllers.perception.kidney_axis).
 
 The compass search keeps the plane's tilt within 3° of the window's (``survey.SURVEY_LIMITS``), so the window's own
-tilt, the atlas kidney's, is what the view inherits. With ``tilt=depth`` the scanner estimates, from the chosen
-window's sweep, how far the plane is turned about the array off the subject's kidney (``kidney_axis.fan_tilt``), and
-where that is at least ``MIN_TILT_RAD`` it rotates the window about the array axis through the section's centre (at
-the chosen elevation, so the view stays on the kidney) by minus the estimate, at most ``MAX_TILT_RAD``; the search then
-starts there with its usual bounds about the new plane. ``off`` (the default) leaves the window as it was.
+tilt, the atlas kidney's, is what the view inherits. With ``tilt=depth`` the scanner estimates, from the chosen window's
+sweep, how far the plane is turned about the array off the subject's kidney (``kidney_axis.fan_tilt``), and where that
+is at least ``MIN_TILT_RAD`` it rotates the window about the array axis through the section's centre (at the chosen
+elevation, so the view stays on the kidney) by minus the estimate, at most ``MAX_TILT_RAD``; the search then starts
+there with its usual bounds about the new plane. ``off`` (the default) leaves the window as it was.
 
 ``tilt=bound`` turns nothing: it bounds the compass search's fan and yaw steps on the side that tilts the plane further
 from the kidney's axis. The search walks off an acceptable view 8° off the axis onto a fuller one at 11-15° because a
@@ -16,15 +16,15 @@ own array (``kidney_axis.depth_slope`` with the far wall inside the image); the 
 40° apart (``survey.orbit``), so two or more give the tilt's two parts in the chosen window (``plane_tilt``): about the
 array (fan) and about the beam (yaw), one window the fan part only. Where a part's estimate is at least
 ``MIN_TILT_RAD``, the search's parameter is kept from the side that tilts further (``bounded_limits``); the other side
-keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together)
-is at least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre
-(``turned_window``), as ``depth`` does with the fan part: the bound keeps the search from walking back (the estimate
-runs under the truth, so the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
+keeps the survey's 3°. ``tilt=turn`` bounds the same way and, where the estimate's size (fan and yaw parts together) is
+at least ``TURN_MIN_RAD``, first turns the chosen window by minus it about the section's centre (``turned_window``), as
+``depth`` does with the fan part: the bound keeps the search from walking back (the estimate runs under the truth, so
+the turned plane's rest of the tilt has the estimate's sign). ``tilt=try`` is ``turn`` that tries the turned window:
 where the search's first view there scores under ``TURN_KEEP`` of the survey's best bin (the turn led into a shadow:
 validation subject 160 as normal, 0.14 visible 4° off the axis, where the window as it was held 0.81 at 7.6°), the
-window as it was is taken back, with the search from its best elevation and no bound (the default's search). None of
-the three is adopted (docs/results/task5-tilt-bound/: ``bound`` lost on the tilt set, ``turn`` and ``try`` on the
-stratified validation layout, ``turn`` gained nothing on a fresh tilt set).
+window as it was is taken back, with the search from its best elevation and no bound (the default's search). None of the
+three is adopted (docs/results/task5-tilt-bound/: ``bound`` lost on the tilt set, ``turn`` and ``try`` on the stratified
+validation layout, ``turn`` gained nothing on a fresh tilt set).
 """
 
 from __future__ import annotations
