@@ -51,7 +51,7 @@ case "${1:-}" in
   train)
     [ -n "$SHARES" ] || { echo "set SHARES, one weight per root (docs/results/view-input-dagger)" >&2; exit 2; }
     resume=(); [ -d "$RUN/checkpoints" ] && resume=(--resume)
-    "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_dagger_train.py" --data "${ROOTS[@]}" --encoders "$ENC" \
+    "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_train.py" --data "${ROOTS[@]}" --encoders "$ENC" \
         --views "$VIEWS" --init-from "$CAND" --out "$RUN" --steps "$STEPS" --batch-size 64 --warmup-steps 100 \
         --ema-decay 0.99 --data-shares "$SHARES" --lr-scale "view_proj=$VIEW_LR" --save-every 200 --threads 1 \
         "${resume[@]}"

@@ -10,8 +10,12 @@ seed and step only), with three differences: the model is the checkpoint's confi
 item carries its ``view`` numbers, stored per root by ``scripts/view_input_data.py`` in ``--views``; the statistics
 gain ``view``, the mean and standard deviation of those numbers over the frames in the loss (a frame whose whole
 chunk is padded counts for nothing). The starting weights are the checkpoint's, the new projection's at zero
-(``VLAModel.view_proj``), so step 0 is the checkpoint's model (tests/vla/test_vla_view_input.py). ``--resume``
-continues the run exactly (``vla.train``). Writes ``OUT/run.json`` and ``OUT/summary.json``.
+(``VLAModel.view_proj``), so step 0 is the checkpoint's model (tests/vla/test_vla_view_input.py). An
+``--init-from`` that has the view input already is continued (a DAgger round from it,
+scripts/view_input_dagger.sh train): every weight loaded, the projection included, and every statistic its own,
+``view`` too (the aggregate's are written into the summary beside them). ``--lr-scale`` (``forceu train
+--lr-scale``, ``TrainConfig.lr_scales``) trains the parameters a prefix names at a multiple of the lr, e.g. the view
+projection. ``--resume`` continues the run exactly (``vla.train``). Writes ``OUT/run.json`` and ``OUT/summary.json``.
 """
 
 from __future__ import annotations
@@ -34,7 +38,9 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--data", nargs="+", required=True, help="dataset roots (token caches under --encoders)")
     p.add_argument("--encoders", required=True)
     p.add_argument("--views", required=True, help="folder of the roots' view numbers (scripts/view_input_data.py)")
-    p.add_argument("--init-from", required=True, help="the checkpoint to start from (without the view input)")
+    p.add_argument("--init-from", required=True,
+                   help="the checkpoint to start from (without the view input; with it: continued, every weight "
+                        "and statistic its own)")
     p.add_argument("--out", required=True)
     p.add_argument("--steps", type=int, default=800)
     p.add_argument("--batch-size", type=int, default=64)
@@ -42,6 +48,8 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--warmup-steps", type=int, default=100)
     p.add_argument("--ema-decay", type=float, default=None)
     p.add_argument("--data-shares", default=None, help="one weight per --data root (vla.sampling)")
+    p.add_argument("--lr-scale", action="append", default=[], metavar="PREFIX=FACTOR",
+                   help="forceu train --lr-scale (e.g. view_proj=10)")
     p.add_argument("--save-every", type=int, default=200)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stride", type=int, default=2, help="the view numbers' chunk-request spacing")
@@ -72,11 +80,19 @@ def view_dataset(args, horizon: int):
     return WithView(CachedFrames(store, tokens), views), sizes, stats
 
 
+def projection_size(model) -> dict:
+    """Mean |w| per input of the view projection and of the action input projection (the comparison of
+    docs/results/view-input)."""
+    view = model.view_proj.weight.detach().abs().mean(dim=0)
+    action = model.action_in_proj.weight.detach().abs().mean(dim=0)
+    return {"view_proj": [round(float(x), 5) for x in view], "action_in_proj": [round(float(x), 5) for x in action]}
+
+
 def main(argv=None) -> int:
     """Train; returns 0."""
     import torch
 
-    from scenarios.commands.train import _shares, shares_record
+    from scenarios.commands.train import _shares, lr_scales, shares_record
     from scenarios.commands.train_recipe import learner_stats
     from vla.checkpoint import load_config, load_model
     from vla.pretrain import load_encoders
@@ -85,40 +101,47 @@ def main(argv=None) -> int:
     args = parse(argv)
     torch.set_num_threads(args.threads)
     base = load_config(args.init_from)
-    if base.view_input:
-        raise SystemExit(f"view_input_train: {args.init_from} has the view input already")
+    continued = base.view_input  # a view-input checkpoint continued (a DAgger round from it)
     config = dataclasses.replace(base, view_input=True, frozen_encoders=True)
     dataset, sizes, view = view_dataset(args, config.horizon)
-    stats = {**learner_stats(args.init_from), "view": view}
+    # continued: the checkpoint's own statistics, view too (its weights were learned with those z-scorings)
+    stats = learner_stats(args.init_from) if continued else {**learner_stats(args.init_from), "view": view}
     shares = _shares(args.data_shares) if args.data_shares else None
+    scales = lr_scales(args.lr_scale)
 
     def prepare(model):
         previous = load_model(args.init_from)
-        missing, unexpected = model.load_state_dict(previous.state_dict(), strict=False)
-        if unexpected or set(missing) != {"view_proj.weight", "view_proj.bias"}:
-            raise SystemExit(f"view_input_train: {args.init_from}'s weights do not fit (missing {missing}, "
-                             f"unexpected {unexpected})")
+        if continued:
+            model.load_state_dict(previous.state_dict())  # strict: the projection included
+        else:
+            missing, unexpected = model.load_state_dict(previous.state_dict(), strict=False)
+            if unexpected or set(missing) != {"view_proj.weight", "view_proj.bias"}:
+                raise SystemExit(f"view_input_train: {args.init_from}'s weights do not fit (missing {missing}, "
+                                 f"unexpected {unexpected})")
         load_encoders(model, Path(args.encoders))
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     run = {"data": args.data, "encoders": args.encoders, "views": args.views, "init_from": args.init_from,
-           "data_shares": list(shares) if shares else None, "seed": args.seed, "stride": args.stride}
+           "data_shares": list(shares) if shares else None, "lr_scales": scales, "seed": args.seed,
+           "stride": args.stride}
     (out / "run.json").write_text(json.dumps(run, indent=1))
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, warmup_steps=args.warmup_steps,
                      decay_steps=args.steps, final_lr_ratio=0.02, seed=args.seed, save_every=args.save_every,
-                     ema_decay=args.ema_decay, data_shares=shares)
+                     ema_decay=args.ema_decay, data_shares=shares, lr_scales=scales)
     c0 = time.process_time()
     result = train(None if args.resume else config, tc, dataset, out, resume=args.resume, stats=stats,
                    progress=False, prepare_model=prepare, source_sizes=sizes)
     summary = {"step": result.step, "loss": result.loss, "checkpoint": str(result.checkpoint),
                "seconds_per_step": result.seconds_per_step, "frames": len(dataset), "data": args.data,
-               "data_shares": shares_record(list(shares) if shares else None, sizes), "view_stats": view,
+               "data_shares": shares_record(list(shares) if shares else None, sizes), "lr_scales": scales,
+               "view_stats": stats.get("view"), "view_stats_of_the_aggregate": view,
+               "projections": {"start": projection_size(load_model(args.init_from)) if continued else None,
+                               "end": projection_size(load_model(result.checkpoint))},
                "cpu_s": time.process_time() - c0}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(summary))
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
