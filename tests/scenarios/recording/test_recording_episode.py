@@ -99,5 +99,5 @@ def test_a_vla_with_samm_has_its_alpha_at_every_step_and_a_scanner_has_none(reco
     assert len(alpha) == result.metrics["timesteps_run"] + 1
     assert np.all((alpha >= samm.alpha_low - 1e-9) & (alpha <= samm.alpha_high + 1e-9))
     # off the skin the force is the sensor's noise (|f| << tau): alpha stays near its low end, as SAMM is built to
-    lo = samm.alpha_low + (samm.alpha_high - samm.alpha_low) / (1 + np.exp(float(samm.tau) / float(samm.gamma)))
+    lo = samm.alpha_low + (samm.alpha_high - samm.alpha_low) / (1 + np.exp(samm.tau.item() / samm.gamma.item()))
     assert alpha[0] == pytest.approx(lo, abs=0.02)
