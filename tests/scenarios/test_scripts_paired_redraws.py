@@ -1,0 +1,51 @@
+"""scripts/paired_redraws.py counts each paired run's gains and losses against the record on the episodes every run
+finished, the runs' discordance with each other, and how the record and its redraws split the episodes; bad input
+is refused by name."""
+
+import json
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def redraws(load_script):
+    return load_script("paired_redraws")
+
+
+def _run(path, outcomes, cut=False):
+    lines = [json.dumps({"index": i, "success": s}) for i, s in outcomes.items()]
+    path.write_text("\n".join(lines) + ("\n{\"index\": 9" if cut else "") + "\n")
+    return path
+
+
+def test_gains_losses_and_splits_on_the_common_episodes(redraws, tmp_path):
+    record = [True, False, True, False, True]
+    seed1 = redraws.read_run(_run(tmp_path / "a.jsonl", {0: True, 1: True, 2: False, 3: False, 4: True}, cut=True))
+    seed2 = redraws.read_run(_run(tmp_path / "b.jsonl", {0: True, 1: False, 2: True, 3: False}))
+    out = redraws.compare(record, {"seed1": seed1, "seed2": seed2}, ["seed1", "seed2"])
+    assert out["episodes"] == 4  # index 4 is not in seed2; the cut line is skipped
+    assert out["rows"]["record"] == {"solved": 2}
+    assert out["rows"]["seed1"] == {"solved": 2, "gains": 1, "losses": 1, "mcnemar_p": 1.0}
+    assert out["rows"]["seed2"]["gains"] == out["rows"]["seed2"]["losses"] == 0
+    assert out["discordant_pairs"] == {"seed1 / seed2": 2}
+    assert out["record_and_redraws"] == {"all": 1, "none": 1, "split": 2}
+    assert "| seed1 | 2 | 1 | 1 | 1.00 |" in redraws.render(out)
+
+
+def test_exact_mcnemar(redraws):
+    assert redraws.exact_mcnemar(0, 0) == 1.0
+    assert redraws.exact_mcnemar(5, 0) == pytest.approx(2 / 32)
+    assert redraws.exact_mcnemar(9, 4) == pytest.approx(0.2668, abs=1e-4)
+
+
+def test_bad_input_is_refused_by_name(redraws, tmp_path):
+    record = tmp_path / "rec.json"
+    record.write_text(json.dumps({"outcomes": [True, False]}))
+    run = _run(tmp_path / "a.jsonl", {0: True})
+    with pytest.raises(SystemExit, match="not NAME=PATH"):
+        redraws.main(["--record", str(record), str(run)])
+    with pytest.raises(SystemExit, match="--redraws names"):
+        redraws.main(["--record", str(record), f"a={run}", "--redraws", "b"])
+    (tmp_path / "r.jsonl").write_text('{"index": 0, "success": true}\n{"index": 0, "success": false}\n')
+    with pytest.raises(SystemExit, match="repeats layout index 0"):
+        redraws.read_run(tmp_path / "r.jsonl")
