@@ -6,6 +6,14 @@ reused.
 
     python scripts/select_checkpoint.py vla:runs/r/final/best vla:checkpoints/forceu-vla+pool-dagger \
         --episodes 200 --layout stratified --out out/select
+
+With ``--noise-seeds 0,1`` each model runs every episode once per noise seed (the policy's ``seed``, as
+``NAME?seed=K``; seed 0 reuses the single-seed record), and the decision is paired per episode over the seeds: the
+mean success difference and the episode-level sign-flip test, the pooled discordant counts beside it
+(scenarios/dataset/noise_seeds.py). ``--status`` then shows each model's finished episodes per seed.
+
+    python scripts/select_checkpoint.py vla:runs/r/final/best vla:checkpoints/forceu-vla+pool-dagger \
+        --episodes 200 --layout stratified --out out/select --noise-seeds 0,1
 """
 
 import sys

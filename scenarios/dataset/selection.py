@@ -16,6 +16,8 @@ settings in effect into every outcome file (``kernels``). An outcome file or par
 same kernels; one written before they were recorded (no ``kernels``) is reused as before, and says nothing of them.
 
     python scripts/select_checkpoint.py CANDIDATE SHIPPED --episodes 200 --layout stratified --out out/select
+
+``--noise-seeds 0,1``: every episode once per noise seed, paired per episode (scenarios/dataset/noise_seeds.py).
 """
 
 from __future__ import annotations
@@ -313,17 +315,7 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
                           "subjects": list(subjects) if subjects else None}
     done, codes, used = {}, {}, {}
     for policy in (candidate, previous):
-        file = folder / f"{_slug(policy)}.json"
-        stored = json.loads(file.read_text()) if file.is_file() else {}
-        if stored and {k: stored.get(k) for k in key(policy)} == key(policy):
-            done[policy], codes[policy] = dict(enumerate(bool(o) for o in stored["outcomes"])), stored.get("code")
-            used[policy] = stored.get("kernels")
-        else:
-            stored_key, partial = read_indexed(file.with_suffix(".partial.jsonl"))
-            stored_key = stored_key or {}
-            codes[policy], used[policy] = stored_key.get("code"), stored_key.get("kernels")
-            matches = bool(stored_key) and {k: stored_key.get(k) for k in key(policy)} == key(policy)
-            done[policy] = {i: bool(r["success"]) for i, r in partial.items()} if matches else {}
+        done[policy], codes[policy], used[policy] = finished(folder, policy, key(policy))
     common = sorted(set(done[candidate]) & set(done[previous]))
     new, old = [done[candidate][i] for i in common], [done[previous][i] for i in common]
     table = paired_decision(new, old)
@@ -335,6 +327,20 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
             "kernels": used, "complete": complete,
             **table, "ship": table["ship"] and complete,
             "breakdown": breakdown(new, old, [all_episodes[i] for i in common])}
+
+
+def finished(folder: Path, policy: str, key: dict) -> tuple[dict[int, bool], str | None, dict | None]:
+    """What ``folder`` holds of ``policy``'s outcomes under ``key``, running nothing: the outcomes by episode index
+    (its outcome file's, else its partial run's; none of another key), and the code and kernels they record."""
+    file = folder / f"{_slug(policy)}.json"
+    stored = json.loads(file.read_text()) if file.is_file() else {}
+    if stored and {k: stored.get(k) for k in key} == key:
+        return dict(enumerate(bool(o) for o in stored["outcomes"])), stored.get("code"), stored.get("kernels")
+    stored_key, partial = read_indexed(file.with_suffix(".partial.jsonl"))
+    stored_key = stored_key or {}
+    matches = bool(stored_key) and {k: stored_key.get(k) for k in key} == key
+    return ({i: bool(r["success"]) for i, r in partial.items()} if matches else {}, stored_key.get("code"),
+            stored_key.get("kernels"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -364,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--status", action="store_true",
                         help="run nothing: what --out has finished, and the paired table on the episodes both "
                              "finished (an interim table decides nothing)")
+    parser.add_argument("--noise-seeds", default=None, help="each model on every episode once per noise seed, "
+                        "e.g. 0,1 (default 0 alone: the single-seed selection); scenarios/dataset/noise_seeds.py")
     args = parser.parse_args(argv)
     try:
         if args.workers < 1:
@@ -371,7 +379,11 @@ def main(argv: list[str] | None = None) -> int:
         subjects = parse_index_list(args.subjects, what="subject") if args.subjects else None
         if args.status and args.out is None:
             raise SelectionError("--status reads a selection's --out folder: name it")
-        decision = status(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out) \
+        from scenarios.dataset.noise_seeds import from_command_line
+
+        seeded = from_command_line(args, subjects)  # None: no --noise-seeds, or 0 alone (the single-seed path)
+        decision = seeded if seeded is not None else \
+            status(args.candidate, args.previous, args.episodes, args.layout, subjects, args.out) \
             if args.status else select(args.candidate, args.previous, args.episodes, args.layout, subjects,
                                        args.out, workers=args.workers, only=args.only,
                                        allow_dirty=args.allow_dirty)
