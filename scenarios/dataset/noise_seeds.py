@@ -16,9 +16,10 @@ successes minus the previous one's over the seeds, p = P(|Σ ±d| ≥ |Σ d|) un
 episodes with d ≠ 0, else 20,000 seeded draws). The draws of one episode share its subject, pose and start, so they
 are not independent: pooled over (episode, seed) pairs McNemar's test would count an episode solved by all seeds of
 one model and none of the other's as several discordant pairs, and shrink p by merely repeating it; the sign-flip
-test weighs it as one episode (with one seed it is the exact McNemar test). The candidate ships when its mean is
-higher and p < ``alpha``. The pooled discordant counts and their McNemar p (``pooled_*``, draws taken as
-independent) and each seed's own paired table (``per_seed``) are reported beside it, and decide nothing.
+test weighs it as one episode (with one seed it is McNemar's test, exact up to 16 discordant episodes). The
+candidate ships when its mean is higher and p < ``alpha``. The pooled discordant counts and their McNemar p
+(``pooled_*``, draws taken as independent) and each seed's own paired table (``per_seed``) are reported beside it,
+and decide nothing.
 """
 
 from __future__ import annotations

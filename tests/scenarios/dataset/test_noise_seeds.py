@@ -148,3 +148,14 @@ def test_a_policy_with_its_own_seed_or_no_noise_is_refused(name, problem, fake_r
     assert fake_runs == []
     assert noise_seeds.seeded("vla:a?ensemble=0.5", 2) == "vla:a?ensemble=0.5&seed=2"
     assert noise_seeds.seeded("runs/x/best", 0) == "runs/x/best"
+
+
+def test_the_command_line_runs_the_seeds_and_its_status_shows_each_seed(fake_runs, tmp_path, capsys):
+    argv = ["new", "old", "--layout", "stratified", "--out", str(tmp_path), "--noise-seeds", "1,0", "--only",
+            "previous"]
+    assert selection.main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["successes"] == {"0": 165, "1": 160}
+    assert selection.main([*argv[:6], "--noise-seeds", "0,1", "--status"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["finished"] == {"new": {"0": 0, "1": 0}, "old": {"0": 200, "1": 200}} and not shown["ship"]
+    assert len(fake_runs) == 400
