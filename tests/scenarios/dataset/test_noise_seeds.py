@@ -7,6 +7,7 @@ import io
 import json
 
 import pytest
+from dataset_testlib import fake_selection_runs
 
 from scenarios.dataset import noise_seeds, selection
 from scenarios.dataset.noise_seeds import clustered_decision, parse_noise_seeds, select_seeds, status_seeds
@@ -25,27 +26,14 @@ OLD_MAIN_SHA256 = "7f619510b68ea49423314afea2194b18a2c58189a53d962bd31ae5b6bc125
 
 @pytest.fixture
 def fake_runs(monkeypatch):
-    """Each episode replaced by TABLE's outcome for the policy name's (name, seed); records (name, index) and raises
-    after ``fail_after`` calls when that is set (a killed run)."""
+    """Each episode replaced by TABLE's outcome for the policy name's (name, seed) (dataset_testlib)."""
     from scenarios.policies.registry import split_name
 
-    class Calls(list):
-        fail_after = None
-
-    calls = Calls()
-
-    def fake(job):
-        policy, n, layout, subjects, index = job
-        if calls.fail_after is not None and len(calls) >= calls.fail_after:
-            raise KeyboardInterrupt
-        calls.append((policy, index))
+    def outcome(policy, index):
         target, kwargs = split_name(policy)
-        return {"index": index, "success": TABLE[target, kwargs.get("seed", 0)][index], "controller": "position",
-                "force_in_band_frac": 0.95, "force_peak_n": 9.0, "duration_s": 12.0, "stop_reason": ""}
+        return TABLE[target, kwargs.get("seed", 0)][index]
 
-    monkeypatch.setattr(selection, "_job", fake)
-    monkeypatch.setattr(selection, "code_version", lambda root=None: "abc1234")
-    return calls
+    return fake_selection_runs(monkeypatch, outcome)
 
 
 def _main_digest(argv, folder):

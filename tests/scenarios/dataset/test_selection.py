@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from dataset_testlib import fake_selection_runs
 
 from scenarios.dataset.selection import SelectionError, paired_decision, select, status
 from scenarios.dataset.selection import kernels as selection_kernels
@@ -17,27 +18,8 @@ TABLE = {"new": [True] * 180 + [False] * 20, "old": [True] * 165 + [False] * 35,
 
 @pytest.fixture
 def fake_validation(monkeypatch):
-    """Each validation episode replaced by a fixed outcome per policy name and episode; records the calls
-    (policy, episode index), and raises after ``fail_after`` of them when that is set (a killed run)."""
-    from scenarios.dataset import selection
-
-    class Calls(list):
-        fail_after = None
-        code = "abc1234"  # a clean checkout's git describe
-
-    calls = Calls()
-
-    def fake(job):
-        policy, n, layout, subjects, index = job
-        if calls.fail_after is not None and len(calls) >= calls.fail_after:
-            raise KeyboardInterrupt
-        calls.append((policy, index))
-        return {"index": index, "success": TABLE[policy][index], "controller": "position",
-                "force_in_band_frac": 0.95, "force_peak_n": 9.0, "duration_s": 12.0, "stop_reason": ""}
-
-    monkeypatch.setattr(selection, "_job", fake)
-    monkeypatch.setattr(selection, "code_version", lambda root=None: calls.code)
-    return calls
+    """Each validation episode replaced by a fixed outcome per policy name and episode (dataset_testlib)."""
+    return fake_selection_runs(monkeypatch, lambda policy, index: TABLE[policy][index])
 
 
 def policies(calls):
