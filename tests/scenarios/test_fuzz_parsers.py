@@ -161,7 +161,14 @@ def _observation() -> dict:
             spec.STATE: np.zeros(12, np.float32), spec.FORCE: np.zeros(6, np.float32), spec.PROMPT: "scan"}
 
 
-arrays = st.builds(lambda dtype, shape, fill: np.full(shape, fill).astype(dtype),
+def _filled(dtype, shape, fill):
+    """An array of ``fill`` cast to ``dtype``: a float too large for f2, or a negative for u1, on purpose (numpy's
+    overflow warning on that cast is the fuzzing's intent, not a finding)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.full(shape, fill).astype(dtype)
+
+
+arrays = st.builds(_filled,
                    st.sampled_from(["f2", "f4", "f8", "u1", "i8", "?"]),
                    st.lists(st.integers(0, 5), max_size=3).map(tuple),
                    st.one_of(st.floats(), st.integers(-300, 300)))
