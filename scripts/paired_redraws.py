@@ -6,7 +6,7 @@ model again with another noise seed (``vla:PATH?seed=1``). This reads the record
 any number of paired runs' JSON lines (``NAME=PATH``), keeps the layout indices every run finished, and prints, per
 run, its successes, its gains and losses against the record with the exact McNemar p, then the runs' discordance
 with each other and how many episodes the record and the runs named with ``--redraws`` all solve, none solves, or
-split. Runs nothing (seconds of CPU).
+split, and how many exactly k of those draws solve. Runs nothing (seconds of CPU).
 
     python scripts/paired_redraws.py \\
         --record docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json \\
@@ -66,7 +66,9 @@ def compare(record: list, runs: dict[str, dict[int, bool]], redraws: list[str]) 
     counts = [sum(d[i] for d in draws) for i in common]
     split = {"all": counts.count(len(draws)), "none": counts.count(0),
              "split": sum(0 < c < len(draws) for c in counts)}
-    return {"episodes": len(common), "rows": rows, "discordant_pairs": pairs, "record_and_redraws": split}
+    solved_by = {k: counts.count(k) for k in range(len(draws) + 1)}  # episodes solved by exactly k of the draws
+    return {"episodes": len(common), "rows": rows, "discordant_pairs": pairs, "record_and_redraws": split,
+            "solved_by_k_draws": solved_by}
 
 
 def render(result: dict) -> str:
@@ -80,7 +82,9 @@ def render(result: dict) -> str:
             lines.append(f"| {name} | {row['solved']} | {row['gains']} | {row['losses']} | {row['mcnemar_p']:.2f} |")
     lines += ["", "discordant between runs: " + ", ".join(f"{k} {v}" for k, v in result["discordant_pairs"].items()),
               "the record and the redraws: solved by all {all}, by none {none}, split {split}".format(
-                  **result["record_and_redraws"])]
+                  **result["record_and_redraws"]),
+              "episodes solved by k of the draws: " + ", ".join(f"k={k} {n}"
+                                                                for k, n in result["solved_by_k_draws"].items())]
     return "\n".join(lines)
 
 

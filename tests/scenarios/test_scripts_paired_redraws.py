@@ -29,6 +29,7 @@ def test_gains_losses_and_splits_on_the_common_episodes(redraws, tmp_path):
     assert out["rows"]["seed2"]["gains"] == out["rows"]["seed2"]["losses"] == 0
     assert out["discordant_pairs"] == {"seed1 / seed2": 2}
     assert out["record_and_redraws"] == {"all": 1, "none": 1, "split": 2}
+    assert out["solved_by_k_draws"] == {0: 1, 1: 1, 2: 1, 3: 1}
     assert "| seed1 | 2 | 1 | 1 | 1.00 |" in redraws.render(out)
 
 
