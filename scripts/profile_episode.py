@@ -1,7 +1,8 @@
 """Where one recorded episode's CPU goes: the episode run again as a sweep's worker runs it, timed by parts.
 
-Reads one episode record of a sweep (``OUT/episodes/<arm>/<episode>.json``: its plan and policy), builds the policy
-and the world as a worker does (``scenarios.sweep.policy_cache``, ``twin.world.process_world``), runs a 1 s warm-up
+Reads one episode record of a sweep (``OUT/episodes/<arm>/<episode>.json``: its plan, policy and controller), builds
+the policy and the world as a worker does (``scenarios.sweep.engine.episode_setup``, ``twin.world.process_world``),
+runs a 1 s warm-up
 episode on that world, then the episode: its real-time factor on this thread's CPU and whether its metrics equal
 the record's (success, timesteps, forces: a profile of another episode than the recorded one says little). Then,
 as asked, the same episode again under ``twin.profile.PartProfile`` (CPU ms per simulated second of the twin's
@@ -34,30 +35,16 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line (see the module docstring); a missing or unreadable record is refused by name."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("record", help="an episode record of a sweep (OUT/episodes/<arm>/<episode>.json)")
-    p.add_argument("--controller", default="position", help="the arm's controller (the VLAs': position)")
     p.add_argument("--mode", choices=MODES, default="parts")
     p.add_argument("--dump", help="cprofile: also write the raw statistics here (pstats format)")
     args = p.parse_args(argv)
     try:
         args.record_data = json.loads(Path(args.record).read_text())
-        args.record_data["plan"], args.record_data["policy"]
+        args.record_data["plan"], args.record_data["policy"], args.record_data["controller"]
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        p.error(f"{args.record} is not a sweep's episode record with a plan and a policy ({exc!r})")
+        p.error(f"{args.record} is not a sweep's episode record with a plan and a policy (and their controller) "
+                f"({exc!r})")
     return args
-
-
-def setup(record: dict):
-    """(policy, episode spec, world) for a record, as a sweep's worker builds them."""
-    from scenarios.policies.registry import episode_setpoint, resolve
-    from scenarios.protocol.model import EpisodePlan
-    from scenarios.sweep.policy_cache import episode_policy
-    from twin.world import process_world
-
-    plan = EpisodePlan.from_dict(record["plan"])
-    name = resolve(record["policy"])
-    kwargs, setpoint = episode_setpoint(name, plan.force_setpoint_n)
-    policy, _ = episode_policy(name, kwargs)
-    return policy, dataclasses.replace(plan.to_episode_spec(), force_setpoint_n=setpoint), process_world()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,17 +52,21 @@ def main(argv: list[str] | None = None) -> int:
     import cProfile
     import pstats
 
+    from scenarios.protocol.model import EpisodePlan
     from scenarios.runner.episode import run_episode
+    from scenarios.sweep.engine import episode_setup
     from twin.profile import DEFAULT_PARTS, PartProfile
+    from twin.world import process_world
 
     args = parse(argv)
     record = args.record_data
-    policy, spec, world = setup(record)
+    policy, _, spec = episode_setup(record["policy"], EpisodePlan.from_dict(record["plan"]))
+    controller, world = record["controller"], process_world()
 
     def run():
-        return run_episode(policy, spec, controller=args.controller, world=world)
+        return run_episode(policy, spec, controller=controller, world=world)
 
-    run_episode(policy, dataclasses.replace(spec, max_duration_s=1.0), controller=args.controller, world=world)
+    run_episode(policy, dataclasses.replace(spec, max_duration_s=1.0), controller=controller, world=world)
     start = time.thread_time()
     result = run()
     cpu, sim = time.thread_time() - start, result.metrics["duration_s"]
@@ -97,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         stats = pstats.Stats(profiler, stream=text)
         stats.sort_stats("tottime").print_stats(40)
         stats.sort_stats("cumulative").print_stats(60)
-        print(f"cProfile: {stats.total_tt:.2f} s, {1e3 * stats.total_tt / sim:.1f} ms per simulated s\n{text.getvalue()}")
+        print(f"cProfile: {stats.total_tt:.2f} s, {1e3 * stats.total_tt / sim:.1f} ms per simulated s")
+        print(text.getvalue())
         if args.dump:
             profiler.dump_stats(args.dump)
     return 0

@@ -80,21 +80,30 @@ def make_jobs(scenario: Scenario, arms: list[Arm], options: dict[str, Any] | Non
 
 
 # ---------------------------------------------------------------------- episode functions
+def episode_setup(policy_name: str, plan: EpisodePlan):
+    """(policy, kept, episode spec) for an arm's policy name and an episode's plan, as a worker builds them: the
+    name read once, the episode's one force set-point (``registry.episode_setpoint``) in both the policy's arguments
+    and the spec, the policy from ``scenarios.sweep.policy_cache`` (``kept``: a worker's cached ``vla:`` policy,
+    which the caller must not close)."""
+    import dataclasses
+
+    from scenarios.sweep.policy_cache import episode_policy
+
+    name = resolve(policy_name)  # read once, for the set-point and the policy
+    kwargs, setpoint_n = episode_setpoint(name, plan.force_setpoint_n)  # the episode's one set-point
+    policy, kept = episode_policy(name, kwargs)
+    return policy, kept, dataclasses.replace(plan.to_episode_spec(), force_setpoint_n=setpoint_n)
+
+
 def run_twin_episode(job: EpisodeJob) -> dict[str, Any]:
     """The default episode function: the twin's runner with the arm's policy, which holds the episode's force
     set-point (``registry.episode_setpoint``: the protocol's, else the policy name's, else 5 N). The policy is built
     for the episode, except a ``vla:`` checkpoint's, which the worker builds once and the runner resets
     (``scenarios.sweep.policy_cache``: the same episode bit for bit)."""
-    import dataclasses
-
     from scenarios.runner.episode import run_episode  # PyBullet: imported in the worker
-    from scenarios.sweep.policy_cache import episode_policy
     from twin.world import process_world
 
-    name = resolve(job.policy)  # read once, for the set-point and the policy
-    kwargs, setpoint_n = episode_setpoint(name, job.plan.force_setpoint_n)  # the episode's one set-point
-    policy, kept = episode_policy(name, kwargs)
-    episode = dataclasses.replace(job.plan.to_episode_spec(), force_setpoint_n=setpoint_n)
+    policy, kept, episode = episode_setup(job.policy, job.plan)
     try:
         result = run_episode(policy, episode, controller=job.controller, record=False,
                              world=process_world())  # one world per worker, reset between episodes

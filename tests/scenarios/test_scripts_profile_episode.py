@@ -1,4 +1,5 @@
-"""scripts/profile_episode.py refuses a record it cannot profile, naming the file, before it builds anything."""
+"""scripts/profile_episode.py refuses a record it cannot profile (no plan, policy or controller), naming the file,
+before it builds anything."""
 
 import pytest
 
@@ -8,8 +9,8 @@ def prof(load_script):
     return load_script("profile_episode")
 
 
-@pytest.mark.parametrize("content", [None, "{not json", '{"plan": {}}', "[1, 2]"],
-                         ids=["missing", "not-json", "no-policy", "not-a-record"])
+@pytest.mark.parametrize("content", [None, "{not json", '{"plan": {}}', '{"plan": {}, "policy": "hybrid"}', "[1, 2]"],
+                         ids=["missing", "not-json", "no-policy", "no-controller", "not-a-record"])
 def test_a_record_without_a_plan_and_a_policy_is_refused_by_name(prof, tmp_path, capsys, content):
     path = tmp_path / "ep.json"
     if content is not None:
@@ -22,7 +23,7 @@ def test_a_record_without_a_plan_and_a_policy_is_refused_by_name(prof, tmp_path,
 
 def test_modes_are_checked(prof, tmp_path, capsys):
     path = tmp_path / "ep.json"
-    path.write_text('{"plan": {}, "policy": "hybrid"}')
+    path.write_text('{"plan": {}, "policy": "hybrid", "controller": "hybrid"}')
     assert prof.parse([str(path)]).mode == "parts"
     with pytest.raises(SystemExit):
         prof.parse([str(path), "--mode", "fast"])
