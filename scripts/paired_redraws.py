@@ -18,18 +18,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from itertools import combinations
 from pathlib import Path
 
 
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
 def exact_mcnemar(gains: int, losses: int) -> float:
-    """Two-sided exact McNemar p of ``gains`` against ``losses`` discordant pairs (1.0 with none)."""
-    n, k = gains + losses, min(gains, losses)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2.0 * sum(math.comb(n, j) for j in range(k + 1)) / 2.0 ** n)
+    """Two-sided exact McNemar p of ``gains`` against ``losses`` discordant pairs
+    (``scenarios.report.paired.mcnemar_exact``; 1.0 with none, where it says None)."""
+    from scenarios.report.paired import mcnemar_exact
+
+    p = mcnemar_exact(gains, losses)
+    return 1.0 if p is None else p
 
 
 def read_run(path: Path) -> dict[int, bool]:
