@@ -200,10 +200,8 @@ def status_seeds(candidate: str, previous: str, seeds: Sequence[int], episodes: 
     codes, used = set(), set()
     for policy in (candidate, previous):
         for seed in seeds:
-            name = seeded(policy, seed)
-            key = {"policy": name, "episodes": episodes, "layout": layout,
-                   "subjects": list(subjects) if subjects else None}
-            done[policy][seed], code, kernel_set = selection.finished(folder, name, key)
+            done[policy][seed], code, kernel_set = selection.finished(folder, seeded(policy, seed), episodes, layout,
+                                                                       subjects)
             codes.add(code)
             if kernel_set is not None:
                 used.add(json.dumps(kernel_set, sort_keys=True))

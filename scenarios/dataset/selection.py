@@ -311,11 +311,9 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
 
     check_episodes(episodes, layout, subjects)
     folder = Path(out)
-    key = lambda policy: {"policy": policy, "episodes": episodes, "layout": layout,  # noqa: E731
-                          "subjects": list(subjects) if subjects else None}
     done, codes, used = {}, {}, {}
     for policy in (candidate, previous):
-        done[policy], codes[policy], used[policy] = finished(folder, policy, key(policy))
+        done[policy], codes[policy], used[policy] = finished(folder, policy, episodes, layout, subjects)
     common = sorted(set(done[candidate]) & set(done[previous]))
     new, old = [done[candidate][i] for i in common], [done[previous][i] for i in common]
     table = paired_decision(new, old)
@@ -329,9 +327,12 @@ def status(candidate: str, previous: str, episodes: int, layout: str, subjects: 
             "breakdown": breakdown(new, old, [all_episodes[i] for i in common])}
 
 
-def finished(folder: Path, policy: str, key: dict) -> tuple[dict[int, bool], str | None, dict | None]:
-    """What ``folder`` holds of ``policy``'s outcomes under ``key``, running nothing: the outcomes by episode index
-    (its outcome file's, else its partial run's; none of another key), and the code and kernels they record."""
+def finished(folder: Path, policy: str, n: int, layout: str,
+             subjects: Sequence[int] | None) -> tuple[dict[int, bool], str | None, dict | None]:
+    """What ``folder`` holds of ``policy``'s outcomes on the ``n`` episodes of ``layout`` and ``subjects``, running
+    nothing: the outcomes by episode index (its outcome file's, else its partial run's; none of another key), and
+    the code and kernels they record."""
+    key = {"policy": policy, "episodes": n, "layout": layout, "subjects": list(subjects) if subjects else None}
     file = folder / f"{_slug(policy)}.json"
     stored = json.loads(file.read_text()) if file.is_file() else {}
     if stored and {k: stored.get(k) for k in key} == key:
