@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Issue 32 item 2: the final fit from scratch on the final aggregate (docs/vla.md "The final fit from scratch",
+# docs/results/final-fit/). Two fits of forceu-vla on runs/vid-ft's nine roots and data shares, the same steps,
+# schedule and seed, EMA on: plain (forceu train) and with the view input (scripts/view_input_train.py --config).
+#
+#   bash scripts/final_fit.sh plain|view          (from a clean worktree of the commit; MAIN=/work/main; resumable:
+#                                                  the same command continues a run that has checkpoints)
+#   bash scripts/final_fit.sh check|paired RUN SEED   (from a worktree of 33c1bb0 with the vla/ patch of 384dbbc,
+#       as scripts/view_input_dagger.sh check|paired: the shipped model's selection record's tree and kernels)
+set -euo pipefail
+MAIN=${MAIN:-/work/main}
+PY=${PY:-$MAIN/.venv/bin/python}
+HERE=$(cd "$(dirname "$0")" && pwd)
+CK=checkpoints/forceu-vla+pool-dagger
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+T=(/usr/bin/time -f "%e s wall, %U user %S sys, %M kB peak")
+D=$MAIN/data
+ROOTS=("$D/s32-markov-t14" "$D/s32h-mask-survey-train" "$D/s32h-mask-s32-survey-t5" "$D/s32h-mask-s32-survey-t5b"
+       "$D/s32h-survey-changed" "$D/s32h-lf-survey-train" "$D/s32h-lf-survey-t5" "$D/vid-lf-t5" "$D/vid-lf-t5b")
+SHARES=0.2186,0.1271,0.0517,0.0866,0.0110,0.0748,0.1803,0.1668,0.0832   # runs/vid-ft/run.json's
+ENC=$MAIN/runs/s32-enc
+VIEWS=$MAIN/runs/vid-views
+STEPS=${STEPS:-6000}
+# the recipe's final fit (scenarios/commands/dagger.py _train_argv from scratch): warmup 200; EMA 0.999 (its command)
+COMMON=(--steps "$STEPS" --batch-size 64 --lr 3e-4 --warmup-steps 200 --ema-decay 0.999 --seed 0
+        --save-every 250 --threads 1)
+case "${1:-}" in
+  plain)
+    RUN=$MAIN/runs/ff-plain
+    if [ -d "$RUN/checkpoints" ]; then args=(--resume); else args=(--config forceu-vla --data-shares "$SHARES"); fi
+    "${T[@]}" nice -n 10 "$PY" -m scenarios.cli train --data "${ROOTS[@]}" --encoders "$ENC" --encoders-from $CK \
+        --out "$RUN" "${COMMON[@]}" --no-progress --json "${args[@]}"
+    ;;
+  view)
+    RUN=$MAIN/runs/ff-view
+    if [ -d "$RUN/checkpoints" ]; then args=(--resume); else args=(); fi
+    "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_train.py" --config forceu-vla --data "${ROOTS[@]}" \
+        --encoders "$ENC" --views "$VIEWS" --out "$RUN" "${COMMON[@]}" --data-shares "$SHARES" "${args[@]}"
+    ;;
+  check|paired)  # check: the shipped model's 48 and 54 on the patched tree; paired: RUN's last checkpoint on the
+    # 67 task-5 episodes of the stratified layout with noise seed SEED (0: the name itself)
+    REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
+    OUT=$MAIN/out/final-fit
+    mkdir -p "$OUT"
+    export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
+        NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
+    pair() { FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" "$1" --record "$REC" \
+        --record-code 33c1bb0 --indices "$2" --allow-dirty --out "$3"; }
+    if [ "$1" = check ]; then
+      pair "vla:$CK" 48,54 "$OUT/shipped-check-avx2.jsonl"
+      exit 0
+    fi
+    name=${2:?RUN: plain or view}; seed=${3:?SEED}
+    ck=$MAIN/runs/ff-$name/checkpoints/$(printf %08d "$STEPS")
+    policy="vla:$ck"; [ "$seed" = 0 ] || policy="vla:$ck?seed=$seed"
+    pair "$policy" 0-198:3 "$OUT/$name-seed$seed-avx2.jsonl"
+    ;;
+  *) echo "usage: $0 plain|view|check|paired RUN SEED" >&2; exit 2 ;;
+esac
