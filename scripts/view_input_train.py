@@ -16,6 +16,13 @@ scripts/view_input_dagger.sh train): every weight loaded, the projection include
 ``view`` too (the aggregate's are written into the summary beside them). ``--lr-scale`` (``forceu train
 --lr-scale``, ``TrainConfig.lr_scales``) trains the parameters a prefix names at a multiple of the lr, e.g. the view
 projection. ``--resume`` continues the run exactly (``vla.train``). Writes ``OUT/run.json`` and ``OUT/summary.json``.
+
+``--config NAME`` instead of ``--init-from`` trains from scratch (issue 32's final fit, scripts/final_fit.sh view):
+fresh weights of the preset with ``view_input=True`` (seeded as ``forceu train --config`` seeds them; the view
+projection, built last, at zero, so every other weight is the plain preset's), every statistic computed over the
+aggregate as ``forceu train --encoders`` computes it (``vla.pretrain.store_stats``) and ``view`` beside it; only
+the frozen encoders are loaded. Exactly one of ``--config`` and ``--init-from`` is given; a ``--resume`` must name
+the start its run was begun with (``OUT/run.json``).
 """
 
 from __future__ import annotations
@@ -38,9 +45,12 @@ def parse(argv=None) -> argparse.Namespace:
     p.add_argument("--data", nargs="+", required=True, help="dataset roots (token caches under --encoders)")
     p.add_argument("--encoders", required=True)
     p.add_argument("--views", required=True, help="folder of the roots' view numbers (scripts/view_input_data.py)")
-    p.add_argument("--init-from", required=True,
-                   help="the checkpoint to start from (without the view input; with it: continued, every weight "
-                        "and statistic its own)")
+    start = p.add_mutually_exclusive_group(required=True)
+    start.add_argument("--init-from",
+                       help="the checkpoint to start from (without the view input; with it: continued, every weight "
+                            "and statistic its own)")
+    start.add_argument("--config", metavar="NAME",
+                       help="train this preset from scratch with the view input (statistics from the aggregate)")
     p.add_argument("--out", required=True)
     p.add_argument("--steps", type=int, default=800)
     p.add_argument("--batch-size", type=int, default=64)
@@ -88,26 +98,30 @@ def projection_size(model) -> dict:
     return {"view_proj": [round(float(x), 5) for x in view], "action_in_proj": [round(float(x), 5) for x in action]}
 
 
-def main(argv=None) -> int:
-    """Train; returns 0."""
-    import torch
-
-    from scenarios.commands.train import _shares, lr_scales, shares_record
+def starting_point(args):
+    """(model config, continued, normalisation statistics, prepare_model, dataset, frames per root, the aggregate's
+    view statistics) of the run's start: a checkpoint (``--init-from``; continued when it has the view input) or a
+    preset from scratch (``--config``)."""
     from scenarios.commands.train_recipe import learner_stats
     from vla.checkpoint import load_config, load_model
-    from vla.pretrain import load_encoders
-    from vla.train import TrainConfig, train
+    from vla.pretrain import load_encoders, store_stats
 
-    args = parse(argv)
-    torch.set_num_threads(args.threads)
+    if args.config is not None:
+        from vla.config import get_config
+
+        try:
+            config = dataclasses.replace(get_config(args.config), view_input=True, frozen_encoders=True)
+        except (KeyError, ValueError) as exc:  # an unknown preset (UnknownNameError) or an inconsistent config
+            raise SystemExit(f"view_input_train: --config {args.config}: {exc}") from exc
+        dataset, sizes, view = view_dataset(args, config.horizon)
+        stats = {**store_stats(dataset.dataset.store), "view": view}  # forceu train --encoders' own, and view
+        return config, False, stats, lambda model: load_encoders(model, Path(args.encoders)), dataset, sizes, view
     base = load_config(args.init_from)
     continued = base.view_input  # a view-input checkpoint continued (a DAgger round from it)
     config = dataclasses.replace(base, view_input=True, frozen_encoders=True)
     dataset, sizes, view = view_dataset(args, config.horizon)
     # continued: the checkpoint's own statistics, view too (its weights were learned with those z-scorings)
     stats = learner_stats(args.init_from) if continued else {**learner_stats(args.init_from), "view": view}
-    shares = _shares(args.data_shares) if args.data_shares else None
-    scales = lr_scales(args.lr_scale)
 
     def prepare(model):
         previous = load_model(args.init_from)
@@ -120,11 +134,40 @@ def main(argv=None) -> int:
                                  f"unexpected {unexpected})")
         load_encoders(model, Path(args.encoders))
 
+    return config, continued, stats, prepare, dataset, sizes, view
+
+
+def check_resume(args, out: Path) -> None:
+    """Refuse a ``--resume`` whose start (``--init-from`` or ``--config``) is not the one its run was begun with."""
+    stored = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else None
+    if args.resume and stored is not None:
+        begun = {"init_from": stored.get("init_from"), "config": stored.get("config")}
+        if begun != {"init_from": args.init_from, "config": args.config}:
+            start = f"--config {begun['config']}" if begun["config"] else f"--init-from {begun['init_from']}"
+            raise SystemExit(f"view_input_train: the run in {out} was begun with {start}: resume with that")
+
+
+def main(argv=None) -> int:
+    """Train; returns 0."""
+    import torch
+
+    from scenarios.commands.train import _shares, lr_scales, shares_record
+    from vla.checkpoint import load_model
+    from vla.train import TrainConfig, train
+
+    args = parse(argv)
+    torch.set_num_threads(args.threads)
     out = Path(args.out)
+    check_resume(args, out)
+    config, continued, stats, prepare, dataset, sizes, view = starting_point(args)
+    shares = _shares(args.data_shares) if args.data_shares else None
+    scales = lr_scales(args.lr_scale)
     out.mkdir(parents=True, exist_ok=True)
     run = {"data": args.data, "encoders": args.encoders, "views": args.views, "init_from": args.init_from,
            "data_shares": list(shares) if shares else None, "lr_scales": scales, "seed": args.seed,
            "stride": args.stride}
+    if args.config is not None:  # from scratch (an --init-from run's record keeps its keys)
+        run["config"] = args.config
     (out / "run.json").write_text(json.dumps(run, indent=1))
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, warmup_steps=args.warmup_steps,
                      decay_steps=args.steps, final_lr_ratio=0.02, seed=args.seed, save_every=args.save_every,
