@@ -124,7 +124,7 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
         self.stopped = self.retracted = False
         self.stop_cause: str | None = None  # "force", "tilt" or the F/T fault that stopped the arm
         self._compiled = compiled()  # the checks' kernels where they apply (controllers/fast_safety.py), at reset
-        self._fast = None
+        self._fast = self._fused = None
         self._ft_monitor = FTMonitor()
         self._flange_watch = FlangeWatch(self.limits.flange or FlangeLimits(), self.limits.tissue)
         # the tool's inertial load, added back to both readings before the force checks (None: the raw readings)
@@ -211,10 +211,12 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
         self._hold_q = None
         self._q_target = None  # the supervisor's own servoj target while it overrides
         self._qd_sent = None  # the joint velocity the servo was sent last tick (servoj's feed-forward)
-        self._fast = None
+        self._fast = self._fused = None
         if self._compiled:
             from controllers.fast_safety import FastChecks, eligible
+            from controllers.fast_tick import fused_for
             self._fast = FastChecks(self) if eligible(self, REFERENCE_CHECKS) else None
+            self._fused = fused_for(self)  # the controller's law inside the same kernel call, where it can be
 
     # ------------------------------------------------------------------ counting
     def _count(self, kinds: set[str]) -> None:
@@ -235,10 +237,16 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
         T, J = self.kin.forward_and_jacobian(state.q)
         magnitude = contact_force_magnitude(state)
         self._tick += 1
-        fault, contact = self._force_checks(state, T, J, magnitude)
-        if (fault is None and not self.stopped and self._cos_tilt is not None and lim.touch_force_n <= contact
-                < lim.hard_force_n and self._tilted(state, contact)):
-            fault = "probe_tilt"
+        if self._fused is not None and not self.stopped:  # checks, law and decision in one kernel call
+            done = self._fused.tick(self, state, ref, T, J, magnitude)
+            if done[0] is not None:
+                return done
+            fault, contact = done[1], done[2]  # the checks found a stop: latched below as the reference does
+        else:
+            fault, contact = self._force_checks(state, T, J, magnitude)
+            if (fault is None and not self.stopped and self._cos_tilt is not None and lim.touch_force_n <= contact
+                    < lim.hard_force_n and self._tilted(state, contact)):
+                fault = "probe_tilt"
         if not self.stopped and (contact >= lim.hard_force_n or fault is not None):
             self.stopped, self.protective_stops = True, self.protective_stops + 1
             self.stop_cause = ("force" if fault in (None, "force_rate", "flange_force")

@@ -1,0 +1,221 @@
+"""The supervisor and the controller it wraps in one kernel call a tick (``FORCEU_TICK=compiled``; issue 33).
+
+On the compiled tick the supervisor's common path was three kernel calls with Python between them: its force
+checks (``controllers.fast_safety.force_checks``), the wrapped controller's law (``controllers.fast``: its state
+packed into an array, the kernel, unpacked) and its decision (``controllers.fast_safety.decision``). Here the three
+kernels run inside one: :func:`position_supervised` and :func:`hybrid_supervised` call the very same ``njit``
+functions in the same order on the same arrays — the force checks, the probe-tilt bound, the law, the finiteness of
+the command and the decision —, so the command, every value kept and every decision are those of the three calls
+bit for bit (``tests/controllers/test_controllers_fast_tick.py``); what is saved is two dispatches, their argument
+conversions, the writable copies of the FK memo the position law's commanded-joint FK evicted (it is now computed
+outside the memo, which the world's contact tick then reads), and the Python between the calls.
+
+What stays Python, as before: the force ceiling of a force loop (``controllers.held_force.ForceCeiling``: updated
+before the kernel, its three values put back where the kernel finds a stop, so a stop tick leaves it as the
+reference does), a protective stop and its retract (the kernel returns the fault and the contact force and
+``SafetySupervisor.compute`` goes on from there), a non-finite command's hold, and ``_filter`` where the decision
+does not leave the command alone. The QP admittance law (DAQP between its kernel and the decision) keeps the three
+calls. Which supervisors get the fused call: :func:`fused_for`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from controllers.base import OK, ControlStatus, JointCommand, abs_max_ratio, hold_command
+from controllers.fast import _SATURATED, _pack_force_loop, _unpack_force_loop, hybrid_tick, position_tick
+from controllers.fast_safety_decide import decide
+from controllers.fast_safety_kernels import force_checks_tick
+from controllers.fast_safety_layout import FAULTS
+from twin.fast import writable
+
+TILT_CODE, HARD_CODE = len(FAULTS), len(FAULTS) + 1  # the kernel's stop codes beyond the force checks' faults
+STOP_FAULTS = (*FAULTS, "probe_tilt", None)  # code -> the fault SafetySupervisor.compute latches (None: |F| alone)
+_NONE: frozenset = frozenset()
+FUSED = True  # False: the three calls of before (controllers.fast_safety, controllers.fast), for tests and A/Bs
+
+
+@njit(cache=True)
+def _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt):
+    """The force checks (``force_checks_tick``) and the probe-tilt bound: 0, or the stop code (a fault of
+    ``FAULTS``, ``TILT_CODE``, ``HARD_CODE``: |F| at the hard limit with no fault). ``tilt``: (has a tilt bound,
+    its cosine, the hard limit, the touch force)."""
+    code = force_checks_tick(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw)
+    contact = pre[2]
+    if code == 0 and tilt[0] > 0.5 and tilt[3] <= contact < tilt[2] and -pre[5] < tilt[1] * contact:
+        code = 6
+    if code == 0 and contact >= tilt[2]:
+        code = 7
+    return code
+
+
+@njit(cache=True)
+def _finite(x):
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res):
+    """After the law: the command's finiteness (res[2] = 1: not finite, no decision), else the decision (res[3])."""
+    if not (_finite(qd) and _finite(q_cmd)):
+        res[2] = 1.0
+        return
+    res[3] = 1.0 if decide(s, p, T, J, qd, q, force, has_push, w, v_out, pressed, box, lo, hi, out, v) else 0.0
+
+
+@njit(cache=True)
+def position_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
+                        Tc, Jc, q, Tr, twist_ref, cp, q_cmd, qd,
+                        force, has_push, v_out, pressed, box, lo, hi, out, v, res):
+    """One supervised tick of ``PositionController``: the stop checks, ``position_tick`` (``Tc``, ``Jc`` at the
+    commanded joints ``q_cmd``, advanced in place), the command's finiteness and the decision. ``res``: (stop code,
+    q̇ scaled, not finite, left alone)."""
+    res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
+    if res[0] != 0.0:
+        return
+    res[1] = 1.0 if position_tick(Tc, Jc, q, Tr, twist_ref, cp, q_cmd, qd) else 0.0
+    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res)
+
+
+@njit(cache=True)
+def hybrid_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
+                      q, Tr, twist_ref, ref_force, measured_n, cp, cst, q_cmd, has_cmd, qd,
+                      force, has_push, v_out, pressed, box, lo, hi, out, v, res):
+    """One supervised tick of ``HybridForceController``: the stop checks, ``hybrid_tick``, the command's finiteness
+    and the decision; ``res`` as :func:`position_supervised`'s."""
+    res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
+    if res[0] != 0.0:
+        return
+    res[1] = 1.0 if hybrid_tick(T, J, q, Tr, twist_ref, ref_force, measured_n, cp, cst, q_cmd, has_cmd, qd) else 0.0
+    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res)
+
+
+# ---------------------------------------------------------------------------------------------- the supervisor's side
+
+
+def fused_for(sup):
+    """The fused tick for ``sup`` (one of :class:`FusedTick`'s), or None: only where the supervisor's checks are
+    compiled (``sup._fast``), its controller is exactly ``PositionController`` or ``HybridForceController`` on its
+    compiled law (no subclass, no method replaced on the instance)."""
+    from controllers.hybrid import HybridForceController
+    from controllers.position import PositionController
+
+    c = sup.controller
+    if not FUSED or sup._fast is None or getattr(c, "_fast", None) is None or {"compute", "_law", "sync"} & set(vars(c)):
+        return None
+    if type(c) is PositionController:
+        return FusedTick(sup, position_fused)
+    if type(c) is HybridForceController:
+        return FusedTick(sup, hybrid_fused)
+    return None
+
+
+class FusedTick:
+    """A supervisor's buffers for the fused call and the function that makes it (``position_fused`` or
+    ``hybrid_fused``): ``tick(sup, state, ref, T, J, magnitude)`` returns the tick's (command, status), or
+    (None, fault, contact) where the checks found a stop (``SafetySupervisor.compute`` latches it)."""
+
+    def __init__(self, sup, fn):
+        lim = sup.limits
+        cos_tilt = sup._cos_tilt
+        self.tilt = np.array([0.0 if cos_tilt is None else 1.0, 0.0 if cos_tilt is None else cos_tilt,
+                              lim.hard_force_n, lim.touch_force_n])
+        self.res = np.zeros(4)
+        self.out, self.v = np.empty(6), np.empty(6)
+        self.qd = np.empty(6)
+        self.tick = fn
+
+    def _common(self, sup, state, magnitude):
+        """The arguments both kernels share: (w, J, q̇ measured, T, flange, has flange) and the decision's."""
+        flange = getattr(state, "flange_wrench", None)
+        w = state.wrench
+        vo, v_out = sup._v_out, sup._fast.v_out
+        if vo is None:
+            v_out[0] = 0.0
+        else:
+            v_out[0], v_out[1], v_out[2], v_out[3] = 1.0, vo[0], vo[1], vo[2]
+        self.res[:] = 0.0
+        return (w, flange if flange is not None else w, flange is not None, magnitude >= sup.limits.touch_force_n)
+
+
+def _settle(sup, state, fused, cmd, status, T, J, magnitude, has_push):
+    """The Python after the kernel (no stop): a non-finite command's hold, the decision's bookkeeping
+    (``controllers.fast_safety.decision``'s), the command left alone or ``_filter``."""
+    res, out, v = fused.res, fused.out, fused.v
+    if res[2] > 0.5:  # SafetySupervisor.compute's non-finite branch
+        sup._count({"non_finite_command"})
+        sup._sync(state.q)
+        sup._v_out, sup._qd_sent = (0.0, 0.0, 0.0), np.zeros(6)
+        return hold_command(state), ControlStatus(False, "non_finite_command")
+    acts, bound, cap = out[3:].tolist()
+    sup._held_bound = bound if acts > 0.5 and sup._held is not None else None
+    sup._held_pressed = False
+    sup._entry_cap = cap
+    qd = cmd.qd
+    if res[3] > 0.5:
+        sup._count(_NONE)
+        sup._q_target, sup._qd_sent = None, qd
+        sup._v_out = tuple(v[:3].tolist())
+        return cmd, status
+    return sup._filter(state, cmd, status, T, J, qd, v.copy(), magnitude, out[:3].copy() if has_push else None)
+
+
+def position_fused(sup, state, ref, T, J, magnitude):
+    """``SafetySupervisor.compute``'s common path around ``PositionController`` in one kernel call."""
+    c, f, fused = sup.controller, sup._fast, sup._fused
+    kept = c._q_cmd
+    if kept is None or abs_max_ratio((kept - state.q).tolist()) > c.resync:  # PositionController's resync
+        c._q_cmd = state.q.copy()
+    Tc, Jc = c.kin.forward_and_jacobian(c._q_cmd, memo=False)  # fresh writable arrays; the memo keeps state.q's
+    Tw, Jw = writable(T, J)
+    w, flange, has_flange, has_push = fused._common(sup, state, magnitude)
+    q_cmd, qd = np.array(c._q_cmd, dtype=float), np.empty(6)
+    res = fused.res
+    position_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
+                        fused.tilt, Tc, Jc, state.q, ref.T_base_probe, ref.twist, c._fast, q_cmd, qd,
+                        magnitude, has_push, f.v_out, sup._held_pressed, sup._box_arr, sup._lo, sup._hi,
+                        fused.out, fused.v, res)
+    if res[0] != 0.0:  # the reference never reached the law on a stop tick: its resync undone
+        c._q_cmd = kept
+        return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
+    c._q_cmd = q_cmd
+    cmd = JointCommand(q_cmd.copy(), qd)
+    return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
+
+
+def hybrid_fused(sup, state, ref, T, J, magnitude):
+    """``SafetySupervisor.compute``'s common path around ``HybridForceController`` (its ``capped_compute``: the
+    force ceiling, the law, the set-point it regulated) in one kernel call."""
+    c, f, fused = sup.controller, sup._fast, sup._fused
+    ceiling = c.force_ceiling
+    if ceiling is not None:
+        kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
+        ref = ceiling.reference(ref, state.wrench, c.setpoint, c.force_n > c.contact_on)
+    Tw, Jw = writable(T, J)
+    w, flange, has_flange, has_push = fused._common(sup, state, magnitude)
+    st = c._fast_state
+    _pack_force_loop(c, st)
+    has = c._q_cmd is not None
+    q_cmd = np.array(c._q_cmd, dtype=float) if has else np.empty(6)
+    qd, res = np.empty(6), fused.res
+    hybrid_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
+                      fused.tilt, state.q, ref.T_base_probe, ref.twist, float(ref.force_n), state.normal_force_n,
+                      c._fast, st, q_cmd, has, qd, magnitude, has_push, f.v_out, sup._held_pressed, sup._box_arr,
+                      sup._lo, sup._hi, fused.out, fused.v, res)
+    if res[0] != 0.0:
+        if ceiling is not None:  # the reference never reached the law on a stop tick
+            ceiling.share, ceiling.ceiling_n, ceiling._falling = kept
+        return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
+    _unpack_force_loop(c, st)
+    c._q_cmd = q_cmd
+    target = ref.force_n
+    c.force_setpoint_n = (target if target == target else c.setpoint) if c.force_mode else math.nan
+    cmd = JointCommand(q_cmd.copy(), qd)
+    return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
+
