@@ -14,8 +14,8 @@ What stays Python, as before: the force ceiling of a force loop (``controllers.h
 before the kernel, its three values put back where the kernel finds a stop, so a stop tick leaves it as the
 reference does), a protective stop and its retract (the kernel returns the fault and the contact force and
 ``SafetySupervisor.compute`` goes on from there), a non-finite command's hold, and ``_filter`` where the decision
-does not leave the command alone. The QP admittance law (DAQP between its kernel and the decision) keeps the three
-calls. Which supervisors get the fused call: :func:`fused_for`.
+does not leave the command alone. The QP admittance (DAQP between its law and the decision) takes two calls: its
+checks and law in one (:func:`admittance_supervised`), then DAQP, then the decision. Which supervisors get the fused call: :func:`fused_for`.
 """
 
 from __future__ import annotations
@@ -26,10 +26,12 @@ import numpy as np
 from numba import njit
 
 from controllers.base import OK, ControlStatus, JointCommand, abs_max_ratio, hold_command
-from controllers.fast import _SATURATED, _pack_force_loop, _unpack_force_loop, hybrid_tick, position_tick
+from controllers.fast import (_SATURATED, _pack_force_loop, _unpack_force_loop, admittance_tick, hybrid_tick,
+                              position_tick)
 from controllers.fast_safety_decide import decide
 from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import FAULTS
+from controllers.qp import QPProblem, solve_velocity_qp
 from twin.fast import writable
 
 TILT_CODE, HARD_CODE = len(FAULTS), len(FAULTS) + 1  # the kernel's stop codes beyond the force checks' faults
@@ -96,13 +98,26 @@ def hybrid_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw,
     _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res)
 
 
+@njit(cache=True)
+def admittance_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
+                          q, Tr, twist_ref, ref_force, measured_n, wx, wy, ap, st, qp_p, lim, P, qv, lb, ub, G, h, res):
+    """The first of the QP admittance's two calls a tick: the stop checks and ``admittance_tick`` (the admittance,
+    the desired twist and the QP of the default limits); ``res[0]`` the stop code. DAQP and the decision follow."""
+    res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
+    if res[0] != 0.0:
+        return
+    admittance_tick(T, J, q, Tr, twist_ref, ref_force, measured_n, wx, wy, ap, st, qp_p, lim, P, qv, lb, ub, G, h)
+
+
 # ---------------------------------------------------------------------------------------------- the supervisor's side
 
 
 def fused_for(sup):
     """The fused tick for ``sup`` (one of :class:`FusedTick`'s), or None: only where the supervisor's checks are
     compiled (``sup._fast``), its controller is exactly ``PositionController`` or ``HybridForceController`` on its
-    compiled law (no subclass, no method replaced on the instance)."""
+    compiled law (no subclass, no method replaced on the instance); the QP admittance's is two calls (its
+    checks and law, DAQP, its decision)."""
+    from controllers.admittance import AdmittanceController
     from controllers.hybrid import HybridForceController
     from controllers.position import PositionController
 
@@ -113,6 +128,8 @@ def fused_for(sup):
         return FusedTick(sup, position_fused)
     if type(c) is HybridForceController:
         return FusedTick(sup, hybrid_fused)
+    if type(c) is AdmittanceController and "_finish" not in vars(c):
+        return FusedTick(sup, admittance_fused)
     return None
 
 
@@ -219,3 +236,37 @@ def hybrid_fused(sup, state, ref, T, J, magnitude):
     cmd = JointCommand(q_cmd.copy(), qd)
     return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
 
+
+def admittance_fused(sup, state, ref, T, J, magnitude):
+    """``SafetySupervisor.compute``'s common path around ``AdmittanceController`` (its ``capped_compute``): the
+    checks and the law's QP in one kernel call, DAQP, then the decision (``SafetySupervisor._checked``)."""
+    c, f, fused = sup.controller, sup._fast, sup._fused
+    ceiling = c.force_ceiling
+    if ceiling is not None:
+        kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
+        ref = ceiling.reference(ref, state.wrench, c.setpoint, c.force_n > c.contact_on)
+    ap, qp_p, lim = c._fast
+    Tw, Jw = writable(T, J)
+    w, flange, has_flange, _ = fused._common(sup, state, magnitude)
+    st = c._fast_state
+    _pack_force_loop(c, st)
+    (st[5], st[6], st[7]), (st[8], st[9], st[10]), st[11] = c.e, c.e_dot, c.w_z
+    buf = np.empty(61)  # this tick's QP (kept as last_problem, so fresh each tick): P, q, lb, ub, G, h
+    P, qv, lb, ub = buf[:36].reshape(6, 6), buf[36:42], buf[42:48], buf[48:54]
+    G, h, res = buf[54:60].reshape(1, 6), buf[60:61], fused.res
+    admittance_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
+                          fused.tilt, state.q, ref.T_base_probe, ref.twist, float(ref.force_n), state.normal_force_n,
+                          float(w[0]), float(w[1]), ap, st, qp_p, lim, P, qv, lb, ub, G, h, res)
+    if res[0] != 0.0:
+        if ceiling is not None:
+            ceiling.share, ceiling.ceiling_n, ceiling._falling = kept
+        return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
+    _unpack_force_loop(c, st)
+    v = st[5:12].tolist()
+    c.e, c.e_dot, c.w_z = v[:3], v[3:6], v[6]
+    problem = QPProblem(P, qv, G, h, lb, ub)
+    c.last_problem = problem
+    cmd, status = c._finish(state, solve_velocity_qp(problem, c.solver))
+    target = ref.force_n
+    c.force_setpoint_n = (target if target == target else c.setpoint) if c.force_mode else math.nan
+    return sup._checked(state, cmd, status, T, J, magnitude)

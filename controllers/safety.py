@@ -264,6 +264,12 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
             return (self._retract(state, T, J),
                     ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N"))
         cmd, status = self.controller.compute(state, ref)
+        return self._checked(state, cmd, status, T, J, magnitude)
+
+    def _checked(self, state, cmd: JointCommand, status: ControlStatus, T: np.ndarray, J: np.ndarray,
+                 magnitude: float) -> tuple[JointCommand, ControlStatus]:
+        """The wrapped controller's command made safe: a non-finite one held, else the decision and, where it does
+        not leave the command alone, :meth:`_filter`."""
         qd = np.asarray(cmd.qd, dtype=float)
         if not all_finite(qd.tolist()) or (cmd.q is not None and not all_finite(np.asarray(cmd.q, float).tolist())):
             self._count({"non_finite_command"})

@@ -1,7 +1,7 @@
 """The fused tick (controllers/fast_tick.py: the supervisor's checks, the wrapped controller's compiled law and the
-decision in one kernel call) against the three calls it replaces and against the Python reference, on the recorded
-tick sequences of tests/controllers/test_controllers_fast_safety.py: a tilted press into the governor (position
-and hybrid control) and the same press with a body push at 400 and 3000 N/s (a protective stop and its retract).
+decision in one kernel call; the QP admittance's checks and law in one, then DAQP, then its decision) against the three calls it replaces and against the Python reference, on the recorded
+tick sequences of tests/controllers/test_controllers_fast_safety.py: a tilted press into the governor (position,
+hybrid and admittance control) and the same press with a body push at 400 and 3000 N/s (a protective stop and its retract).
 
 Against the three calls (``controllers.fast_tick.FUSED = False``: the same kernels called one by one with Python
 between them) everything is **equal** at every tick, no tolerance: commands, statuses, interventions, the
@@ -23,7 +23,7 @@ from controllers.hybrid import HybridForceController
 from controllers.position import PositionController
 from controllers.safety import SafetyLimits, SafetySupervisor
 
-LAWS = {"position": PositionController, "hybrid": HybridForceController}
+LAWS = {"position": PositionController, "hybrid": HybridForceController, "admittance": AdmittanceController}
 
 
 def _supervisor(kin, law: str, mode: str, monkeypatch, state, fused: bool = True):
@@ -39,10 +39,12 @@ def _supervisor(kin, law: str, mode: str, monkeypatch, state, fused: bool = True
 
 def _controller_state(c):
     out = [None if c._q_cmd is None else c._q_cmd.tolist()]
-    if isinstance(c, HybridForceController):
+    if not isinstance(c, PositionController):
         it, fc = c.integrator, c.force_ceiling
         out += [c.filter.value, c.force_mode, c.force_n, c.force_setpoint_n, it.integral, it._last_target,
                 it._steady_s, None if fc is None else (fc.share, fc.ceiling_n, fc._falling)]
+    if isinstance(c, AdmittanceController):
+        out += [list(c.e), list(c.e_dot), c.w_z, c._ticks]
     return out
 
 
@@ -132,7 +134,7 @@ def test_only_the_stock_laws_on_compiled_checks_get_the_fused_call(recorded, mon
         pass
 
     monkeypatch.setenv("FORCEU_TICK", "compiled")
-    for controller in (Mine(kin), AdmittanceController(kin)):
+    for controller in (Mine(kin), AdmittanceController(kin, solver="qpsolvers:daqp")):
         sup = SafetySupervisor(controller, kin, SafetyLimits())
         sup.reset(state)
         assert sup._fast is not None and sup._fused is None, type(controller)
