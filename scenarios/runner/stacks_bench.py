@@ -3,7 +3,8 @@ process, each figure beside its bare reference.
 
 * the twin's tick in contact (``world.step(1)``) against a bare ``stepSimulation`` of the same scene;
 * the QP admittance tick (``controllers.bench.qp_tick_setup``'s 64 states) and the episode's 500 Hz loop body
-  (smoother, supervisor + controller, command, tick) for hybrid and admittance;
+  (smoother, supervisor + controller, command, tick) for position (the VLA arms' controller), hybrid and
+  admittance, each also over the bare step of the same run;
 * whole classical episodes (and a VLA one where torch and the checkpoint are there): the real-time factor with the
   set-up included (subject, planes, world reset, IK, settle), on a world of each stack reused as a pool worker
   reuses its own;
@@ -68,7 +69,7 @@ def _ticks(rounds: int, n: int) -> dict[str, Any]:
             work[f"tick_{mode}"] = lambda w=world: w.step(1)
             work.setdefault("bare", lambda c=world.client: pb.stepSimulation(physicsClientId=c))
             work[f"qp_admittance_tick_{mode}"] = qp_tick_setup(0)[0]
-            for ctrl in ("hybrid", "admittance"):
+            for ctrl in ("position", "hybrid", "admittance"):
                 work[f"loop_{ctrl}_{mode}"] = _phase_work(f"loop-{ctrl}")
     for fn in work.values():  # warm: first calls (compilation, caches) out of the figures
         for _ in range(20):
@@ -81,8 +82,10 @@ def _ticks(rounds: int, n: int) -> dict[str, Any]:
     out: dict[str, Any] = dict(us)
     for mode in STACKS:
         out[f"tick_over_bare_{mode}"] = round(us[f"tick_{mode}_us"] / us["bare_us"], 2)
-    for key in ("tick", "qp_admittance_tick", "loop_hybrid", "loop_admittance"):
+    for key in ("tick", "qp_admittance_tick", "loop_position", "loop_hybrid", "loop_admittance"):
         out[f"{key}_python_over_compiled"] = round(us[f"{key}_python_us"] / us[f"{key}_compiled_us"], 2)
+    for key in ("loop_position", "loop_hybrid", "loop_admittance"):
+        out[f"{key}_compiled_over_bare"] = round(us[f"{key}_compiled_us"] / us["bare_us"], 2)
     out["goal_tick_over_bare"], out["goal_qp_admittance_tick_us"] = 1.3, 25.0
     return out
 
