@@ -9,7 +9,9 @@ not bit identical to the reference: it equals it within the tolerances of ``test
 ``tests/controllers/test_controllers_fast.py``, and its episodes the reference's by issue 33's equivalence rule.
 The safety supervisor's per-tick checks (the F/T monitor, the tool-inertia compensation, the body-push and flange
 tests, the held-force governor, the stoppable speed and the no-intervention decision) are compiled too
-(``controllers.fast_safety``, bit for bit the reference's); its command correction and retract stay Python.
+(``controllers.fast_safety``, bit for bit the reference's); its command correction and retract stay Python. Around
+the stock position, hybrid and QP admittance laws, the checks, the law and the decision are one kernel call a tick
+(``controllers.fast_tick``; the admittance's two), bit for bit the separate calls.
 
 The mode is read when a world, controller or smoother is built, so a sweep's workers (which inherit the
 environment) all run the same path.
