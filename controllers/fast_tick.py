@@ -15,7 +15,9 @@ before the kernel, its three values put back where the kernel finds a stop, so a
 reference does), a protective stop and its retract (the kernel returns the fault and the contact force and
 ``SafetySupervisor.compute`` goes on from there), a non-finite command's hold, and ``_filter`` where the decision
 does not leave the command alone. The QP admittance (DAQP between its law and the decision) takes two calls: its
-checks and law in one (:func:`admittance_supervised`), then DAQP, then the decision. Which supervisors get the fused call: :func:`fused_for`.
+checks and law in one (:func:`admittance_supervised`), then DAQP, then the decision. Which supervisors get the fused
+call: :func:`fused_for`; ``FUSED = False`` gives the three calls back. Measured:
+docs/twin.md, "One kernel call a tick for the supervisor and its controller".
 """
 
 from __future__ import annotations
@@ -122,7 +124,8 @@ def fused_for(sup):
     from controllers.position import PositionController
 
     c = sup.controller
-    if not FUSED or sup._fast is None or getattr(c, "_fast", None) is None or {"compute", "_law", "sync"} & set(vars(c)):
+    if not FUSED or sup._fast is None or getattr(c, "_fast", None) is None \
+            or {"compute", "_law", "sync"} & set(vars(c)):
         return None
     if type(c) is PositionController:
         return FusedTick(sup, position_fused)
@@ -134,9 +137,10 @@ def fused_for(sup):
 
 
 class FusedTick:
-    """A supervisor's buffers for the fused call and the function that makes it (``position_fused`` or
-    ``hybrid_fused``): ``tick(sup, state, ref, T, J, magnitude)`` returns the tick's (command, status), or
-    (None, fault, contact) where the checks found a stop (``SafetySupervisor.compute`` latches it)."""
+    """A supervisor's buffers for the fused call and the function that makes it (``position_fused``,
+    ``hybrid_fused`` or ``admittance_fused``): ``tick(sup, state, ref, T, J, magnitude)`` returns the tick's
+    (command, status), or (None, fault, contact) where the checks found a stop (``SafetySupervisor.compute`` latches
+    it)."""
 
     def __init__(self, sup, fn):
         lim = sup.limits
@@ -149,7 +153,8 @@ class FusedTick:
         self.tick = fn
 
     def _common(self, sup, state, magnitude):
-        """The arguments both kernels share: (w, J, q̇ measured, T, flange, has flange) and the decision's."""
+        """This tick's shared arguments: (the FT reading, the flange reading (the FT one where there is none), whether
+        there is one, whether the push direction applies); writes the last commanded velocity into ``v_out``."""
         flange = getattr(state, "flange_wrench", None)
         w = state.wrench
         vo, v_out = sup._v_out, sup._fast.v_out

@@ -1,7 +1,8 @@
 """The fused tick (controllers/fast_tick.py: the supervisor's checks, the wrapped controller's compiled law and the
-decision in one kernel call; the QP admittance's checks and law in one, then DAQP, then its decision) against the three calls it replaces and against the Python reference, on the recorded
-tick sequences of tests/controllers/test_controllers_fast_safety.py: a tilted press into the governor (position,
-hybrid and admittance control) and the same press with a body push at 400 and 3000 N/s (a protective stop and its retract).
+decision in one kernel call; the QP admittance's checks and law in one, then DAQP, then its decision) against the
+three calls it replaces and against the Python reference, on the recorded tick sequences of
+tests/controllers/test_controllers_fast_safety.py: a tilted press into the governor (position, hybrid and
+admittance control) and the same press with a body push at 400 and 3000 N/s (a protective stop and its retract).
 
 Against the three calls (``controllers.fast_tick.FUSED = False``: the same kernels called one by one with Python
 between them) everything is **equal** at every tick, no tolerance: commands, statuses, interventions, the
