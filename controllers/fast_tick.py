@@ -124,16 +124,21 @@ def fused_for(sup):
     from controllers.position import PositionController
 
     c = sup.controller
-    if not FUSED or sup._fast is None or getattr(c, "_fast", None) is None \
-            or {"compute", "_law", "sync"} & set(vars(c)):
+    fused = {PositionController: position_fused, HybridForceController: hybrid_fused,
+             AdmittanceController: admittance_fused}.get(type(c))
+    methods = ("compute", "sync", "_law", "_finish")
+    if (not FUSED or fused is None or sup._fast is None or getattr(c, "_fast", None) is None
+            or set(methods) & set(vars(c)) or not all(_as_defined(type(c), name) for name in methods)):
         return None
-    if type(c) is PositionController:
-        return FusedTick(sup, position_fused)
-    if type(c) is HybridForceController:
-        return FusedTick(sup, hybrid_fused)
-    if type(c) is AdmittanceController and "_finish" not in vars(c):
-        return FusedTick(sup, admittance_fused)
-    return None
+    return FusedTick(sup, fused)
+
+
+def _as_defined(cls, name: str) -> bool:
+    """Whether ``cls.name`` is absent or the function its own module defines under that name (not a test's or a
+    script's replacement set on the class)."""
+    fn = getattr(cls, name, None)
+    return fn is None or (getattr(fn, "__module__", None) == cls.__module__
+                          and getattr(fn, "__qualname__", None) == f"{cls.__name__}.{name}")
 
 
 class FusedTick:

@@ -131,6 +131,10 @@ def test_only_the_stock_laws_on_compiled_checks_get_the_fused_call(recorded, mon
         assert _supervisor(kin, law, "python", monkeypatch, state)._fused is None
         assert _supervisor(kin, law, "compiled", monkeypatch, state, fused=False)._fused is None
 
+    monkeypatch.setattr(HybridForceController, "_law", lambda self, state, ref: None)  # replaced on the class
+    assert _supervisor(kin, "hybrid", "compiled", monkeypatch, state)._fused is None
+    monkeypatch.undo()
+
     class Mine(PositionController):
         pass
 
