@@ -27,9 +27,9 @@ import math
 import numpy as np
 from numba import njit
 
-from controllers.base import OK, ControlStatus, JointCommand, abs_max_ratio, hold_command
+from controllers.base import OK, ControlStatus, JointCommand, Reference, abs_max_ratio, hold_command
 from controllers.fast import (_SATURATED, _pack_force_loop, _unpack_force_loop, admittance_tick, hybrid_tick,
-                              position_tick)
+                              position_tick, smoother_reference)
 from controllers.fast_safety_decide import decide
 from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import FAULTS
@@ -75,11 +75,14 @@ def _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, 
 
 @njit(cache=True)
 def position_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
-                        Tc, Jc, q, Tr, twist_ref, cp, q_cmd, qd,
+                        sample, Ra, pos, vel, Tc, Jc, q, Tr, twist_ref, cp, q_cmd, qd,
                         force, has_push, v_out, pressed, box, lo, hi, out, v, res):
     """One supervised tick of ``PositionController``: the stop checks, ``position_tick`` (``Tc``, ``Jc`` at the
     commanded joints ``q_cmd``, advanced in place), the command's finiteness and the decision. ``res``: (stop code,
-    q̇ scaled, not finite, left alone)."""
+    q̇ scaled, not finite, left alone). With ``sample`` the reference (``Tr``, ``twist_ref``) is first sampled from the
+    smoother's anchor ``Ra``, coordinates ``pos`` and their rates ``vel`` (``smoother_reference``)."""
+    if sample:
+        smoother_reference(Ra, pos, vel, Tr, twist_ref)
     res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
     if res[0] != 0.0:
         return
@@ -89,10 +92,12 @@ def position_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, t
 
 @njit(cache=True)
 def hybrid_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
-                      q, Tr, twist_ref, ref_force, measured_n, cp, cst, q_cmd, has_cmd, qd,
+                      sample, Ra, pos, vel, q, Tr, twist_ref, ref_force, measured_n, cp, cst, q_cmd, has_cmd, qd,
                       force, has_push, v_out, pressed, box, lo, hi, out, v, res):
-    """One supervised tick of ``HybridForceController``: the stop checks, ``hybrid_tick``, the command's finiteness
-    and the decision; ``res`` as :func:`position_supervised`'s."""
+    """One supervised tick of ``HybridForceController``: the reference sampled (with ``sample``), the stop checks,
+    ``hybrid_tick``, the command's finiteness and the decision; ``res`` as :func:`position_supervised`'s."""
+    if sample:
+        smoother_reference(Ra, pos, vel, Tr, twist_ref)
     res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
     if res[0] != 0.0:
         return
@@ -101,10 +106,13 @@ def hybrid_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw,
 
 
 @njit(cache=True)
-def admittance_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
+def admittance_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt, sample, Ra, pos, vel,
                           q, Tr, twist_ref, ref_force, measured_n, wx, wy, ap, st, qp_p, lim, P, qv, lb, ub, G, h, res):
-    """The first of the QP admittance's two calls a tick: the stop checks and ``admittance_tick`` (the admittance,
-    the desired twist and the QP of the default limits); ``res[0]`` the stop code. DAQP and the decision follow."""
+    """The first of the QP admittance's two calls a tick: the reference sampled (with ``sample``), the stop checks
+    and ``admittance_tick`` (the admittance, the desired twist and the QP of the default limits); ``res[0]`` the
+    stop code. DAQP and the decision follow."""
+    if sample:
+        smoother_reference(Ra, pos, vel, Tr, twist_ref)
     res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
     if res[0] != 0.0:
         return
@@ -143,7 +151,7 @@ def _as_defined(cls, name: str) -> bool:
 
 class FusedTick:
     """A supervisor's buffers for the fused call and the function that makes it (``position_fused``,
-    ``hybrid_fused`` or ``admittance_fused``): ``tick(sup, state, ref, T, J, magnitude)`` returns the tick's
+    ``hybrid_fused`` or ``admittance_fused``): ``tick(sup, state, ref, smoother, T, J, magnitude)`` returns the tick's
     (command, status), or (None, fault, contact) where the checks found a stop (``SafetySupervisor.compute`` latches
     it)."""
 
@@ -154,8 +162,19 @@ class FusedTick:
                               lim.hard_force_n, lim.touch_force_n])
         self.res = np.zeros(4)
         self.out, self.v = np.empty(6), np.empty(6)
-        self.qd = np.empty(6)
+        self.Tr, self.twist_ref = np.empty((4, 4)), np.empty(6)  # a reference sampled in the kernel
+        self._R0, self._v0 = np.zeros((3, 3)), np.zeros(6)  # the sampling's arguments where there is none
         self.tick = fn
+
+    def source(self, ref, smoother):
+        """(the reference, whether the kernel samples it, the smoother's anchor, coordinates and rates): ``ref``
+        as given, or with ``smoother`` (``SafetySupervisor.compute_sampled``) one whose pose and twist the kernel
+        writes (``controllers.fast.smoother_reference``, as ``ChunkSmoother.reference`` computes them) and its force
+        target."""
+        if smoother is None:
+            return ref, False, self._R0, self._v0, self._v0
+        return (Reference(self.Tr, self.twist_ref, smoother._force_n), True, smoother._R_anchor, smoother._pos,
+                smoother._vel)
 
     def _common(self, sup, state, magnitude):
         """This tick's shared arguments: (the FT reading, the flange reading (the FT one where there is none), whether
@@ -193,9 +212,11 @@ def _settle(sup, state, fused, cmd, status, T, J, magnitude, has_push):
     return sup._filter(state, cmd, status, T, J, qd, v.copy(), magnitude, out[:3].copy() if has_push else None)
 
 
-def position_fused(sup, state, ref, T, J, magnitude):
-    """``SafetySupervisor.compute``'s common path around ``PositionController`` in one kernel call."""
+def position_fused(sup, state, ref, smoother, T, J, magnitude):
+    """``SafetySupervisor.compute``'s common path around ``PositionController`` in one kernel call (at ``ref``, or
+    at ``smoother``'s reference sampled in it)."""
     c, f, fused = sup.controller, sup._fast, sup._fused
+    ref, sample, Ra, pos, vel = fused.source(ref, smoother)
     kept = c._q_cmd
     if kept is None or abs_max_ratio((kept - state.q).tolist()) > c.resync:  # PositionController's resync
         c._q_cmd = state.q.copy()
@@ -205,7 +226,8 @@ def position_fused(sup, state, ref, T, J, magnitude):
     q_cmd, qd = np.array(c._q_cmd, dtype=float), np.empty(6)
     res = fused.res
     position_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
-                        fused.tilt, Tc, Jc, state.q, ref.T_base_probe, ref.twist, c._fast, q_cmd, qd,
+                        fused.tilt, sample, Ra, pos, vel, Tc, Jc, state.q, ref.T_base_probe, ref.twist, c._fast,
+                        q_cmd, qd,
                         magnitude, has_push, f.v_out, sup._held_pressed, sup._box_arr, sup._lo, sup._hi,
                         fused.out, fused.v, res)
     if res[0] != 0.0:  # the reference never reached the law on a stop tick: its resync undone
@@ -216,10 +238,11 @@ def position_fused(sup, state, ref, T, J, magnitude):
     return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
 
 
-def hybrid_fused(sup, state, ref, T, J, magnitude):
+def hybrid_fused(sup, state, ref, smoother, T, J, magnitude):
     """``SafetySupervisor.compute``'s common path around ``HybridForceController`` (its ``capped_compute``: the
-    force ceiling, the law, the set-point it regulated) in one kernel call."""
+    force ceiling, the law, the set-point it regulated) in one kernel call (the reference as ``position_fused``'s)."""
     c, f, fused = sup.controller, sup._fast, sup._fused
+    ref, sample, Ra, pos, vel = fused.source(ref, smoother)
     ceiling = c.force_ceiling
     if ceiling is not None:
         kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
@@ -232,9 +255,9 @@ def hybrid_fused(sup, state, ref, T, J, magnitude):
     q_cmd = np.array(c._q_cmd, dtype=float) if has else np.empty(6)
     qd, res = np.empty(6), fused.res
     hybrid_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
-                      fused.tilt, state.q, ref.T_base_probe, ref.twist, float(ref.force_n), state.normal_force_n,
-                      c._fast, st, q_cmd, has, qd, magnitude, has_push, f.v_out, sup._held_pressed, sup._box_arr,
-                      sup._lo, sup._hi, fused.out, fused.v, res)
+                      fused.tilt, sample, Ra, pos, vel, state.q, ref.T_base_probe, ref.twist, float(ref.force_n),
+                      state.normal_force_n, c._fast, st, q_cmd, has, qd, magnitude, has_push, f.v_out,
+                      sup._held_pressed, sup._box_arr, sup._lo, sup._hi, fused.out, fused.v, res)
     if res[0] != 0.0:
         if ceiling is not None:  # the reference never reached the law on a stop tick
             ceiling.share, ceiling.ceiling_n, ceiling._falling = kept
@@ -247,10 +270,12 @@ def hybrid_fused(sup, state, ref, T, J, magnitude):
     return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
 
 
-def admittance_fused(sup, state, ref, T, J, magnitude):
+def admittance_fused(sup, state, ref, smoother, T, J, magnitude):
     """``SafetySupervisor.compute``'s common path around ``AdmittanceController`` (its ``capped_compute``): the
-    checks and the law's QP in one kernel call, DAQP, then the decision (``SafetySupervisor._checked``)."""
+    checks and the law's QP in one kernel call (the reference as ``position_fused``'s), DAQP, then the decision
+    (``SafetySupervisor._checked``)."""
     c, f, fused = sup.controller, sup._fast, sup._fused
+    ref, sample, Ra, pos, vel = fused.source(ref, smoother)
     ceiling = c.force_ceiling
     if ceiling is not None:
         kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
@@ -265,8 +290,9 @@ def admittance_fused(sup, state, ref, T, J, magnitude):
     P, qv, lb, ub = buf[:36].reshape(6, 6), buf[36:42], buf[42:48], buf[48:54]
     G, h, res = buf[54:60].reshape(1, 6), buf[60:61], fused.res
     admittance_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
-                          fused.tilt, state.q, ref.T_base_probe, ref.twist, float(ref.force_n), state.normal_force_n,
-                          float(w[0]), float(w[1]), ap, st, qp_p, lim, P, qv, lb, ub, G, h, res)
+                          fused.tilt, sample, Ra, pos, vel, state.q, ref.T_base_probe, ref.twist,
+                          float(ref.force_n), state.normal_force_n, float(w[0]), float(w[1]), ap, st, qp_p, lim, P,
+                          qv, lb, ub, G, h, res)
     if res[0] != 0.0:
         if ceiling is not None:
             ceiling.share, ceiling.ceiling_n, ceiling._falling = kept

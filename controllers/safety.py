@@ -235,12 +235,25 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
     # ------------------------------------------------------------------ the tick
     def compute(self, state, ref: Reference) -> tuple[JointCommand, ControlStatus]:
         """The wrapped controller's command for this tick, made safe."""
+        return self._compute(state, ref, None)
+
+    def compute_sampled(self, state, smoother) -> tuple[JointCommand, ControlStatus]:
+        """``compute(state, smoother.reference())`` — the episode loop's call: where the fused kernel runs
+        (``controllers.fast_tick``) it samples the smoother's reference itself, the same arithmetic; a
+        ``compute`` replaced on the class (a script's recorder) is called as before."""
+        if self._fused is None or self.stopped or smoother._fast is None or type(self).compute is not _COMPUTE:
+            return self.compute(state, smoother.reference())
+        return self._compute(state, None, smoother)
+
+    def _compute(self, state, ref: Reference | None, smoother) -> tuple[JointCommand, ControlStatus]:
+        """:meth:`compute` at ``ref``, or at ``smoother``'s reference (sampled in the fused kernel: only where it
+        runs, :meth:`compute_sampled`)."""
         lim = self.limits
         T, J = self.kin.forward_and_jacobian(state.q)
         magnitude = contact_force_magnitude(state)
         self._tick += 1
         if self._fused is not None and not self.stopped:  # checks, law and decision in one kernel call
-            done = self._fused.tick(self, state, ref, T, J, magnitude)
+            done = self._fused.tick(self, state, ref, smoother, T, J, magnitude)
             if done[0] is not None:
                 return done
             fault, contact = done[1], done[2]  # the checks found a stop: latched below as the reference does
@@ -265,7 +278,7 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
             self._count({"protective_stop"})
             return (self._retract(state, T, J),
                     ControlStatus(False, "protective_stop", f"force {magnitude:.1f} N"))
-        cmd, status = self.controller.compute(state, ref)
+        cmd, status = self.controller.compute(state, smoother.reference() if ref is None else ref)
         return self._checked(state, cmd, status, T, J, magnitude)
 
     def _checked(self, state, cmd: JointCommand, status: ControlStatus, T: np.ndarray, J: np.ndarray,
@@ -370,6 +383,8 @@ class SafetySupervisor(StopChecks, ChunkVetting, CommandFilter):
             return False
         return all(lo <= q + x * dt <= hi for q, x, lo, hi in zip(state.q.tolist(), qds, self._lo_list, self._hi_list))
 
+
+_COMPUTE = SafetySupervisor.compute  # compute_sampled defers to a compute replaced on the class
 
 # the checks as this module defines them, taken at import (before any test's patch or script's subclass): the
 # compiled checks (controllers/fast_safety.py) run only where these are what a supervisor would call

@@ -223,6 +223,12 @@ class ChunkSmoother:
     # ------------------------------------------------------------------ sampling
     def step(self) -> Reference:
         """Advance one tick and return the reference for the new time (``t + dt``)."""
+        self.advance()
+        return self.reference()
+
+    def advance(self) -> None:
+        """Advance one tick without sampling the reference (:meth:`reference` samples it; the episode loop's fused
+        supervisor call samples it inside its kernel: ``SafetySupervisor.compute_sampled``)."""
         t_next = self._t + self.dt
         times = self._tlist
         if times:
@@ -258,7 +264,6 @@ class ChunkSmoother:
             self._synced = True
         self._t = t_next
         self._update_force()
-        return self.reference()
 
     def _update_force(self) -> None:
         """Advance the force target: ramp between waypoint targets, rate limited; NaN without targets."""

@@ -137,10 +137,16 @@ def scan_ticks(ep: Episode, n_ticks: int, hooks: dict[str, list]) -> None:
     """``n_ticks`` 500 Hz ticks: smoother → supervisor (→ controller) → command → on_tick → physics → after_tick."""
     world, supervisor, smoother = ep.world, ep.supervisor, ep.smoother
     on_tick, after_tick = hooks["on_tick"], hooks["after_tick"]
+    sampled = getattr(supervisor, "compute_sampled", None)  # the reference sampled in the supervisor's kernel call
     for _ in range(n_ticks):
-        ref = smoother.step()
-        s = world.robot_state()
-        cmd, status = supervisor.compute(s, ref)
+        if sampled is not None:
+            smoother.advance()
+            s = world.robot_state()
+            cmd, status = sampled(s, smoother)  # = supervisor.compute(s, smoother.reference())
+        else:
+            ref = smoother.step()
+            s = world.robot_state()
+            cmd, status = supervisor.compute(s, ref)
         world.command(q=cmd.q, qd=cmd.qd)
         for fn in on_tick:
             fn(world, s, status)

@@ -147,3 +147,36 @@ def test_only_the_stock_laws_on_compiled_checks_get_the_fused_call(recorded, mon
     sup.tool_inertia = None  # the checks themselves run in Python: no fused call either
     sup.reset(state)
     assert sup._fast is None and sup._fused is None
+
+
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_the_reference_sampled_in_the_kernel_is_the_smoother_s(recorded, monkeypatch, law):  # noqa: F811
+    """``compute_sampled`` (the episode loop's call: the smoother's reference sampled inside the fused kernel)
+    against the three calls at ``smoother.reference()``, on the recorded press with a body push, the smoother
+    following a chunk that slides, turns and asks 4-6 N (through a re-anchoring turn of the rotation coordinates)."""
+    from controllers.smoothing import ChunkSmoother
+    from twin.spec import chunk_waypoints
+
+    kin, ticks = recorded
+    ticks = _pushed(ticks[:1500], 1300, 3000.0)  # 2.6 s of turning at up to 0.5 rad/s before the push
+    three = _supervisor(kin, law, "compiled", monkeypatch, ticks[0][0], fused=False)
+    fused = _supervisor(kin, law, "compiled", monkeypatch, ticks[0][0])
+    smoother = ChunkSmoother()
+    smoother.reset(ticks[0][0].T_base_probe, ticks[0][0].t_s)
+    anchor = smoother._R_anchor.copy()
+    actions = np.zeros((30, 6))
+    actions[:, 0], actions[:, 5] = 0.0008, 0.06  # a slide along x and a turn about the probe axis
+    for k, (state, _) in enumerate(ticks):
+        if k % 150 == 0:
+            smoother.set_chunk(chunk_waypoints(smoother.reference().T_base_probe, actions), state.t_s,
+                               np.linspace(4.0, 6.0, 30))
+        smoother.advance()
+        ref = smoother.reference()
+        (a, sa), (b, sb) = three.compute(state, ref), fused.compute_sampled(state, smoother)
+        assert sa == sb, k
+        assert _equal(a.q, b.q) and _equal(a.qd, b.qd), k
+        assert _equal(_kept(three), _kept(fused)), k
+        assert _equal(_controller_state(three.controller), _controller_state(fused.controller)), k
+        if not fused.stopped:
+            assert _equal(fused._fused.Tr, ref.T_base_probe) and _equal(fused._fused.twist_ref, ref.twist), k
+    assert fused.stopped and not np.array_equal(smoother._R_anchor, anchor)  # the stop, and a re-anchoring
