@@ -8,7 +8,9 @@ functions in the same order on the same arrays — the force checks, the probe-t
 the command and the decision —, so the command, every value kept and every decision are those of the three calls
 bit for bit (``tests/controllers/test_controllers_fast_tick.py``); what is saved is two dispatches, their argument
 conversions, the writable copies of the FK memo the position law's commanded-joint FK evicted (it is now computed
-outside the memo, which the world's contact tick then reads), and the Python between the calls.
+outside the memo, which the world's contact tick then reads), and the Python between the calls. The episode loop's
+call, ``SafetySupervisor.compute_sampled(state, smoother)``, also samples the smoother's reference inside the kernel
+(``controllers.fast.smoother_reference``, the function ``ChunkSmoother.reference`` calls: the same pose and twist).
 
 What stays Python, as before: the force ceiling of a force loop (``controllers.held_force.ForceCeiling``: updated
 before the kernel, its three values put back where the kernel finds a stop, so a stop tick leaves it as the
