@@ -52,9 +52,9 @@ def _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt):
     code = force_checks_tick(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw)
     contact = pre[2]
     if code == 0 and tilt[0] > 0.5 and tilt[3] <= contact < tilt[2] and -pre[5] < tilt[1] * contact:
-        code = 6
+        code = TILT_CODE
     if code == 0 and contact >= tilt[2]:
-        code = 7
+        code = HARD_CODE
     return code
 
 
