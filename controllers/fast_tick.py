@@ -240,15 +240,23 @@ def position_fused(sup, state, ref, smoother, T, J, magnitude):
     return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
 
 
+def _capped(c, ceiling, ref, state):
+    """A force loop's reference under its force ceiling (``controllers.held_force.ForceCeiling``), as its
+    ``capped_compute`` takes it, and the ceiling's three values before (put back where the kernel finds a stop);
+    the reference itself and None without a ceiling."""
+    if ceiling is None:
+        return ref, None
+    kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
+    return ceiling.reference(ref, state.wrench, c.setpoint, c.force_n > c.contact_on), kept
+
+
 def hybrid_fused(sup, state, ref, smoother, T, J, magnitude):
     """``SafetySupervisor.compute``'s common path around ``HybridForceController`` (its ``capped_compute``: the
     force ceiling, the law, the set-point it regulated) in one kernel call (the reference as ``position_fused``'s)."""
     c, f, fused = sup.controller, sup._fast, sup._fused
     ref, sample, Ra, pos, vel = fused.source(ref, smoother)
     ceiling = c.force_ceiling
-    if ceiling is not None:
-        kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
-        ref = ceiling.reference(ref, state.wrench, c.setpoint, c.force_n > c.contact_on)
+    ref, kept = _capped(c, ceiling, ref, state)
     Tw, Jw = writable(T, J)
     w, flange, has_flange, has_push = fused._common(sup, state, magnitude)
     st = c._fast_state
@@ -279,9 +287,7 @@ def admittance_fused(sup, state, ref, smoother, T, J, magnitude):
     c, f, fused = sup.controller, sup._fast, sup._fused
     ref, sample, Ra, pos, vel = fused.source(ref, smoother)
     ceiling = c.force_ceiling
-    if ceiling is not None:
-        kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
-        ref = ceiling.reference(ref, state.wrench, c.setpoint, c.force_n > c.contact_on)
+    ref, kept = _capped(c, ceiling, ref, state)
     ap, qp_p, lim = c._fast
     Tw, Jw = writable(T, J)
     w, flange, has_flange, _ = fused._common(sup, state, magnitude)
