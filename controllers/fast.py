@@ -15,12 +15,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from controllers.base import OK, ControlStatus, JointCommand, abs_max_ratio
 from controllers.qp import QPProblem, solve_velocity_qp
 from twin.fast import writable
 from twin.fast.kernels import exp3, jexp3, log3, spd_solve6
+from twin.jit import njit
 
 _SATURATED = ControlStatus(True, "saturated", "joint speed limit")
 

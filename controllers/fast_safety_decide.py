@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from controllers.fast_safety_kernels import _direction, _pmax, _pmin
 from controllers.fast_safety_layout import (H_ENG, H_INT, P_ACCEL, P_DAMP, P_DT, P_FLIM, P_HAS_HELD, P_H_APPROACH,
@@ -19,6 +18,7 @@ from controllers.fast_safety_layout import (H_ENG, H_INT, P_ACCEL, P_DAMP, P_DT,
                                             P_JOINT_SPEED, P_KB, P_KRATE, P_PROBE_SPEED, P_REACH, P_REACT, P_RECOVERY,
                                             P_SCALE, P_SOFT, P_TOUCH, S_CAP, S_MAG, S_SPEED)
 from controllers.safety_limits import SHOULDER_HEIGHT_M, UR7E_REACH_M
+from twin.jit import njit
 
 
 @njit(cache=True)

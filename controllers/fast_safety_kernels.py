@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from controllers import ft_monitor as _ftm
 from controllers.flange_watch import _ABS_TO_SIGMA
@@ -43,6 +42,7 @@ from controllers.fast_safety_layout import (C_CONTACT, C_HAS, C_RAW, F_ABS_D2, F
                                             P_FL_SIGMAS, P_FL_TOUCH, P_KRATE, P_MASS, P_R, P_RATE_FROM, P_RATE_STOP,
                                             P_SCALE, P_TOUCH)
 from controllers.safety_limits import FORCE_RATE_NOISE_SIGMAS
+from twin.jit import njit
 from twin.spec import SIM_DT
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from controllers.base import OK, ControlStatus, JointCommand, Reference, abs_max_ratio, hold_command
 from controllers.fast import (_SATURATED, _pack_force_loop, _unpack_force_loop, admittance_tick, hybrid_tick,
@@ -37,6 +36,7 @@ from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import FAULTS
 from controllers.qp import QPProblem, solve_velocity_qp
 from twin.fast import writable
+from twin.jit import njit
 
 TILT_CODE, HARD_CODE = len(FAULTS), len(FAULTS) + 1  # the kernel's stop codes beyond the force checks' faults
 STOP_FAULTS = (*FAULTS, "probe_tilt", None)  # code -> the fault SafetySupervisor.compute latches (None: |F| alone)

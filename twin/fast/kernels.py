@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from twin.contact import _INV_PHI, ARC_SCAN_POINTS, GOLDEN_STEPS, UNSETTLED_STEP
+from twin.jit import njit
 
 # ---------------------------------------------------------------------------------------------- rotations
 

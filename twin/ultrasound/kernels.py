@@ -19,7 +19,8 @@ cuts it is ``twin.ultrasound.ray_kernels``', to float tolerance. Used on the com
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from twin.jit import njit
 
 BIG = 10.0  # as UltrasoundSimulator._rows_of: larger than any range of G [m], so the stacked columns sort
 

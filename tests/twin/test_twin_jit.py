@@ -1,0 +1,109 @@
+"""twin.jit: numba's njit with compiled-function ids that no other process gives out (numba issue 10486)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BLOCK = 1 << 20
+
+CALLEE = '''import os
+import numpy as np
+if os.environ.get("STOCK"):
+    from numba import njit
+else:
+    from twin.jit import njit
+
+
+@njit(cache=True)
+def g(x):
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = x[i] * j
+    return out
+'''
+CALLER = '''from kb import g, njit
+
+
+@njit(cache=True)
+def f(x):
+    return g(x)[1, 1] + 1.0
+'''
+
+
+def test_every_kernel_module_takes_the_projects_njit():
+    offenders = []
+    for package in ("twin", "controllers", "vla", "scenarios"):
+        for path in (ROOT / package).rglob("*.py"):
+            text = path.read_text()
+            if path != ROOT / "twin" / "jit.py" and ("from numba import njit" in text or "numba.njit" in text
+                                                      or "from numba import jit" in text):
+                offenders.append(str(path.relative_to(ROOT)))
+    assert offenders == []
+
+
+def _first_id(env=None) -> int:
+    code = "import twin.jit; from numba.core.bytecode import FunctionIdentity as F; print(next(F._unique_ids))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
+    return int(out.stdout)
+
+
+def test_each_process_starts_its_ids_in_its_own_random_block():
+    a, b = _first_id(), _first_id()
+    assert a >= BLOCK and b >= BLOCK and a % BLOCK == 0 and b % BLOCK == 0
+    assert a != b
+
+
+def _child_id(queue):
+    from numba.core.bytecode import FunctionIdentity
+    queue.put(next(FunctionIdentity._unique_ids))
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="fork only")
+def test_a_forked_child_draws_its_own_block():
+    import twin.jit  # noqa: F401  (the draw at import, the redraw at fork)
+    from numba.core.bytecode import FunctionIdentity
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_child_id, args=(queue,))
+    child.start()
+    theirs = queue.get(timeout=60)
+    child.join(60)
+    ours = next(FunctionIdentity._unique_ids)
+    assert theirs % BLOCK == 0 and abs(theirs - ours) >= BLOCK // 2
+
+
+def _run(tmp, calls: str, stock: bool) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp}"}
+    env.pop("STOCK", None)
+    if stock:
+        env["STOCK"] = "1"
+    code = f"import numpy as np, ka, kb; {calls}; print('ok')"
+    return subprocess.run([sys.executable, "-c", code], cwd=tmp, capture_output=True, text=True, env=env)
+
+
+@pytest.mark.parametrize("stock", [True, False], ids=["numba-njit", "twin-jit"])
+def test_a_callee_compiled_again_beside_a_cached_caller_keeps_its_environment(tmp_path, stock):
+    """The sequence that broke tests/twin/test_twin_fast.py in a working tree, on two tiny modules: both compiled
+    and cached (the callee first); the callee's file edited, so a process that loads the caller from the cache
+    compiles the callee again; a third process loads both. numba's own ids give the new callee the name of the copy
+    inside the cached caller and its array comes back without a dtype; twin.jit's do not."""
+    (tmp_path / "kb.py").write_text(CALLEE)
+    (tmp_path / "ka.py").write_text(CALLER)
+    g, f = "kb.g(np.ones(3))", "ka.f(np.ones(3))"
+    assert _run(tmp_path, f"{g}; {f}", stock).stdout.strip() == "ok"
+    (tmp_path / "kb.py").write_text(CALLEE + "# edited\n")
+    assert _run(tmp_path, f"{f}; {g}", stock).stdout.strip() == "ok"
+    last = _run(tmp_path, f"{f}; x = {g}; assert x[1, 1] == 1.0", stock)
+    if stock:
+        assert "'descr' is NULL" in last.stderr  # the reproduction is real: numba 0.68's sequential ids collide
+    else:
+        assert last.returncode == 0 and last.stdout.strip() == "ok", last.stderr
