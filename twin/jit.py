@@ -15,17 +15,40 @@ in every child a fork makes (a forked sweep worker would otherwise go on from it
 do), so two processes give out the same name only if they draw the same multiple (about 2**-44 for a pair). A name is only a
 name: the machine code, and so every number an episode computes, is the same whichever id it carries.
 
-Every kernel module imports ``njit`` from here (tests/twin/test_twin_jit.py checks that none takes numba's own).
+**The cache folder follows the kernels' sources.** numba checks a cached kernel against its own file only, while
+a kernel carries the code of the kernels it calls from other files and the module constants it reads: after an edit
+of ``controllers/fast.py`` a cached kernel of ``controllers/fast_tick.py`` would go on running the old
+``smoother_reference``. So the cache lives in a folder named after a digest of every kernel module
+(:data:`KERNEL_MODULES`) and of the project modules they import from (their constants are compiled in):
+``$NUMBA_CACHE_DIR/<digest>/`` where the user set one, else ``~/.cache/forceu-twin/numba/<digest>/`` (``$XDG_CACHE_HOME``
+if set). An edit of any of them starts a new folder, compiled afresh in one go (about 45 s of CPU for an episode's
+kernels); folders untouched for 30 days are removed. numba still keeps each source path's entries apart inside it.
+
+Every kernel module imports ``njit`` from here (tests/twin/test_twin_jit.py checks that none takes numba's own, and
+that :data:`KERNEL_MODULES` lists exactly those that take this one).
 """
 
 from __future__ import annotations
 
+import ast
+import hashlib
 import itertools
 import os
 import secrets
+import shutil
+import time
+from pathlib import Path
 
+import numba.core.config
 from numba import njit
 from numba.core.bytecode import FunctionIdentity
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("twin", "controllers")  # the project packages whose modules a kernel may read constants from
+KERNEL_MODULES = ("controllers/fast.py", "controllers/fast_safety_decide.py", "controllers/fast_safety_kernels.py",
+                  "controllers/fast_tick.py", "twin/fast/kernels.py", "twin/ultrasound/kernels.py",
+                  "twin/ultrasound/ray_kernels.py")
+STALE_AFTER_S = 30 * 86400  # a cache folder untouched this long is removed
 
 ID_BLOCK_BITS = 20  # ids a process may give out before it could reach another process's block (about 10^6)
 ID_OFFSET_BITS = 44  # the random block number's bits
@@ -44,6 +67,74 @@ def unique_ids() -> None:
         FunctionIdentity._forceu_unique_ids = True
 
 
-unique_ids()
+def _module_file(module: str, root: Path) -> Path | None:
+    """The file of a project module (``a.b``: ``a/b.py`` or ``a/b/__init__.py``), None if neither exists."""
+    base = root.joinpath(*module.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
 
-__all__ = ["njit", "unique_ids"]
+
+def kernel_sources(root: Path = ROOT) -> list[Path]:
+    """This module, the kernel modules and every project module they import from (``from m import n``: ``m``'s
+    file, and ``m/n.py`` where ``n`` is a submodule), sorted."""
+    files = {root / "twin" / "jit.py"}
+    for rel in KERNEL_MODULES:
+        path = root / rel
+        files.add(path)
+        for node in ast.parse(path.read_text()).body:
+            if not (isinstance(node, ast.ImportFrom) and node.module and node.level == 0
+                    and node.module.split(".")[0] in PACKAGES):
+                continue
+            for module in (node.module, *(f"{node.module}.{a.name}" for a in node.names)):
+                found = _module_file(module, root)
+                if found is not None:
+                    files.add(found)
+    return sorted(files)
+
+
+def sources_digest(root: Path = ROOT) -> str:
+    """A digest of :func:`kernel_sources`' names and bytes (16 hex digits)."""
+    h = hashlib.sha256()
+    for path in kernel_sources(root):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def cache_base() -> Path:
+    """Where the digest folders go: ``$NUMBA_CACHE_DIR``, else ``$XDG_CACHE_HOME`` or ``~/.cache``, then
+    ``forceu-twin/numba``."""
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return Path(user)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forceu-twin" / "numba"
+
+
+def _prune(base: Path, keep: Path) -> None:
+    now = time.time()
+    try:
+        folders = [p for p in base.iterdir() if p.is_dir() and p != keep and len(p.name) == 16]
+    except OSError:
+        return
+    for folder in folders:
+        try:
+            if now - folder.stat().st_mtime > STALE_AFTER_S:
+                shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            pass
+
+
+def use_source_cache() -> Path:
+    """Point numba's cache at this source digest's folder (before any kernel is decorated) and prune old ones."""
+    base = cache_base()
+    folder = base / sources_digest()
+    numba.core.config.CACHE_DIR = str(folder)
+    _prune(base, folder)
+    return folder
+
+
+unique_ids()
+CACHE_FOLDER = use_source_cache()
+
+__all__ = ["CACHE_FOLDER", "KERNEL_MODULES", "njit", "sources_digest", "unique_ids"]

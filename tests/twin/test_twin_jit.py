@@ -6,6 +6,7 @@ import multiprocessing
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -38,15 +39,53 @@ def f(x):
 '''
 
 
-def test_every_kernel_module_takes_the_projects_njit():
-    offenders = []
+def test_every_kernel_module_takes_the_projects_njit_and_is_listed():
+    offenders, takers = [], []
     for package in ("twin", "controllers", "vla", "scenarios"):
         for path in (ROOT / package).rglob("*.py"):
-            text = path.read_text()
-            if path != ROOT / "twin" / "jit.py" and ("from numba import njit" in text or "numba.njit" in text
-                                                      or "from numba import jit" in text):
-                offenders.append(str(path.relative_to(ROOT)))
+            text, rel = path.read_text(), path.relative_to(ROOT).as_posix()
+            if rel != "twin/jit.py" and ("from numba import njit" in text or "numba.njit" in text
+                                         or "from numba import jit" in text):
+                offenders.append(rel)
+            if "from twin.jit import njit" in text:
+                takers.append(rel)
     assert offenders == []
+    from twin.jit import KERNEL_MODULES
+    assert sorted(takers) == sorted(KERNEL_MODULES)
+
+
+def test_the_cache_folder_is_named_after_the_kernels_sources_and_what_they_import(tmp_path):
+    from twin import jit
+    names = [p.relative_to(ROOT).as_posix() for p in jit.kernel_sources()]
+    assert {"twin/jit.py", "twin/contact.py", "controllers/fast_safety_layout.py", "controllers/ft_monitor.py",
+            *jit.KERNEL_MODULES} <= set(names)
+    assert "controllers/scanners/search.py" not in names and "controllers/safety.py" not in names
+    for rel in names:  # a copy of just those files: the same digest; an edit of any one of them: another
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_bytes((ROOT / rel).read_bytes())
+    assert jit.sources_digest(tmp_path) == jit.sources_digest()
+    (tmp_path / "controllers" / "unrelated.py").write_text("X = 1\n")
+    assert jit.sources_digest(tmp_path) == jit.sources_digest()
+    (tmp_path / "twin" / "contact.py").write_text((ROOT / "twin" / "contact.py").read_text() + "# edited\n")
+    assert jit.sources_digest(tmp_path) != jit.sources_digest()
+    import numba.core.config
+    assert numba.core.config.CACHE_DIR == str(jit.CACHE_FOLDER)
+    assert jit.CACHE_FOLDER.name == jit.sources_digest() and jit.CACHE_FOLDER.parent == jit.cache_base()
+
+
+def test_numba_cache_dir_is_the_base_and_old_folders_go(tmp_path):
+    from twin import jit
+    old, recent, other = tmp_path / ("a" * 16), tmp_path / ("b" * 16), tmp_path / "keep-me"
+    for folder in (old, recent, other):
+        folder.mkdir()
+    month = time.time() - jit.STALE_AFTER_S - 60
+    os.utime(old, (month, month))
+    os.utime(other, (month, month))
+    code = "import twin.jit as j; print(j.CACHE_FOLDER)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(tmp_path)})
+    assert Path(out.stdout.strip()) == tmp_path / jit.sources_digest()
+    assert not old.exists() and recent.exists() and other.exists()
 
 
 def _first_id(env=None) -> int:
@@ -82,7 +121,7 @@ def test_a_forked_child_draws_its_own_block():
 
 
 def _run(tmp, calls: str, stock: bool) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp}"}
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp}", "NUMBA_CACHE_DIR": str(tmp / "cache")}
     env.pop("STOCK", None)
     if stock:
         env["STOCK"] = "1"

@@ -1,8 +1,8 @@
 """numba kernels of the twin's 500 Hz tick: rotation maps, the tissue contact and the F/T sensor's arithmetic.
 
 Each kernel is the Python reference's arithmetic (``twin.contact``, ``twin.body.distance_function``,
-``twin.sensors``) on scalars and small arrays, compiled once (``cache=True``: the machine code is kept in
-``__pycache__`` and reused by later processes). Random draws stay in Python (the episode's numpy generator), so the
+``twin.sensors``) on scalars and small arrays, compiled once (``cache=True``: the machine code is kept in the
+cache folder of ``twin.jit``, named after the kernels' sources, and reused by later processes). Random draws stay in Python (the episode's numpy generator), so the
 compiled path draws the same noise as the reference.
 """
 
