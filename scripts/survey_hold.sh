@@ -97,8 +97,7 @@ PYEOF
   paired|paired200)  # task 5's 67 episodes of the stratified layout; paired200: then the other 133, in order
     REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
     idx=0-198:3; [ "$1" = paired200 ] && idx=0-198:3,0-199
-    export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
-        NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
+    . "$HERE/avx2_kernels.sh"
     FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" \
         "vla:$RUN/checkpoints/$(printf %08d "$STEPS")" --record "$REC" --record-code 33c1bb0 --indices "$idx" \
         --out "$MAIN/out/s32h-ft/paired-avx2.jsonl"

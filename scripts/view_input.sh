@@ -36,8 +36,7 @@ case "${1:-}" in
     policy="vla:$RUN/checkpoints/$(printf %08d "$STEPS")" out=$MAIN/out/view-input-ft/paired-avx2.jsonl
     idx=0-198:3; [ "$1" = paired200 ] && idx=0-198:3,0-199
     [ "$1" = check ] && { policy="vla:$CK"; idx=48,54; out=$MAIN/out/view-input-ft/shipped-check-avx2.jsonl; }
-    export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
-        NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
+    . "$HERE/avx2_kernels.sh"
     if [ "$1" = probe ]; then  # the view model's numbers and slides per chunk on three of its losses
       FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_probe.py" "$policy" --indices 66,69,183 \
           --out "$MAIN/out/view-input-ft/probe"

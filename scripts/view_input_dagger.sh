@@ -60,8 +60,7 @@ case "${1:-}" in
     # tree (their records' figures to the last digit?); paired: task 5's 67 episodes; paired200: then the other 133
     REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
     OUT=$MAIN/out/vid-ft
-    export OPENBLAS_CORETYPE=Haswell ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 DNNL_MAX_CPU_ISA=AVX2 \
-        NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX AVX512_CLX AVX512_CNL"
+    . "$HERE/avx2_kernels.sh"
     pair() { FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" "$1" --record "$REC" \
         --record-code 33c1bb0 --indices "$2" --allow-dirty --out "$3"; }
     if [ "$1" = check ]; then
