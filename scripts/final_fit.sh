@@ -5,6 +5,7 @@
 #
 #   bash scripts/final_fit.sh plain|view          (from a clean worktree of the commit; MAIN=/work/main; resumable:
 #                                                  the same command continues a run that has checkpoints)
+#   bash scripts/final_fit.sh view0                   (the view fit with its view projection's weights zeroed)
 #   bash scripts/final_fit.sh check|paired RUN SEED   (from a worktree of 33c1bb0 with the vla/ patch of 384dbbc,
 #       as scripts/view_input_dagger.sh check|paired: the shipped model's selection record's tree and kernels)
 set -euo pipefail
@@ -54,5 +55,12 @@ case "${1:-}" in
     policy="vla:$ck"; [ "$seed" = 0 ] || policy="vla:$ck?seed=$seed"
     pair "$policy" 0-198:3 "$OUT/$name-seed$seed-avx2.jsonl"
     ;;
-  *) echo "usage: $0 plain|view|check|paired RUN SEED" >&2; exit 2 ;;
+  view0)  # the view-input fit with its view projection's weights zeroed (bias kept): runs/ff-view0, then
+    # `paired view0 0` asks whether the policy uses the view numbers (docs/results/final-fit/, "The view input's use")
+    src=$MAIN/runs/ff-view/checkpoints/$(printf %08d "$STEPS"); dst=$MAIN/runs/ff-view0/checkpoints/$(printf %08d "$STEPS")
+    mkdir -p "$dst" && cp "$src"/{config.json,stats.json,train_state.json} "$dst"/
+    "$PY" -c "import sys; from safetensors.torch import load_file, save_file; d = load_file(sys.argv[1]); \
+d['view_proj.weight'] = d['view_proj.weight'] * 0; save_file(d, sys.argv[2])" "$src/model.safetensors" "$dst/model.safetensors"
+    ;;
+  *) echo "usage: $0 plain|view|view0|check|paired RUN SEED" >&2; exit 2 ;;
 esac
