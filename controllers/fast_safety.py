@@ -103,21 +103,33 @@ def decision(sup, state, T, J, qd, magnitude) -> tuple[np.ndarray | None, bool, 
     the command's twist J q̇); sets the governor's bound, its pressed flag and the entry cap as the reference does."""
     f = sup._fast
     has_push = magnitude >= sup.limits.touch_force_n
-    vo, v_out = sup._v_out, f.v_out
+    out, v = np.empty(6), np.empty(6)
+    Tw, Jw = writable(T, J)
+    alone = decide(f.state, f.params, Tw, Jw, qd, state.q, magnitude, has_push,
+                   np.asarray(state.wrench, dtype=float), pack_v_out(sup), sup._held_pressed, sup._box_arr, sup._lo,
+                   sup._hi, out, v)
+    keep_decision(sup, out)
+    return (out[:3] if has_push else None), alone, v
+
+
+def pack_v_out(sup) -> np.ndarray:
+    """The last commanded velocity ``sup._v_out`` written into :func:`decide`'s ``v_out`` array (flag, x, y, z;
+    flag 0: none yet), which it returns."""
+    vo, v_out = sup._v_out, sup._fast.v_out
     if vo is None:
         v_out[0] = 0.0
     else:
         v_out[0], v_out[1], v_out[2], v_out[3] = 1.0, vo[0], vo[1], vo[2]
-    out, v = np.empty(6), np.empty(6)
-    Tw, Jw = writable(T, J)
-    alone = decide(f.state, f.params, Tw, Jw, qd, state.q, magnitude, has_push,
-                   np.asarray(state.wrench, dtype=float), v_out, sup._held_pressed, sup._box_arr, sup._lo, sup._hi,
-                   out, v)
+    return v_out
+
+
+def keep_decision(sup, out: np.ndarray) -> None:
+    """What :func:`decide` leaves in ``out[3:]`` kept as the reference keeps it: the governor's bound where it acts,
+    the pressed flag cleared, the entry cap."""
     acts, bound, cap = out[3:].tolist()
     sup._held_bound = bound if acts > 0.5 and sup._held is not None else None
     sup._held_pressed = False
     sup._entry_cap = cap
-    return (out[:3] if has_push else None), alone, v
 
 
 def sync_python(sup) -> None:

@@ -31,6 +31,7 @@ import numpy as np
 from controllers.base import OK, ControlStatus, JointCommand, Reference, abs_max_ratio, hold_command
 from controllers.fast import (_SATURATED, _pack_force_loop, _unpack_force_loop, admittance_tick, hybrid_tick,
                               position_tick, smoother_reference)
+from controllers.fast_safety import keep_decision, pack_v_out
 from controllers.fast_safety_decide import decide
 from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import FAULTS
@@ -183,11 +184,7 @@ class FusedTick:
         there is one, whether the push direction applies); writes the last commanded velocity into ``v_out``."""
         flange = getattr(state, "flange_wrench", None)
         w = state.wrench
-        vo, v_out = sup._v_out, sup._fast.v_out
-        if vo is None:
-            v_out[0] = 0.0
-        else:
-            v_out[0], v_out[1], v_out[2], v_out[3] = 1.0, vo[0], vo[1], vo[2]
+        pack_v_out(sup)
         self.res[:] = 0.0
         return (w, flange if flange is not None else w, flange is not None, magnitude >= sup.limits.touch_force_n)
 
@@ -201,10 +198,7 @@ def _settle(sup, state, fused, cmd, status, T, J, magnitude, has_push):
         sup._sync(state.q)
         sup._v_out, sup._qd_sent = (0.0, 0.0, 0.0), np.zeros(6)
         return hold_command(state), ControlStatus(False, "non_finite_command")
-    acts, bound, cap = out[3:].tolist()
-    sup._held_bound = bound if acts > 0.5 and sup._held is not None else None
-    sup._held_pressed = False
-    sup._entry_cap = cap
+    keep_decision(sup, out)
     qd = cmd.qd
     if res[3] > 0.5:
         sup._count(_NONE)
