@@ -35,6 +35,7 @@ from controllers.fast_safety import keep_decision, pack_v_out
 from controllers.fast_safety_decide import decide
 from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import FAULTS
+from controllers.held_force import capped_reference, keep_setpoint
 from controllers.qp import QPProblem, solve_velocity_qp
 from twin.fast import writable
 from twin.jit import njit
@@ -234,14 +235,18 @@ def position_fused(sup, state, ref, smoother, T, J, magnitude):
     return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
 
 
-def _capped(c, ceiling, ref, state):
-    """A force loop's reference under its force ceiling (``controllers.held_force.ForceCeiling``), as its
-    ``capped_compute`` takes it, and the ceiling's three values before (put back where the kernel finds a stop);
-    the reference itself and None without a ceiling."""
-    if ceiling is None:
-        return ref, None
-    kept = ceiling.share, ceiling.ceiling_n, ceiling._falling
-    return ceiling.reference(ref, state.wrench, c.setpoint, c.force_n > c.contact_on), kept
+def _capped(c, state, ref):
+    """A force loop's reference under its force ceiling, as its ``capped_compute`` takes it
+    (``controllers.held_force.capped_reference``), and the ceiling's three values before (None without a ceiling),
+    which :func:`_restore` puts back where the kernel finds a stop (the reference never reaches the law there)."""
+    ceiling = c.force_ceiling
+    kept = None if ceiling is None else (ceiling.share, ceiling.ceiling_n, ceiling._falling)
+    return capped_reference(c, state, ref), kept
+
+
+def _restore(c, kept) -> None:
+    if kept is not None:
+        c.force_ceiling.share, c.force_ceiling.ceiling_n, c.force_ceiling._falling = kept
 
 
 def hybrid_fused(sup, state, ref, smoother, T, J, magnitude):
@@ -249,8 +254,7 @@ def hybrid_fused(sup, state, ref, smoother, T, J, magnitude):
     force ceiling, the law, the set-point it regulated) in one kernel call (the reference as ``position_fused``'s)."""
     c, f, fused = sup.controller, sup._fast, sup._fused
     ref, sample, Ra, pos, vel = fused.source(ref, smoother)
-    ceiling = c.force_ceiling
-    ref, kept = _capped(c, ceiling, ref, state)
+    ref, kept = _capped(c, state, ref)
     Tw, Jw = writable(T, J)
     w, flange, has_flange, has_push = fused._common(sup, state, magnitude)
     st = c._fast_state
@@ -263,13 +267,11 @@ def hybrid_fused(sup, state, ref, smoother, T, J, magnitude):
                       state.normal_force_n, c._fast, st, q_cmd, has, qd, magnitude, has_push, f.v_out,
                       sup._held_pressed, sup._box_arr, sup._lo, sup._hi, fused.out, fused.v, res)
     if res[0] != 0.0:
-        if ceiling is not None:  # the reference never reached the law on a stop tick
-            ceiling.share, ceiling.ceiling_n, ceiling._falling = kept
+        _restore(c, kept)
         return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
     _unpack_force_loop(c, st)
     c._q_cmd = q_cmd
-    target = ref.force_n
-    c.force_setpoint_n = (target if target == target else c.setpoint) if c.force_mode else math.nan
+    keep_setpoint(c, ref)
     cmd = JointCommand(q_cmd.copy(), qd)
     return _settle(sup, state, fused, cmd, _SATURATED if res[1] > 0.5 else OK, T, J, magnitude, has_push)
 
@@ -280,8 +282,7 @@ def admittance_fused(sup, state, ref, smoother, T, J, magnitude):
     (``SafetySupervisor._checked``)."""
     c, f, fused = sup.controller, sup._fast, sup._fused
     ref, sample, Ra, pos, vel = fused.source(ref, smoother)
-    ceiling = c.force_ceiling
-    ref, kept = _capped(c, ceiling, ref, state)
+    ref, kept = _capped(c, state, ref)
     ap, qp_p, lim = c._fast
     Tw, Jw = writable(T, J)
     w, flange, has_flange, _ = fused._common(sup, state, magnitude)
@@ -296,8 +297,7 @@ def admittance_fused(sup, state, ref, smoother, T, J, magnitude):
                           float(ref.force_n), state.normal_force_n, float(w[0]), float(w[1]), ap, st, qp_p, lim, P,
                           qv, lb, ub, G, h, res)
     if res[0] != 0.0:
-        if ceiling is not None:
-            ceiling.share, ceiling.ceiling_n, ceiling._falling = kept
+        _restore(c, kept)
         return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
     _unpack_force_loop(c, st)
     v = st[5:12].tolist()
@@ -305,6 +305,5 @@ def admittance_fused(sup, state, ref, smoother, T, J, magnitude):
     problem = QPProblem(P, qv, G, h, lb, ub)
     c.last_problem = problem
     cmd, status = c._finish(state, solve_velocity_qp(problem, c.solver))
-    target = ref.force_n
-    c.force_setpoint_n = (target if target == target else c.setpoint) if c.force_mode else math.nan
+    keep_setpoint(c, ref)
     return sup._checked(state, cmd, status, T, J, magnitude)

@@ -222,14 +222,26 @@ def capped_compute(controller, state, ref: Reference):
     capped by ``controller.force_ceiling`` where one is installed, ``controller._law`` run on it, and
     ``controller.force_setpoint_n`` set to the target it regulated [N] (the reference's, its own set-point where
     the reference has none; NaN out of force mode). Returns the law's (command, status)."""
-    ceiling = controller.force_ceiling
-    if ceiling is not None:
-        ref = ceiling.reference(ref, state.wrench, controller.setpoint, controller.force_n > controller.contact_on)
+    ref = capped_reference(controller, state, ref)
     out = controller._law(state, ref)
+    keep_setpoint(controller, ref)
+    return out
+
+
+def capped_reference(controller, state, ref: Reference) -> Reference:
+    """``ref`` capped by ``controller.force_ceiling`` where one is installed (:meth:`ForceCeiling.reference`)."""
+    ceiling = controller.force_ceiling
+    if ceiling is None:
+        return ref
+    return ceiling.reference(ref, state.wrench, controller.setpoint, controller.force_n > controller.contact_on)
+
+
+def keep_setpoint(controller, ref: Reference) -> None:
+    """``controller.force_setpoint_n``: the target the law regulated at ``ref`` [N] (the reference's, its own
+    set-point where the reference has none; NaN out of force mode)."""
     target = ref.force_n
     controller.force_setpoint_n = ((target if target == target else controller.setpoint) if controller.force_mode
                                    else math.nan)
-    return out
 
 
 def bounded_change(v: np.ndarray, normals: list[np.ndarray], bounds: list[float],
