@@ -31,19 +31,6 @@ redraws = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(redraws)
 
 
-def lines_of(path: str) -> dict[int, dict]:
-    """A paired run's lines by layout index (a line cut by a kill skipped; a repeat refused, as read_run)."""
-    redraws.read_run(Path(path))
-    out = {}
-    for line in Path(path).read_text().splitlines():
-        try:
-            item = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        out[int(item["index"])] = item
-    return out
-
-
 def strata(record: dict, runs: dict[str, dict[int, bool]], groups: dict[str, list[str]], common: list[int]) -> list:
     """(stratum, n, {group: mean solved over its draws}) per body type and lying position of the record's layout."""
     rows = []
@@ -137,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     candidates = {}
     for item in args.candidate:
         name, paths = redraws.group(item)
-        candidates[name] = [lines_of(path) for path in paths]
+        candidates[name] = [redraws.read_lines(Path(path)) for path in paths]
     result = screen(json.loads(Path(args.record).read_text()), shipped, candidates, args.bar, args.alpha)
     print(json.dumps(result, indent=1) if args.json else render(result))
     return 0

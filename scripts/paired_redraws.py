@@ -48,9 +48,9 @@ def exact_mcnemar(gains: int, losses: int) -> float:
     return 1.0 if p is None else p
 
 
-def read_run(path: Path) -> dict[int, bool]:
-    """A paired run's {layout index: success}; a line cut by a kill is skipped, a repeated index refused."""
-    out: dict[int, bool] = {}
+def read_lines(path: Path) -> dict[int, dict]:
+    """A paired run's lines by layout index; a line cut by a kill is skipped, a repeated index refused."""
+    out: dict[int, dict] = {}
     for number, line in enumerate(Path(path).read_text().splitlines(), 1):
         try:
             item = json.loads(line)
@@ -58,8 +58,13 @@ def read_run(path: Path) -> dict[int, bool]:
             continue
         if item["index"] in out:
             raise SystemExit(f"paired_redraws: {path} line {number} repeats layout index {item['index']}")
-        out[int(item["index"])] = bool(item["success"])
+        out[int(item["index"])] = item
     return out
+
+
+def read_run(path: Path) -> dict[int, bool]:
+    """A paired run's {layout index: success} (:func:`read_lines`)."""
+    return {i: bool(item["success"]) for i, item in read_lines(path).items()}
 
 
 def compare(record: list, runs: dict[str, dict[int, bool]], redraws: list[str]) -> dict:
