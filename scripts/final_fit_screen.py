@@ -88,14 +88,8 @@ def render(result: dict) -> str:
     out += ["", "| stratum | n | " + " | ".join(f"{g} (mean solved)" for g in names) + " |",
             "|---|---|" + "---|" * len(names)]
     out += [f"| {value} | {n} | " + " | ".join(f"{m[g]:.1f}" for g in names) + " |" for value, n, m in result["strata"]]
-    out += ["", f"the bar: mean solved >= {result['bar']} and sign-flip p < {result['alpha']}", "",
-            "| candidate (draws) | mean solved | shipped (draws) | difference | episodes better / worse | sign-flip p "
-            "| permutation p | passes |", "|---|---|---|---|---|---|---|---|"]
-    for name, row in result["test"].items():
-        out.append(f"| {name} ({row['draws']}) | {row['mean_solved']:.1f} | {row['previous_mean_solved']:.1f} "
-                   f"({row['previous_draws']}) | {row['difference']:+.1f} | {row['episodes_better']} / "
-                   f"{row['episodes_worse']} | {row['sign_flip_p']:.3f} | {row['permutation_p']:.3f} | "
-                   f"{'yes' if row['passes'] else 'no'} |")
+    out += ["", f"the bar: mean solved >= {result['bar']} and sign-flip p < {result['alpha']}", ""]
+    out += redraws.mean_vs_mean_table(result["test"], "shipped", passes=True)
     for name, s in result["safety"].items():
         median = s["median_time_to_success_s"]
         out.append(f"{name}: {s['episodes']} episodes, peak force at most {s['peak_force_n']:.1f} N, protective "

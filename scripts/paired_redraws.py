@@ -160,13 +160,22 @@ def render(result: dict) -> str:
               "episodes solved by k of the draws: " + ", ".join(f"k={k} {n}"
                                                                 for k, n in result["solved_by_k_draws"].items())]
     if result.get("mean_vs_mean"):
-        lines += ["", "| candidate (draws) | mean solved | the record + redraws (draws) | difference | episodes "
-                      "better / worse | sign-flip p | permutation p |", "|---|---|---|---|---|---|---|"]
-        for name, row in result["mean_vs_mean"].items():
-            lines.append(f"| {name} ({row['draws']}) | {row['mean_solved']:.1f} | {row['previous_mean_solved']:.1f} "
-                         f"({row['previous_draws']}) | {row['difference']:+.1f} | {row['episodes_better']} / "
-                         f"{row['episodes_worse']} | {row['sign_flip_p']:.3f} | {row['permutation_p']:.3f} |")
+        lines += [""] + mean_vs_mean_table(result["mean_vs_mean"], "the record + redraws")
     return "\n".join(lines)
+
+
+def mean_vs_mean_table(rows: dict[str, dict], previous: str, passes: bool = False) -> list[str]:
+    """:func:`mean_vs_mean`'s rows as markdown lines, the previous draws' column headed ``previous``; with
+    ``passes`` a last column from each row's ``passes``."""
+    lines = ["| candidate (draws) | mean solved | " + previous + " (draws) | difference | episodes better / worse "
+             "| sign-flip p | permutation p |" + (" passes |" if passes else ""),
+             "|---|---|---|---|---|---|---|" + ("---|" if passes else "")]
+    for name, row in rows.items():
+        lines.append(f"| {name} ({row['draws']}) | {row['mean_solved']:.1f} | {row['previous_mean_solved']:.1f} "
+                     f"({row['previous_draws']}) | {row['difference']:+.1f} | {row['episodes_better']} / "
+                     f"{row['episodes_worse']} | {row['sign_flip_p']:.3f} | {row['permutation_p']:.3f} |"
+                     + (f" {'yes' if row['passes'] else 'no'} |" if passes else ""))
+    return lines
 
 
 def group(item: str) -> tuple[str, list[str]]:
