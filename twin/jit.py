@@ -22,7 +22,8 @@ of ``controllers/fast.py`` a cached kernel of ``controllers/fast_tick.py`` would
 (:data:`KERNEL_MODULES`) and of the project modules they import from (their constants are compiled in):
 ``$NUMBA_CACHE_DIR/<digest>/`` where the user set one, else ``~/.cache/forceu-twin/numba/<digest>/`` (``$XDG_CACHE_HOME``
 if set). An edit of any of them starts a new folder, compiled afresh in one go (about 45 s of CPU for an episode's
-kernels); folders untouched for 30 days are removed. numba still keeps each source path's entries apart inside it.
+kernels); digest folders (16 hex digits) unused for 30 days are removed, a process touching the one it uses.
+numba still keeps each source path's entries apart inside it.
 
 Every kernel module imports ``njit`` from here (tests/twin/test_twin_jit.py checks that none takes numba's own, and
 that :data:`KERNEL_MODULES` lists exactly those that take this one).
@@ -48,7 +49,7 @@ PACKAGES = ("twin", "controllers")  # the project packages whose modules a kerne
 KERNEL_MODULES = ("controllers/fast.py", "controllers/fast_safety_decide.py", "controllers/fast_safety_kernels.py",
                   "controllers/fast_tick.py", "twin/fast/kernels.py", "twin/ultrasound/kernels.py",
                   "twin/ultrasound/ray_kernels.py")
-STALE_AFTER_S = 30 * 86400  # a cache folder untouched this long is removed
+STALE_AFTER_S = 30 * 86400  # a digest folder no process has used this long is removed
 
 ID_BLOCK_BITS = 20  # ids a process may give out before it could reach another process's block (about 10^6)
 ID_OFFSET_BITS = 44  # the random block number's bits
@@ -111,10 +112,15 @@ def cache_base() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forceu-twin" / "numba"
 
 
+def _is_digest(name: str) -> bool:
+    """Whether ``name`` is a :func:`sources_digest` (16 lowercase hex digits): only such folders are pruned."""
+    return len(name) == 16 and all(c in "0123456789abcdef" for c in name)
+
+
 def _prune(base: Path, keep: Path) -> None:
     now = time.time()
     try:
-        folders = [p for p in base.iterdir() if p.is_dir() and p != keep and len(p.name) == 16]
+        folders = [p for p in base.iterdir() if p != keep and _is_digest(p.name) and p.is_dir()]
     except OSError:
         return
     for folder in folders:
@@ -130,6 +136,10 @@ def use_source_cache() -> Path:
     base = cache_base()
     folder = base / sources_digest()
     numba.core.config.CACHE_DIR = str(folder)
+    try:
+        os.utime(folder)  # in use: not stale, though loading writes nothing into it
+    except OSError:
+        pass  # not made yet (numba makes it at the first cached compile)
     _prune(base, folder)
     return folder
 
