@@ -98,6 +98,12 @@ def projection_size(model) -> dict:
     return {"view_proj": [round(float(x), 5) for x in view], "action_in_proj": [round(float(x), 5) for x in action]}
 
 
+def view_config(base):
+    """``base`` with the view input on and the encoders frozen (their tokens come from the cache): the model
+    either start trains."""
+    return dataclasses.replace(base, view_input=True, frozen_encoders=True)
+
+
 def starting_point(args):
     """(model config, continued, normalisation statistics, prepare_model, dataset, frames per root, the aggregate's
     view statistics) of the run's start: a checkpoint (``--init-from``; continued when it has the view input) or a
@@ -110,7 +116,7 @@ def starting_point(args):
         from vla.config import get_config
 
         try:
-            config = dataclasses.replace(get_config(args.config), view_input=True, frozen_encoders=True)
+            config = view_config(get_config(args.config))
         except (KeyError, ValueError) as exc:  # an unknown preset (UnknownNameError) or an inconsistent config
             raise SystemExit(f"view_input_train: --config {args.config}: {exc}") from exc
         dataset, sizes, view = view_dataset(args, config.horizon)
@@ -118,7 +124,7 @@ def starting_point(args):
         return config, False, stats, lambda model: load_encoders(model, Path(args.encoders)), dataset, sizes, view
     base = load_config(args.init_from)
     continued = base.view_input  # a view-input checkpoint continued (a DAgger round from it)
-    config = dataclasses.replace(base, view_input=True, frozen_encoders=True)
+    config = view_config(base)
     dataset, sizes, view = view_dataset(args, config.horizon)
     # continued: the checkpoint's own statistics, view too (its weights were learned with those z-scorings)
     stats = learner_stats(args.init_from) if continued else {**learner_stats(args.init_from), "view": view}
