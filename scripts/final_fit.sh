@@ -8,6 +8,7 @@
 #   bash scripts/final_fit.sh view0                   (the view fit with its view projection's weights zeroed)
 #   bash scripts/final_fit.sh check|paired RUN SEED   (from a worktree of 33c1bb0 with the vla/ patch of 384dbbc,
 #       as scripts/view_input_dagger.sh check|paired: the shipped model's selection record's tree and kernels)
+#   bash scripts/final_fit.sh check14|paired14 RUN SEED   (the same tree: the layout's 133 tasks 1-4 episodes)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
 PY=${PY:-$MAIN/.venv/bin/python}
@@ -38,22 +39,27 @@ case "${1:-}" in
     "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_train.py" --config forceu-vla --data "${ROOTS[@]}" \
         --encoders "$ENC" --views "$VIEWS" --out "$RUN" "${COMMON[@]}" --data-shares "$SHARES" "${args[@]}"
     ;;
-  check|paired)  # check: the shipped model's 48 and 54 on the patched tree; paired: RUN's last checkpoint on the
-    # 67 task-5 episodes of the stratified layout with noise seed SEED (0: the name itself)
+  check|paired|check14|paired14)  # check: the shipped model's 48 and 54 on the patched tree; paired: RUN's last
+    # checkpoint on the 67 task-5 episodes of the stratified layout with noise seed SEED (0: the name itself);
+    # check14 / paired14: the same on tasks 1-4 (the shipped model's 1 and 2; the 133 indices 0-199 not 0-198:3)
     REC=$MAIN/docs/results/recipe-selection/vla_checkpoints_forceu-vla_pool-dagger-e0fa6254.json
     OUT=$MAIN/out/final-fit
     mkdir -p "$OUT"
     . "$HERE/avx2_kernels.sh"
     pair() { FORCEU_TICK=python "${T[@]}" nice -n 10 "$PY" "$HERE/survey_finetune_paired.py" "$1" --record "$REC" \
         --record-code 33c1bb0 --indices "$2" --allow-dirty --out "$3"; }
-    if [ "$1" = check ]; then
-      pair "vla:$CK" 48,54 "$OUT/shipped-check-avx2.jsonl"
-      exit 0
-    fi
+    case "$1" in
+      check) pair "vla:$CK" 48,54 "$OUT/shipped-check-avx2.jsonl"; exit 0 ;;
+      check14) pair "vla:$CK" 1,2 "$OUT/shipped-check14-avx2.jsonl"; exit 0 ;;
+    esac
     name=${2:?RUN: plain or view}; seed=${3:?SEED}
     ck=$MAIN/runs/ff-$name/checkpoints/$(printf %08d "$STEPS")
     policy="vla:$ck"; [ "$seed" = 0 ] || policy="vla:$ck?seed=$seed"
-    pair "$policy" 0-198:3 "$OUT/$name-seed$seed-avx2.jsonl"
+    if [ "$1" = paired ]; then
+      pair "$policy" 0-198:3 "$OUT/$name-seed$seed-avx2.jsonl"
+    else
+      pair "$policy" "$(seq 0 199 | awk '$1 % 3' | paste -sd,)" "$OUT/$name-t14-seed$seed-avx2.jsonl"
+    fi
     ;;
   view0)  # the view-input fit with its view projection's weights zeroed (bias kept): runs/ff-view0, then
     # `paired view0 0` asks whether the policy uses the view numbers (docs/results/final-fit/, "The view input's use")
@@ -62,5 +68,5 @@ case "${1:-}" in
     "$PY" -c "import sys; from safetensors.torch import load_file, save_file; d = load_file(sys.argv[1]); \
 d['view_proj.weight'] = d['view_proj.weight'] * 0; save_file(d, sys.argv[2])" "$src/model.safetensors" "$dst/model.safetensors"
     ;;
-  *) echo "usage: $0 plain|view|view0|check|paired RUN SEED" >&2; exit 2 ;;
+  *) echo "usage: $0 plain|view|view0|check|check14|paired|paired14 RUN SEED" >&2; exit 2 ;;
 esac
