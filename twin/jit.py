@@ -31,10 +31,10 @@ that :data:`KERNEL_MODULES` lists exactly those that take this one).
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import itertools
 import os
+import re
 import secrets
 import shutil
 import time
@@ -77,6 +77,24 @@ def _module_file(module: str, root: Path) -> Path | None:
     return None
 
 
+# a top-level ``from m import a, b`` (one line, parenthesised or continued by backslashes over several): a statement
+# at column 0, as every module-level import is; one in a docstring's first column would only add a file to the
+# digest, never drop one
+_FROM_IMPORT = re.compile(r"^from[ \t]+(\w[\w.]*)[ \t]+import[ \t]*(\([^)]*\)|(?:[^\n]*\\\n)*[^\n]*)", re.M)
+
+
+def _imported(text: str):
+    """(module, imported names) of each top-level ``from m import ...`` of a module's text (a regular expression:
+    ``ast.parse`` of the seven kernel modules was 30 ms of every process's start)."""
+    for match in _FROM_IMPORT.finditer(text):
+        names = []
+        for line in match.group(2).strip("()").replace("\\\n", "\n").splitlines():
+            for part in line.split("#", 1)[0].split(","):
+                if part.strip():
+                    names.append(part.split()[0])
+        yield match.group(1), names
+
+
 def kernel_sources(root: Path = ROOT) -> list[Path]:
     """This module, the kernel modules and every project module they import from (``from m import n``: ``m``'s
     file, and ``m/n.py`` where ``n`` is a submodule), sorted."""
@@ -84,12 +102,11 @@ def kernel_sources(root: Path = ROOT) -> list[Path]:
     for rel in KERNEL_MODULES:
         path = root / rel
         files.add(path)
-        for node in ast.parse(path.read_text()).body:
-            if not (isinstance(node, ast.ImportFrom) and node.module and node.level == 0
-                    and node.module.split(".")[0] in PACKAGES):
+        for module, names in _imported(path.read_text()):
+            if module.split(".")[0] not in PACKAGES:
                 continue
-            for module in (node.module, *(f"{node.module}.{a.name}" for a in node.names)):
-                found = _module_file(module, root)
+            for name in (module, *(f"{module}.{n}" for n in names)):
+                found = _module_file(name, root)
                 if found is not None:
                     files.add(found)
     return sorted(files)

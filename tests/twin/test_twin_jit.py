@@ -54,6 +54,22 @@ def test_every_kernel_module_takes_the_projects_njit_and_is_listed():
     assert sorted(takers) == sorted(KERNEL_MODULES)
 
 
+def test_the_import_scan_finds_what_the_parser_finds():
+    import ast
+
+    from twin import jit
+    text = ("from twin.a import (b,  # a comment, with a comma\n    c as d,\n)\nfrom twin.e import f, \\\n    g\n"
+            "import twin.h\nif X:\n    from twin.i import j\nfrom .k import m\nfrom twin.n import *\n")
+    assert list(jit._imported(text)) == [("twin.a", ["b", "c"]), ("twin.e", ["f", "g"]), ("twin.n", ["*"])]
+    for package in ("twin", "controllers", "vla", "scenarios"):  # every top-level absolute one of the project's
+        for path in (ROOT / package).rglob("*.py"):
+            text = path.read_text()
+            found = list(jit._imported(text))
+            for node in ast.parse(text).body:
+                if isinstance(node, ast.ImportFrom) and node.level == 0:
+                    assert (node.module, [a.name for a in node.names]) in found, (path, node.module)
+
+
 def test_the_cache_folder_is_named_after_the_kernels_sources_and_what_they_import(tmp_path):
     from twin import jit
     names = [p.relative_to(ROOT).as_posix() for p in jit.kernel_sources()]
