@@ -34,3 +34,27 @@ def _load_script(name: str):
 def load_script():
     """Import ``scripts/NAME.py`` as a module (scripts/ is no package): ``load_script("safety_press")``."""
     return _load_script
+
+
+def _tiny_train_roots(tmp: Path, task: int):
+    """Two tiny synthetic datasets of ``task`` under ``tmp`` (demonstrations: subject 0, two episodes of 20-30
+    frames; a round: subject 1, one of 12-14) and encoders pretrained one step on the first: (demos, round_1, enc)."""
+    from scenarios.dataset.collect import CollectConfig, collect
+    from vla.config import get_config
+    from vla.pretrain import load_frames, pretrain_encoders
+
+    demos, round_1, enc = tmp / "demos", tmp / "round-1", tmp / "enc"
+    collect(CollectConfig(out=demos, source="synthetic:frames=20-30", subjects=(0,), tasks=(task,), repetitions=2,
+                          workers=1, progress=False))
+    collect(CollectConfig(out=round_1, source="synthetic:frames=12-14", subjects=(1,), tasks=(task,), repetitions=1,
+                          workers=1, progress=False))
+    enc.mkdir()
+    pretrain_encoders(get_config("forceu-vla-tiny"), load_frames([demos], 10, progress=False), enc, steps=1,
+                      batch_size=4, progress=False)
+    return demos, round_1, enc
+
+
+@pytest.fixture(scope="session")
+def tiny_train_roots():
+    """Make two tiny training roots and their encoders: ``tiny_train_roots(tmp_path, task=1)``."""
+    return _tiny_train_roots

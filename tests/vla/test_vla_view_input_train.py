@@ -2,43 +2,29 @@
 final fit): fresh weights of the preset with the view input, the aggregate's statistics as forceu train computes
 them and the view statistics beside them; bad combinations refused with a clear error."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from scenarios.cli import main as cli
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "view_input_train.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("view_input_train", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
-def roots(tmp_path_factory):
+def script(load_script):
+    return load_script("view_input_train")
+
+
+@pytest.fixture(scope="module")
+def roots(tmp_path_factory, tiny_train_roots):
     """Two tiny synthetic datasets, encoders pretrained one step on them, their tokens cached, made-up view numbers."""
-    from scenarios.dataset.collect import CollectConfig, collect
-    from vla.config import get_config
-    from vla.pretrain import load_frames, pretrain_encoders
     from vla.token_cache import cache_folder
     from vla.view_input_data import save_view_inputs, view_cache_path
 
     tmp = tmp_path_factory.mktemp("view-train")
-    demos, round_1, enc, views = tmp / "demos", tmp / "round-1", tmp / "enc", tmp / "views"
-    collect(CollectConfig(out=demos, source="synthetic:frames=20-30", subjects=(0,), tasks=(5,), repetitions=2,
-                          workers=1, progress=False))
-    collect(CollectConfig(out=round_1, source="synthetic:frames=12-14", subjects=(1,), tasks=(5,), repetitions=1,
-                          workers=1, progress=False))
-    enc.mkdir()
-    pretrain_encoders(get_config("forceu-vla-tiny"), load_frames([demos], 10, progress=False), enc, steps=1,
-                      batch_size=4, progress=False)
+    demos, round_1, enc = tiny_train_roots(tmp, 5)
+    views = tmp / "views"
     data = [str(demos), str(round_1)]
     assert cli(["train", "--config", "forceu-vla-tiny", "--data", *data, "--encoders", str(enc), "--prepare-only",
                 "--no-progress"]) == 0
@@ -64,12 +50,12 @@ def _log(run):
     return [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines()]
 
 
-def test_from_scratch_is_the_plain_preset_with_the_view_input(roots):
+def test_from_scratch_is_the_plain_preset_with_the_view_input(roots, script):
     from vla.checkpoint import list_checkpoints, load_config, load_model
 
     data, enc, views, tmp = roots
     run, plain = tmp / "scratch", tmp / "plain"
-    assert _script().main(_argv(data, enc, views, run, "--config", "forceu-vla-tiny")) == 0
+    assert script.main(_argv(data, enc, views, run, "--config", "forceu-vla-tiny")) == 0
     ck, ck_plain = list_checkpoints(run)[-1], list_checkpoints(plain)[-1]
     assert load_config(ck).view_input and not load_config(ck_plain).view_input
     stats, stats_plain = (json.loads((c / "stats.json").read_text()) for c in (ck, ck_plain))
@@ -86,7 +72,7 @@ def test_from_scratch_is_the_plain_preset_with_the_view_input(roots):
     assert float(weights["view_proj.weight"].abs().sum()) > 0
 
 
-def test_from_a_checkpoint_keeps_its_record(roots):
+def test_from_a_checkpoint_keeps_its_record(roots, script):
     """The --init-from path: the checkpoint's weights and statistics, the run record's keys as before."""
     import torch
 
@@ -95,7 +81,7 @@ def test_from_a_checkpoint_keeps_its_record(roots):
     data, enc, views, tmp = roots
     start = list_checkpoints(tmp / "plain")[-1]
     run = tmp / "continued"
-    assert _script().main(_argv(data, enc, views, run, "--init-from", str(start))) == 0
+    assert script.main(_argv(data, enc, views, run, "--init-from", str(start))) == 0
     assert list(json.loads((run / "run.json").read_text())) == ["data", "encoders", "views", "init_from",
                                                                  "data_shares", "lr_scales", "seed", "stride"]
     stats = json.loads((list_checkpoints(run)[-1] / "stats.json").read_text())
@@ -109,26 +95,26 @@ def test_from_a_checkpoint_keeps_its_record(roots):
     ([], "one of the arguments --init-from --config is required"),
     (["--config", "forceu-vla-tiny", "--init-from", "x"], "not allowed with argument"),
 ])
-def test_a_start_must_be_one_of_the_two(start, message, tmp_path, capsys):
+def test_a_start_must_be_one_of_the_two(start, message, tmp_path, capsys, script):
     with pytest.raises(SystemExit) as info:
-        _script().parse(["--data", "a", "--encoders", "e", "--views", "v", "--out", str(tmp_path), *start])
+        script.parse(["--data", "a", "--encoders", "e", "--views", "v", "--out", str(tmp_path), *start])
     assert info.value.code == 2 and message in capsys.readouterr().err
 
 
-def test_an_unknown_preset_is_refused_by_name(roots, tmp_path):
+def test_an_unknown_preset_is_refused_by_name(roots, tmp_path, script):
     data, enc, views, _ = roots
     with pytest.raises(SystemExit, match="--config forceu-vlx: unknown VLA preset 'forceu-vlx'. Did you mean"):
-        _script().main(_argv(data, enc, views, tmp_path / "run", "--config", "forceu-vlx"))
+        script.main(_argv(data, enc, views, tmp_path / "run", "--config", "forceu-vlx"))
     assert not (tmp_path / "run").exists()
 
 
-def test_a_resume_with_another_start_is_refused(roots, tmp_path):
+def test_a_resume_with_another_start_is_refused(roots, tmp_path, script):
     data, enc, views, tmp = roots
     run = tmp_path / "run"
     run.mkdir()
     (run / "run.json").write_text(json.dumps({"init_from": None, "config": "forceu-vla-tiny"}))
     with pytest.raises(SystemExit, match="begun with --config forceu-vla-tiny: resume with that"):
-        _script().main(_argv(data, enc, views, run, "--init-from", "somewhere", "--resume"))
+        script.main(_argv(data, enc, views, run, "--init-from", "somewhere", "--resume"))
     (run / "run.json").write_text(json.dumps({"init_from": "somewhere"}))
     with pytest.raises(SystemExit, match="begun with --init-from somewhere"):
-        _script().main(_argv(data, enc, views, run, "--config", "forceu-vla-tiny", "--resume"))
+        script.main(_argv(data, enc, views, run, "--config", "forceu-vla-tiny", "--resume"))

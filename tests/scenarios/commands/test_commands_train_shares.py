@@ -6,24 +6,12 @@ import json
 import pytest
 
 from scenarios.cli import main
-from scenarios.dataset.collect import CollectConfig, collect
 
 
 @pytest.fixture
-def two_roots(tmp_path):
+def two_roots(tmp_path, tiny_train_roots):
     """Two tiny synthetic datasets (demonstrations, a round) and encoders pretrained one step on them."""
-    from vla.config import get_config
-    from vla.pretrain import load_frames, pretrain_encoders
-
-    demos, round_1, enc = tmp_path / "demos", tmp_path / "round-1", tmp_path / "enc"
-    collect(CollectConfig(out=demos, source="synthetic:frames=20-30", subjects=(0,), tasks=(1,), repetitions=2,
-                          workers=1, progress=False))
-    collect(CollectConfig(out=round_1, source="synthetic:frames=12-14", subjects=(1,), tasks=(1,), repetitions=1,
-                          workers=1, progress=False))
-    enc.mkdir()
-    pretrain_encoders(get_config("forceu-vla-tiny"), load_frames([demos], 10, progress=False), enc, steps=1,
-                      batch_size=4, progress=False)
-    return demos, round_1, enc
+    return tiny_train_roots(tmp_path, 1)
 
 
 def test_the_shares_are_recorded_and_kept_on_resume(two_roots, tmp_path, capsys):
