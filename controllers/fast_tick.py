@@ -12,14 +12,20 @@ outside the memo, which the world's contact tick then reads), and the Python bet
 call, ``SafetySupervisor.compute_sampled(state, smoother)``, also samples the smoother's reference inside the kernel
 (``controllers.fast.smoother_reference``, the function ``ChunkSmoother.reference`` calls: the same pose and twist).
 
+Where the decision does not leave the command alone, the same call goes on into the compiled command filter
+(``controllers.fast_filter.filter_tick``: steps 3-6, to about 1e-16 of ``CommandFilter._filter_python``, not bit
+for bit), and Python only keeps its bookkeeping (``fast_filter.settle``: the kinds counted, the wrapped controller
+synced); a supervisor whose filter methods are replaced (``safety_filter.kernel_eligible``) gets ``sup._filter``
+after the call instead.
+
 What stays Python, as before: the force ceiling of a force loop (``controllers.held_force.ForceCeiling``: updated
 before the kernel, its three values put back where the kernel finds a stop, so a stop tick leaves it as the
 reference does), a protective stop and its retract (the kernel returns the fault and the contact force and
-``SafetySupervisor.compute`` goes on from there), a non-finite command's hold, and ``_filter`` where the decision
-does not leave the command alone. The QP admittance (DAQP between its law and the decision) takes two calls: its
-checks and law in one (:func:`admittance_supervised`), then DAQP, then the decision. Which supervisors get the fused
-call: :func:`fused_for`; ``FUSED = False`` gives the three calls back. Measured:
-docs/twin.md, "One kernel call a tick for the supervisor and its controller".
+``SafetySupervisor.compute`` goes on from there) and a non-finite command's hold. The QP admittance (DAQP between
+its law and the decision) takes two calls: its checks and law in one (:func:`admittance_supervised`), then DAQP,
+then the decision and the filter in one (:func:`decided`). Which supervisors get the fused call: :func:`fused_for`;
+``FUSED = False`` gives the three calls back (the filter then one call of its own). Measured: docs/twin.md, "One
+kernel call a tick for the supervisor and its controller" and "The command filter compiled".
 """
 
 from __future__ import annotations
@@ -31,12 +37,14 @@ import numpy as np
 from controllers.base import OK, ControlStatus, JointCommand, Reference, abs_max_ratio, hold_command
 from controllers.fast import (_SATURATED, _pack_force_loop, _unpack_force_loop, admittance_tick, hybrid_tick,
                               position_tick, smoother_reference)
+from controllers.fast_filter import B_DO, B_DONE, FilterBuf, filter_tick, pack, settle
 from controllers.fast_safety import keep_decision, pack_v_out
 from controllers.fast_safety_decide import decide
 from controllers.fast_safety_kernels import force_checks_tick
 from controllers.fast_safety_layout import FAULTS
 from controllers.held_force import capped_reference, keep_setpoint
 from controllers.qp import QPProblem, solve_velocity_qp
+from controllers.safety_filter import kernel_eligible
 from twin.fast import writable
 from twin.jit import njit
 
@@ -69,20 +77,33 @@ def _finite(x):
 
 
 @njit(cache=True)
-def _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res):
-    """After the law: the command's finiteness (res[2] = 1: not finite, no decision), else the decision (res[3])."""
+def _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res, fb):
+    """After the law: the command's finiteness (res[2] = 1: not finite, no decision), else the decision (res[3]),
+    and where it does not leave the command alone and ``fb[B_DO]`` is set, the filter (``filter_tick``: the
+    command's target ``q_cmd``, the rest in ``fb``)."""
     if not (_finite(qd) and _finite(q_cmd)):
         res[2] = 1.0
         return
-    res[3] = 1.0 if decide(s, p, T, J, qd, q, force, has_push, w, v_out, pressed, box, lo, hi, out, v) else 0.0
+    alone = decide(s, p, T, J, qd, q, force, has_push, w, v_out, pressed, box, lo, hi, out, v)
+    res[3] = 1.0 if alone else 0.0
+    if not alone and fb[B_DO] > 0.5:
+        filter_tick(s, p, T, J, qd, v, q, force, has_push, out[:3], out[3] > 0.5, out[4], v_out, box, lo, hi, q_cmd,
+                    fb)
+
+
+@njit(cache=True)
+def decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res, fb):
+    """:func:`_decided` as its own call: the QP admittance's second call a tick (after DAQP)."""
+    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res, fb)
 
 
 @njit(cache=True)
 def position_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
                         sample, Ra, pos, vel, Tc, Jc, q, Tr, twist_ref, cp, q_cmd, qd,
-                        force, has_push, v_out, pressed, box, lo, hi, out, v, res):
+                        force, has_push, v_out, pressed, box, lo, hi, out, v, res, fb):
     """One supervised tick of ``PositionController``: the stop checks, ``position_tick`` (``Tc``, ``Jc`` at the
-    commanded joints ``q_cmd``, advanced in place), the command's finiteness and the decision. ``res``: (stop code,
+    commanded joints ``q_cmd``, advanced in place), the command's finiteness, the decision and the filter
+    (:func:`_decided`). ``res``: (stop code,
     q̇ scaled, not finite, left alone). With ``sample`` the reference (``Tr``, ``twist_ref``) is first sampled from the
     smoother's anchor ``Ra``, coordinates ``pos`` and their rates ``vel`` (``smoother_reference``)."""
     if sample:
@@ -91,22 +112,22 @@ def position_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, t
     if res[0] != 0.0:
         return
     res[1] = 1.0 if position_tick(Tc, Jc, q, Tr, twist_ref, cp, q_cmd, qd) else 0.0
-    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res)
+    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res, fb)
 
 
 @njit(cache=True)
 def hybrid_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt,
                       sample, Ra, pos, vel, q, Tr, twist_ref, ref_force, measured_n, cp, cst, q_cmd, has_cmd, qd,
-                      force, has_push, v_out, pressed, box, lo, hi, out, v, res):
+                      force, has_push, v_out, pressed, box, lo, hi, out, v, res, fb):
     """One supervised tick of ``HybridForceController``: the reference sampled (with ``sample``), the stop checks,
-    ``hybrid_tick``, the command's finiteness and the decision; ``res`` as :func:`position_supervised`'s."""
+    ``hybrid_tick``, the command's finiteness, the decision and the filter; ``res`` as :func:`position_supervised`'s."""
     if sample:
         smoother_reference(Ra, pos, vel, Tr, twist_ref)
     res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
     if res[0] != 0.0:
         return
     res[1] = 1.0 if hybrid_tick(T, J, q, Tr, twist_ref, ref_force, measured_n, cp, cst, q_cmd, has_cmd, qd) else 0.0
-    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res)
+    _decided(s, p, T, J, qd, q, q_cmd, force, has_push, w, v_out, pressed, box, lo, hi, out, v, res, fb)
 
 
 @njit(cache=True)
@@ -114,7 +135,7 @@ def admittance_supervised(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre,
                           q, Tr, twist_ref, ref_force, measured_n, wx, wy, ap, st, qp_p, lim, P, qv, lb, ub, G, h, res):
     """The first of the QP admittance's two calls a tick: the reference sampled (with ``sample``), the stop checks
     and ``admittance_tick`` (the admittance, the desired twist and the QP of the default limits); ``res[0]`` the
-    stop code. DAQP and the decision follow."""
+    stop code. DAQP, then the decision and the filter (:func:`decided`) follow."""
     if sample:
         smoother_reference(Ra, pos, vel, Tr, twist_ref)
     res[0] = _stop(w, J, qd_meas, T, flange, has_flange, tick, s, p, pre, tw, tilt)
@@ -168,6 +189,8 @@ class FusedTick:
         self.out, self.v = np.empty(6), np.empty(6)
         self.Tr, self.twist_ref = np.empty((4, 4)), np.empty(6)  # a reference sampled in the kernel
         self._R0, self._v0 = np.zeros((3, 3)), np.zeros(6)  # the sampling's arguments where there is none
+        self.filter = FilterBuf()  # the filter's buffer: compiled in the same call where it applies
+        self.filter.fb[B_DO] = 1.0 if kernel_eligible(sup, fused=True) else 0.0
         self.tick = fn
 
     def source(self, ref, smoother):
@@ -187,12 +210,13 @@ class FusedTick:
         w = state.wrench
         pack_v_out(sup)
         self.res[:] = 0.0
+        self.filter.fb[B_DONE] = 0.0
         return (w, flange if flange is not None else w, flange is not None, magnitude >= sup.limits.touch_force_n)
 
 
 def _settle(sup, state, fused, cmd, status, T, J, magnitude, has_push):
     """The Python after the kernel (no stop): a non-finite command's hold, the decision's bookkeeping
-    (``controllers.fast_safety.decision``'s), the command left alone or ``_filter``."""
+    (``controllers.fast_safety.decision``'s), the command left alone, the kernel's filter settled or ``_filter``."""
     res, out, v = fused.res, fused.out, fused.v
     if res[2] > 0.5:  # SafetySupervisor.compute's non-finite branch
         sup._count({"non_finite_command"})
@@ -206,6 +230,8 @@ def _settle(sup, state, fused, cmd, status, T, J, magnitude, has_push):
         sup._q_target, sup._qd_sent = None, qd
         sup._v_out = tuple(v[:3].tolist())
         return cmd, status
+    if fused.filter.fb[B_DONE] > 0.5:  # filtered in the kernel call
+        return settle(sup, state, cmd, status, qd, v, fused.filter.fb)
     return sup._filter(state, cmd, status, T, J, qd, v.copy(), magnitude, out[:3].copy() if has_push else None)
 
 
@@ -221,12 +247,13 @@ def position_fused(sup, state, ref, smoother, T, J, magnitude):
     Tw, Jw = writable(T, J)
     w, flange, has_flange, has_push = fused._common(sup, state, magnitude)
     q_cmd, qd = np.array(c._q_cmd, dtype=float), np.empty(6)
-    res = fused.res
+    res, fb = fused.res, fused.filter.fb
+    pack(sup, fb, True)
     position_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
                         fused.tilt, sample, Ra, pos, vel, Tc, Jc, state.q, ref.T_base_probe, ref.twist, c._fast,
                         q_cmd, qd,
                         magnitude, has_push, f.v_out, sup._held_pressed, sup._box_arr, sup._lo, sup._hi,
-                        fused.out, fused.v, res)
+                        fused.out, fused.v, res, fb)
     if res[0] != 0.0:  # the reference never reached the law on a stop tick: its resync undone
         c._q_cmd = kept
         return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
@@ -261,11 +288,12 @@ def hybrid_fused(sup, state, ref, smoother, T, J, magnitude):
     _pack_force_loop(c, st)
     has = c._q_cmd is not None
     q_cmd = np.array(c._q_cmd, dtype=float) if has else np.empty(6)
-    qd, res = np.empty(6), fused.res
+    qd, res, fb = np.empty(6), fused.res, fused.filter.fb
+    pack(sup, fb, True)
     hybrid_supervised(w, Jw, state.qd, Tw, flange, has_flange, sup._tick, f.state, f.params, f.pre, f.tw,
                       fused.tilt, sample, Ra, pos, vel, state.q, ref.T_base_probe, ref.twist, float(ref.force_n),
                       state.normal_force_n, c._fast, st, q_cmd, has, qd, magnitude, has_push, f.v_out,
-                      sup._held_pressed, sup._box_arr, sup._lo, sup._hi, fused.out, fused.v, res)
+                      sup._held_pressed, sup._box_arr, sup._lo, sup._hi, fused.out, fused.v, res, fb)
     if res[0] != 0.0:
         _restore(c, kept)
         return None, STOP_FAULTS[int(res[0])], float(f.pre[2])
@@ -306,4 +334,20 @@ def admittance_fused(sup, state, ref, smoother, T, J, magnitude):
     c.last_problem = problem
     cmd, status = c._finish(state, solve_velocity_qp(problem, c.solver))
     keep_setpoint(c, ref)
-    return sup._checked(state, cmd, status, T, J, magnitude)
+    return _checked(sup, state, cmd, status, T, J, magnitude)
+
+
+def _checked(sup, state, cmd, status, T, J, magnitude):
+    """``SafetySupervisor._checked`` in one kernel call (:func:`decided`: the finiteness, the decision and the
+    filter), then :func:`_settle`."""
+    f, fused = sup._fast, sup._fused
+    qd = np.asarray(cmd.qd, dtype=float)
+    fb, has_q = fused.filter.fb, cmd.q is not None
+    pack(sup, fb, has_q)
+    Tw, Jw = writable(T, J)
+    has_push = magnitude >= sup.limits.touch_force_n
+    fused.res[:] = 0.0
+    decided(f.state, f.params, Tw, Jw, qd, state.q, np.asarray(cmd.q, dtype=float) if has_q else qd, magnitude,
+            has_push, np.asarray(state.wrench, dtype=float), pack_v_out(sup), sup._held_pressed, sup._box_arr,
+            sup._lo, sup._hi, fused.out, fused.v, fused.res, fb)
+    return _settle(sup, state, fused, cmd, status, T, J, magnitude, has_push)

@@ -5,7 +5,11 @@ speed and joint-limit bounds, and the servo target and the wrapped controller fo
 ``CommandFilter`` is a mixin of ``controllers.safety.SafetySupervisor`` (as ``controllers.safety_stop.StopChecks``
 and ``controllers.chunk_vetting.ChunkVetting`` are): it reads the supervisor's ``limits``, ``dt``, ``workspace``,
 joint bounds and ``_entry_bound``/``_count``, and keeps the override's state (``_q_target``, ``_qd_sent``,
-``_v_out``, ``_held_pressed``). It runs in Python on both tick paths (``FORCEU_TICK``).
+``_v_out``, ``_held_pressed``). On the compiled tick (``FORCEU_TICK=compiled``, where the supervisor's checks are
+compiled) ``_filter`` runs as one kernel call (``controllers.fast_filter``; inside the fused tick's call where
+``controllers.fast_tick`` applies); ``_filter_python`` is the Python reference, which ``FORCEU_TICK=python`` runs
+and a supervisor whose filter methods (:data:`FILTER_METHODS`) or helpers (:data:`HELPERS`) are replaced falls
+back to.
 """
 
 from __future__ import annotations
@@ -25,7 +29,28 @@ class CommandFilter:
                 qd: np.ndarray, v: np.ndarray, force: float,
                 push: np.ndarray | None) -> tuple[JointCommand, ControlStatus]:
         """Steps 3–6 of the module docstring on a finite command (``force``: the contact force's magnitude,
-        ``push``: the unit direction the probe presses the tissue in, from ``touch_force_n`` on)."""
+        ``push``: the unit direction the probe presses the tissue in, from ``touch_force_n`` on): the kernel
+        (``controllers.fast_filter.run``) where it applies, else :meth:`_filter_python`."""
+        if self._fast is not None and self._filter_compiled():
+            from controllers.fast_filter import run
+            return run(self, state, cmd, status, T, J, qd, v, force, push)
+        return self._filter_python(state, cmd, status, T, J, qd, v, force, push)
+
+    def _filter_compiled(self) -> bool:
+        """Whether the kernel applies to this supervisor (:func:`kernel_eligible`), decided once per
+        compiled state (``self._fast``, new at each reset); its buffer made where it does."""
+        kept = getattr(self, "_filter_for", None)
+        if kept is None or kept[0] is not self._fast:
+            from controllers.fast_filter import FilterBuf
+            ok = kernel_eligible(self)
+            self._filter_buf = FilterBuf() if ok else None
+            self._filter_for = kept = (self._fast, ok)
+        return kept[1]
+
+    def _filter_python(self, state, cmd: JointCommand, status: ControlStatus, T: np.ndarray, J: np.ndarray,
+                       qd: np.ndarray, v: np.ndarray, force: float,
+                       push: np.ndarray | None) -> tuple[JointCommand, ControlStatus]:
+        """:meth:`_filter`'s Python reference."""
         lim = self.limits
         kinds: set[str] = set()
         qd_eff = qd
@@ -118,3 +143,25 @@ class CommandFilter:
         sync = getattr(self.controller, "sync", None)
         if sync is not None:
             sync(q)
+
+
+# the filter as this module defines it, taken at import: the kernel (controllers/fast_filter.py) runs only where
+# these are what a supervisor would call
+FILTER_METHODS = ("_filter", "_slew", "_servo_target")
+REFERENCE = {name: getattr(CommandFilter, name) for name in FILTER_METHODS}
+HELPERS = {"corrected_joint_velocity": corrected_joint_velocity, "half_space_change": half_space_change,
+           "outward_directions": outward_directions, "bounded_change": bounded_change,
+           "held_axis_change": held_axis_change}
+
+
+def kernel_eligible(sup, fused: bool = False) -> bool:
+    """Whether ``controllers.fast_filter.filter_tick`` does what ``sup._filter`` would: the supervisor's checks
+    compiled (``sup._fast``), its filter's methods and helpers as this module defines them (none replaced on the
+    class, the instance or the module: those run the Python reference); with ``fused`` (the fused tick calls the
+    kernel in place of ``sup._filter``) ``_filter`` itself too."""
+    if sup._fast is None:
+        return False
+    names = FILTER_METHODS if fused else FILTER_METHODS[1:]
+    cls, own, module = type(sup), vars(sup), globals()
+    return (all(getattr(cls, n) is REFERENCE[n] and n not in own for n in names)
+            and all(module[n] is f for n, f in HELPERS.items()))

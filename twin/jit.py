@@ -46,9 +46,9 @@ from numba.core.bytecode import FunctionIdentity
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("twin", "controllers")  # the project packages whose modules a kernel may read constants from
-KERNEL_MODULES = ("controllers/fast.py", "controllers/fast_safety_decide.py", "controllers/fast_safety_kernels.py",
-                  "controllers/fast_tick.py", "twin/fast/kernels.py", "twin/ultrasound/kernels.py",
-                  "twin/ultrasound/ray_kernels.py")
+KERNEL_MODULES = ("controllers/fast.py", "controllers/fast_filter.py", "controllers/fast_safety_decide.py",
+                  "controllers/fast_safety_kernels.py", "controllers/fast_tick.py", "twin/fast/kernels.py",
+                  "twin/ultrasound/kernels.py", "twin/ultrasound/ray_kernels.py")
 STALE_AFTER_S = 30 * 86400  # a digest folder no process has used this long is removed
 
 ID_BLOCK_BITS = 20  # ids a process may give out before it could reach another process's block (about 10^6)
