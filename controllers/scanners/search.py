@@ -38,6 +38,7 @@ from controllers.scanners.belief import BELIEF_PHASES, ViewBelief  # noqa: F401
 from controllers.scanners.breath_hold import DEFAULT_HOLD, BreathHold, check_hold
 from controllers.scanners.hilum_modes import (DEFAULT_LEARNED_HILUM, HILUM_BAND_M, HILUMS,  # noqa: F401
                                              PIN_SCALE_M, PLANE_SCALE_M, PLANE_TERM_HILUMS, learned_score)
+from controllers.scanners.pause import SearchPause, check_pause
 from controllers.scanners.slides import SlideCheck
 from controllers.scanners.sweeps import MAX_OFFSET, SWEEP_BIN_M, SweepSurvey, goal_pose  # noqa: F401
 from controllers.scanners.survey import (SURVEY_LIMITS, check_good_window, check_share, check_window_gain,
@@ -68,7 +69,7 @@ ROIS = ("hilum", "calibrated")
 DEFAULT_LEARNED_ROI = "calibrated"
 
 
-class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
+class PlaneSearchScanner(SweepSurvey, SearchPause, ViewBelief, ScannerPhases):
     """Approach → contact → sweep → compass search of the plane quality → dwell (see the module docstring).
 
     Args:
@@ -114,6 +115,8 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
             on the atlas, ``ROIS``; the learned default, ``DEFAULT_LEARNED_ROI``).
         tilt: learned perception, task 5: ``off`` (the default) or an experiment of controllers.scanners.tilt
             (``TILTS``: the chosen window turned, or the search bounded, by the kidney axis's tilt its sweeps show).
+        pause: learned perception, task 5: ``off`` (the default) or ``best`` (a new best view scoring at least the
+            rule's share held for the success hold before the search steps on: controllers.scanners.pause).
 
     ``privileges`` names what the scanner observes beyond the public observation (controllers.scanners.privileges).
     """
@@ -126,7 +129,7 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
                  perception: str = "oracle", registration: str | None = None, segmentation: str | None = None,
                  hilum: str | None = None, hold: str = DEFAULT_HOLD, window_gain: float | None = None,
                  good_window: float | None = None, share: str | None = None, roi: str | None = None,
-                 tilt: str | None = None):
+                 tilt: str | None = None, pause: str | None = None):
         if not 0.0 <= sweep_m <= MAX_OFFSET[0]:
             raise ValueError(f"sweep_m must lie in [0, {MAX_OFFSET[0]}] m, got {sweep_m}")
         hilum = hilum or (DEFAULT_LEARNED_HILUM if perception == "learned" else "atlas")
@@ -147,6 +150,7 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
                              f"{roi!r} with perception={perception!r}")
         self.roi = roi
         self.tilt = check_tilt(tilt, perception)
+        self.pause = check_pause(pause, perception)
         self._configure_perception(perception, registration, segmentation)
         self.sweep_m = float(sweep_m)
         self.search_speed, self.search_rad = float(search_speed_m_s), float(search_speed_rad_s)
@@ -271,6 +275,7 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
         self.candidate = self.p.copy()
         self.scores: list[float] = []
         self.wait = 0
+        self.paused = None  # pause=best: (the next candidate, steps to wait) while a best view is held
         self.low_steps = 0
         self.retries = 0
         self.sweep_targets = [-self.sweep_m, self.sweep_m] if self.sweep_m > 0 else []
@@ -282,11 +287,12 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
         """Choose the next candidate after the current one was scored."""
         score = float(np.mean(self.scores))
         self.evaluations += 1
+        improved = self.best < 0.0 or score > self.best + 0.01
         if self.best < 0.0:  # the starting pose
             if self._turn_rejected(score):  # tilt=try: the turned window's view is worse: back (sweeps.py)
                 return
             self.best = score
-        elif score > self.best + 0.01:
+        elif improved:
             self.best, self.p = score, self.candidate.copy()
             self.tried_other = True  # an improvement: keep this direction, do not flip
         elif not self.tried_other:
@@ -315,6 +321,8 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
         c[self.axis] = np.clip(c[self.axis] + self.sign * self.step[self.axis], low[self.axis], high[self.axis])
         self.candidate = c
         self.scores, self.wait = [], 0
+        if improved:  # pause=best: the new best held first (controllers.scanners.pause)
+            self._pause_at_best(score)
 
     def base_pose(self, obs: dict[str, Any]) -> np.ndarray:
         """T_torso_probe the search parameters are about: the atlas plane, or the window the survey chose."""
@@ -337,7 +345,9 @@ class PlaneSearchScanner(SweepSurvey, ViewBelief, ScannerPhases):
             sample = self.breath.sample(obs, self.frame, np.linalg.inv(self.torso_frame(obs)) @ T_now) \
                 if at_goal else None
             self.breath.record(sample, at_goal, (self.phase == "dwell", tuple(self.candidate), id(self.base)))
-        if self.phase == "search" and at_goal:
+        if self.phase == "search" and self._pausing(at_goal):
+            pass
+        elif self.phase == "search" and at_goal:
             self.wait += 1
             if self.wait > self.settle_search:
                 self.scores.append(quality)
