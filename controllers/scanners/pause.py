@@ -14,7 +14,9 @@ controller's hold. A sonographer who sees a good image holds the probe still bef
 rule's visible share, which the learned share estimates), the probe stays there ``PAUSE_STEPS`` more steps at the goal
 before the next candidate; nothing of the search's choice changes (the same scores compared, the same next candidate),
 only when it goes on. Task 5 only (where the survey ran), learned perception only. ``off`` (the default) is the search
-as before.
+as before. Not adopted: on the stratified layout's first 40 task-5 episodes it gained none and lost one (admittance,
+validation subject 168 as obese: the later frames at another phase of the breath, another path), failing the declared
+rule's first condition (docs/results/task5-hold/).
 """
 
 from __future__ import annotations
