@@ -9,6 +9,8 @@
 #   bash scripts/final_fit.sh check|paired RUN SEED   (from a worktree of 33c1bb0 with the vla/ patch of 384dbbc,
 #       as scripts/view_input_dagger.sh check|paired: the shipped model's selection record's tree and kernels)
 #   bash scripts/final_fit.sh check14|paired14 RUN SEED   (the same tree: the layout's 133 tasks 1-4 episodes)
+#   bash scripts/final_fit.sh data14    (from a clean worktree: the Markov labeller's tasks 1-4 demonstrations on the
+#       120 training subjects data/s32-markov-t14 lacks, data/ff-markov-t14; resumable; then forceu dataset check)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
 PY=${PY:-$MAIN/.venv/bin/python}
@@ -68,5 +70,14 @@ case "${1:-}" in
     "$PY" -c "import sys; from safetensors.torch import load_file, save_file; d = load_file(sys.argv[1]); \
 d['view_proj.weight'] = d['view_proj.weight'] * 0; save_file(d, sys.argv[2])" "$src/model.safetensors" "$dst/model.safetensors"
     ;;
-  *) echo "usage: $0 plain|view|view0|check|check14|paired|paired14 RUN SEED" >&2; exit 2 ;;
+  data14)  # the tasks 1-4 data a larger aggregate would add (docs/results/final-fit/, "Tasks 1-4"): every training
+    # subject (scenarios.protocol.model.TRAINING_SUBJECTS) but data/s32-markov-t14's 20, as scripts/survey_finetune.sh
+    # collected those (Markov labeller, one repetition, two attempts)
+    S14=1-3,5-7,9,20,22-27,29-34,36-40,42-48,50-52,54-57,59-62,64-67,69-72,74-77,79-82,84-87,89-92,94-97,99,104-105
+    S14=$S14,107-115,117-153
+    "${T[@]}" nice -n 10 "$PY" -m scenarios.cli collect --out "$D/ff-markov-t14" --subjects "$S14" --tasks 1-4 \
+        --repetitions 1 --workers 1 --max-attempts 2 --no-progress
+    "$PY" -m scenarios.cli dataset check "$D/ff-markov-t14"
+    ;;
+  *) echo "usage: $0 plain|view|view0|check|check14|paired|paired14 RUN SEED|data14" >&2; exit 2 ;;
 esac
