@@ -58,3 +58,13 @@ def test_an_index_in_two_files_is_refused(tasks, tmp_path):
     two = _lines(tmp_path / "two.jsonl", {2: False})
     with pytest.raises(SystemExit, match="layout index 2 is in two"):
         tasks.main(["--record", rec, "--candidate", f"a={one},{two}"])
+
+
+def test_a_significant_gain_is_not_a_loss(tasks, tmp_path, capsys):
+    rec = json.loads(open(_record(tmp_path)).read())
+    rec["outcomes"] = [False] * 12
+    (tmp_path / "rec.json").write_text(json.dumps(rec))
+    win = _lines(tmp_path / "win.jsonl", {i: True for i in range(12) if i % 3})  # 8 gains, 0 losses, p 0.0078
+    assert tasks.main(["--record", str(tmp_path / "rec.json"), "--candidate", f"w={win}", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["groups"]["w"]["tasks 1-4"]["gains"] == 8 and out["loses_tasks_1_4"] == {"w": False}
