@@ -20,7 +20,8 @@ readings R F), which since issue 33's bit-changing cuts the kernels sum in order
 OpenBLAS products (their own order and FMAs): the same to about 1e-16 relative, so the kernels' values agree with
 the reference's to that, not bit for bit (docs/twin.md, "Bit-changing cuts"). Each tick is two kernel calls:
 :func:`force_checks_tick` (:func:`force_pre` and :func:`force_post` with their products) and ``decide`` (with the
-command's twist). Where a command is not left alone, ``SafetySupervisor._filter`` runs in Python as before. The
+command's twist). Where a command is not left alone, ``SafetySupervisor._filter`` changes it (a kernel of its own,
+``controllers.fast_filter``, since 2026-12-25; the Python reference on ``FORCEU_TICK=python``). The
 supervisor keeps the state of these checks in one float64 array (layouts: ``controllers.fast_safety_layout``) while
 the compiled path runs; ``controllers.fast_safety.sync_python`` writes it back into the Python objects
 (``FTMonitor``, ``FlangeWatch``, ``ToolInertia``, ``HeldForceGovernor``) whenever they are read.

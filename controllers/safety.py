@@ -67,9 +67,10 @@ With ``FORCEU_TICK=compiled`` (the default; ``twin.fast``) step 1's checks, the 
 speed's recovery and the decision that a command needs no change run as numba kernels (``controllers.fast_safety``),
 bit for bit this module's Python, which ``FORCEU_TICK=python`` runs and a supervisor with a replaced or disabled
 check falls back to; a command the supervisor changes (``_filter``, steps 3–6, in ``controllers.safety_filter``) is
-changed in Python on both paths. Around the stock position, hybrid and QP admittance laws the checks, the law and the
-decision are one kernel call a tick (the admittance's two, DAQP between them: ``controllers.fast_tick``), bit for bit
-the separate calls.
+changed by a kernel too (``controllers.fast_filter``, to about 1e-12 of the Python reference, which ``FORCEU_TICK=python``
+and a supervisor with replaced filter methods run). Around the stock position, hybrid and QP admittance laws the
+checks, the law, the decision and the filter are one kernel call a tick (the admittance's two, DAQP between them:
+``controllers.fast_tick``).
 """
 
 from __future__ import annotations
