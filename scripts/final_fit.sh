@@ -11,6 +11,9 @@
 #   bash scripts/final_fit.sh check14|paired14 RUN SEED   (the same tree: the layout's 133 tasks 1-4 episodes)
 #   bash scripts/final_fit.sh data14    (from a clean worktree: the Markov labeller's tasks 1-4 demonstrations on the
 #       120 training subjects data/s32-markov-t14 lacks, data/ff-markov-t14; resumable; then forceu dataset check)
+#   bash scripts/final_fit.sh plain10|view10   (the same two fits on the ten roots: the nine and data/ff-markov-t14,
+#       the Markov tasks 1-4 share 0.2186 split between its two roots by frames, 4,924 : 29,452, every other share
+#       as before: runs/ff-10-plain, runs/ff-10-view; then `paired|paired14 10-plain|10-view SEED`)
 set -euo pipefail
 MAIN=${MAIN:-/work/main}
 PY=${PY:-$MAIN/.venv/bin/python}
@@ -28,15 +31,22 @@ STEPS=${STEPS:-6000}
 # the recipe's final fit (scenarios/commands/dagger.py _train_argv from scratch): warmup 200; EMA 0.999 (its command)
 COMMON=(--steps "$STEPS" --batch-size 64 --lr 3e-4 --warmup-steps 200 --ema-decay 0.999 --seed 0
         --save-every 250 --threads 1)
+AGG=""
+case "${1:-}" in
+  plain10|view10)  # the tasks 1-4 rule's larger aggregate (docs/results/final-fit/, "Tasks 1-4")
+    ROOTS+=("$D/ff-markov-t14")
+    SHARES=0.0313,0.1271,0.0517,0.0866,0.0110,0.0748,0.1803,0.1668,0.0832,0.1873
+    AGG=10-; set -- "${1%10}" "${@:2}" ;;
+esac
 case "${1:-}" in
   plain)
-    RUN=$MAIN/runs/ff-plain
+    RUN=$MAIN/runs/ff-${AGG}plain
     if [ -d "$RUN/checkpoints" ]; then args=(--resume); else args=(--config forceu-vla --data-shares "$SHARES"); fi
     "${T[@]}" nice -n 10 "$PY" -m scenarios.cli train --data "${ROOTS[@]}" --encoders "$ENC" --encoders-from $CK \
         --out "$RUN" "${COMMON[@]}" --no-progress --json "${args[@]}"
     ;;
   view)
-    RUN=$MAIN/runs/ff-view
+    RUN=$MAIN/runs/ff-${AGG}view
     if [ -d "$RUN/checkpoints" ]; then args=(--resume); else args=(); fi
     "${T[@]}" nice -n 10 "$PY" "$HERE/view_input_train.py" --config forceu-vla --data "${ROOTS[@]}" \
         --encoders "$ENC" --views "$VIEWS" --out "$RUN" "${COMMON[@]}" --data-shares "$SHARES" "${args[@]}"
@@ -79,5 +89,5 @@ d['view_proj.weight'] = d['view_proj.weight'] * 0; save_file(d, sys.argv[2])" "$
         --repetitions 1 --workers 1 --max-attempts 2 --no-progress
     "$PY" -m scenarios.cli dataset check "$D/ff-markov-t14"
     ;;
-  *) echo "usage: $0 plain|view|view0|check|check14|paired|paired14 RUN SEED|data14" >&2; exit 2 ;;
+  *) echo "usage: $0 plain|view|plain10|view10|view0|check|check14|paired|paired14 RUN SEED|data14" >&2; exit 2 ;;
 esac
