@@ -17,18 +17,14 @@ seeds against the five draws', sign-flip and permutation p). Runs nothing (secon
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import statistics
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-_spec = importlib.util.spec_from_file_location("paired_redraws", Path(__file__).with_name("paired_redraws.py"))
-redraws = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(redraws)
+sys.path[:0] = [p for p in (str(ROOT), str(ROOT / "scripts")) if p not in sys.path]  # the packages, paired_redraws
+import paired_redraws as redraws  # noqa: E402
 
 
 def strata(record: dict, runs: dict[str, dict[int, bool]], groups: dict[str, list[str]], common: list[int]) -> list:

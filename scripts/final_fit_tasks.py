@@ -17,17 +17,13 @@ candidate *loses* them with more losses than gains and p < ``--alpha``. Runs not
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-_spec = importlib.util.spec_from_file_location("paired_redraws", Path(__file__).with_name("paired_redraws.py"))
-redraws = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(redraws)
+sys.path[:0] = [p for p in (str(ROOT), str(ROOT / "scripts")) if p not in sys.path]  # the packages, paired_redraws
+import paired_redraws as redraws  # noqa: E402
 
 ENDS = ("success", "time_limit")  # an episode's normal ends; any other stop reason is a protective stop
 
