@@ -27,9 +27,9 @@ import numpy as np
 
 from controllers.base import ControlStatus, JointCommand
 from controllers.fast_safety import pack_v_out
+from controllers.fast_safety_decide import entry_bound_kind
 from controllers.fast_safety_kernels import _pmax
-from controllers.fast_safety_layout import (P_ACCEL, P_DT, P_JOINT_SPEED, P_KB, P_PROBE_SPEED, P_REACH, P_SOFT,
-                                            P_TOUCH, S_CAP)
+from controllers.fast_safety_layout import P_ACCEL, P_DT, P_JOINT_SPEED, P_PROBE_SPEED, P_REACH, P_TOUCH
 from controllers.safety_limits import SHOULDER_HEIGHT_M, UR7E_REACH_M
 from twin.fast import writable
 from twin.jit import njit
@@ -54,15 +54,9 @@ def _dot3(a, b):
 
 @njit(cache=True)
 def _entry(s, p, force, held, has_bound, bound):
-    """``SafetySupervisor._entry_bound``: (the speed, its kind's bit)."""
-    allowed, kind = s[S_CAP], K_STOP
-    if force >= 0.5 * p[P_SOFT]:
-        barrier = _pmax(-0.01, p[P_KB] * (p[P_SOFT] - force))
-        if barrier <= allowed:
-            allowed, kind = barrier, K_SOFT
-    if held and has_bound and bound < allowed:
-        allowed, kind = bound, K_HELD
-    return allowed, kind
+    """``SafetySupervisor._entry_bound``: (the speed, its kind's bit: K_STOP, K_SOFT or K_HELD)."""
+    allowed, kind = entry_bound_kind(s, p, force, held, has_bound, bound)
+    return allowed, 1 << kind
 
 
 @njit(cache=True)

@@ -59,16 +59,23 @@ def stoppable_speed(p, force):
 
 
 @njit(cache=True)
-def _entry_bound(s, p, force, held, has_bound, bound):
-    """``SafetySupervisor._entry_bound``'s speed."""
-    allowed = s[S_CAP]
+def entry_bound_kind(s, p, force, held, has_bound, bound):
+    """``SafetySupervisor._entry_bound``: (the speed, which bound sets it: 0 the stoppable speed, 1 the soft-force
+    barrier, 2 the held-force governor's bound; the order of ``controllers.fast_filter.KINDS``)."""
+    allowed, kind = s[S_CAP], 0
     if force >= 0.5 * p[P_SOFT]:
         barrier = _pmax(-0.01, p[P_KB] * (p[P_SOFT] - force))
         if barrier <= allowed:
-            allowed = barrier
+            allowed, kind = barrier, 1
     if held and has_bound and bound < allowed:
-        allowed = bound
-    return allowed
+        allowed, kind = bound, 2
+    return allowed, kind
+
+
+@njit(cache=True)
+def _entry_bound(s, p, force, held, has_bound, bound):
+    """``SafetySupervisor._entry_bound``'s speed."""
+    return entry_bound_kind(s, p, force, held, has_bound, bound)[0]
 
 
 @njit(cache=True)
